@@ -1,0 +1,41 @@
+"""``faceskin basis ...``: the default BRDF basis as MERL files and as a contact sheet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+app = typer.Typer(help="The BRDF basis: write it as MERL files, plot it.", no_args_is_help=True)
+
+
+def _basis(basis_dir: Path | None):
+    if basis_dir is None:
+        from faceskin.model.library import default_basis
+
+        return default_basis()
+    from faceskin.model.library import load_basis
+
+    return load_basis(basis_dir)
+
+
+@app.command("write")
+def write(out_dir: Path = typer.Argument(..., help="Directory for one MERL .binary per basis BRDF.")) -> None:
+    """Write the default 59-BRDF basis as MERL .binary files."""
+    from faceskin.model.library import write_basis_merl
+
+    paths = write_basis_merl(_basis(None), out_dir)
+    Console().print(f"wrote {len(paths)} MERL files to {out_dir}")
+
+
+@app.command("plot")
+def plot(
+    out_png: Path = typer.Argument(..., help="Contact sheet PNG."),
+    basis: Path | None = typer.Option(None, "--basis", help="Directory of MERL .binary files instead of the default basis."),
+) -> None:
+    """Render every basis BRDF on a lit sphere under two light directions (paper Figure 14) as one sheet."""
+    from faceskin.analysis.basis_plot import plot_basis_sheet
+
+    plot_basis_sheet(_basis(basis), out_png)
+    Console().print(f"wrote {out_png}")

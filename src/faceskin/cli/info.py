@@ -1,0 +1,77 @@
+"""``faceskin info PATH``: summarise a model bundle, a capture bundle or a MERL file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from faceskin.errors import FileFormatError, MissingFileError
+
+
+def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBundle or a MERL .binary file.")) -> None:
+    """Summarise a model bundle, a capture bundle or a MERL file."""
+    console = Console()
+    if not path.exists():
+        raise MissingFileError(path, "no such file or directory")
+    if path.is_dir() and (path / "model.json").is_file():
+        from faceskin.io.model_bundle import read_model
+
+        model = read_model(path, load_basis=False) if _accepts_load_basis() else read_model(path)
+        table = Table(title=f"SkinModel bundle {path}")
+        table.add_column("item")
+        table.add_column("value")
+        table.add_row("mesh", f"{model.mesh.n_vertices} vertices, {model.mesh.n_faces} faces")
+        table.add_row("maps", f"{model.albedo.shape[1]}x{model.albedo.shape[0]}")
+        table.add_row("eta", f"{model.eta}")
+        table.add_row("fit space", model.fit_space)
+        table.add_row("basis", f"{model.basis.n_basis} BRDFs: {', '.join(model.basis.names[:6])}{' ...' if model.basis.n_basis > 6 else ''}")
+        for name, arr in (("albedo Rd", model.albedo), ("translucency (mm)", model.translucency)):
+            med = [f"{v:.4g}" for v in arr.reshape(-1, 3).mean(axis=0)]
+            table.add_row(f"{name} mean RGB", ", ".join(med))
+        console.print(table)
+        return
+    if path.is_dir() and (path / "rig.json").is_file():
+        from faceskin.io.capture_bundle import read_capture
+
+        cap = read_capture(path)
+        table = Table(title=f"CaptureBundle {path}")
+        table.add_column("item")
+        table.add_column("value")
+        table.add_row("cameras", str(len(cap.rig.cameras)))
+        table.add_row("lights", str(len(cap.rig.lights)))
+        table.add_row("images", f"{len(cap.images)} present")
+        if cap.rig.cameras:
+            c = cap.rig.cameras[0]
+            table.add_row("image size", f"{c.width}x{c.height}")
+        table.add_row("mesh", f"{cap.mesh.n_vertices} vertices, {cap.mesh.n_faces} faces")
+        table.add_row("sensor profiles", ", ".join(p.location for p in cap.sensor) or "none")
+        table.add_row("ground truth", str(cap.ground_truth_path) if cap.ground_truth_path else "none")
+        console.print(table)
+        return
+    if path.is_file():
+        from faceskin.io.merl import read_merl
+
+        rgb = read_merl(path)
+        valid = rgb >= 0
+        table = Table(title=f"MERL BRDF {path}")
+        table.add_column("channel")
+        table.add_column("valid samples")
+        table.add_column("max (1/sr)")
+        table.add_column("median (1/sr)")
+        for c, name in enumerate("RGB"):
+            v = rgb[valid[:, c], c]
+            table.add_row(name, f"{v.size}", f"{v.max():.4g}" if v.size else "-", f"{float(__import__('numpy').median(v)):.4g}" if v.size else "-")
+        console.print(table)
+        return
+    raise FileFormatError(path, "not a model bundle (model.json), a capture bundle (rig.json) or a MERL file")
+
+
+def _accepts_load_basis() -> bool:
+    import inspect
+
+    from faceskin.io.model_bundle import read_model
+
+    return "load_basis" in inspect.signature(read_model).parameters

@@ -1,0 +1,56 @@
+"""The ``faceskin`` command: one module per command group; thin (parse, call, report).
+
+Every error a user can cause (:class:`faceskin.errors.FaceskinError`) is printed
+as one line on stderr with a non-zero exit status (2), never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from faceskin.cli import basis as _basis
+from faceskin.cli import demo as _demo
+from faceskin.cli import info as _info
+from faceskin.errors import FaceskinError
+
+app = typer.Typer(
+    name="faceskin",
+    help="Measure, render, analyse and edit the appearance of skin on faces (Weyrich et al. 2006).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.command("info")(_info.info)
+app.add_typer(_basis.app, name="basis")
+app.command("demo")(_demo.demo)
+
+EXIT_USER_ERROR = 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except FaceskinError as exc:
+        typer.echo(f"faceskin: error: {exc}", err=True)
+        return EXIT_USER_ERROR
+    except typer.Abort:
+        typer.echo("faceskin: aborted", err=True)
+        return 1
+    except (typer.Exit, SystemExit) as exc:  # --help, explicit exits
+        code = getattr(exc, "exit_code", getattr(exc, "code", 0))
+        return int(code or 0)
+    except Exception as exc:  # click usage errors
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            return exc.exit_code
+        raise
+    return 0
+
+
+def run() -> None:
+    sys.exit(main())
