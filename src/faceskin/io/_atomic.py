@@ -1,0 +1,533 @@
+"""Atomic writes of files and bundle directories (ARCHITECTURE.md "On-disk bundles").
+
+A killed job must never leave a half-written file or bundle that reads as
+whole. Everything is first written into a *temporary sibling* (same parent, so
+the final rename stays on one filesystem) with a hidden name that records the
+writer::
+
+    .<name>.tmp-<host>-<pid>-<token>[<suffix>]   the new content being written
+    .<name>.old-<host>-<pid>-<token>             the previous bundle, while it is replaced
+
+and only a complete result is renamed to ``<name>``.
+
+Files (:func:`atomic_file`): write the temporary file, then ``os.replace``; a
+reader sees either the old or the new file, never a prefix.
+
+Directories (:func:`atomic_dir`): a directory cannot be ``os.replace``-d onto a
+non-empty one, so the commit is
+
+1. on Linux, ``renameat2(RENAME_EXCHANGE)`` swaps the temporary and the target
+   in one atomic step (no window at all); the swapped-out old bundle is renamed
+   to an ``.old-`` sibling and deleted;
+2. elsewhere (or on a filesystem that refuses the exchange), rename the target
+   to the ``.old-`` sibling, rename the temporary into place, delete the old one.
+   Between the two renames (two system calls, microseconds) nothing is at
+   ``<name>``: a process killed exactly there leaves the old bundle complete
+   under ``.old-`` and the new one complete under ``.tmp-``.
+
+A bundle is *complete* only if its manifest (``model.json``, ``rig.json``)
+exists; writers write it LAST inside the temporary directory, and
+:func:`atomic_dir` refuses to commit a directory without it.
+
+Leftovers of a killed writer are handled by :func:`recover` (called by every
+bundle writer before it starts and by every bundle reader before it reads):
+entries of *this host* whose writer pid is dead are stale. If the target
+exists they are deleted; if it is absent (killed inside the window of 2.) the
+``.old-`` bundle is restored (or, failing that, a complete ``.tmp-`` one is
+promoted), so a reader never sees a missing bundle it had before. Entries of
+live writers and of other hosts (shared filesystems) are never touched, and no
+reader ever opens a temporary sibling: readers only open ``<name>``, and refuse
+a path whose name is a temporary one (:func:`is_temp_name`).
+
+The protection is against killed processes. With ``durable=True`` the files
+and directories are also ``fsync``-ed before the rename, so that the rename is
+not reordered before the data on a power loss (slower).
+
+Concurrent writers of the *same* target are not supported (the last commit
+wins; the fallback path may raise ``OSError``).
+
+The JSON manifest helpers shared by the bundle formats live here too:
+:func:`write_json` (atomic, standard JSON, float64 exact), :func:`read_json`
+(NaN / Infinity refused) and :class:`ManifestFields` (typed field access whose
+errors name the file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import errno
+import os
+import re
+import secrets
+import shutil
+import socket
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+from faceskin.errors import FileFormatError
+
+__all__ = ["atomic_dir", "atomic_file", "is_temp_name", "recover", "read_json", "write_json", "dumps_json", "ManifestFields"]
+
+_TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<host>[A-Za-z0-9_.]+)-(?P<pid>\d+)-(?P<token>[0-9a-f]{8})")
+
+
+def _host() -> str:
+    host = re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname()) or "host"
+    return host[:64]
+
+
+def _sibling(path: Path, kind: str, suffix: str = "") -> Path:
+    return path.parent / f".{path.name}.{kind}-{_host()}-{os.getpid()}-{secrets.token_hex(4)}{suffix}"
+
+
+def is_temp_name(name: str) -> bool:
+    """True if ``name`` is the name of a temporary sibling made by this module."""
+    return _TEMP_RE.match(name) is not None
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    except OverflowError:
+        return False
+    return True
+
+
+def _stale_siblings(path: Path) -> list[tuple[str, Path]]:
+    """``[(kind, sibling)]`` of this host's dead writers of ``path``, newest first."""
+    try:
+        entries = os.listdir(path.parent)
+    except FileNotFoundError:
+        return []
+    host = _host()
+    out = []
+    for entry in entries:
+        m = _TEMP_RE.match(entry)
+        if m is None or m["name"] != path.name or m["host"] != host:
+            continue
+        if _pid_alive(int(m["pid"])):
+            continue
+        sibling = path.parent / entry
+        try:
+            mtime = sibling.lstat().st_mtime
+        except FileNotFoundError:
+            continue
+        out.append((mtime, m["kind"], sibling))
+    out.sort(key=lambda item: item[0], reverse=True)
+    return [(kind, sibling) for _, kind, sibling in out]
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+
+
+def recover(path: str | os.PathLike, *, manifest: str | None = None) -> None:
+    """Clean up (or finish) what a killed writer of ``path`` left behind.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file or bundle directory.
+    manifest : str, optional
+        For a bundle directory: the file whose presence makes it complete
+        (``"model.json"``). Without it (single files) a temporary is never
+        promoted; a temporary directory without its manifest neither.
+
+    Notes
+    -----
+    Only siblings of this host whose writer process is dead are touched. If
+    ``path`` exists they are deleted. If it does not, the newest ``.old-``
+    sibling (the previous complete bundle) is renamed back to ``path``; failing
+    that, the newest complete ``.tmp-`` sibling is promoted (a writer killed
+    between its last write and its rename). Everything else is deleted.
+    """
+    path = Path(path)
+    stale = _stale_siblings(path)
+    if not stale:
+        return
+    if not os.path.lexists(path):
+        olds = [s for kind, s in stale if kind == "old"]
+        temps = [s for kind, s in stale if kind == "tmp" and manifest is not None and (s / manifest).is_file()]
+        for candidate in olds + temps:
+            try:
+                os.rename(candidate, path)
+            except OSError:
+                continue
+            break
+    for _, sibling in stale:
+        if os.path.lexists(sibling):
+            _remove(sibling)
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_tree(root: Path) -> None:
+    for dirpath, _, filenames in os.walk(root):
+        for name in filenames:
+            _fsync_path(Path(dirpath) / name)
+        _fsync_path(Path(dirpath))
+
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+_renameat2 = None
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two existing paths (Linux ``renameat2``); False if unsupported."""
+    global _renameat2
+    if not sys.platform.startswith("linux"):
+        return False
+    if _renameat2 is None:
+        try:
+            fn = ctypes.CDLL(None, use_errno=True).renameat2
+        except (AttributeError, OSError):
+            _renameat2 = False
+            return False
+        fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+        fn.restype = ctypes.c_int
+        _renameat2 = fn
+    if _renameat2 is False:
+        return False
+    rc = _renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), os.fspath(b))
+
+
+def _commit_dir(tmp: Path, path: Path) -> None:
+    """Move the complete directory ``tmp`` to ``path``, replacing what is there."""
+    if not os.path.lexists(path):
+        os.rename(tmp, path)
+        return
+    if not path.is_dir() or path.is_symlink():
+        raise FileFormatError(path, "exists and is not a directory; refusing to replace it with a bundle")
+    old = _sibling(path, "old")
+    if _exchange(tmp, path):
+        # tmp now holds the previous bundle; give it its proper name, then drop it.
+        os.rename(tmp, old)
+    else:
+        os.rename(path, old)
+        try:
+            os.rename(tmp, path)  # the window: between these two renames nothing is at `path`
+        except BaseException:
+            os.rename(old, path)
+            raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike, *, manifest: str | None = None, durable: bool = False) -> Iterator[Path]:
+    """Write a bundle directory atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The bundle directory to create or replace.
+    manifest : str, optional
+        Name of the file that makes the bundle complete; it must exist in the
+        temporary directory when the block ends (write it last), else nothing
+        is committed and :class:`~faceskin.errors.FileFormatError` is raised.
+    durable : bool
+        ``fsync`` every file and directory before the rename.
+
+    Yields
+    ------
+    pathlib.Path
+        An empty temporary sibling directory to write the bundle into. On a
+        normal exit it replaces ``path``; on an exception it is deleted and the
+        previous bundle (if any) is left untouched.
+
+    Examples
+    --------
+    >>> with atomic_dir(out, manifest="model.json") as tmp:  # doctest: +SKIP
+    ...     (tmp / "data.bin").write_bytes(b"...")
+    ...     (tmp / "model.json").write_text("{}")
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    recover(path, manifest=manifest)
+    if os.path.lexists(path) and (not path.is_dir() or path.is_symlink()):
+        raise FileFormatError(path, "exists and is not a directory; refusing to replace it with a bundle")
+    tmp = _sibling(path, "tmp")
+    tmp.mkdir()
+    try:
+        yield tmp
+        if manifest is not None and not (tmp / manifest).is_file():
+            raise FileFormatError(path, f"internal error: bundle written without its manifest {manifest}; not committed")
+        if durable:
+            _fsync_tree(tmp)
+        _commit_dir(tmp, path)
+        if durable:
+            _fsync_path(path.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, *, durable: bool = False) -> Iterator[Path]:
+    """Write one file atomically: yield a temporary sibling path, then ``os.replace``.
+
+    The temporary name keeps ``path``'s suffix (``.exr``, ``.png``) so that
+    writers that dispatch on the extension work.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to create or replace.
+    durable : bool
+        ``fsync`` the file before and the directory after the rename.
+
+    Yields
+    ------
+    pathlib.Path
+        Where to write. On an exception it is deleted and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    recover(path)
+    tmp = _sibling(path, "tmp", path.suffix)
+    try:
+        yield tmp
+        if not tmp.is_file():
+            raise FileFormatError(path, "internal error: nothing was written")
+        if durable:
+            _fsync_path(tmp)
+        os.replace(tmp, path)
+        if durable:
+            _fsync_path(path.parent)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+# --- JSON manifests -------------------------------------------------------------
+
+
+def _jsonable(obj):
+    """``json.dumps`` default: numpy scalars / arrays and paths to plain JSON types."""
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def dumps_json(obj, *, path: str | os.PathLike) -> str:
+    """Serialise ``obj`` to standard JSON (no NaN / Infinity); numpy values become plain numbers.
+
+    Floats are written with ``repr`` precision, so a float64 round trip is exact.
+
+    Raises
+    ------
+    InputError
+        Not serialisable, or a non-finite float; the message names ``path``.
+    """
+    import json
+
+    from faceskin.errors import InputError
+
+    try:
+        # Round-trip through plain types first (numpy -> lists), then lay out.
+        plain = json.loads(json.dumps(obj, allow_nan=False, default=_jsonable))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{os.fspath(path)}: cannot be written as JSON: {exc}") from None
+    return _layout(plain, 0) + "\n"
+
+
+def _is_flat(x) -> bool:
+    """A list of scalars, or a small matrix (<= 4 x 4): written on one line (longer tables: one row a line)."""
+    if not isinstance(x, list):
+        return False
+    scalar = (int, float, str, bool, type(None))
+    return all(isinstance(y, scalar) for y in x) or (
+        len(x) <= 4 and all(isinstance(y, list) and len(y) <= 4 and all(isinstance(z, scalar) for z in y) for y in x)
+    )
+
+
+def _layout(x, level: int) -> str:
+    """JSON text: objects indented by two spaces, numeric lists and small matrices on one line."""
+    import json
+
+    pad, inner = "  " * level, "  " * (level + 1)
+    if isinstance(x, dict):
+        if not x:
+            return "{}"
+        items = [f"{inner}{json.dumps(k)}: {_layout(v, level + 1)}" for k, v in x.items()]
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(x, list):
+        if _is_flat(x):
+            return json.dumps(x, separators=(", ", ": "))
+        items = [f"{inner}{_layout(v, level + 1)}" for v in x]
+        return "[\n" + ",\n".join(items) + "\n" + pad + "]"
+    return json.dumps(x)
+
+
+def write_json(path: str | os.PathLike, obj) -> None:
+    """Write ``obj`` as JSON (see :func:`dumps_json`) into ``path``, atomically."""
+    text = dumps_json(obj, path=path)
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def read_json(path: str | os.PathLike, *, error: type[FileFormatError] = FileFormatError) -> dict:
+    """Read a JSON object; NaN / Infinity constants are refused.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    error : FileFormatError subclass
+        Raised (with ``path``) for malformed content.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    MissingFileError
+        No such file.
+    error
+        Not UTF-8 JSON, a non-finite constant, or not an object at the top.
+    """
+    import json
+
+    from faceskin.errors import MissingFileError
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "no such file" if not path.exists() else "not a regular file")
+
+    def no_constants(name):
+        raise ValueError(f"non-finite number {name} (standard JSON has none)")
+
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"), parse_constant=no_constants)
+    except UnicodeDecodeError:
+        raise error(path, "not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise error(path, f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except ValueError as exc:
+        raise error(path, str(exc)) from None
+    if not isinstance(obj, dict):
+        raise error(path, f"top level must be a JSON object, got {type(obj).__name__}")
+    return obj
+
+
+def _numeric_leaves(x) -> bool:
+    if isinstance(x, list):
+        return all(_numeric_leaves(y) for y in x)
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+class ManifestFields:
+    """Typed access to the fields of a parsed JSON manifest, with errors naming the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The manifest (for messages).
+    error : FileFormatError subclass
+        Raised as ``error(path, problem)``.
+    """
+
+    def __init__(self, path: str | os.PathLike, error: type[FileFormatError] = FileFormatError):
+        self.path = Path(path)
+        self.error = error
+
+    def fail(self, problem: str):
+        raise self.error(self.path, problem)
+
+    def get(self, obj: dict, key: str, where: str = ""):
+        if not isinstance(obj, dict):
+            self.fail(f"{where or 'top level'} must be a JSON object")
+        if key not in obj:
+            self.fail(f"missing key '{where}{key}'")
+        return obj[key]
+
+    def string(self, obj: dict, key: str, where: str = "") -> str:
+        v = self.get(obj, key, where)
+        if not isinstance(v, str):
+            self.fail(f"'{where}{key}' must be a string, got {v!r}")
+        return v
+
+    def number(self, obj: dict, key: str, where: str = "", *, allow_null: bool = False) -> float | None:
+        import math
+
+        v = self.get(obj, key, where)
+        if v is None and allow_null:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(f"'{where}{key}' must be a number, got {v!r}")
+        if not math.isfinite(v):
+            self.fail(f"'{where}{key}' is not finite ({v})")
+        return float(v)
+
+    def integer(self, obj: dict, key: str, where: str = "") -> int:
+        v = self.get(obj, key, where)
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.fail(f"'{where}{key}' must be an integer, got {v!r}")
+        return int(v)
+
+    def array(self, obj: dict, key: str, where: str = "", *, shape: tuple | None = None):
+        """A finite float64 array; ``shape`` may use -1 for a free axis."""
+        import numpy as np
+
+        v = self.get(obj, key, where)
+        if not _numeric_leaves(v):
+            self.fail(f"'{where}{key}' must be a (nested) list of numbers")
+        try:
+            a = np.array(v, dtype=np.float64)
+        except (TypeError, ValueError):  # ragged
+            self.fail(f"'{where}{key}' must be a rectangular (nested) list of numbers")
+        if shape is not None:
+            ok = a.ndim == len(shape) and all(s == -1 or s == n for s, n in zip(shape, a.shape))
+            if not ok:
+                want = "(" + ", ".join("n" if s == -1 else str(s) for s in shape) + ")"
+                self.fail(f"'{where}{key}' must have shape {want}, got {a.shape}")
+        if not np.isfinite(a).all():
+            self.fail(f"'{where}{key}' has non-finite values")
+        return a
+
+    def mapping(self, obj: dict, key: str, where: str = "", *, default=None) -> dict:
+        if default is not None and isinstance(obj, dict) and key not in obj:
+            return dict(default)
+        v = self.get(obj, key, where)
+        if not isinstance(v, dict):
+            self.fail(f"'{where}{key}' must be a JSON object")
+        return v
+
+    def items(self, obj: dict, key: str, where: str = "") -> list:
+        v = self.get(obj, key, where)
+        if not isinstance(v, list):
+            self.fail(f"'{where}{key}' must be a list")
+        return v
