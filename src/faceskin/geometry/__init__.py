@@ -1,1 +1,49 @@
-"""faceskin.geometry."""
+"""faceskin.geometry: meshes, surfels, Loop subdivision, uv parameterisation, push-pull, ray casting.
+
+* :mod:`~faceskin.geometry.raycast` -- Embree ray casting (:class:`RayCaster`).
+* :mod:`~faceskin.geometry.subdivision` -- Loop subdivision carrying uvs.
+* :mod:`~faceskin.geometry.surfels` -- per-vertex and per-texel surfels.
+* :mod:`~faceskin.geometry.parameterize` -- disk uv maps (SLIM, LSCM, Tutte).
+* :mod:`~faceskin.geometry.pushpull` -- splatting and pull-push hole filling.
+* :mod:`~faceskin.geometry.topology` -- welding seams, edges, components.
+"""
+
+from faceskin.geometry.parameterize import ParamResult, check_disk, distortion, parameterize
+from faceskin.geometry.pushpull import fill_holes, push_pull, splat
+from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster, RayHits, interpolate
+from faceskin.geometry.subdivision import loop_subdivide, subdivide_to
+from faceskin.geometry.surfels import Surfels, rasterize_uv, surfels_from_mesh, surfels_from_texture
+from faceskin.geometry.topology import (
+    connected_components,
+    largest_component,
+    smooth_vertex_normals,
+    submesh,
+    unique_edges,
+    weld,
+)
+
+__all__ = [
+    "DEFAULT_EPSILON_MM",
+    "ParamResult",
+    "RayCaster",
+    "RayHits",
+    "Surfels",
+    "check_disk",
+    "connected_components",
+    "distortion",
+    "fill_holes",
+    "interpolate",
+    "largest_component",
+    "loop_subdivide",
+    "parameterize",
+    "push_pull",
+    "rasterize_uv",
+    "smooth_vertex_normals",
+    "splat",
+    "subdivide_to",
+    "submesh",
+    "surfels_from_mesh",
+    "surfels_from_texture",
+    "unique_edges",
+    "weld",
+]
