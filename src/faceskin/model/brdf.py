@@ -40,7 +40,13 @@ stored tables whatever the space.
 
 Kernels are numba functions (``cache=True, nogil=True``) that fuse the
 half/diff index computation of :mod:`faceskin.model.halfdiff` with the
-gather; large batches are split over threads (``workers``).
+gather; large batches are split over Python threads (``workers``; the
+kernels release the GIL). Measured on two cores this matches ``numba.prange``
+(``benchmarks/README.md``) without needing a numba threading layer (the
+OpenMP / workqueue layers are not fork-safe or not thread-safe under Dask).
+The sums over the basis are compiled with fast-math reassociation (so LLVM
+vectorises them); the index arithmetic is not, so ``"nearest"`` is
+bit-identical to ``merl_index``.
 """
 
 from __future__ import annotations
@@ -169,10 +175,16 @@ _FAST = {"reassoc", "contract"}
 
 
 @numba.njit(cache=True, nogil=True)
-def _nearest_row(wi, wo, n):
-    th, _, td, pd = _halfdiff_one(wi[n, 0], wi[n, 1], wi[n, 2], wo[n, 0], wo[n, 1], wo[n, 2])
+def _index_xyz(ix, iy, iz, ox, oy, oz):
+    """Flat MERL index of one pair, strict floating point (bit-identical to ``merl_index``)."""
+    th, _, td, pd = _halfdiff_one(ix, iy, iz, ox, oy, oz)
     ch, cd, cp = _continuous_bins_one(th, td, pd)
     return _index_one(ch, cd, cp)
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest_row(wi, wo, n):
+    return _index_xyz(wi[n, 0], wi[n, 1], wi[n, 2], wo[n, 0], wo[n, 1], wo[n, 2])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -239,6 +251,32 @@ def _evaluate_trilinear_kernel(tables, coeffs, per_point, cube, wi, wo, out, sta
                  + w4 * tables[r4, k] + w5 * tables[r5, k] + w6 * tables[r6, k] + w7 * tables[r7, k])
             s += coeffs[c_row, k] * v
         out[n] = s * s * s if cube else s
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def gather_rows(tables, coeffs_row, ix, iy, iz, ox, oy, oz, trilinear):
+    """``sum_k c_k t_k(wi, wo)`` for one direction pair: a kernel for other numba code (the renderer).
+
+    No validation and no cube: the caller applies its space. ``coeffs_row`` may
+    hold any real numbers (e.g. a change of basis of non-negative coefficients).
+    """
+    n_basis = tables.shape[1]
+    s = 0.0
+    if not trilinear:
+        row = _index_xyz(ix, iy, iz, ox, oy, oz)  # strict helper: fast-math stays out of the index
+        for k in range(n_basis):
+            s += coeffs_row[k] * tables[row, k]
+        return s
+    idx = np.empty(8, dtype=np.int64)
+    wgt = np.empty(8, dtype=np.float64)
+    _corners_xyz(ix, iy, iz, ox, oy, oz, idx, wgt)
+    for m in range(8):
+        acc = 0.0
+        r = idx[m]
+        for k in range(n_basis):
+            acc += coeffs_row[k] * tables[r, k]
+        s += wgt[m] * acc
+    return s
 
 
 @numba.njit(cache=True, inline="always")
@@ -517,7 +555,8 @@ class BRDFBasis:
         Parameters
         ----------
         coeffs : (K,) or (N, K) array_like
-            Non-negative coefficients, shared or one row per pair.
+            Non-negative coefficients, shared or one row per pair (float32
+            or float64 arrays are used as they are, without a copy).
         wi, wo : (N, 3) array_like
             Unit local-frame directions (normal +z), away from the surface.
         interpolation : "nearest" or "trilinear", keyword-only
@@ -546,8 +585,11 @@ class BRDFBasis:
 
 
 def _as_coeffs(coeffs, n_basis: int, n_points: int) -> np.ndarray:
+    """(1, K) or (N, K) C-contiguous float32 / float64 coefficients (float32 kept: (N, 59) maps are big)."""
     try:
-        c = np.asarray(coeffs, dtype=np.float64)
+        c = np.asarray(coeffs)
+        if c.dtype not in (np.float32, np.float64):
+            c = c.astype(np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"coeffs must be a real array: {exc}") from None
     if c.ndim == 1:
@@ -684,28 +726,31 @@ def _halfvector_quadrature(theta_i: float, n_theta: int, n_phi: int):
     """Nodes ``wo`` and cosine-weighted weights for ``∫ g(wo) cos(theta_o) dω_o`` at fixed ``wi``.
 
     Change of variables to the half vector ``h``: ``wo = 2 (wi.h) h - wi``,
-    ``dω_o = 4 (wi.h) dω_h`` (Walter et al. 2007, Eq. 14). ``theta_h`` uses
-    the MERL square-root spacing ``theta_h = (pi/2) u^2`` with Gauss-Legendre
-    nodes in ``u``, so that narrow specular lobes around ``h = n`` (at every
-    ``theta_i``) are resolved; ``phi_h`` the midpoint rule. Nodes whose ``wo``
-    falls below the horizon get weight 0.
+    ``dω_o = 4 (wi.h) dω_h`` (Walter et al. 2007, Eq. 14). For each azimuth
+    ``phi_h`` (midpoint rule) ``theta_h`` runs from 0 to the horizon of
+    ``wo``: with ``wi = (sin theta_i, 0, cos theta_i)``,
+    ``a = sin theta_i cos phi_h``, ``b = cos theta_i``, ``wo_z = a sin 2 theta_h
+    + b cos 2 theta_h`` vanishes at ``theta_max = (pi - atan2(b, a)) / 2``.
+    ``theta_h = theta_max s^2`` with Gauss-Legendre nodes in ``s`` puts nodes
+    densely near ``h = n`` (narrow specular lobes, at every ``theta_i``) and
+    leaves no kink at the horizon in the integrand.
     """
     x, w = np.polynomial.legendre.leggauss(n_theta)
-    u = 0.5 * (x + 1.0)
-    w_u = 0.5 * w
-    theta_h = 0.5 * math.pi * u * u
-    d_theta = math.pi * u * w_u  # d theta_h = pi u du
+    s_nodes = 0.5 * (x + 1.0)
+    w_s = 0.5 * w
     phi = (np.arange(n_phi) + 0.5) * (2.0 * math.pi / n_phi)
-    st, ct = np.sin(theta_h)[:, None], np.cos(theta_h)[:, None]
-    h = np.stack([np.broadcast_to(st * np.cos(phi), (n_theta, n_phi)),
-                  np.broadcast_to(st * np.sin(phi), (n_theta, n_phi)),
-                  np.broadcast_to(ct, (n_theta, n_phi))], axis=-1).reshape(-1, 3)
+    a = math.sin(theta_i) * np.cos(phi)
+    b = math.cos(theta_i)
+    theta_max = 0.5 * (math.pi - np.arctan2(b, a))  # (n_phi,)
+    theta_h = theta_max[None, :] * (s_nodes * s_nodes)[:, None]  # (n_theta, n_phi)
+    d_theta = theta_max[None, :] * (2.0 * s_nodes * w_s)[:, None]  # d theta_h = 2 theta_max s ds
+    st, ct = np.sin(theta_h), np.cos(theta_h)
+    h = np.stack([st * np.cos(phi)[None, :], st * np.sin(phi)[None, :], ct], axis=-1).reshape(-1, 3)
     wi = np.array([math.sin(theta_i), 0.0, math.cos(theta_i)])
     wi_h = h @ wi
     wo = 2.0 * wi_h[:, None] * h - wi
-    weights = (np.broadcast_to((d_theta[:, None] * np.sin(theta_h)[:, None]), (n_theta, n_phi)).reshape(-1)
-               * (2.0 * math.pi / n_phi) * 4.0 * wi_h * wo[:, 2])
-    keep = (wo[:, 2] > 0.0) & (wi_h > 0.0)
+    weights = (d_theta * st).reshape(-1) * (2.0 * math.pi / n_phi) * 4.0 * wi_h * wo[:, 2]
+    keep = (wo[:, 2] > 0.0) & (wi_h > 0.0) & (weights > 0.0)
     wo /= np.linalg.norm(wo, axis=1, keepdims=True)
     return np.ascontiguousarray(wo[keep]), np.ascontiguousarray(weights[keep])
 
@@ -724,10 +769,11 @@ def directional_albedo(basis_or_table, theta_i, *, n: int = 64, quadrature: str 
     n : int, keyword-only
         Polar nodes (Gauss-Legendre); ``2 n`` azimuths.
     quadrature : "halfvector" or "direction", keyword-only
-        ``"halfvector"`` (default): nodes in the half vector with the MERL
-        square-root polar spacing (resolves narrow specular lobes at every
-        ``theta_i``, :func:`_halfvector_quadrature`); ``"direction"``: nodes in
-        ``wo`` (Gauss-Legendre in ``cos(theta_o)``, :func:`hemisphere_quadrature`).
+        ``"halfvector"`` (default): nodes in the half vector, dense near
+        ``h = n`` and bounded by the horizon of ``wo`` (resolves narrow specular
+        lobes at every ``theta_i``; :func:`_halfvector_quadrature`);
+        ``"direction"``: nodes in ``wo`` (Gauss-Legendre in ``cos(theta_o)``,
+        :func:`hemisphere_quadrature`), for smooth BRDFs.
     interpolation : "nearest" or "trilinear", keyword-only
 
     Returns

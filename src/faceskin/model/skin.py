@@ -1,19 +1,178 @@
 """``SkinModel``: the fitted (or ground-truth) appearance of one face.
 
-(Skeleton: the data type is fixed here; evaluation is being written.)
+The model of Weyrich et al. 2006 (§3, PAPER.md §1, ARCHITECTURE.md "The
+model"): radiance leaving ``xo`` towards ``wo`` is
+
+    L = Fr(eta, wi) fs(x, wi, wo) E(wi)                      surface (oil layer)
+      + Ft(eta, wo) ∫ S_d(|xi - xo|) Ft(eta, wi) E(xi) dA     subsurface (dipole)
+
+with the monochrome surface BRDF ``fs`` a non-negative combination of the
+basis BRDFs (coefficient maps ``coeffs``), and the dipole parametrised by the
+albedo map ``Rd`` and the translucency map ``1/sigma_tr``. This module
+evaluates the local terms at texture coordinates; the spatial integral of the
+subsurface term is the renderer's job (``faceskin.render``).
+
+Maps are square ``(H, W, C)`` float32 textures in the glTF convention: uv
+``(0, 0)`` is the top-left corner, row 0 is the top row, texel ``(row, col)``
+covers ``u in [col/W, (col+1)/W)``, ``v in [row/H, (row+1)/H)`` and its centre
+is at ``((col + 0.5)/W, (row + 0.5)/H)``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
+from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.mesh import TriMesh
 
 SCHEMA_VERSION = 1
 
+__all__ = ["MapSamples", "Parameter", "SCHEMA_VERSION", "SkinModel", "local_frame"]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One fittable / editable parameter of the model (the single list, cf. Mitsuba's ``traverse()``).
+
+    Attributes
+    ----------
+    name : str
+        Public name (CLI, editor, viewer).
+    attribute : str
+        The :class:`SkinModel` attribute holding it.
+    kind : "map" or "scalar"
+    channels : tuple of str
+        Channel names of a map (``("r", "g", "b")``, basis names, ...); ``()``
+        for a scalar.
+    units : str
+        ``"1"`` for dimensionless.
+    range : (float, float)
+        Valid closed / open interval (see ``description``).
+    fittable : bool
+        Estimated by ``faceskin.fit`` from a capture.
+    editable : bool
+        Changed by ``faceskin.edit`` (traits, local features).
+    description : str
+        Meaning, with the paper section.
+    """
+
+    name: str
+    attribute: str
+    kind: str
+    channels: tuple[str, ...]
+    units: str
+    range: tuple[float, float]
+    fittable: bool
+    editable: bool
+    description: str
+
+
+@dataclass(eq=False)
+class MapSamples:
+    """Maps sampled at ``N`` texture coordinates (:meth:`SkinModel.sample_maps`).
+
+    Attributes
+    ----------
+    albedo : (N, 3) float64, Rd
+    translucency : (N, 3) float64, 1/sigma_tr in mm
+    normal : (N, 3) float64, unit object-space normals (renormalised after interpolation)
+    coeffs : (N, n_basis) float32, non-negative (float32 to keep N x 59 small)
+    """
+
+    albedo: np.ndarray
+    translucency: np.ndarray
+    normal: np.ndarray
+    coeffs: np.ndarray
+
+
+# ----------------------------------------------------------------- kernels ---
+
+@numba.njit(cache=True, nogil=True)
+def _bilinear_kernel(img, uv, out):
+    """Bilinear lookup of an (H, W, C) texture at (N, 2) uvs, glTF convention, clamped at the edges."""
+    h, w, c = img.shape
+    for n in range(uv.shape[0]):
+        x = min(max(uv[n, 0], 0.0), 1.0) * w - 0.5  # texel centres at integer x
+        y = min(max(uv[n, 1], 0.0), 1.0) * h - 0.5
+        x0f = math.floor(x)
+        y0f = math.floor(y)
+        fx = x - x0f
+        fy = y - y0f
+        x0 = min(max(int(x0f), 0), w - 1)
+        x1 = min(max(int(x0f) + 1, 0), w - 1)
+        y0 = min(max(int(y0f), 0), h - 1)
+        y1 = min(max(int(y0f) + 1, 0), h - 1)
+        w00 = (1.0 - fx) * (1.0 - fy)
+        w01 = fx * (1.0 - fy)
+        w10 = (1.0 - fx) * fy
+        w11 = fx * fy
+        for k in range(c):
+            out[n, k] = (w00 * img[y0, x0, k] + w01 * img[y0, x1, k]
+                         + w10 * img[y1, x0, k] + w11 * img[y1, x1, k])
+
+
+def _bilinear(img: np.ndarray, uv: np.ndarray, dtype) -> np.ndarray:
+    img = np.ascontiguousarray(img)
+    out = np.empty((uv.shape[0], img.shape[2]), dtype=dtype)
+    _bilinear_kernel(img, uv, out)
+    return out
+
+
+# ------------------------------------------------------------------ frames ---
+
+def local_frame(normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orthonormal tangent frames ``(t, s, n)`` around unit normals.
+
+    Duff et al. 2017 ("Building an Orthonormal Basis, Revisited"), branch-free
+    and continuous except across ``n_z = 0``; the tables are isotropic, so any
+    tangent will do.
+
+    Parameters
+    ----------
+    normal : (N, 3) array_like, unit
+
+    Returns
+    -------
+    t, s, n : (N, 3) float64 ndarrays, right-handed (``t x s = n``)
+    """
+    n = np.asarray(normal, dtype=np.float64)
+    nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
+    sign = np.where(nz >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    t = np.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=1)
+    s = np.stack([b, sign + ny * ny * a, -ny], axis=1)
+    return t, s, n
+
+
+def _to_local(d: np.ndarray, t: np.ndarray, s: np.ndarray, n: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.stack([np.einsum("ij,ij->i", d, t), np.einsum("ij,ij->i", d, s),
+                                          np.einsum("ij,ij->i", d, n)], axis=1))
+
+
+def _unit_directions(d, name: str, n_points: int) -> np.ndarray:
+    try:
+        d = np.asarray(d, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a real array: {exc}") from None
+    if d.ndim == 1:
+        d = d[None]
+    if d.ndim != 2 or d.shape[1] != 3 or d.shape[0] not in (1, n_points):
+        raise InputError(f"{name} must have shape ({n_points}, 3) or (3,), got {d.shape}")
+    if not np.isfinite(d).all():
+        raise InputError(f"{name} contains NaN or Inf")
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    if (length < 1e-12).any():
+        raise InputError(f"{name} contains zero-length directions")
+    return np.broadcast_to(d / length, (n_points, 3))
+
+
+# ------------------------------------------------------------------- model ---
 
 @dataclass(eq=False)
 class SkinModel:
@@ -47,3 +206,197 @@ class SkinModel:
     @property
     def size(self) -> int:
         return int(self.albedo.shape[0])
+
+    # --------------------------------------------------------- parameters ---
+
+    def parameters(self) -> list[Parameter]:
+        """The model's fittable / editable parameters, in one list.
+
+        The CLI, the editor and the viewer read this list (STYLE.md "what to
+        absorb" 5, after Mitsuba 3's ``traverse()``). The basis tables are the
+        dictionary the coefficients refer to, not a parameter.
+        """
+        inf = math.inf
+        return [
+            Parameter("albedo", "albedo", "map", ("r", "g", "b"), "1", (0.0, 1.0), True, True,
+                      "diffuse reflectance Rd of the dipole, per channel, in [0, 1) (PAPER.md §3)"),
+            Parameter("translucency", "translucency", "map", ("r", "g", "b"), "mm", (0.0, inf), True, True,
+                      "translucency 1/sigma_tr, per channel, > 0 (PAPER.md §5)"),
+            Parameter("normal", "normal", "map", ("x", "y", "z"), "1", (-1.0, 1.0), True, False,
+                      "fine-scale object-space unit normal (PAPER.md §3)"),
+            Parameter("coeffs", "coeffs", "map", tuple(self.basis.names), "1", (0.0, inf), True, True,
+                      f"non-negative coefficients of the surface BRDF over the basis, {self.fit_space} space "
+                      "(PAPER.md §4)"),
+            Parameter("eta", "eta", "scalar", (), "1", (1.0, inf), False, False,
+                      "relative index of refraction of the oil layer / skin, Fr and Ft (PAPER.md §1)"),
+        ]
+
+    # --------------------------------------------------------- validation ---
+
+    def validate(self) -> None:
+        """Check shapes and values; raise :class:`~faceskin.errors.InputError` naming the problem.
+
+        Checks: the maps are ``(S, S, C)`` with one common square size, the
+        right channel counts (3, 3, 3, ``basis.n_basis``); no NaN / Inf; albedo
+        in ``[0, 1)``; translucency ``> 0``; unit normals (to 1e-2);
+        non-negative coefficients; ``eta >= 1``; the mesh has uvs; the basis
+        has valid tables.
+        """
+        if not isinstance(self.basis, BRDFBasis):
+            raise InputError(f"basis must be a BRDFBasis, got {type(self.basis).__name__}")
+        if not isinstance(self.mesh, TriMesh):
+            raise InputError(f"mesh must be a TriMesh, got {type(self.mesh).__name__}")
+        if self.mesh.uvs is None:
+            raise InputError("mesh has no uvs: the maps cannot be placed on it")
+        expected = {"albedo": 3, "translucency": 3, "normal": 3, "coeffs": self.basis.n_basis}
+        size = None
+        for name, channels in expected.items():
+            m = getattr(self, name)
+            if not isinstance(m, np.ndarray) or m.ndim != 3:
+                raise InputError(f"{name} map must be an (H, W, {channels}) array, got {np.shape(m)}")
+            if m.shape[2] != channels:
+                raise InputError(f"{name} map has {m.shape[2]} channels, expected {channels}")
+            if m.shape[0] != m.shape[1]:
+                raise InputError(f"{name} map is {m.shape[0]}x{m.shape[1]}; textures are square")
+            if size is None:
+                size = m.shape[0]
+            elif m.shape[0] != size:
+                raise InputError(f"{name} map is {m.shape[0]}^2 but albedo is {size}^2")
+            if not np.issubdtype(m.dtype, np.floating):
+                raise InputError(f"{name} map must be floating point, got {m.dtype}")
+            if not np.isfinite(m).all():
+                raise InputError(f"{name} map contains NaN or Inf")
+        if size == 0:
+            raise InputError("maps are empty")
+        if (self.albedo < 0).any() or (self.albedo >= 1).any():
+            raise InputError("albedo (Rd) must be in [0, 1)")
+        if (self.translucency <= 0).any():
+            raise InputError("translucency (1/sigma_tr, mm) must be > 0")
+        length = np.linalg.norm(self.normal, axis=2)
+        if np.abs(length - 1.0).max() > 1e-2:
+            raise InputError(f"normal map is not unit length (|n| in [{length.min():.3g}, {length.max():.3g}])")
+        if (self.coeffs < 0).any():
+            raise InputError("coeffs must be non-negative (PAPER.md §4)")
+        try:
+            eta = float(self.eta)
+        except (TypeError, ValueError):
+            raise InputError(f"eta must be a number, got {self.eta!r}") from None
+        if not math.isfinite(eta) or eta < 1.0:
+            raise InputError(f"eta must be finite and >= 1, got {self.eta!r}")
+        self.basis.validate()
+
+    # ----------------------------------------------------------- sampling ---
+
+    def sample_maps(self, uv) -> MapSamples:
+        """Bilinear samples of every map at texture coordinates.
+
+        Parameters
+        ----------
+        uv : (N, 2) array_like
+            glTF convention (module docstring); clamped to ``[0, 1]`` and to
+            the edge texels.
+
+        Returns
+        -------
+        MapSamples
+        """
+        uv = _as_uv(uv)
+        normal = _bilinear(self.normal, uv, np.float64)
+        length = np.linalg.norm(normal, axis=1, keepdims=True)
+        normal = np.where(length > 1e-12, normal / np.where(length > 1e-12, length, 1.0), [0.0, 0.0, 1.0])
+        return MapSamples(
+            albedo=_bilinear(self.albedo, uv, np.float64),
+            translucency=_bilinear(self.translucency, uv, np.float64),
+            normal=normal,
+            coeffs=_bilinear(self.coeffs, uv, np.float32),
+        )
+
+    def _normals(self, uv: np.ndarray, normal) -> np.ndarray:
+        if normal is None:
+            normal = _bilinear(self.normal, uv, np.float64)
+        return np.ascontiguousarray(_unit_directions(normal, "normal", uv.shape[0]))
+
+    # --------------------------------------------------------- evaluation ---
+
+    def surface_term(self, uv, wi, wo, normal=None, *, interpolation: str = "nearest", workers=None) -> np.ndarray:
+        """Surface reflection ``Fr(eta, n.wi) fs(wi, wo)`` at texture coordinates (PAPER.md §1).
+
+        Parameters
+        ----------
+        uv : (N, 2) array_like
+            Texture coordinates (glTF convention).
+        wi, wo : (N, 3) or (3,) array_like
+            World-space directions to the light and to the viewer, away from
+            the surface (normalised here).
+        normal : (N, 3) array_like, optional
+            Shading normals; default: the normal map at ``uv``. The local
+            frame is any tangent frame around it (:func:`local_frame`; the
+            basis is isotropic).
+        interpolation : "nearest" or "trilinear", keyword-only
+            Table lookup (:meth:`BRDFBasis.evaluate`).
+        workers : int or None, keyword-only
+
+        Returns
+        -------
+        (N,) float64 ndarray, 1/sr
+            Monochrome; 0 where ``n.wi <= 0`` or ``n.wo <= 0``. Multiply by
+            the irradiance ``E`` for the radiance.
+        """
+        from faceskin.model.fresnel import fresnel_reflectance
+
+        uv = _as_uv(uv)
+        n_pts = uv.shape[0]
+        wi = _unit_directions(wi, "wi", n_pts)
+        wo = _unit_directions(wo, "wo", n_pts)
+        t, s, n = local_frame(self._normals(uv, normal))
+        wi_l = _to_local(wi, t, s, n)
+        wo_l = _to_local(wo, t, s, n)
+        coeffs = _bilinear(self.coeffs, uv, np.float32)
+        fs = self.basis.evaluate(coeffs, wi_l, wo_l, interpolation=interpolation, workers=workers)
+        fr = fresnel_reflectance(wi_l[:, 2], self.eta)
+        visible = (wi_l[:, 2] > 0.0) & (wo_l[:, 2] > 0.0)
+        return np.where(visible, fr * fs, 0.0)
+
+    def diffuse_brdf_term(self, uv, wi, wo, normal=None) -> np.ndarray:
+        """BRDF approximation of the subsurface term, ``Ft(eta, n.wi) Ft(eta, n.wo) Rd / pi`` (PAPER.md §3).
+
+        Parameters
+        ----------
+        uv : (N, 2) array_like
+        wi, wo : (N, 3) or (3,) array_like
+            World-space directions, away from the surface.
+        normal : (N, 3) array_like, optional
+            Default: the normal map at ``uv``.
+
+        Returns
+        -------
+        (N, 3) float64 ndarray, 1/sr, RGB
+            0 where ``n.wi <= 0`` or ``n.wo <= 0`` (``Ft = 0`` at grazing).
+        """
+        from faceskin.model.fresnel import fresnel_transmittance
+
+        uv = _as_uv(uv)
+        n_pts = uv.shape[0]
+        wi = _unit_directions(wi, "wi", n_pts)
+        wo = _unit_directions(wo, "wo", n_pts)
+        n = self._normals(uv, normal)
+        cos_i = np.einsum("ij,ij->i", wi, n)
+        cos_o = np.einsum("ij,ij->i", wo, n)
+        ft = fresnel_transmittance(cos_i, self.eta) * fresnel_transmittance(cos_o, self.eta)
+        ft = np.where((cos_i > 0.0) & (cos_o > 0.0), ft, 0.0)
+        rd = _bilinear(self.albedo, uv, np.float64)
+        return ft[:, None] * rd / math.pi
+
+
+def _as_uv(uv) -> np.ndarray:
+    try:
+        uv = np.asarray(uv, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"uv must be a real array: {exc}") from None
+    if uv.ndim == 1 and uv.shape[0] == 2:
+        uv = uv[None]
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise InputError(f"uv must have shape (N, 2), got {uv.shape}")
+    if not np.isfinite(uv).all():
+        raise InputError("uv contains NaN or Inf")
+    return np.ascontiguousarray(uv)
