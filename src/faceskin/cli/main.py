@@ -11,7 +11,10 @@ import sys
 import typer
 
 from faceskin.cli import basis as _basis
+from faceskin.cli import capture as _capture
 from faceskin.cli import demo as _demo
+from faceskin.cli import render as _render
+from faceskin.cli import synth as _synth
 from faceskin.cli import info as _info
 from faceskin.errors import FaceskinError
 
@@ -24,6 +27,9 @@ app = typer.Typer(
 )
 app.command("info")(_info.info)
 app.add_typer(_basis.app, name="basis")
+app.add_typer(_synth.app, name="synth")
+app.command("capture")(_capture.capture)
+app.command("render")(_render.render)
 app.command("demo")(_demo.demo)
 
 EXIT_USER_ERROR = 2

@@ -1,0 +1,51 @@
+"""``faceskin synth ...``: synthetic subjects with ground-truth maps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from faceskin.errors import InputError
+
+app = typer.Typer(help="Synthetic subjects (ground-truth SkinModels).", no_args_is_help=True)
+
+
+def parse_traits(text: str):
+    """``"age=31,gender=male,skin=caucasian,condition=normal"`` -> Traits (keys may be omitted)."""
+    from faceskin.synth.traits import Traits
+
+    fields = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        if "=" not in part:
+            raise InputError(f"--traits: expected key=value, got {part!r}")
+        key, value = (s.strip() for s in part.split("=", 1))
+        key = {"skin": "skin_type", "type": "skin_type", "sex": "gender"}.get(key, key)
+        if key not in ("age", "gender", "skin_type", "condition"):
+            raise InputError(f"--traits: unknown trait {key!r} (age, gender, skin, condition)")
+        fields[key] = int(value) if key == "age" else value
+    return Traits(**fields)
+
+
+@app.command("subject")
+def subject(
+    out: Path = typer.Argument(..., help="Model bundle directory to write."),
+    traits: str = typer.Option("age=31,gender=male,skin=caucasian,condition=normal", "--traits",
+                               help="age=13..74, gender=male|female, skin=I..VI|caucasian|asian|asian-subcontinental, "
+                                    "condition=normal|cold|hot|sweat|lotion|makeup|powder"),
+    seed: int = typer.Option(0, "--seed", help="Same seed, same bytes."),
+    size: int = typer.Option(1024, "--size", help="Texture resolution."),
+    mesh: Path | None = typer.Option(None, "--mesh", help="A face mesh (PLY/OBJ) instead of the procedural face."),
+    mesh_scale: float = typer.Option(1.0, "--mesh-scale", help="Multiply the mesh's coordinates to get mm."),
+    color_map: Path | None = typer.Option(None, "--color-map", help="An sRGB colour texture seeding the albedo's large scale."),
+) -> None:
+    """Make a synthetic subject and write it as a model bundle."""
+    from faceskin.io.mesh import read_mesh
+    from faceskin.io.model_bundle import write_model
+    from faceskin.synth.subject import make_subject
+
+    user_mesh = read_mesh(mesh, scale=mesh_scale) if mesh is not None else None
+    model = make_subject(parse_traits(traits), seed=seed, size=size, mesh=user_mesh, color_map=color_map)
+    write_model(out, model)
+    Console().print(f"wrote subject {out} ({model.mesh.n_faces} triangles, {size}^2 maps)")

@@ -1,0 +1,485 @@
+"""The faceskin renderer: a ``SkinModel`` seen by calibrated cameras under lights.
+
+One engine serves ``faceskin render`` and the virtual dome (ARCHITECTURE.md,
+data flow). Radiance towards the camera (ARCHITECTURE.md "The model")::
+
+    L = Fr(eta, wi) fs(x, wi, wo) E(wi)                                    surface
+      + Ft(eta, wo) (1/pi) ∫ Rd(|xi - x|) Ft(eta, wi) E(xi) dA(xi)          subsurface
+
+with ``E = I cos(theta_i) / d^2`` (shadowed) for each light sample. The
+subsurface integral is evaluated by one of
+
+* ``"hierarchical"`` — Jensen & Buhler 2002 point-based integration over
+  texture surfels (:mod:`faceskin.render.subsurface`), the reference;
+* ``"texture"`` — texture-space diffusion with a sum-of-Gaussians fit of the
+  dipole (d'Eon & Luebke 2007; :mod:`faceskin.render.diffusion`), the fast
+  path of the dome and of previews;
+* ``"brdf"`` — the BRDF approximation ``Ft Ft Rd / pi`` (no spatial transport);
+* ``"none"``.
+
+Every render also returns the component images of the paper's Figure 12:
+surface only, subsurface only, BRDF approximation only.
+
+Shading uses the model's normal map (object space) for the surface and
+subsurface terms and the triangle's normal for the horizon / self-shadow test.
+Shadow rays leave the surface ``SHADOW_OFFSET_MM`` along the geometric normal.
+The surface term's coefficient map is re-expressed exactly on its numerical
+rank (:func:`compress_coefficients`) so that a pixel gathers ``r <= K``
+table values instead of ``K``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from faceskin.errors import GeometryError, InputError
+from faceskin.geometry.raycast import RayCaster
+from faceskin.geometry.surfels import surfels_from_texture
+from faceskin.model.brdf import BRDFBasis
+from faceskin.model.calibration import Camera, Light
+from faceskin.model.dipole import coefficients_from_rd_translucency
+from faceskin.model.brdf import gather_rows
+from faceskin.model.fresnel import fr_dielectric_scalar, fresnel_transmittance
+from faceskin.model.skin import SkinModel
+from faceskin.model.texture import sample_bilinear
+from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
+
+SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
+SHADOW_OFFSET_MM = 0.02
+_LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+# ------------------------------------------------------------------ options ---
+
+@dataclass
+class RenderOptions:
+    """Renderer settings.
+
+    Attributes
+    ----------
+    subsurface : one of SUBSURFACE_MODES (default "hierarchical")
+    surface : include the surface (oil layer) term
+    interpolation : BRDF table lookup, "trilinear" or "nearest"
+    spp : samples per pixel (a stratified ``sqrt(spp) x sqrt(spp)`` grid; box filter)
+    eps : hierarchical solid-angle threshold (None: the module default)
+    irradiance_size : resolution of the texture surfels that carry irradiance
+        for the subsurface term (None: the model's map size, at most 1024)
+    disk_samples : points per disk light (``Light.radius > 0``): soft shadows
+    env_samples : directional samples of an environment map (median cut)
+    workers : threads for the BRDF gathers (None: all cores)
+    surface_fresnel : multiply the surface BRDF by ``Fr(eta, n . wi)`` as the skin
+        model defines (default). ``False`` renders the tabulated BRDF itself
+        (raw materials, comparisons with other renderers).
+    """
+
+    subsurface: str = "hierarchical"
+    surface: bool = True
+    interpolation: str = "trilinear"
+    spp: int = 1
+    eps: float | None = None
+    irradiance_size: int | None = None
+    disk_samples: int = 1
+    env_samples: int = 64
+    workers: int | None = None
+    surface_fresnel: bool = True
+
+    def __post_init__(self):
+        if self.subsurface not in SUBSURFACE_MODES:
+            raise InputError(f"subsurface must be one of {SUBSURFACE_MODES}, got {self.subsurface!r}")
+        if self.interpolation not in ("trilinear", "nearest"):
+            raise InputError(f"interpolation must be 'trilinear' or 'nearest', got {self.interpolation!r}")
+        if int(self.spp) < 1:
+            raise InputError(f"spp must be >= 1, got {self.spp}")
+
+
+@dataclass(eq=False)
+class RenderResult:
+    """Images of one render, (H, W, 3) float32 linear radiance.
+
+    ``radiance = surface + subsurface``; ``brdf`` is the BRDF-approximation
+    diffuse term alone (Figure 12); ``coverage`` (H, W) is the fraction of
+    pixel samples that hit the face.
+    """
+
+    radiance: np.ndarray
+    surface: np.ndarray
+    subsurface: np.ndarray
+    brdf: np.ndarray
+    coverage: np.ndarray
+
+
+@dataclass(eq=False)
+class View:
+    """Camera rays traced once, with everything the shading needs per sample."""
+
+    camera: Camera
+    pixel: np.ndarray        # (N,) flat pixel index of each sample
+    weight: float            # 1 / spp
+    position: np.ndarray     # (N, 3) mm
+    normal: np.ndarray       # (N, 3) shading normal (normal map)
+    gnormal: np.ndarray      # (N, 3) triangle normal, facing the camera side of the surface
+    uv: np.ndarray           # (N, 2)
+    wo: np.ndarray           # (N, 3) unit, towards the camera
+    ft_o: np.ndarray         # (N,) Ft(eta, n . wo)
+    rd: np.ndarray           # (N, 3) albedo Rd
+    weights: np.ndarray      # (N, r) compressed surface coefficients
+    frame: np.ndarray        # (N, 3, 3) rows t, b, n of the local shading frame
+    wo_local: np.ndarray     # (N, 3) wo in that frame
+    constants: np.ndarray | None = None  # (N, 3, 4) dipole constants (hierarchical)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.pixel.shape[0])
+
+
+# ------------------------------------------------------- coefficient rank ---
+
+def compress_coefficients(coeffs: np.ndarray, basis: BRDFBasis, *, rtol: float = 1e-6):
+    """Re-express a coefficient map exactly on its numerical rank.
+
+    With ``C`` the (texels, K) coefficient matrix and ``C = W V^T`` its
+    truncated SVD (rank ``r``, relative Frobenius residual <= ``rtol``), the
+    model's surface BRDF ``sum_k c_k t_k`` equals ``sum_j w_j T_j`` with
+    ``T = t V`` (``[1458000, r]``); in the cube-root space the same linear
+    combination is cubed afterwards. Returns ``(weights (H, W, r), T basis)``;
+    ``T`` may hold negative values (it is not a BRDF, only a change of basis).
+    When ``r == K`` the original coefficients and basis are returned.
+    """
+    h, w, k = coeffs.shape
+    c = coeffs.reshape(-1, k).astype(np.float64)
+    gram = c.T @ c
+    evals, evecs = np.linalg.eigh(gram)
+    order = np.argsort(evals)[::-1]
+    evals, evecs = np.clip(evals[order], 0.0, None), evecs[:, order]
+    total = evals.sum()
+    if total <= 0.0:
+        return coeffs.astype(np.float32), basis
+    tail = total - np.cumsum(evals)  # squared residual after keeping j + 1 components
+    r = int(np.argmax(tail <= (rtol ** 2) * total)) + 1
+    if r >= k:
+        return coeffs.astype(np.float32), basis
+    v = evecs[:, :r]
+    weights = (c @ v).astype(np.float32).reshape(h, w, r)
+    tables = np.empty((basis.tables.shape[0], r), dtype=np.float32)
+    step = 1 << 17
+    for s in range(0, tables.shape[0], step):
+        tables[s:s + step] = basis.tables[s:s + step].astype(np.float64) @ v
+    return weights, BRDFBasis(tables, tuple(f"svd{j}" for j in range(r)), basis.space,
+                              {"compressed_from": list(basis.names), "rank": r})
+
+
+def shading_frames(n: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) orthonormal frames with rows ``t, b, n`` (any tangent: the BRDFs are isotropic)."""
+    helper = np.where(np.abs(n[:, 0:1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    t = np.cross(helper, n)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    return np.stack([t, np.cross(n, t), n], axis=1)
+
+
+@numba.njit(cache=True, parallel=True)
+def _light_kernel(position, normal, gnormal, light, is_point, wi, dist, cos_i):
+    """Unit direction to a light sample, its distance and the cosine (0 below either horizon)."""
+    for i in numba.prange(position.shape[0]):
+        if is_point:
+            dx = light[0] - position[i, 0]
+            dy = light[1] - position[i, 1]
+            dz = light[2] - position[i, 2]
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            dx /= d
+            dy /= d
+            dz /= d
+        else:
+            dx, dy, dz, d = light[0], light[1], light[2], np.inf
+        wi[i, 0] = dx
+        wi[i, 1] = dy
+        wi[i, 2] = dz
+        dist[i] = d
+        c = normal[i, 0] * dx + normal[i, 1] * dy + normal[i, 2] * dz
+        g = gnormal[i, 0] * dx + gnormal[i, 1] * dy + gnormal[i, 2] * dz
+        cos_i[i] = c if (c > 0.0 and g > 0.0) else 0.0
+
+
+@numba.njit(cache=True, parallel=True)
+def _direct_kernel(idx, wi, cos_i, e_perp, falloff_point, dist, frame, wo_local, weights, tables, cube,
+                   interp, eta, fresnel_surface, do_surface, surface, brdf):
+    """Accumulate the surface term ``Fr fs E`` and the BRDF-approximation irradiance ``Ft E / pi``."""
+    r = tables.shape[1]
+    for j in numba.prange(idx.shape[0]):
+        i = idx[j]
+        c = cos_i[i]
+        scale = c / (dist[i] * dist[i]) if falloff_point else c
+        if do_surface:
+            wl0 = frame[i, 0, 0] * wi[i, 0] + frame[i, 0, 1] * wi[i, 1] + frame[i, 0, 2] * wi[i, 2]
+            wl1 = frame[i, 1, 0] * wi[i, 0] + frame[i, 1, 1] * wi[i, 1] + frame[i, 1, 2] * wi[i, 2]
+            wl2 = c
+            fs = gather_rows(tables, weights[i], wl0, wl1, wl2, wo_local[i, 0], wo_local[i, 1], wo_local[i, 2],
+                             interp)
+            if fs < 0.0:
+                fs = 0.0
+            if cube:
+                fs = fs * fs * fs
+            if fresnel_surface:
+                fs *= fr_dielectric_scalar(c, eta)
+            for k in range(3):
+                surface[i, k] += fs * e_perp[k] * scale
+        ft = 1.0 - fr_dielectric_scalar(c, eta)
+        for k in range(3):
+            brdf[i, k] += ft / np.pi * e_perp[k] * scale
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def emitter_samples(lights, options: RenderOptions) -> list:
+    """Normalise lights into a list of PointSamples / DirectionalSamples.
+
+    ``lights``: a Light, a list of Lights, PointSamples, DirectionalSamples, an
+    (H, W, 3) lat-long environment map, or a list mixing these.
+    """
+    items = lights if isinstance(lights, (list, tuple)) else [lights]
+    out = []
+    for item in items:
+        if isinstance(item, Light):
+            out.append(disk_samples(item, options.disk_samples) if item.radius > 0 and options.disk_samples > 1
+                       else PointSamples(item.position[None], item.intensity[None]))
+        elif isinstance(item, (PointSamples, DirectionalSamples)):
+            out.append(item)
+        elif isinstance(item, np.ndarray) and item.ndim == 3:
+            out.append(environment_samples(item, options.env_samples))
+        else:
+            raise InputError(f"cannot use {type(item).__name__} as a light")
+    if not out:
+        raise InputError("no lights given")
+    return out
+
+
+# ----------------------------------------------------------------- renderer ---
+
+class Renderer:
+    """Renders a :class:`~faceskin.model.skin.SkinModel`.
+
+    Parameters
+    ----------
+    model : SkinModel
+    options : RenderOptions, optional
+    caster : RayCaster, optional
+        Reuse an Embree scene of ``model.mesh``.
+    """
+
+    def __init__(self, model: SkinModel, options: RenderOptions | None = None, *, caster: RayCaster | None = None):
+        self.model = model
+        self.options = options or RenderOptions()
+        if model.mesh.uvs is None:
+            raise GeometryError(f"mesh '{model.mesh.name}' has no uvs: the model's maps cannot be looked up")
+        self.caster = caster or RayCaster(model.mesh, n_threads=None)
+        self.eta = float(model.eta)
+        self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
+        self._irr = None  # texture surfels for the subsurface term (built lazily)
+        self._tex_state = None
+
+    # ............................................................ views ...
+    def view(self, camera: Camera, *, spp: int | None = None) -> View:
+        """Trace the camera's primary rays (stratified ``spp`` per pixel) and look up the maps."""
+        spp = int(spp or self.options.spp)
+        m = int(round(np.sqrt(spp)))
+        if m * m != spp:
+            raise InputError(f"spp must be a square number (1, 4, 9, 16, ...), got {spp}")
+        w, h = camera.width, camera.height
+        offs = (np.arange(m) + 0.5) / m
+        ox, oy = np.meshgrid(offs, offs)
+        cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+        px = (cols.ravel()[:, None] + ox.ravel()[None]).ravel()
+        py = (rows.ravel()[:, None] + oy.ravel()[None]).ravel()
+        pixel = np.repeat(np.arange(w * h), spp)
+        origins, dirs = camera.pixel_rays(np.stack([px, py], axis=1))
+        hits = self.caster.trace(origins, dirs)
+        ok = hits.hit
+        if not ok.any():
+            raise GeometryError(f"camera '{camera.name}' sees no part of the face")
+        pos = hits.position[ok]
+        uv = hits.uv[ok]
+        wo = -dirs[ok]
+        gn = hits.geometric_normal[ok]
+        gn = np.where((np.einsum("ij,ij->i", gn, wo) < 0)[:, None], -gn, gn)
+        n = self._shading_normal(uv, hits.normal[ok], gn)
+        cos_o = np.clip(np.einsum("ij,ij->i", n, wo), 0.0, 1.0)
+        rd = np.clip(sample_bilinear(self.model.albedo, uv), 0.0, 0.999)
+        frame = shading_frames(n)
+        view = View(camera=camera, pixel=pixel[ok], weight=1.0 / spp, position=pos, normal=n, gnormal=gn, uv=uv,
+                    wo=wo, ft_o=fresnel_transmittance(cos_o, self.eta), rd=rd,
+                    weights=sample_bilinear(self._weights, uv).astype(np.float32),
+                    frame=frame, wo_local=np.einsum("nij,nj->ni", frame, wo))
+        if self.options.subsurface == "hierarchical":
+            from faceskin.render.subsurface import dipole_constants
+
+            tr = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-3)
+            ssp, sa = coefficients_from_rd_translucency(np.clip(rd, 1e-4, 0.999), tr, self.eta)
+            view.constants = dipole_constants(ssp, sa, eta=self.eta)
+        return view
+
+    def _shading_normal(self, uv: np.ndarray, smooth: np.ndarray, gn: np.ndarray) -> np.ndarray:
+        """The normal map at ``uv``; where it is empty (zero) or faces away from ``gn``, the mesh's smooth normal."""
+        n = _normalize(sample_bilinear(self.model.normal, uv))
+        bad = ~np.isfinite(n).all(axis=1) | (np.einsum("ij,ij->i", n, gn) <= 0.0)
+        n[bad] = smooth[bad]
+        return n
+
+    # ....................................................... irradiance ...
+    def _irradiance_points(self):
+        if self._irr is None:
+            size = self.options.irradiance_size or min(self.model.size, 1024)
+            surfels, texels = surfels_from_texture(self.model.mesh, int(size))
+            n = self._shading_normal(surfels.uv, surfels.normal, surfels.normal)
+            self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size)}
+        return self._irr
+
+    def _light_terms(self, points, normals, gnormals, sample):
+        """One light sample: unit ``wi`` (N, 3), distance (N,), ``cos_i`` (N,, 0 where unlit or shadowed)."""
+        kind, where, _ = sample
+        n = points.shape[0]
+        wi, dist, cos_i = np.empty((n, 3)), np.empty(n), np.empty(n)
+        _light_kernel(points, normals, gnormals, where, kind == "point", wi, dist, cos_i)
+        idx = np.nonzero(cos_i > 0.0)[0]
+        if idx.size:
+            blocked = self.caster.occluded(points[idx] + SHADOW_OFFSET_MM * gnormals[idx], wi[idx], dist[idx],
+                                           epsilon_mm=1e-4)
+            cos_i[idx[blocked]] = 0.0
+        return wi, dist, cos_i
+
+    @staticmethod
+    def _irradiance(sample, dist, cos_i):
+        """(N, 3) irradiance ``E = I cos / d^2`` (points) or ``E_perp cos`` (directions)."""
+        kind, _, value = sample
+        scale = cos_i / dist ** 2 if kind == "point" else cos_i
+        return value[None] * scale[:, None]
+
+    @staticmethod
+    def _samples(emitters):
+        for em in emitters:
+            if isinstance(em, PointSamples):
+                for p, i in zip(em.positions, em.intensity):
+                    yield ("point", np.asarray(p, float), np.asarray(i, float))
+            else:
+                for d, e in zip(em.directions, em.irradiance):
+                    yield ("dir", _normalize(np.asarray(d, float)), np.asarray(e, float))
+
+    def transmitted_irradiance(self, emitters) -> np.ndarray:
+        """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed."""
+        irr = self._irradiance_points()
+        s = irr["surfels"]
+        e_t = np.zeros((len(s), 3))
+        for sample in self._samples(emitters):
+            _, dist, cos_i = self._light_terms(s.position, irr["normal"], s.normal, sample)
+            e_t += fresnel_transmittance(cos_i, self.eta)[:, None] * self._irradiance(sample, dist, cos_i)
+        return e_t
+
+    # ........................................................ subsurface ...
+    def subsurface_exitance(self, views: list[View], emitters) -> list[np.ndarray]:
+        """``M = (1/pi) ∫ Rd E_t dA`` at every sample of each view, (N, 3) per view."""
+        mode = self.options.subsurface
+        if mode in ("brdf", "none"):
+            raise InputError("subsurface_exitance needs the 'hierarchical' or 'texture' mode")
+        e_t = self.transmitted_irradiance(emitters)
+        irr = self._irradiance_points()
+        if mode == "hierarchical":
+            from faceskin.render import subsurface as hs
+
+            tree = hs.build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
+            kw = {} if self.options.eps is None else {"eps": self.options.eps}
+            return [hs.integrate(tree, v.position, constants=v.constants, **kw) for v in views]
+        m_tex = self._texture_diffusion(e_t)
+        return [sample_bilinear(m_tex, v.uv) for v in views]
+
+    def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
+        """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
+        from faceskin.render import diffusion
+
+        irr = self._irradiance_points()
+        size = irr["size"]
+        rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
+        if self._tex_state is None:
+            stretch, covered = diffusion.stretch_map(self.model.mesh, size)
+            uv = irr["surfels"].uv
+            rd = np.full((size, size, 3), 0.5)
+            tr = np.ones((size, size, 3))
+            rd[rows, cols] = np.clip(sample_bilinear(self.model.albedo, uv), 1e-3, 0.99)
+            tr[rows, cols] = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-2)
+            coverage = np.zeros((size, size))
+            coverage[rows, cols] = 1.0
+            table = diffusion.default_sog_table(self.eta)
+            weights = diffusion.sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
+            self._tex_state = (weights, stretch, coverage, table.variances_mm2)
+        weights, stretch, coverage, variances = self._tex_state
+        e_tex = np.zeros((size, size, 3))
+        e_tex[rows, cols] = e_t
+        return diffusion.diffuse_texture(e_tex, weights, stretch, coverage, variances_mm2=variances)
+
+    # .......................................................... shading ...
+    def shade(self, view: View, lights) -> RenderResult:
+        """All components of one view under ``lights`` (see :func:`emitter_samples`)."""
+        return self.shade_views([view], lights)[0]
+
+    def shade_views(self, views: list[View], lights) -> list[RenderResult]:
+        """All components of several views under the same lights.
+
+        The subsurface term is view independent up to ``Ft(eta, wo)``: its
+        irradiance and integral are computed once for all views.
+        """
+        emitters = emitter_samples(lights, self.options)
+        mode = self.options.subsurface
+        m = self.subsurface_exitance(views, emitters) if mode in ("hierarchical", "texture") else None
+        out = []
+        for k, view in enumerate(views):
+            surface, brdf = self._direct(view, emitters)
+            if m is not None:
+                sss = view.ft_o[:, None] * m[k]
+            elif mode == "brdf":
+                sss = brdf
+            else:
+                sss = np.zeros_like(brdf)
+            out.append(self.to_images(view, surface, sss, brdf))
+        return out
+
+    def _direct(self, view: View, emitters):
+        """Surface term and BRDF-approximation term at the view's samples, (N, 3) each."""
+        n = view.n
+        surface = np.zeros((n, 3))
+        brdf = np.zeros((n, 3))
+        opts = self.options
+        tables = self._tables.tables
+        weights = np.ascontiguousarray(view.weights, dtype=np.float32)
+        for sample in self._samples(emitters):
+            wi, dist, cos_i = self._light_terms(view.position, view.normal, view.gnormal, sample)
+            lit = np.nonzero(cos_i > 0)[0]
+            if lit.size == 0:
+                continue
+            _direct_kernel(lit, wi, cos_i, sample[2], sample[0] == "point", dist, view.frame, view.wo_local,
+                           weights, tables, self._tables.space == "cube-root", opts.interpolation == "trilinear",
+                           self.eta, bool(opts.surface_fresnel), bool(opts.surface), surface, brdf)
+        brdf *= view.ft_o[:, None] * view.rd
+        return surface, brdf
+
+    def to_images(self, view: View, surface, subsurface, brdf) -> RenderResult:
+        """Splat per-sample components into (H, W, 3) images (box filter over the pixel's samples)."""
+        cam = view.camera
+        npx = cam.width * cam.height
+
+        def img(values):
+            out = np.empty((npx, 3), dtype=np.float64)
+            for c in range(3):
+                out[:, c] = np.bincount(view.pixel, weights=values[:, c], minlength=npx)
+            return (out * view.weight).reshape(cam.height, cam.width, 3).astype(np.float32)
+
+        s, ss, b = img(surface), img(subsurface), img(brdf)
+        cov = (np.bincount(view.pixel, minlength=npx) * view.weight).reshape(cam.height, cam.width).astype(np.float32)
+        return RenderResult(radiance=s + ss, surface=s, subsurface=ss, brdf=b, coverage=cov)
+
+    def render(self, camera: Camera, lights) -> RenderResult:
+        """Render one image: trace, shade, splat."""
+        return self.shade(self.view(camera), lights)
