@@ -7,6 +7,7 @@ import pytest
 from scipy.special import erf
 
 from faceskin.errors import FileFormatError, MissingFileError
+from faceskin.io import merl as merl_io
 from faceskin.io.merl import read_merl, write_merl
 from faceskin.model import brdf
 from faceskin.model import halfdiff as hd
@@ -200,15 +201,15 @@ def test_generation_is_deterministic_and_cached(tmp_path, basis):
 
 def test_load_basis_reproduces_written_basis(tmp_path, basis):
     sub = basis.subset(["ggx_a0.030_eta1.30", "hg_forward_g0.90", "lambert"])
-    paths = lib.write_basis_merl(sub, tmp_path)
+    paths = merl_io.write_basis_merl(sub, tmp_path)
     assert [p.name for p in paths] == [f"{n}.binary" for n in sub.names]
     rgb = read_merl(paths[0])  # R, G, B replicate the monochrome value
     np.testing.assert_allclose(rgb, np.repeat(sub.tables[:, :1].astype(np.float64), 3, axis=1), rtol=1e-15)
-    back = lib.load_basis(tmp_path)
+    back = merl_io.load_basis(tmp_path)
     assert set(back.names) == set(sub.names)
     for k, name in enumerate(sub.names):
         np.testing.assert_allclose(back.tables[:, back.names.index(name)], sub.tables[:, k], rtol=1.2e-7)
-    cube = lib.load_basis(paths[2], "cube-root")
+    cube = merl_io.load_basis(paths[2], "cube-root")
     np.testing.assert_allclose(cube.tables[:, 0] ** 3, sub.tables[:, 2], rtol=1e-5)
 
 
@@ -221,29 +222,29 @@ def test_load_basis_fills_missing_data(tmp_path):
     write_merl(tmp_path / "m.binary", rgb)
     weights = np.array([0.2126, 0.7152, 0.0722])
     mono = value * (weights @ [1.0, 2.0, 4.0])
-    zero = lib.load_basis(tmp_path, fill="zero").tables[:, 0]
+    zero = merl_io.load_basis(tmp_path, fill="zero").tables[:, 0]
     np.testing.assert_allclose(zero[~no_data], mono[~no_data], rtol=1e-6)
     assert (zero[no_data] == 0).all()
-    near = lib.load_basis(tmp_path).tables[:, 0]
+    near = merl_io.load_basis(tmp_path).tables[:, 0]
     i, j, k = hd.bins_from_merl_index(np.arange(N))
     # independent: the last valid theta_d bin of each (theta_h, phi_d) row
     grid_valid = (~no_data).reshape(90, 90, 180)
     last_j = 89 - np.argmax(grid_valid[:, ::-1, :], axis=1)  # (90, 180)
     src = hd.merl_index_from_bins(i, last_j[i, k], k)
     np.testing.assert_allclose(near[no_data], mono[src][no_data], rtol=1e-6)
-    mean = lib.load_basis(tmp_path, weights="mean").tables[:, 0]
+    mean = merl_io.load_basis(tmp_path, weights="mean").tables[:, 0]
     np.testing.assert_allclose(mean[~no_data], (value * 7 / 3)[~no_data], rtol=1e-6)
 
 
 def test_load_basis_errors(tmp_path):
     with pytest.raises(MissingFileError, match="no such"):
-        lib.load_basis(tmp_path / "absent")
+        merl_io.load_basis(tmp_path / "absent")
     with pytest.raises(MissingFileError, match="no MERL .binary files"):
-        lib.load_basis(tmp_path)
+        merl_io.load_basis(tmp_path)
     bad = tmp_path / "bad.binary"
     bad.write_bytes(b"\0" * 100)
     with pytest.raises(FileFormatError, match="bad.binary"):
-        lib.load_basis(tmp_path)
+        merl_io.load_basis(tmp_path)
 
 
 def test_sphere_rendering_puts_highlights_at_the_half_vector(basis):

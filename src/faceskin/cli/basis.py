@@ -15,7 +15,7 @@ def _basis(basis_dir: Path | None):
         from faceskin.model.library import default_basis
 
         return default_basis()
-    from faceskin.model.library import load_basis
+    from faceskin.io.merl import load_basis
 
     return load_basis(basis_dir)
 
@@ -23,7 +23,7 @@ def _basis(basis_dir: Path | None):
 @app.command("write")
 def write(out_dir: Path = typer.Argument(..., help="Directory for one MERL .binary per basis BRDF.")) -> None:
     """Write the default 59-BRDF basis as MERL .binary files."""
-    from faceskin.model.library import write_basis_merl
+    from faceskin.io.merl import write_basis_merl
 
     paths = write_basis_merl(_basis(None), out_dir)
     Console().print(f"wrote {len(paths)} MERL files to {out_dir}")

@@ -192,7 +192,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from faceskin.errors import FileFormatError, InputError, MissingFileError
+from faceskin.errors import InputError
 from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis, _parallel_for, hemisphere_quadrature
 from faceskin.model.fresnel import fr_dielectric_scalar
 from faceskin.model.halfdiff import merl_bin_directions
@@ -205,8 +205,6 @@ __all__ = [
     "default_basis",
     "evaluate_lobe",
     "library_specs",
-    "load_basis",
-    "write_basis_merl",
 ]
 
 LIBRARY_VERSION = "faceskin-default-basis-1"
@@ -633,144 +631,3 @@ def default_basis(space: str = "linear", *, use_cache: bool = True, cache_dir=No
         np.cbrt(basis.tables, out=basis.tables)  # in place: no second 344 MB copy
         basis.space = "cube-root"
     return basis
-
-
-# ---------------------------------------------------------- MERL folders ---
-
-@numba.njit(cache=True, nogil=True)
-def _fill_along_theta_d(table):
-    """Replace negative (no data) values by the nearest valid value along theta_d, in place.
-
-    Rows with no valid value become 0.
-    """
-    n_th, n_td, n_pd = 90, 90, 180
-    for i in range(n_th):
-        for k in range(n_pd):
-            last = -1.0
-            for j in range(n_td):
-                q = k + n_pd * j + n_pd * n_td * i
-                if table[q] >= 0.0:
-                    last = table[q]
-                elif last >= 0.0:
-                    table[q] = last
-            # leading gaps: fill backwards from the first valid value
-            nxt = -1.0
-            for j in range(n_td - 1, -1, -1):
-                q = k + n_pd * j + n_pd * n_td * i
-                if table[q] >= 0.0:
-                    nxt = table[q]
-                else:
-                    table[q] = nxt if nxt >= 0.0 else 0.0
-
-
-def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS, fill: str = "nearest") -> BRDFBasis:
-    """A basis from real MERL ``.binary`` files (the ``--basis DIR`` option).
-
-    Parameters
-    ----------
-    path_or_dir : path
-        A directory (every ``*.binary`` in it, sorted by file name) or one file.
-    space : "linear" or "cube-root"
-    weights : (3,) floats or "mean", keyword-only
-        Monochrome value ``w_r R + w_g G + w_b B`` (normalised to sum 1);
-        default Rec. 709 luminance. ``"mean"`` is ``(R + G + B) / 3``.
-    fill : "nearest" or "zero", keyword-only
-        What replaces negative values (MERL's "no data", below the horizon):
-        the nearest valid value along ``theta_d`` in the same
-        ``(theta_h, phi_d)`` row (rows without data become 0), or 0.
-
-    Returns
-    -------
-    BRDFBasis
-        Names are the file stems.
-
-    Raises
-    ------
-    MissingFileError
-        No such path, or a directory without ``.binary`` files.
-    FileFormatError
-        A malformed file (see :func:`faceskin.io.merl.read_merl`).
-
-    Notes
-    -----
-    Reads files through :mod:`faceskin.io.merl` (imported here, so that
-    :mod:`faceskin.model` itself imports no I/O).
-    """
-    from faceskin.io.merl import read_merl  # noqa: PLC0415 (model/ imports no I/O at module level)
-
-    if space not in SPACES:
-        raise InputError(f"space must be one of {SPACES}, got {space!r}")
-    if fill not in ("nearest", "zero"):
-        raise InputError(f"fill must be 'nearest' or 'zero', got {fill!r}")
-    if isinstance(weights, str):
-        if weights != "mean":
-            raise InputError(f"weights must be three numbers or 'mean', got {weights!r}")
-        w = np.full(3, 1.0 / 3.0)
-    else:
-        w = np.asarray(weights, dtype=np.float64)
-        if w.shape != (3,) or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
-            raise InputError(f"weights must be three non-negative numbers, got {weights!r}")
-        w = w / w.sum()
-    root = Path(path_or_dir)
-    if root.is_dir():
-        files = sorted(p for p in root.iterdir() if p.suffix == ".binary" and p.is_file())
-        if not files:
-            raise MissingFileError(root, "no MERL .binary files in this directory")
-    elif root.is_file():
-        files = [root]
-    else:
-        raise MissingFileError(root, "no such file or directory")
-    tables = np.empty((N_SAMPLES, len(files)), dtype=np.float32)
-    for k, f in enumerate(files):
-        rgb = read_merl(f)
-        no_data = (rgb < 0).any(axis=1)
-        mono = rgb @ w
-        mono[no_data] = -1.0
-        if fill == "nearest":
-            _fill_along_theta_d(mono)
-        else:
-            mono[no_data] = 0.0
-        tables[:, k] = mono
-    names = tuple(f.stem for f in files)
-    if len(set(names)) != len(names):
-        raise FileFormatError(root, "two MERL files have the same name")
-    meta = {"source": os.fspath(root), "files": [f.name for f in files], "monochrome_weights": w.tolist(),
-            "fill": fill}
-    basis = BRDFBasis(tables, names, "linear", meta)
-    if space == "cube-root":
-        np.cbrt(basis.tables, out=basis.tables)
-        basis.space = "cube-root"
-    return basis
-
-
-def write_basis_merl(basis: BRDFBasis, out_dir) -> list[Path]:
-    """Write every basis BRDF as a MERL ``.binary`` file ``<out_dir>/<name>.binary``.
-
-    The monochrome linear value is replicated to R, G and B (so each channel
-    reads back as the BRDF after the MERL scale factors; :func:`load_basis`
-    inverts this to float32 precision).
-
-    Returns
-    -------
-    list of pathlib.Path, in basis order
-    """
-    from faceskin.io.merl import write_merl  # noqa: PLC0415 (model/ imports no I/O at module level)
-
-    if not isinstance(basis, BRDFBasis):
-        raise InputError(f"write_basis_merl needs a BRDFBasis, got {type(basis).__name__}")
-    for name in basis.names:
-        if not name or "/" in name or "\\" in name or name in (".", "..") or "\0" in name:
-            raise InputError(f"basis name {name!r} cannot be a file name")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    rgb = np.empty((N_SAMPLES, 3), dtype=np.float64)
-    for k, name in enumerate(basis.names):
-        col = basis.tables[:, k].astype(np.float64)
-        if basis.space == "cube-root":
-            col = col ** 3
-        rgb[:] = col[:, None]
-        p = out / f"{name}.binary"
-        write_merl(p, rgb)
-        paths.append(p)
-    return paths

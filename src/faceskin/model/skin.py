@@ -23,12 +23,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.mesh import TriMesh
+from faceskin.model.texture import sample_bilinear
 
 SCHEMA_VERSION = 1
 
@@ -88,39 +88,6 @@ class MapSamples:
     translucency: np.ndarray
     normal: np.ndarray
     coeffs: np.ndarray
-
-
-# ----------------------------------------------------------------- kernels ---
-
-@numba.njit(cache=True, nogil=True)
-def _bilinear_kernel(img, uv, out):
-    """Bilinear lookup of an (H, W, C) texture at (N, 2) uvs, glTF convention, clamped at the edges."""
-    h, w, c = img.shape
-    for n in range(uv.shape[0]):
-        x = min(max(uv[n, 0], 0.0), 1.0) * w - 0.5  # texel centres at integer x
-        y = min(max(uv[n, 1], 0.0), 1.0) * h - 0.5
-        x0f = math.floor(x)
-        y0f = math.floor(y)
-        fx = x - x0f
-        fy = y - y0f
-        x0 = min(max(int(x0f), 0), w - 1)
-        x1 = min(max(int(x0f) + 1, 0), w - 1)
-        y0 = min(max(int(y0f), 0), h - 1)
-        y1 = min(max(int(y0f) + 1, 0), h - 1)
-        w00 = (1.0 - fx) * (1.0 - fy)
-        w01 = fx * (1.0 - fy)
-        w10 = (1.0 - fx) * fy
-        w11 = fx * fy
-        for k in range(c):
-            out[n, k] = (w00 * img[y0, x0, k] + w01 * img[y0, x1, k]
-                         + w10 * img[y1, x0, k] + w11 * img[y1, x1, k])
-
-
-def _bilinear(img: np.ndarray, uv: np.ndarray, dtype) -> np.ndarray:
-    img = np.ascontiguousarray(img)
-    out = np.empty((uv.shape[0], img.shape[2]), dtype=dtype)
-    _bilinear_kernel(img, uv, out)
-    return out
 
 
 # ------------------------------------------------------------------ frames ---
@@ -301,19 +268,19 @@ class SkinModel:
         MapSamples
         """
         uv = _as_uv(uv)
-        normal = _bilinear(self.normal, uv, np.float64)
+        normal = sample_bilinear(self.normal, uv)
         length = np.linalg.norm(normal, axis=1, keepdims=True)
         normal = np.where(length > 1e-12, normal / np.where(length > 1e-12, length, 1.0), [0.0, 0.0, 1.0])
         return MapSamples(
-            albedo=_bilinear(self.albedo, uv, np.float64),
-            translucency=_bilinear(self.translucency, uv, np.float64),
+            albedo=sample_bilinear(self.albedo, uv),
+            translucency=sample_bilinear(self.translucency, uv),
             normal=normal,
-            coeffs=_bilinear(self.coeffs, uv, np.float32),
+            coeffs=sample_bilinear(self.coeffs, uv, dtype=np.float32),
         )
 
     def _normals(self, uv: np.ndarray, normal) -> np.ndarray:
         if normal is None:
-            normal = _bilinear(self.normal, uv, np.float64)
+            normal = sample_bilinear(self.normal, uv)
         return np.ascontiguousarray(_unit_directions(normal, "normal", uv.shape[0]))
 
     # --------------------------------------------------------- evaluation ---
@@ -351,7 +318,7 @@ class SkinModel:
         t, s, n = local_frame(self._normals(uv, normal))
         wi_l = _to_local(wi, t, s, n)
         wo_l = _to_local(wo, t, s, n)
-        coeffs = _bilinear(self.coeffs, uv, np.float32)
+        coeffs = sample_bilinear(self.coeffs, uv, dtype=np.float32)
         fs = self.basis.evaluate(coeffs, wi_l, wo_l, interpolation=interpolation, workers=workers)
         fr = fresnel_reflectance(wi_l[:, 2], self.eta)
         visible = (wi_l[:, 2] > 0.0) & (wo_l[:, 2] > 0.0)
@@ -384,7 +351,7 @@ class SkinModel:
         cos_o = np.einsum("ij,ij->i", wo, n)
         ft = fresnel_transmittance(cos_i, self.eta) * fresnel_transmittance(cos_o, self.eta)
         ft = np.where((cos_i > 0.0) & (cos_o > 0.0), ft, 0.0)
-        rd = _bilinear(self.albedo, uv, np.float64)
+        rd = sample_bilinear(self.albedo, uv)
         return ft[:, None] * rd / math.pi
 
 

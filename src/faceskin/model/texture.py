@@ -36,7 +36,7 @@ def _bilinear_kernel(tex, uv, out):
                          + fy * ((1 - fx) * tex[y1, x0, k] + fx * tex[y1, x1, k]))
 
 
-def sample_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
+def sample_bilinear(texture: np.ndarray, uv: np.ndarray, *, dtype=np.float64) -> np.ndarray:
     """Bilinear lookup of a texture at uv coordinates.
 
     Parameters
@@ -45,9 +45,12 @@ def sample_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     uv : (N, 2) array_like
         glTF convention (v down); NaN uvs give NaN.
 
+    dtype : numpy dtype, keyword-only
+        Of the result (default float64; float32 e.g. for coefficient maps).
+
     Returns
     -------
-    (N,) or (N, C) float64 ndarray
+    (N,) or (N, C) ndarray of ``dtype``
     """
     tex = np.asarray(texture)
     squeeze = tex.ndim == 2
@@ -56,7 +59,7 @@ def sample_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     if tex.ndim != 3:
         raise InputError(f"texture must be (H, W) or (H, W, C), got {np.shape(texture)}")
     uv = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).reshape(-1, 2))
-    out = np.empty((uv.shape[0], tex.shape[2]), dtype=np.float64)
+    out = np.empty((uv.shape[0], tex.shape[2]), dtype=dtype)
     _bilinear_kernel(np.ascontiguousarray(tex, dtype=np.float64 if tex.dtype == np.float64 else np.float32), uv, out)
     return out[:, 0] if squeeze else out
 

@@ -43,7 +43,7 @@ from faceskin.model.calibration import Camera, Light
 from faceskin.model.dipole import coefficients_from_rd_translucency
 from faceskin.model.brdf import gather_rows
 from faceskin.model.fresnel import fr_dielectric_scalar, fresnel_transmittance
-from faceskin.model.skin import SkinModel
+from faceskin.model.skin import SkinModel, local_frame
 from faceskin.model.texture import sample_bilinear
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
 
@@ -173,11 +173,8 @@ def compress_coefficients(coeffs: np.ndarray, basis: BRDFBasis, *, rtol: float =
 
 
 def shading_frames(n: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) orthonormal frames with rows ``t, b, n`` (any tangent: the BRDFs are isotropic)."""
-    helper = np.where(np.abs(n[:, 0:1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    t = np.cross(helper, n)
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    return np.stack([t, np.cross(n, t), n], axis=1)
+    """(N, 3, 3) orthonormal frames with rows ``t, s, n`` (:func:`faceskin.model.skin.local_frame`)."""
+    return np.stack(local_frame(n), axis=1)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -207,7 +204,6 @@ def _light_kernel(position, normal, gnormal, light, is_point, wi, dist, cos_i):
 def _direct_kernel(idx, wi, cos_i, e_perp, falloff_point, dist, frame, wo_local, weights, tables, cube,
                    interp, eta, fresnel_surface, do_surface, surface, brdf):
     """Accumulate the surface term ``Fr fs E`` and the BRDF-approximation irradiance ``Ft E / pi``."""
-    r = tables.shape[1]
     for j in numba.prange(idx.shape[0]):
         i = idx[j]
         c = cos_i[i]
