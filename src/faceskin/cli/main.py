@@ -48,13 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     except (typer.Exit, SystemExit) as exc:  # --help, explicit exits
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))
         return int(code or 0)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.ClickException):
+    except typer.TyperException as exc:  # usage errors (typer's vendored click)
+        if hasattr(exc, "show"):
             exc.show()
-            return exc.exit_code
-        raise
+        return int(getattr(exc, "exit_code", EXIT_USER_ERROR))
     return 0
 
 

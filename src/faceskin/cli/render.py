@@ -36,17 +36,21 @@ def parse_light(text: str):
     return Light(position=pos, intensity=inten)
 
 
-def default_camera(model, size: int, *, eye=None):
-    """A camera 600 mm in front of the face (or at ``eye``), looking at the mesh's bounding-box centre."""
+def default_camera(model, size: int, *, eye=None, face_mm: float = 260.0):
+    """A camera 700 mm in front of the face (or at ``eye``) framing a ``face_mm`` tall region.
+
+    It looks at a point 60 mm behind the frontmost vertex (the nose tip on a
+    face looking towards +z), so busts and whole heads are framed on the face.
+    """
     from faceskin.model.calibration import Camera
     from faceskin.rig.dome import look_at
 
-    lo, hi = model.mesh.vertices.min(0), model.mesh.vertices.max(0)
-    target = 0.5 * (lo + hi)
-    eye = target + np.array([0.0, 0.0, 600.0]) if eye is None else np.asarray(eye, float)
+    v = model.mesh.vertices
+    tip = v[np.argmax(v[:, 2])]
+    target = tip - np.array([0.0, 0.0, 60.0])
+    eye = target + np.array([0.0, 0.0, 700.0]) if eye is None else np.asarray(eye, float)
     r, t = look_at(eye, target)
-    extent = float(np.max(hi - lo)) * 1.1
-    f = size * np.linalg.norm(eye - target) / extent
+    f = size * np.linalg.norm(eye - target) / face_mm
     return Camera(K=[[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], R=r, t=t, width=size, height=size, name="render")
 
 
