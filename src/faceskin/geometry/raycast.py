@@ -251,7 +251,7 @@ class RayCaster:
         position = o + t[:, None] * d
         position[face < 0] = np.nan
         normal = self.interpolate(face, bary, self.vertex_normals)
-        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        normal /= np.sqrt(np.einsum("ij,ij->i", normal, normal))[:, None]
         gn = np.full_like(position, np.nan)
         ok = face >= 0
         gn[ok] = self._face_normals[face[ok]]
@@ -352,7 +352,7 @@ class RayCaster:
             o, d = np.broadcast_arrays(o, d)
         except ValueError:
             raise InputError(f"origins {o.shape} and directions {d.shape} do not broadcast") from None
-        length = np.linalg.norm(d, axis=1)
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
         if not (length > 0).all():
             raise InputError("ray directions must be non-zero")
         return np.ascontiguousarray(o), d / length[:, None]

@@ -57,10 +57,11 @@ class Camera:
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project (N, 3) world points; returns (N, 2) pixel coords (x, y) and (N,) depth z (mm)."""
-        pc = np.asarray(points, dtype=np.float64) @ self.R.T + self.t
+        # einsum, not ``@``: numpy's matmul of tall (N, 3) arrays is slow (seconds for 10^6 rows here)
+        pc = np.einsum("ij,nj->ni", self.R, np.asarray(points, dtype=np.float64)) + self.t
         z = pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            uvw = pc @ self.K.T
+            uvw = np.einsum("ij,nj->ni", self.K, pc)
             xy = uvw[:, :2] / uvw[:, 2:3]
         return xy, z
 
@@ -75,9 +76,9 @@ class Camera:
             xy = np.stack([cols.ravel(), rows.ravel()], axis=1)
         xy = np.asarray(xy, dtype=np.float64)
         pix = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)
-        d_cam = pix @ np.linalg.inv(self.K).T
-        d = d_cam @ self.R  # R^T d_cam, row-vector form
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        d_cam = np.einsum("ij,nj->ni", np.linalg.inv(self.K), pix)
+        d = np.einsum("ji,nj->ni", self.R, d_cam)  # R^T d_cam
+        d /= np.sqrt(np.einsum("ni,ni->n", d, d))[:, None]
         o = np.broadcast_to(self.center, d.shape).copy()
         return o, d
 

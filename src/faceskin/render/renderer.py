@@ -228,7 +228,7 @@ def _direct_kernel(idx, wi, cos_i, e_perp, falloff_point, dist, frame, wo_local,
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
     return v / np.where(n > 0, n, 1.0)
 
 
@@ -275,7 +275,12 @@ class Renderer:
             raise GeometryError(f"mesh '{model.mesh.name}' has no uvs: the model's maps cannot be looked up")
         self.caster = caster or RayCaster(model.mesh, n_threads=None)
         self.eta = float(model.eta)
-        self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
+        if self.options.surface:
+            self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
+        else:  # no surface term: no coefficient lookups
+            self._weights = np.zeros(model.coeffs.shape[:2] + (1,), np.float32)
+            self._tables = BRDFBasis(np.zeros((model.basis.tables.shape[0], 1), np.float32), ("none",),
+                                     model.basis.space)
         self._irr = None  # texture surfels for the subsurface term (built lazily)
         self._tex_state = None
 

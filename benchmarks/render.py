@@ -1,0 +1,145 @@
+"""Renderer and virtual-dome benchmarks; prints a table (times and peak RSS of each stage).
+
+Stages, each in its own process so that peak memory is its own:
+
+* ``render1024``: one 1024^2 face render with hierarchical subsurface (spp 1), after a warm-up
+  render that compiles the numba kernels;
+* ``direct``: the same camera and light, direct lighting only (Lambertian BRDF approximation
+  with shadows, spp 4), in faceskin and in Mitsuba 3 (``llvm_ad_rgb`` with a ``diffuse`` BSDF,
+  ``direct`` integrator, 4 spp; falls back to ``scalar_rgb``), as a ratio;
+* ``capture``: the full demo-scale capture, 16 cameras x 150 lights at 512^2 (``--lights`` to
+  scale down; the time is then also extrapolated to 150 lights).
+
+Usage::
+
+    python benchmarks/render.py                 # everything (the capture takes minutes)
+    python benchmarks/render.py --lights 20     # a shorter capture, extrapolated
+    python benchmarks/render.py --stage direct  # one stage
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SUBJECT_SIZE = 512
+
+
+def _subject(tmp: Path):
+    from faceskin.io.model_bundle import read_model, write_model
+    from faceskin.synth.subject import make_subject
+    from faceskin.synth.traits import Traits
+
+    path = tmp / "subject"
+    if not (path / "model.json").is_file():
+        write_model(path, make_subject(Traits(), seed=0, size=SUBJECT_SIZE))
+    return read_model(path)
+
+
+def stage_render1024(tmp: Path) -> dict:
+    from faceskin.cli.render import default_camera, parse_light
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    model = _subject(tmp)
+    light = parse_light("250,200,650")
+    Renderer(model, RenderOptions(subsurface="hierarchical")).render(default_camera(model, 64), [light])  # compile
+    t0 = time.perf_counter()
+    ren = Renderer(model, RenderOptions(subsurface="hierarchical"))
+    res = ren.render(default_camera(model, 1024), [light])
+    return {"seconds": time.perf_counter() - t0, "face_pixels": int((res.coverage > 0).sum())}
+
+
+def stage_direct(tmp: Path) -> dict:
+    import numpy as np
+
+    from faceskin.cli.render import default_camera, parse_light
+    from faceskin.render import mitsuba as fm
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    model = _subject(tmp)
+    cam = default_camera(model, 1024)
+    light = parse_light("250,200,650")
+    opts = RenderOptions(subsurface="brdf", surface=False, spp=4)
+    Renderer(model, opts).render(default_camera(model, 64), [light])  # compile
+    t0 = time.perf_counter()
+    ren = Renderer(model, opts)
+    ours = ren.render(cam, [light])
+    t_ours = time.perf_counter() - t0
+    variant = "llvm_ad_rgb"
+    try:
+        mi = fm.load_mitsuba(variant)
+    except fm.MitsubaUnavailable:
+        variant = "scalar_rgb"
+        mi = fm.load_mitsuba(variant)
+    ply = fm.write_ply_for_mitsuba(tmp / "face.ply", model.mesh, ren.caster.vertex_normals)
+    rd = model.albedo.reshape(-1, 3).mean(axis=0).tolist()
+    scene = fm.scene_dict(ply, cam, [light], {"type": "diffuse", "reflectance": {"type": "rgb", "value": rd}}, spp=4)
+    fm.render_mitsuba(fm.scene_dict(ply, default_camera(model, 64), [light], scene["face"]["bsdf"], spp=4))  # JIT warm-up
+    t0 = time.perf_counter()
+    ref = fm.render_mitsuba(scene)
+    t_mi = time.perf_counter() - t0
+    del mi
+    return {"seconds": t_ours, "mitsuba_seconds": t_mi, "mitsuba_variant": variant,
+            "ratio_mitsuba_over_faceskin": t_mi / t_ours, "mean_ours": float(np.mean(ours.radiance)),
+            "mean_mitsuba": float(np.mean(ref))}
+
+
+def stage_capture(tmp: Path, n_lights: int) -> dict:
+    from faceskin.rig.dome import make_dome
+    from faceskin.synth.dome import virtual_capture
+    from faceskin.synth.subject import sensor_sites
+
+    model = _subject(tmp)
+    rig = make_dome(150, 16, 512)
+    rig.lights = rig.lights[:n_lights]
+    t0 = time.perf_counter()
+    rep = virtual_capture(model, rig, tmp / "capture", sites=sensor_sites(model), progress=False, half=True)
+    secs = time.perf_counter() - t0
+    return {"seconds": secs, "images": rep.n_images, "lights": n_lights,
+            "extrapolated_150_lights_s": secs * 150 / n_lights}
+
+
+def _child(stage: str, tmp: str, lights: int) -> None:
+    tmp_p = Path(tmp)
+    out = {"render1024": lambda: stage_render1024(tmp_p), "direct": lambda: stage_direct(tmp_p),
+           "capture": lambda: stage_capture(tmp_p, lights)}[stage]()
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print("RESULT " + json.dumps(out))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stage", choices=["render1024", "direct", "capture", "all"], default="all")
+    ap.add_argument("--lights", type=int, default=150)
+    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        _child(args.child[0], args.child[1], int(args.child[2]))
+        return
+    stages = ["render1024", "direct", "capture"] if args.stage == "all" else [args.stage]
+    with tempfile.TemporaryDirectory() as tmp:
+        _subject(Path(tmp))  # made once, outside the timings
+        rows = []
+        for st in stages:
+            proc = subprocess.run([sys.executable, __file__, "--child", st, tmp, str(args.lights)],
+                                  capture_output=True, text=True)
+            line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+            if proc.returncode != 0 or not line:
+                print(f"{st}: failed\n{proc.stderr[-2000:]}")
+                continue
+            rows.append((st, json.loads(line[-1][7:])))
+    print(f"{'stage':<12} {'seconds':>9} {'peak RSS MB':>12}  notes")
+    for st, r in rows:
+        notes = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()
+                 if k not in ("seconds", "peak_rss_mb")}
+        print(f"{st:<12} {r['seconds']:>9.2f} {r['peak_rss_mb']:>12.0f}  {notes}")
+
+
+if __name__ == "__main__":
+    main()
