@@ -91,4 +91,25 @@ def test_sphere_matches_mitsuba(mi, ggx_basis, tmp_path, lambertian):
     cam = _camera([0, 0, 300], [0, 0, 0], 128, 30)
     light = Light(position=[200, 150, 250], intensity=[1e5, 1e5, 1e5])
     rel = _compare(mesh, cam, light, tmp_path, lambertian=lambertian, basis=ggx_basis)
+    print(f"relative RMSE vs Mitsuba: {rel:.4%}")
+    assert rel <= 0.02, rel
+
+
+@pytest.fixture(scope="module")
+def face_mesh():
+    from faceskin.synth.face import procedural_face
+
+    mesh, landmarks = procedural_face(resolution_mm=2.0, seed=0, max_faces=20000)
+    return mesh, landmarks
+
+
+@pytest.mark.parametrize("lambertian", [True, False], ids=["lambertian", "ggx"])
+def test_procedural_face_matches_mitsuba(mi, ggx_basis, face_mesh, tmp_path, lambertian):
+    # a light from the upper right: the nose casts a shadow on the cheek in both renderers
+    mesh, lm = face_mesh
+    target = lm.nose_tip - np.array([0.0, 0.0, 60.0])
+    cam = _camera(target + np.array([80.0, 40.0, 600.0]), target, 128, 26)
+    light = Light(position=target + np.array([400.0, 250.0, 500.0]), intensity=[4e5, 4e5, 4e5])
+    rel = _compare(mesh, cam, light, tmp_path, lambertian=lambertian, basis=ggx_basis)
+    print(f"relative RMSE vs Mitsuba: {rel:.4%}")
     assert rel <= 0.02, rel
