@@ -1,0 +1,241 @@
+"""Synthetic subjects: a face mesh plus ground-truth maps as a :class:`SkinModel`.
+
+:func:`make_subject` is the ground truth the fitting pipeline is tested
+against (ARCHITECTURE.md, data flow): by default a procedural face
+(:func:`faceskin.synth.face.procedural_face`), or any user mesh in the world
+frame (mm, +y up, looking towards +z) -- with uvs, which are kept exactly,
+or without, in which case the mesh must be disk-like and is parameterised
+(:func:`faceskin.geometry.parameterize.parameterize`). Landmarks of a user
+mesh are found automatically (:func:`faceskin.synth.face.find_landmarks`).
+
+For the real head scan of the test data
+(``refdata/heads/leeperrysmith/LeePerrySmith_converted.obj``: units of about
+53 mm, already +y up and looking towards +z) read it with
+``faceskin.io.mesh.read_mesh(path, scale=53.0)``; its colour texture
+``Map-COL.jpg`` can be passed as ``color_map=`` to seed the albedo's
+large-scale variation.
+
+:func:`sensor_sites` gives the three contact-sensor locations of PAPER.md
+§5 (forehead, cheek, below the chin) of a subject.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict
+
+import numpy as np
+
+from faceskin.errors import FileFormatError, InputError, MissingFileError
+from faceskin.geometry.parameterize import parameterize
+from faceskin.geometry.topology import check_mesh
+from faceskin.model.brdf import BRDFBasis
+from faceskin.model.fresnel import fresnel_reflectance
+from faceskin.model.mesh import TriMesh
+from faceskin.model.skin import SkinModel
+from faceskin.synth.face import FaceLandmarks, find_landmarks, procedural_face
+from faceskin.synth.maps import ground_truth_maps
+from faceskin.synth.traits import Traits
+
+__all__ = ["SENSOR_SITES", "make_subject", "read_color_map", "sensor_sites"]
+
+SENSOR_SITES = {"forehead": "forehead", "cheek": "cheek_left", "below_chin": "below_chin"}
+"""Contact-sensor sites (PAPER.md §5) and the landmark each sits on (the subject's left cheek)."""
+
+_GENERATOR = "faceskin.synth.subject.make_subject"
+
+
+def make_subject(
+    traits: Traits,
+    *,
+    seed: int = 0,
+    size: int = 1024,
+    mesh: TriMesh | None = None,
+    basis: BRDFBasis | None = None,
+    landmarks: FaceLandmarks | None = None,
+    color_map=None,
+    resolution_mm: float = 1.0,
+    shape_params: dict | None = None,
+    eta: float = 1.3,
+) -> SkinModel:
+    """A synthetic subject: mesh, ground-truth maps and basis as a SkinModel.
+
+    Parameters
+    ----------
+    traits : Traits
+        Age, gender, skin type, condition.
+    seed : int, optional
+        Non-negative; seeds the face shape (procedural face) and the maps
+        through two independent streams. Same arguments, same bytes.
+    size : int, optional
+        Texture resolution (default 1024; the paper: 2048).
+    mesh : TriMesh, optional
+        A face or head in the world frame, in mm. With uvs they are kept as
+        they are; without, the mesh must be a topological disk and gets an
+        area-preserving parameterisation (the model's mesh is then the
+        welded disk). Default: a procedural face.
+    basis : BRDFBasis, optional
+        Basis of the coefficient maps; default
+        :func:`faceskin.model.library.default_basis` (linear space).
+    landmarks : FaceLandmarks, optional
+        Of ``mesh``; default: found automatically (or the procedural face's).
+    color_map : (H, W, 3) array_like or path, optional
+        sRGB colour texture of ``mesh`` (e.g. the head scan's ``Map-COL.jpg``)
+        whose low-passed variation modulates the melanin and haemoglobin maps.
+    resolution_mm, shape_params : optional
+        Of the procedural face (ignored with ``mesh``).
+    eta : float, optional
+        Relative index of refraction of the skin (1.3).
+
+    Returns
+    -------
+    SkinModel
+        ``provenance`` records the generator, traits, seed, size, mesh
+        source, landmarks, the sampled ``sigma_tr`` at the sensor sites, the
+        appearance parameters and the feature counts (all JSON-serialisable).
+
+    Raises
+    ------
+    InputError
+        Bad traits, seed, size or color map.
+    GeometryError
+        A mesh without uvs that is not disk-like (the message says why), or
+        one on which no face can be found.
+    FileFormatError
+        ``color_map`` names an unreadable image.
+
+    Examples
+    --------
+    >>> model = make_subject(Traits(31, "male", "caucasian"), size=64,
+    ...                      resolution_mm=4.0)  # doctest: +SKIP
+    """
+    if not isinstance(traits, Traits):
+        raise InputError(f"traits must be a Traits, got {type(traits).__name__}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    eta = float(eta)
+    if not (1.0 < eta < 2.0):
+        raise InputError(f"eta must lie in (1, 2), got {eta}")
+    face_rng, maps_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    distortion = None
+    if mesh is None:
+        mesh, found, distortion = procedural_face(resolution_mm=resolution_mm, seed=face_rng,
+                                                  shape_params=shape_params, return_distortion=True)
+        source = {"kind": "procedural", "resolution_mm": float(resolution_mm),
+                  "shape_params": dict(shape_params or {})}
+        landmarks = found if landmarks is None else landmarks
+    else:
+        check_mesh(mesh, what="make_subject")
+        if mesh.uvs is None:
+            param = parameterize(mesh, method="slim")  # GeometryError unless disk-like
+            mesh = param.mesh
+            distortion = {k: getattr(param, k) for k in ("area_log_rms", "area_ratio_p01", "area_ratio_p99",
+                                                         "stretch_l2", "n_flipped")}
+            source = {"kind": "user", "name": mesh.name, "uvs": "parameterised (slim)"}
+        else:
+            source = {"kind": "user", "name": mesh.name, "uvs": "kept"}
+        if landmarks is None:
+            landmarks = find_landmarks(mesh)
+    if not isinstance(landmarks, FaceLandmarks):
+        raise InputError(f"landmarks must be a FaceLandmarks, got {type(landmarks).__name__}")
+    if color_map is not None:
+        if isinstance(color_map, (str, os.PathLike)):
+            source["color_map"] = os.fspath(color_map)
+            color_map = read_color_map(color_map)
+        else:
+            source["color_map"] = "array"
+    if basis is None:
+        from faceskin.model.library import default_basis  # noqa: PLC0415 (344 MB: only when needed)
+
+        basis = default_basis()
+    maps = ground_truth_maps(mesh, landmarks, traits, seed=maps_rng, size=size, basis=basis, color_map=color_map)
+    provenance = {
+        "generator": _GENERATOR,
+        "traits": traits.to_dict(),
+        "seed": seed,
+        "size": int(size),
+        "mesh": source,
+        "landmarks": landmarks.to_json(),
+        "sigma_tr_sites_per_mm": {k: [float(x) for x in v] for k, v in maps.sigma_tr_sites.items()},
+        "appearance": {k: float(v) for k, v in asdict(maps.appearance).items()},
+        "features": {k: int(v) for k, v in maps.features.items()},
+        "basis_names": list(basis.names),
+    }
+    if distortion is not None:
+        provenance["uv_distortion"] = {k: float(v) for k, v in distortion.items()}
+    # The model's surface term is Fr(eta, n.wi) fs (PAPER.md §1) and the basis lobes carry their own
+    # Fresnel: the maps target the specular albedo of the lobes themselves, so the coefficients are
+    # divided by Fr(eta, 1) to give Fr fs that albedo at normal incidence (0.03-0.06 on skin).
+    fr0 = float(fresnel_reflectance(1.0, eta))
+    provenance["coefficient_scale_1_over_fr0"] = 1.0 / fr0
+    return SkinModel(
+        mesh=mesh,
+        albedo=maps.albedo,
+        translucency=maps.translucency,
+        normal=maps.normal,
+        coeffs=(maps.coeffs / np.float32(fr0)).astype(np.float32),
+        basis=basis,
+        eta=eta,
+        provenance=provenance,
+    )
+
+
+def sensor_sites(model_or_landmarks) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Contact-sensor locations of a subject: forehead, cheek and below the chin (PAPER.md §5).
+
+    Parameters
+    ----------
+    model_or_landmarks : SkinModel or FaceLandmarks
+        A model made by :func:`make_subject` (its ``provenance["landmarks"]``)
+        or any SkinModel (landmarks are then found on its mesh), or landmarks
+        with normals.
+
+    Returns
+    -------
+    dict of str -> (position (3,), normal (3,)) float64, mm
+        Keys "forehead", "cheek" (the subject's left), "below_chin"; the
+        normal is the unit outward surface normal.
+    """
+    if isinstance(model_or_landmarks, FaceLandmarks):
+        lm = model_or_landmarks
+    elif isinstance(model_or_landmarks, SkinModel):
+        rec = model_or_landmarks.provenance.get("landmarks") if isinstance(model_or_landmarks.provenance, dict) else None
+        lm = FaceLandmarks.from_json(rec) if rec is not None else find_landmarks(model_or_landmarks.mesh)
+    else:
+        raise InputError(f"sensor_sites needs a SkinModel or FaceLandmarks, got {type(model_or_landmarks).__name__}")
+    out = {}
+    for site, name in SENSOR_SITES.items():
+        if name not in lm.normals:
+            raise InputError(f"landmark {name!r} has no normal; snap the landmarks onto the mesh "
+                             "(faceskin.synth.face.snap_landmarks) first")
+        out[site] = (np.array(getattr(lm, name), dtype=np.float64), np.array(lm.normals[name], dtype=np.float64))
+    return out
+
+
+def read_color_map(path) -> np.ndarray:
+    """Read an 8-bit sRGB colour texture (JPEG / PNG) as an (H, W, 3) uint8 array.
+
+    Raises
+    ------
+    MissingFileError
+        No such file.
+    FileFormatError
+        Not a readable RGB image.
+    """
+    import imageio.v3 as iio  # noqa: PLC0415
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise MissingFileError(path, "no such colour map")
+    try:
+        img = np.asarray(iio.imread(path))
+    except Exception as exc:  # imageio raises many types for malformed files
+        raise FileFormatError(path, f"cannot read the colour map ({type(exc).__name__}: {exc})") from None
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise FileFormatError(path, f"colour map must be an RGB image, got shape {img.shape}")
+    if img.dtype != np.uint8:
+        raise FileFormatError(path, f"colour map must be 8-bit sRGB, got {img.dtype}")
+    return np.ascontiguousarray(img[..., :3])
