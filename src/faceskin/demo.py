@@ -178,8 +178,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         figs = []
         for name in ("radiance", "surface", "subsurface", "brdf"):
             p = out / f"render_{name}.png"
-            write_png(p, getattr(res, name), exposure=2.0 if name != "surface" else 20.0)
-            figs.append(_img(p, {"radiance": "full model", "surface": "surface only (x10)",
+            write_png(p, getattr(res, name), exposure=2.0 if name != "surface" else 6.0)
+            figs.append(_img(p, {"radiance": "full model", "surface": "surface only (x3)",
                                  "subsurface": "subsurface only", "brdf": "BRDF approximation only"}[name], out, 330))
         head_html = ""
         obj = HEAD_DIR / "LeePerrySmith_converted.obj"
