@@ -68,8 +68,8 @@ def _as_real(x, name: str) -> np.ndarray:
     return a
 
 
-def _check_coefficients(sigma_s_prime, sigma_a) -> tuple[np.ndarray, np.ndarray]:
-    """Finite, non-negative, not both zero (a medium with no extinction)."""
+def check_coefficients(sigma_s_prime, sigma_a) -> tuple[np.ndarray, np.ndarray]:
+    """Validate coefficients (mm^-1): finite, non-negative, broadcastable, not both zero; float64 arrays out."""
     s = _as_real(sigma_s_prime, "sigma_s_prime")
     a = _as_real(sigma_a, "sigma_a")
     for name, v in (("sigma_s_prime", s), ("sigma_a", a)):
@@ -110,7 +110,7 @@ def sigma_tr(sigma_s_prime, sigma_a) -> np.ndarray:
     -------
     sigma_tr : ndarray, float64, mm^-1
     """
-    s, a = _check_coefficients(sigma_s_prime, sigma_a)
+    s, a = check_coefficients(sigma_s_prime, sigma_a)
     return np.sqrt(3.0 * a * (a + s))
 
 
@@ -126,7 +126,7 @@ def reduced_albedo(sigma_s_prime, sigma_a) -> np.ndarray:
     -------
     alpha_prime : ndarray, float64, in [0, 1]
     """
-    s, a = _check_coefficients(sigma_s_prime, sigma_a)
+    s, a = check_coefficients(sigma_s_prime, sigma_a)
     return s / (s + a)
 
 
@@ -365,7 +365,7 @@ def rd_translucency_from_coefficients(sigma_s_prime, sigma_a, eta=ETA_SKIN) -> t
     rd : ndarray, float64, in [0, 1]
     translucency_mm : ndarray, float64, mm (``inf`` where ``sigma_a == 0``)
     """
-    s, a = _check_coefficients(sigma_s_prime, sigma_a)
+    s, a = check_coefficients(sigma_s_prime, sigma_a)
     alpha_prime = s / (s + a)
     rd = _total_rd(alpha_prime, A(eta))
     s_tr = np.sqrt(3.0 * a * (a + s))
@@ -454,7 +454,7 @@ def radial_profile(r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
     r = _as_real(r_mm, "r_mm")
     if not np.all(np.isfinite(r)) or np.any(r < 0.0):
         raise InputError("r_mm must be finite and >= 0 (distance in mm)")
-    s, a = _check_coefficients(sigma_s_prime, sigma_a)
+    s, a = check_coefficients(sigma_s_prime, sigma_a)
     a_coef = A(eta)
     try:
         np.broadcast_shapes(r.shape, s.shape, a_coef.shape)

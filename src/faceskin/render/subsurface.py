@@ -136,6 +136,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.fresnel import ETA_SKIN, A
+from faceskin.model.dipole import check_coefficients
 from faceskin.render._dipole_kernels import (
     I_ALPHA,
     I_SIGMA_TR,
@@ -257,17 +258,7 @@ def dipole_constants(sigma_s_prime, sigma_a, *, eta=ETA_SKIN) -> np.ndarray:
         broadcast; bad ``eta``.
     """
     e = _check_eta(eta)
-    s = _as_float_array(sigma_s_prime, "sigma_s_prime")
-    a = _as_float_array(sigma_a, "sigma_a")
-    for name, v in (("sigma_s_prime", s), ("sigma_a", a)):
-        if not np.all(np.isfinite(v)) or np.any(v < 0.0):
-            raise InputError(f"{name} must be finite and >= 0 (mm^-1)")
-    try:
-        s, a = np.broadcast_arrays(s, a)
-    except ValueError:
-        raise InputError(f"sigma_s_prime {s.shape} and sigma_a {a.shape} do not broadcast") from None
-    if np.any(s + a <= 0.0):
-        raise InputError("sigma_s_prime + sigma_a must be > 0 (a medium with no extinction)")
+    s, a = check_coefficients(sigma_s_prime, sigma_a)
     return constants_from_coefficients(s, a, float(A(e)))
 
 
