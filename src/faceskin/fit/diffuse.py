@@ -1,0 +1,390 @@
+"""Diffuse albedo ``Rd`` and the interface reflection left for the surface BRDF (PAPER.md §3, §4).
+
+Diffuse albedo (Weyrich et al. 2006 §6)
+---------------------------------------
+With the dipole's BRDF approximation ``S_brdf = Rd / pi`` (PAPER.md §3) a
+lumitexel sample is
+
+    fr = fr_cos / cos_i = Fr(eta, cos_i) f_s + (Rd / pi) Ft(eta, cos_i) Ft(eta, cos_o)
+
+(cosines against the fine-scale normal), so every sample bounds the albedo
+from above, ``Rd <= pi fr / (Ft(eta, cos_i) Ft(eta, cos_o))``, with equality
+where the surface term vanishes. The estimate is a *stable minimum* of that
+ratio over the lumitexel, per RGB channel:
+
+1. grazing penalty -- samples with ``cos_i <= min_cos`` or ``cos_o <= min_cos``
+   are discarded (there ``1/cos_i`` and the Fresnel factors amplify noise and
+   normal errors, and the subsurface term's spatial integration of a shadow
+   boundary departs most from the local ``Rd / pi``);
+2. the ``k`` smallest ratios are discarded (``discard``: an integer ``k``, or a
+   fraction of the remaining samples), and the next one is ``Rd``.
+
+What the observed radiance holds: the subsurface term of the capture is the
+spatially integrated, shadowed irradiance (``Ft(wo) / pi  \\int Rd(r) Ft E dA``)
+plus the surface specular; the minimum picks the least specular sample, and
+discarding the smallest ones removes the downward outliers (sensor noise,
+samples next to a cast-shadow boundary whose neighbourhood is darker than the
+surfel).
+
+Defaults, measured (tests/fit/test_diffuse.py's capture: 40 lights, 8
+cameras, 128^2 images and maps, a surface BRDF with skin's specular albedo;
+chromatic photometric normals; relative error vs the ground-truth albedo per
+channel, on texels seen by >= 3 cameras)::
+
+    discard   min_cos   median error (R, G, B)      median |error|        95th pct |error|
+    0         0.3       -0.6  -0.3  -0.0 %          0.9  1.1  1.3 %       19.5 17.5 16.2 %
+    0         0.5       -0.4  -0.0  +0.3 %          0.8  1.0  1.3 %       12.2 11.2 10.4 %
+    2         0.5       +0.5  +0.9  +1.4 %          1.0  1.4  1.8 %        8.1  7.2  6.6 %
+    0.05      0.5       +0.3  +0.7  +1.1 %          0.9  1.2  1.6 %        8.6  7.8  7.3 %
+    0.1       0.5       +0.8  +1.3  +1.8 %          1.2  1.7  2.1 %        6.5  5.8  5.4 %
+    0.25      0.5       +1.7  +2.4  +3.0 %          1.9  2.5  3.1 %        4.2  4.8  5.7 %
+    0.5       0.5       +3.1  +4.2  +5.1 %          3.1  4.2  5.2 %        5.5  7.3  9.0 %
+
+The literal minimum is unbiased at the median but noisy (its tail is the
+per-sample noise and the darker-than-local subsurface term next to cast
+shadows); every quantile above it picks up the broad specular lobe (and the
+sheen at grazing angles), more in blue where the albedo is lowest. Any bias
+on ``Rd`` leaks into the interface reflection that the specular fit sees,
+where the specular signal is only a few percent of the diffuse one. The
+defaults ``discard=0.05`` (the lowest 5 % dropped) and ``min_cos=0.5`` keep
+the bias near 1 % with a 95th percentile under 9 %.
+
+Interface reflection (PAPER.md §4)
+----------------------------------
+The surface-BRDF fit (:mod:`faceskin.fit.specular`) receives, per sample,
+
+    R_cos = fr_cos - (Rd / pi) Ft(eta, cos_i) Ft(eta, cos_o) cos_i       (per channel)
+
+-- the observed interface reflection ``Fr(eta, cos_i) f_s cos_i`` in the
+units of the lumitexels (normalised by ``I / d^2``, the cosine *not* divided
+out, to be matched by ``cos(theta_l) M_j(wi, wo)``: call
+:func:`faceskin.fit.specular.fit_lumitexels` with ``cosine_in_data=True``
+and ``eta`` for the ``Fr`` factor; :meth:`InterfaceReflection.padded` gives
+its ``(P, n)`` layout). The surface term is
+white, so the specular fitter gets one monochrome value, by default the mean
+over RGB (``reduce="mean"``; ``"min"`` and the single channels are
+options), together with the directions in the local frame of the
+fine-scale normal. Negative values (noise, the samples below the stable
+minimum) are kept: clipping them would bias the NNLS fit upwards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from faceskin.errors import InputError
+from faceskin.fit.lumitexels import LumitexelStore, LumitexelTile
+from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
+from faceskin.model.skin import local_frame
+
+__all__ = [
+    "DISCARD",
+    "MIN_COS",
+    "AlbedoResult",
+    "InterfaceReflection",
+    "albedo_from_tile",
+    "estimate_albedo",
+    "interface_reflection",
+]
+
+DISCARD = 0.05
+"""Default of ``discard``: the lowest 5 % of a lumitexel's ratios are dropped (module docstring)."""
+MIN_COS = 0.5
+"""Default grazing threshold on ``cos_i`` and ``cos_o``."""
+_REDUCE = ("mean", "min", "red", "green", "blue")
+
+
+@dataclass(eq=False)
+class AlbedoResult:
+    """Diffuse albedo of every surfel.
+
+    Attributes
+    ----------
+    rd : (N, 3) float64
+        Total diffuse reflectance per RGB channel; NaN where fewer than
+        ``min_samples`` samples pass the grazing test.
+    n_used : (N,) int64
+        Samples that passed the grazing test.
+    normal : (N, 3) float64
+        The normals the cosines were taken against.
+    discard, min_cos, eta : the options used
+    """
+
+    rd: np.ndarray
+    n_used: np.ndarray
+    normal: np.ndarray
+    discard: float
+    min_cos: float
+    eta: float
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(N,) bool: an estimate exists."""
+        return np.isfinite(self.rd).all(axis=1)
+
+
+def _check(discard, min_cos, min_samples, eta):
+    if isinstance(discard, bool) or not isinstance(discard, (int, float, np.integer, np.floating)):
+        raise InputError(f"discard must be an integer k >= 0 or a fraction in [0, 1), got {discard!r}")
+    if isinstance(discard, (int, np.integer)):
+        if discard < 0:
+            raise InputError(f"discard (the k smallest samples) must be >= 0, got {discard}")
+        k, frac = int(discard), -1.0
+    else:
+        frac = float(discard)
+        if not 0.0 <= frac < 1.0:
+            raise InputError(f"a fractional discard must lie in [0, 1), got {frac}")
+        k = -1
+    min_cos = float(min_cos)
+    if not 0.0 <= min_cos < 1.0:
+        raise InputError(f"min_cos must lie in [0, 1), got {min_cos}")
+    if isinstance(min_samples, bool) or int(min_samples) != min_samples or int(min_samples) < 1:
+        raise InputError(f"min_samples must be an integer >= 1, got {min_samples!r}")
+    eta = float(eta)
+    if not (np.isfinite(eta) and eta > 0):
+        raise InputError(f"eta must be finite and > 0, got {eta}")
+    return k, frac, min_cos, int(min_samples), eta
+
+
+def _normals_for(store_normals: np.ndarray, normals, n: int) -> np.ndarray:
+    if normals is None:
+        return np.ascontiguousarray(store_normals, dtype=np.float64)
+    nn = getattr(normals, "normal", normals)  # a NormalResult or an array
+    nn = np.asarray(nn, dtype=np.float64)
+    if nn.shape != (n, 3) or not np.isfinite(nn).all():
+        raise InputError(f"normals must be a finite ({n}, 3) array (or a NormalResult), got shape {nn.shape}")
+    length = np.linalg.norm(nn, axis=1, keepdims=True)
+    if not (length > 0).all():
+        raise InputError("normals must be non-zero")
+    return np.ascontiguousarray(nn / length)
+
+
+def estimate_albedo(
+    store: LumitexelStore,
+    *,
+    normals=None,
+    eta: float = ETA_SKIN,
+    discard: float | int = DISCARD,
+    min_cos: float = MIN_COS,
+    min_samples: int = 4,
+) -> AlbedoResult:
+    """Diffuse albedo ``Rd`` of every surfel: a stable minimum over its lumitexel (PAPER.md §3).
+
+    Parameters
+    ----------
+    store : LumitexelStore
+    normals : (N, 3) ndarray or NormalResult, optional, keyword-only
+        Fine-scale normals (:func:`faceskin.fit.normals.estimate_normals`);
+        default: the scan's smooth normals.
+    eta : float, keyword-only
+        Relative index of refraction (1.3).
+    discard : int or float, keyword-only
+        Integer ``k``: drop the ``k`` smallest ratios; float in [0, 1): drop
+        that fraction of them (``floor(discard * n_used)``). Default
+        ``DISCARD`` = 0.05 (module docstring).
+    min_cos : float, keyword-only
+        Grazing threshold on ``cos_i`` and ``cos_o`` (``MIN_COS`` = 0.5).
+    min_samples : int, keyword-only
+        Fewer usable samples than this: NaN (4).
+
+    Returns
+    -------
+    AlbedoResult
+    """
+    if not isinstance(store, LumitexelStore):
+        raise InputError(f"estimate_albedo needs a LumitexelStore, got {type(store).__name__}")
+    nrm = _normals_for(store.surfels.normal, normals, store.n_surfels)
+    k, frac, min_cos, min_samples, eta = _check(discard, min_cos, min_samples, eta)
+    rd = np.full((store.n_surfels, 3), np.nan)
+    n_used = np.zeros(store.n_surfels, np.int64)
+    for tile in store.tiles():
+        s = slice(tile.start, tile.stop)
+        rd[s], n_used[s] = _albedo_tile(tile, nrm[s], k, frac, min_cos, min_samples, eta)
+    return AlbedoResult(rd=rd, n_used=n_used, normal=nrm, discard=discard, min_cos=min_cos, eta=eta)
+
+
+def albedo_from_tile(
+    tile: LumitexelTile,
+    *,
+    normals=None,
+    eta: float = ETA_SKIN,
+    discard: float | int = DISCARD,
+    min_cos: float = MIN_COS,
+    min_samples: int = 4,
+) -> AlbedoResult:
+    """:func:`estimate_albedo` of one tile (``normals``: ``(n, 3)`` for the tile's surfels)."""
+    if not isinstance(tile, LumitexelTile):
+        raise InputError(f"albedo_from_tile needs a LumitexelTile, got {type(tile).__name__}")
+    nrm = _normals_for(tile.normal, normals, tile.n_surfels)
+    k, frac, min_cos, min_samples, eta = _check(discard, min_cos, min_samples, eta)
+    rd, n_used = _albedo_tile(tile, nrm, k, frac, min_cos, min_samples, eta)
+    return AlbedoResult(rd=rd, n_used=n_used, normal=nrm, discard=discard, min_cos=min_cos, eta=eta)
+
+
+def _albedo_tile(tile, nrm, k, frac, min_cos, min_samples, eta):
+    rd = np.full((tile.n_surfels, 3), np.nan)
+    n_used = np.zeros(tile.n_surfels, np.int64)
+    _stable_min_kernel(np.asarray(tile.offsets, np.int64), np.asarray(tile.fr_cos, np.float64),
+                       np.ascontiguousarray(tile.wi), np.ascontiguousarray(tile.wo), nrm, eta, min_cos, k, frac,
+                       min_samples, rd, n_used)
+    return rd, n_used
+
+
+@numba.njit(cache=True)
+def _stable_min_kernel(offsets, fr_cos, wi, wo, nrm, eta, min_cos, k, frac, min_samples, rd, n_used):  # pragma: no cover
+    """Per surfel and channel: the (k+1)-th smallest of pi fr / (Ft_i Ft_o) over non-grazing samples (§6)."""
+    for j in range(offsets.shape[0] - 1):
+        lo, hi = offsets[j], offsets[j + 1]
+        vals = np.empty((hi - lo, 3))
+        m = 0
+        for q in range(lo, hi):
+            ci = wi[q, 0] * nrm[j, 0] + wi[q, 1] * nrm[j, 1] + wi[q, 2] * nrm[j, 2]
+            co = wo[q, 0] * nrm[j, 0] + wo[q, 1] * nrm[j, 1] + wo[q, 2] * nrm[j, 2]
+            if ci <= min_cos or co <= min_cos:
+                continue
+            # fr = fr_cos / cos_i; Rd <= pi fr / (Ft(eta, cos_i) Ft(eta, cos_o))  (PAPER.md §3)
+            scale = np.pi / (ci * (1.0 - fr_dielectric_scalar(ci, eta)) * (1.0 - fr_dielectric_scalar(co, eta)))
+            for c in range(3):
+                vals[m, c] = fr_cos[q, c] * scale
+            m += 1
+        n_used[j] = m
+        if m < min_samples or m == 0:
+            continue
+        kk = k if k >= 0 else int(np.floor(frac * m))
+        kk = min(kk, m - 1)
+        for c in range(3):
+            col = np.sort(vals[:m, c])
+            rd[j, c] = col[kk]
+
+
+# ----------------------------------------------------------------------------
+# interface reflection for the surface-BRDF fit
+# ----------------------------------------------------------------------------
+@dataclass(eq=False)
+class InterfaceReflection:
+    """Per-sample interface reflection of one tile, the data of the surface-BRDF fit (PAPER.md §4).
+
+    Attributes
+    ----------
+    r_cos : (M,) float64
+        Monochrome ``R_cos = fr_cos - (Rd / pi) Ft Ft cos_i``, reduced over RGB
+        by ``reduce`` (module docstring); same units as the lumitexels.
+    r_cos_rgb : (M, 3) float64
+        The same per channel.
+    wi_local, wo_local : (M, 3) float64
+        Directions in the frame ``(t, s, n)`` of the fine-scale normal
+        (:func:`faceskin.model.skin.local_frame`), ready for
+        :func:`faceskin.model.halfdiff.merl_index`.
+    cos_i : (M,) float64
+        ``n . wi`` (the cosine the basis is multiplied by).
+    valid : (M,) bool
+        ``cos_i > 0``, ``cos_o > 0`` against the fine normal and the surfel has an albedo.
+    sample_surfel : (M,) int64
+        Local surfel index of each sample.
+    offsets : (n + 1,) int64
+        The tile's CSR offsets (samples of surfel ``j``: ``offsets[j]:offsets[j + 1]``).
+    reduce : str
+    """
+
+    r_cos: np.ndarray
+    r_cos_rgb: np.ndarray
+    wi_local: np.ndarray
+    wo_local: np.ndarray
+    cos_i: np.ndarray
+    valid: np.ndarray
+    sample_surfel: np.ndarray
+    offsets: np.ndarray
+    reduce: str
+
+    def padded(self, n_max: int | None = None) -> dict[str, np.ndarray]:
+        """The samples as padded ``(P, n)`` arrays, the layout of :func:`faceskin.fit.specular.fit_lumitexels`.
+
+        Parameters
+        ----------
+        n_max : int, optional
+            Samples per lumitexel (default the largest lumitexel); longer ones are cut.
+
+        Returns
+        -------
+        dict with ``wi_local``, ``wo_local`` (P, n, 3), ``reflectance`` (P, n)
+        (``r_cos``: pass ``cosine_in_data=True``) and ``valid`` (P, n);
+        padding has ``valid`` False, ``reflectance`` 0 and directions ``(0, 0, 1)``.
+        """
+        counts = np.diff(self.offsets)
+        n = int(counts.max(initial=0)) if n_max is None else int(n_max)
+        p = counts.size
+        wi = np.zeros((p, n, 3))
+        wo = np.zeros((p, n, 3))
+        wi[..., 2] = wo[..., 2] = 1.0
+        refl = np.zeros((p, n))
+        valid = np.zeros((p, n), bool)
+        rank = np.arange(self.r_cos.size) - self.offsets[self.sample_surfel]
+        keep = rank < n
+        j, k = self.sample_surfel[keep], rank[keep]
+        wi[j, k], wo[j, k] = self.wi_local[keep], self.wo_local[keep]
+        refl[j, k], valid[j, k] = self.r_cos[keep], self.valid[keep]
+        return {"wi_local": wi, "wo_local": wo, "reflectance": refl, "valid": valid}
+
+
+def interface_reflection(
+    tile: LumitexelTile,
+    albedo: AlbedoResult,
+    *,
+    reduce: str = "mean",
+) -> InterfaceReflection:
+    """The interface reflection ``R_i`` of every sample of a tile (PAPER.md §4).
+
+    Parameters
+    ----------
+    tile : LumitexelTile
+    albedo : AlbedoResult
+        Of the whole store (:func:`estimate_albedo`) or of this tile
+        (:func:`albedo_from_tile`); its normals define the local frames.
+    reduce : {"mean", "min", "red", "green", "blue"}, keyword-only
+        How the RGB residual becomes the monochrome value (default the mean:
+        the surface term is white, the mean has the lowest noise).
+
+    Returns
+    -------
+    InterfaceReflection
+    """
+    if not isinstance(tile, LumitexelTile):
+        raise InputError(f"interface_reflection needs a LumitexelTile, got {type(tile).__name__}")
+    if not isinstance(albedo, AlbedoResult):
+        raise InputError(f"albedo must be an AlbedoResult, got {type(albedo).__name__}")
+    if reduce not in _REDUCE:
+        raise InputError(f"reduce must be one of {_REDUCE}, got {reduce!r}")
+    n_all = albedo.rd.shape[0]
+    if n_all == tile.n_surfels:
+        sl = slice(0, n_all)
+    elif tile.stop <= n_all:
+        sl = slice(tile.start, tile.stop)
+    else:
+        raise InputError(f"albedo has {n_all} surfels; the tile covers {tile.start}:{tile.stop}")
+    rd, nrm = albedo.rd[sl], albedo.normal[sl]
+    js = tile.sample_surfel
+    t, s, n = local_frame(nrm)
+    t, s, n = t[js], s[js], n[js]
+    wi, wo = tile.wi, tile.wo
+
+    def local(d):
+        return np.stack([np.einsum("ij,ij->i", d, t), np.einsum("ij,ij->i", d, s), np.einsum("ij,ij->i", d, n)], 1)
+
+    wi_l, wo_l = local(wi), local(wo)
+    ci, co = wi_l[:, 2], wo_l[:, 2]
+    ft = fresnel_transmittance(ci, albedo.eta) * fresnel_transmittance(co, albedo.eta)
+    rd_s = rd[js]
+    # R_i = fr_i - (Rd / pi) Ft Ft, in fr_cos units (times cos_i)  (PAPER.md §4)
+    r_rgb = np.asarray(tile.fr_cos, dtype=np.float64) - rd_s / np.pi * (ft * np.clip(ci, 0.0, None))[:, None]
+    valid = (ci > 0) & (co > 0) & np.isfinite(rd_s).all(axis=1)
+    if reduce == "mean":
+        r = r_rgb.mean(axis=1)
+    elif reduce == "min":
+        r = r_rgb.min(axis=1)
+    else:
+        r = r_rgb[:, ("red", "green", "blue").index(reduce)].copy()
+    return InterfaceReflection(r_cos=r, r_cos_rgb=r_rgb, wi_local=wi_l, wo_local=wo_l, cos_i=ci, valid=valid,
+                               sample_surfel=js, offsets=np.asarray(tile.offsets, np.int64), reduce=reduce)

@@ -1,0 +1,1151 @@
+"""Surface BRDF fit: per-lumitexel non-negative least squares over a basis (PAPER.md §4).
+
+Weyrich et al. 2006 (§7) express each surface point's interface reflection
+
+    R_i = fr_i - Rd / pi                       (diffuse part removed by the caller)
+
+as a non-negative combination of tabulated basis BRDFs ``b_k`` (already
+convolved with the light's disk kernel, :func:`faceskin.model.brdf.disk_filter`):
+with the cosine on the basis, ``M_ik = cos(theta_l,i) b_k(wi_i, wo_i)``, solve
+``M x = R``, ``x >= 0`` -- in the paper's perceptual "cube-root" space after
+taking the cube root of every element of ``M`` and ``R``.
+
+The system this module builds (one per lumitexel, sample ``i``, basis ``k``)
+--------------------------------------------------------------------------
+With ``s_i = cos(theta_l,i) Fr(eta, cos(theta_l,i))`` (``Fr`` omitted when
+``eta=None``), per-sample weights ``w_i`` and ``R_i`` in BRDF units (1/sr; the
+cosine divided out, ``fr = L / E`` with ``E = I cos / d^2``):
+
+* ``space="linear"``:    ``A_ik = sqrt(w_i) s_i b_k(wi_i, wo_i)``,
+  ``y_i = sqrt(w_i) cos(theta_l,i) R_i``. The fit is ``R ≈ Fr sum_k x_k b_k``,
+  i.e. ``fs = sum_k x_k b_k`` (ARCHITECTURE.md, linear space).
+* ``space="cube-root"``: ``A_ik = sqrt(w_i) cbrt(s_i) t_k(wi_i, wo_i)`` with the
+  cube-root tables ``t_k = b_k^(1/3)``, ``y_i = sqrt(w_i) cbrt(cos(theta_l,i) R_i)``
+  (signed cube root: noise can make ``R_i < 0``). Because
+  ``cbrt(s_i b_k) = cbrt(s_i) t_k`` the paper's "cube root of the elements"
+  system is exactly ``cbrt(cos R_i) ≈ cbrt(s_i) sum_k x_k t_k``, i.e.
+  ``R ≈ Fr (sum_k x_k t_k)^3``: the coefficients ``x`` are the
+  :class:`~faceskin.model.skin.SkinModel`'s cube-root-space coefficients over
+  tables that hold ``b^(1/3)`` (``fs = (sum_k c_k t_k)^3``), without any
+  conversion. The residual is weighted by ``cbrt(s_i)``, the cube root of the
+  paper's cosine weighting.
+
+With ``cosine_in_data=True`` the caller's ``R_i`` already carries the cosine
+(``L d^2 / I - cos Rd / pi``) and is not multiplied by it again. Samples with
+``valid`` False, weight 0, or either direction at or below the horizon
+(``z <= 0``) are left out. Trilinear gathers interpolate the stored tables of
+the fit space, exactly as the model evaluates them
+(:meth:`~faceskin.model.brdf.BRDFBasis.evaluate`).
+
+The solver
+----------
+:func:`batched_nnls` solves many small independent problems
+``min ||A_p x - y_p||^2, x >= 0`` (``A_p`` ``(n, K)``, ``n`` ~ 900, ``K`` = 59):
+the Lawson-Hanson active-set algorithm [1]_ run on the normal equations (as in
+Bro & de Jong's FNNLS [2]_): with ``G = A^T A`` (``K x K``) and ``c = A^T y``
+formed once per problem (``n K (K + 1)`` flops, the dominant cost), each
+active-set step costs ``O(|P|^2)`` instead of ``O(n |P|)``. Conditioning: the
+basis matrices have condition numbers ~1e5, so ``G`` has ~1e10 -- fine in
+float64 (relative precision of the normal equations ~1e-6; the Cholesky is
+backward stable, so the normal-equation residual, and with it the objective,
+stays at rounding level: ``f(x) - f* <= eps^2 ||G||^2 ||x||^2 / lambda_min``).
+Safeguards:
+
+1. The Cholesky factor of ``G_PP`` is grown one column at a time; a column
+   whose new pivot ``d = G_jj - ||L^-1 G_Pj||^2`` is below ``1e-12 G_jj``
+   (sine of its angle to the span of the passive columns below 1e-6: rank
+   deficiency) is rejected for this step, as Lawson-Hanson's column test does;
+   a column whose first least-squares value is not positive is rejected too.
+2. One step of corrected semi-normal equations (Björck [3]_) refines the
+   solution on the final passive set from the float64 ``A`` (``4 n |P|`` flops).
+3. The Karush-Kuhn-Tucker conditions are checked on ``g = A^T (y - A x)``
+   computed from ``A`` itself: ``g_j / ||a_j|| <= 1e-8 ||y||`` off the passive
+   set and ``|g_j| / ||a_j|| <= 1e-8 ||y||`` on it, and the condition number
+   of the passive columns is estimated (power / inverse-power iteration on
+   ``G_PP``). A problem that fails the check, or whose passive columns have a
+   condition estimate above 1e6 (the normal equations' relative accuracy
+   ``eps cond^2`` would be worse than ~1e-4), is solved again from scratch by
+   the same active-set algorithm with every subproblem solved on ``A_P`` by
+   LAPACK least squares (SVD; the "QR form", rank revealing), which needs no
+   normal equations; the lower of the two objectives (both computed from
+   ``A``) is kept. On the default basis's systems (condition estimates of the
+   passive columns ~1e2-1e4) the fallback is practically never taken; tests
+   match scipy.optimize.nnls's objective to 1e-6 up to ``cond(A) = 1e9``.
+
+The input check is free: a NaN, Inf or overflowing entry makes a diagonal of
+``G`` (or ``||y||^2``, computed as one more row of the Gram matrix) non-finite.
+
+Problems run in parallel on Python threads over the problem index (the
+kernels release the GIL), like :mod:`faceskin.model.brdf`.
+
+References
+----------
+.. [1] C. L. Lawson, R. J. Hanson, "Solving Least Squares Problems", SIAM
+   1995, ch. 23 (algorithm NNLS).
+.. [2] R. Bro, S. de Jong, "A fast non-negativity-constrained least squares
+   algorithm", J. Chemometrics 11 (1997) 393-401.
+.. [3] Å. Björck, "Stability analysis of the method of seminormal equations
+   for linear least squares problems", Linear Algebra Appl. 88/89 (1987).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from faceskin.errors import InputError
+from faceskin.model.brdf import INTERPOLATIONS, SPACES, BRDFBasis
+from faceskin.model.fresnel import fr_dielectric_scalar
+
+__all__ = [
+    "LumitexelFit",
+    "NNLSResult",
+    "STATUS",
+    "batched_nnls",
+    "fit_lumitexels",
+    "iter_fit_lumitexels",
+]
+
+STATUS = {
+    0: "converged (normal equations)",
+    1: "converged (least-squares fallback)",
+    2: "iteration limit reached",
+    3: "KKT conditions not met to tolerance",
+    4: "no usable samples (x = 0)",
+    5: "non-finite or overflowing input (x = 0)",
+}
+"""Meaning of the per-problem ``status`` codes."""
+
+_FAST = {"reassoc", "contract"}
+_DEP_TOL = 1e-12  # relative Cholesky pivot below which a column counts as dependent
+_KKT_TOL = 1e-8  # relative KKT violation that sends a problem to the fallback
+_COND_MAX = 1e6  # condition estimate of A_P above which the normal equations are not trusted
+_PARALLEL_MIN = 64  # fewer problems than this run on the calling thread
+
+
+# ------------------------------------------------------------------ threads ---
+
+def _resolve_workers(workers) -> int:
+    if workers is None:
+        return os.cpu_count() or 1
+    try:
+        workers = int(workers)
+    except (TypeError, ValueError):
+        raise InputError(f"workers must be a positive integer or None, got {workers!r}") from None
+    if workers < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
+    return workers
+
+
+def _parallel_problems(kernel, n_problems: int, args: tuple, workers: int) -> None:
+    """Run ``kernel(*args, start, stop)`` over problems ``[0, n_problems)`` on threads (nogil kernels)."""
+    workers = min(workers, max(1, n_problems // (_PARALLEL_MIN // 2)))
+    if workers == 1 or n_problems < _PARALLEL_MIN:
+        kernel(*args, 0, n_problems)
+        return
+    kernel(*args, 0, 0)  # compile / load from the cache on this thread first
+    bounds = np.linspace(0, n_problems, 4 * workers + 1).astype(np.int64)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(kernel, *args, int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        for fut in futures:
+            fut.result()
+
+
+# ---------------------------------------------------- dense linear algebra ---
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _gram(At, G):
+    """``G = At At^T`` for ``At`` (Kp, n), ``Kp % 4 == 0``: 4 x 4 register blocks, dot products over n.
+
+    Only the upper blocks are computed, then mirrored: ``n Kp (Kp + 4) / 2``
+    multiply-adds. The 16 accumulators vectorise over ``n`` (AVX2 FMA; about
+    OpenBLAS's dsyrk or faster at 59 x 900: benchmarks/fit.py, part c).
+    """
+    kp, n = At.shape
+    for k in range(0, kp, 4):
+        for m in range(k, kp, 4):
+            s00 = s01 = s02 = s03 = 0.0
+            s10 = s11 = s12 = s13 = 0.0
+            s20 = s21 = s22 = s23 = 0.0
+            s30 = s31 = s32 = s33 = 0.0
+            for i in range(n):
+                x0 = At[k, i]
+                x1 = At[k + 1, i]
+                x2 = At[k + 2, i]
+                x3 = At[k + 3, i]
+                y0 = At[m, i]
+                y1 = At[m + 1, i]
+                y2 = At[m + 2, i]
+                y3 = At[m + 3, i]
+                s00 += x0 * y0
+                s01 += x0 * y1
+                s02 += x0 * y2
+                s03 += x0 * y3
+                s10 += x1 * y0
+                s11 += x1 * y1
+                s12 += x1 * y2
+                s13 += x1 * y3
+                s20 += x2 * y0
+                s21 += x2 * y1
+                s22 += x2 * y2
+                s23 += x2 * y3
+                s30 += x3 * y0
+                s31 += x3 * y1
+                s32 += x3 * y2
+                s33 += x3 * y3
+            G[k, m], G[k, m + 1], G[k, m + 2], G[k, m + 3] = s00, s01, s02, s03
+            G[k + 1, m], G[k + 1, m + 1], G[k + 1, m + 2], G[k + 1, m + 3] = s10, s11, s12, s13
+            G[k + 2, m], G[k + 2, m + 1], G[k + 2, m + 2], G[k + 2, m + 3] = s20, s21, s22, s23
+            G[k + 3, m], G[k + 3, m + 1], G[k + 3, m + 2], G[k + 3, m + 3] = s30, s31, s32, s33
+    for k in range(kp):
+        for m in range(k):
+            G[k, m] = G[m, k]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _dot(a, b, n):
+    s = 0.0
+    for i in range(n):
+        s += a[i] * b[i]
+    return s
+
+
+@numba.njit(cache=True, nogil=True)
+def _chol_append(G, pidx, npass, L, j):
+    """Append column ``j`` to the Cholesky factor ``L`` of ``G[pidx, pidx]`` (row ``npass``).
+
+    Returns the new squared pivot relative to ``G_jj`` (the squared sine of the
+    angle between ``a_j`` and the span of the passive columns); the row is
+    only valid when that is above the dependence threshold.
+    """
+    for a in range(npass):
+        s = G[pidx[a], j]
+        for b in range(a):
+            s -= L[a, b] * L[npass, b]
+        L[npass, a] = s / L[a, a]
+    d = G[j, j]
+    for b in range(npass):
+        d -= L[npass, b] * L[npass, b]
+    rel = d / G[j, j]
+    if rel > _DEP_TOL:
+        L[npass, npass] = math.sqrt(d)
+    return rel
+
+
+@numba.njit(cache=True, nogil=True)
+def _chol_solve(L, npass, rhs, z):
+    """``z = (L L^T)^-1 rhs`` (first ``npass`` entries); ``z`` may alias ``rhs``."""
+    for a in range(npass):
+        s = rhs[a]
+        for b in range(a):
+            s -= L[a, b] * z[b]
+        z[a] = s / L[a, a]
+    for a in range(npass - 1, -1, -1):
+        s = z[a]
+        for b in range(a + 1, npass):
+            s -= L[b, a] * z[b]
+        z[a] = s / L[a, a]
+
+
+@numba.njit(cache=True, nogil=True)
+def _chol_rebuild(G, pidx, npass, L):
+    """Factor ``G[pidx, pidx]`` from scratch; returns how many leading columns were accepted."""
+    for a in range(npass):
+        if _chol_append(G, pidx, a, L, pidx[a]) <= _DEP_TOL:
+            return a
+    return npass
+
+
+@numba.njit(cache=True, nogil=True)
+def _condition_estimate(G, pidx, npass, L, v, u):
+    """``sqrt(lambda_max / lambda_min)`` of ``G[pidx, pidx]``: a few power / inverse-power steps.
+
+    The condition number of the passive columns ``A_P`` (a lower bound,
+    typically within a factor ~2); 1 for one column, 0 for none.
+    """
+    if npass == 0:
+        return 0.0
+    if npass == 1:
+        return 1.0
+    for a in range(npass):
+        v[a] = 1.0 + 0.1 * a / npass
+    lam_max = 0.0
+    for _ in range(6):
+        nrm = math.sqrt(_dot(v, v, npass))
+        for a in range(npass):
+            v[a] /= nrm
+        for a in range(npass):
+            s = 0.0
+            for b in range(npass):
+                s += G[pidx[a], pidx[b]] * v[b]
+            u[a] = s
+        lam_max = _dot(v, u, npass)
+        for a in range(npass):
+            v[a] = u[a]
+    for a in range(npass):
+        v[a] = 1.0 - 0.1 * a / npass
+    lam_min_inv = 0.0
+    for _ in range(6):
+        nrm = math.sqrt(_dot(v, v, npass))
+        for a in range(npass):
+            v[a] /= nrm
+        _chol_solve(L, npass, v, u)
+        lam_min_inv = _dot(v, u, npass)
+        for a in range(npass):
+            v[a] = u[a]
+    if lam_max <= 0.0 or lam_min_inv <= 0.0:
+        return math.inf
+    return math.sqrt(lam_max * lam_min_inv)
+
+
+# ------------------------------------------------------------- active set ---
+
+@numba.njit(cache=True, nogil=True)
+def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w, col_norm):
+    """Lawson-Hanson NNLS on the normal equations ``G x = c`` (FNNLS form).
+
+    Returns ``(npass, n_iter, hit_limit)``; ``x`` (K) holds the solution,
+    ``pidx[:npass]`` the passive set in Cholesky order, ``L`` its factor.
+    """
+    for j in range(K):
+        x[j] = 0.0
+        inpass[j] = False
+        rejected[j] = False
+    npass = 0
+    n_iter = 0
+    threshold = tol * y_norm
+    converged = False
+    while n_iter < max_iter:
+        # gradient w = c - G x (the negative half-gradient of ||Ax - y||^2)
+        for j in range(K):
+            w[j] = c[j]
+        for a in range(npass):  # rows of the symmetric G: contiguous, vectorised
+            xa = x[pidx[a]]
+            row = G[pidx[a]]
+            for j in range(K):
+                w[j] -= xa * row[j]
+        best = -1
+        best_val = threshold
+        for j in range(K):
+            if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
+                continue
+            val = w[j] / col_norm[j]  # scale-free: |cos(a_j, r)| ||r||
+            if val > best_val:
+                best_val = val
+                best = j
+        if best < 0:
+            converged = True  # KKT: no direction of descent
+            break
+        if _chol_append(G, pidx, npass, L, best) <= _DEP_TOL:
+            rejected[best] = True  # (numerically) in the span of the passive columns
+            continue
+        pidx[npass] = best
+        inpass[best] = True
+        npass += 1
+        first = True
+        while True:
+            n_iter += 1
+            for a in range(npass):
+                z[a] = c[pidx[a]]
+            _chol_solve(L, npass, z, z)
+            if first and z[npass - 1] <= 0.0:
+                # the new column cannot carry a positive weight: rounding; reject it (LH's test)
+                npass -= 1
+                inpass[best] = False
+                rejected[best] = True
+                break
+            first = False
+            alpha = 2.0
+            amin = -1
+            for a in range(npass):
+                if z[a] <= 0.0:
+                    xa = x[pidx[a]]
+                    t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
+                    if t < alpha:
+                        alpha = t
+                        amin = a
+            if amin < 0:  # all positive: accept the subproblem's solution
+                for a in range(npass):
+                    x[pidx[a]] = z[a]
+                for j in range(K):
+                    rejected[j] = False
+                break
+            # step towards z until the blocking variable reaches 0; drop it and any other zeros
+            keep = 0
+            for a in range(npass):
+                j = pidx[a]
+                xj = x[j] + alpha * (z[a] - x[j])
+                if a != amin and xj > 0.0:
+                    x[j] = xj
+                    pidx[keep] = j
+                    keep += 1
+                else:
+                    x[j] = 0.0
+                    inpass[j] = False
+            npass = keep
+            good = _chol_rebuild(G, pidx, npass, L)
+            while good < npass:  # cannot happen in exact arithmetic (a subset of accepted columns)
+                j = pidx[good]
+                x[j] = 0.0
+                inpass[j] = False
+                for a in range(good, npass - 1):
+                    pidx[a] = pidx[a + 1]
+                npass -= 1
+                good = _chol_rebuild(G, pidx, npass, L)
+            if n_iter >= max_iter:
+                break
+    return npass, n_iter, not converged
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _residual(At, yv, nv, x, pidx, npass, r):
+    """``r = y - A_P x_P`` over the passive columns ``pidx[:npass]``."""
+    for i in range(nv):
+        r[i] = yv[i]
+    for a in range(npass):
+        xk = x[pidx[a]]
+        row = At[pidx[a]]
+        for i in range(nv):
+            r[i] -= xk * row[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _residual_gradient(At, yv, nv, K, x, r, g):
+    """``r = y - A x``, ``g = A^T r`` from the float64 ``At`` (K rows used); returns ``||r||^2``."""
+    for i in range(nv):
+        r[i] = yv[i]
+    for k in range(K):
+        xk = x[k]
+        if xk != 0.0:
+            row = At[k]
+            for i in range(nv):
+                r[i] -= xk * row[i]
+    for k in range(K):
+        g[k] = _dot(At[k], r, nv)
+    return _dot(r, r, nv)
+
+
+@numba.njit(cache=True, nogil=True)
+def _kkt_violation(g, x, K, col_norm, y_norm):
+    """Largest relative violation of the KKT conditions: ``g_j <= 0`` at ``x_j = 0``, ``g_j = 0`` at ``x_j > 0``."""
+    worst = 0.0
+    if y_norm <= 0.0:
+        return 0.0
+    for j in range(K):
+        if col_norm[j] <= 0.0:
+            continue
+        v = g[j] / col_norm[j]
+        if x[j] > 0.0:
+            v = abs(v)
+        if v > worst:
+            worst = v
+    return worst / y_norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, z, w, col_norm, r):
+    """Lawson-Hanson NNLS with every subproblem solved on ``A_P`` (LAPACK SVD least squares).
+
+    The fallback: no normal equations, so it is as accurate as the QR form.
+    Returns ``(npass, n_iter, hit_limit)``.
+    """
+    for j in range(K):
+        x[j] = 0.0
+        inpass[j] = False
+        rejected[j] = False
+    npass = 0
+    n_iter = 0
+    threshold = tol * y_norm
+    converged = False
+    while n_iter < max_iter:
+        _residual_gradient(At, yv, nv, K, x, r, w)
+        best = -1
+        best_val = threshold
+        for j in range(K):
+            if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
+                continue
+            val = w[j] / col_norm[j]
+            if val > best_val:
+                best_val = val
+                best = j
+        if best < 0:
+            converged = True  # KKT: no direction of descent
+            break
+        pidx[npass] = best
+        inpass[best] = True
+        npass += 1
+        first = True
+        while True:
+            n_iter += 1
+            ap = np.empty((nv, npass))
+            for a in range(npass):
+                row = At[pidx[a]]
+                for i in range(nv):
+                    ap[i, a] = row[i]
+            sol = np.linalg.lstsq(ap, yv[:nv].copy())[0]
+            for a in range(npass):
+                z[a] = sol[a]
+            if first and z[npass - 1] <= 0.0:
+                npass -= 1
+                inpass[best] = False
+                rejected[best] = True
+                break
+            first = False
+            alpha = 2.0
+            amin = -1
+            for a in range(npass):
+                if z[a] <= 0.0:
+                    xa = x[pidx[a]]
+                    t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
+                    if t < alpha:
+                        alpha = t
+                        amin = a
+            if amin < 0:
+                for a in range(npass):
+                    x[pidx[a]] = z[a]
+                for j in range(K):
+                    rejected[j] = False
+                break
+            keep = 0
+            for a in range(npass):
+                j = pidx[a]
+                xj = x[j] + alpha * (z[a] - x[j])
+                if a != amin and xj > 0.0:
+                    x[j] = xj
+                    pidx[keep] = j
+                    keep += 1
+                else:
+                    x[j] = 0.0
+                    inpass[j] = False
+            npass = keep
+            if n_iter >= max_iter:
+                break
+    return npass, n_iter, not converged
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L, z, w, g, col_norm, r, v, u):
+    """Solve one problem: ``At`` (Kp, nv) holds ``A^T`` in rows ``0..K-1`` and ``y`` (also ``yv``) in row ``K``.
+
+    Returns ``(rnorm, status, n_iter, n_active, cond)``.
+    """
+    # row K of At is y: the Gram of the augmented matrix holds c = A^T y in column K and ||y||^2
+    _gram(At, G)
+    for k in range(K):
+        c[k] = G[k, K]
+    y_norm = math.sqrt(G[K, K]) if G[K, K] > 0.0 else 0.0
+    if not math.isfinite(G[K, K]):
+        y_norm = math.nan
+    # a NaN / Inf (or an overflowing) entry anywhere makes a diagonal of G or ||y|| non-finite:
+    # the input check costs no extra pass over A
+    finite = math.isfinite(y_norm)
+    for k in range(K):
+        finite = finite and math.isfinite(G[k, k])
+    if not finite:
+        for k in range(K):
+            x[k] = 0.0
+        return math.nan, 5, 0, 0, 0.0
+    for k in range(K):
+        col_norm[k] = math.sqrt(G[k, k]) if G[k, k] > 0.0 else 0.0
+    npass, n_iter, limit = _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w,
+                                      col_norm)
+    # one corrected semi-normal-equations step on the passive set (Björck 1987):
+    # r = y - A_P x_P, dz = (R^T R)^-1 A_P^T r with the Cholesky factor R = L^T
+    if npass > 0:
+        _residual(At, yv, nv, x, pidx, npass, r)
+        for a in range(npass):
+            z[a] = _dot(At[pidx[a]], r, nv)
+        _chol_solve(L, npass, z, z)
+        ok = True
+        for a in range(npass):
+            if x[pidx[a]] + z[a] <= 0.0:
+                ok = False
+        if ok:
+            for a in range(npass):
+                x[pidx[a]] += z[a]
+    f = _residual_gradient(At, yv, nv, K, x, r, g)
+    cond = _condition_estimate(G, pidx, npass, L, v, u)
+    kkt_ok = _kkt_violation(g, x, K, col_norm, y_norm) <= _KKT_TOL
+    status = 0 if kkt_ok and not limit else (2 if limit else 3)
+    if status != 0 or cond > _COND_MAX:
+        # the normal equations are not trusted: the active-set algorithm again on A itself
+        x2 = z[K:]
+        _, n_iter2, limit2 = _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x2, pidx, inpass, rejected, z, w,
+                                       col_norm, r)
+        f2 = _residual_gradient(At, yv, nv, K, x2, r, g)
+        n_iter += n_iter2
+        kkt2_ok = _kkt_violation(g, x2, K, col_norm, y_norm) <= _KKT_TOL
+        if f2 <= f or limit:  # the lower objective wins (both are computed from A)
+            for k in range(K):
+                x[k] = x2[k]
+            f = f2
+            status = 1 if kkt2_ok and not limit2 else (2 if limit2 else 3)
+        # passive set and factor of the final x, for the condition estimate
+        npass = 0
+        for k in range(K):
+            if x[k] > 0.0:
+                pidx[npass] = k
+                npass += 1
+        npass = _chol_rebuild(G, pidx, npass, L)
+        cond = _condition_estimate(G, pidx, npass, L, v, u)
+    n_active = 0
+    for k in range(K):
+        if x[k] > 0.0:
+            n_active += 1
+    return math.sqrt(max(f, 0.0)), status, n_iter, n_active, cond
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_range(T, rows, s, yall, off, K, tol, max_iter, x_out, rnorm, status, n_iter, n_active, cond,
+                 start, stop):
+    """Problems ``start..stop``: problem ``p`` has samples ``off[p]..off[p+1]``.
+
+    Sample ``q`` is the row ``T[rows[q]]`` (float32 or float64, ``K`` values)
+    scaled by ``s[q]``, with right-hand side ``yall[q]``.
+    """
+    if stop <= start:
+        return
+    kp = (K + 1 + 3) // 4 * 4  # K columns, then y, padded to the Gram kernel's 4 x 4 blocks
+    nmax = 1
+    for p in range(start, stop):
+        nmax = max(nmax, off[p + 1] - off[p])
+    buf = np.zeros(kp * nmax)
+    r = np.empty(nmax)
+    G = np.empty((kp, kp))
+    c = np.empty(K)
+    x = np.empty(K)
+    pidx = np.empty(K, dtype=np.int64)
+    inpass = np.empty(K, dtype=np.bool_)
+    rejected = np.empty(K, dtype=np.bool_)
+    L = np.zeros((K, K))
+    z = np.empty(2 * K)
+    w = np.empty(K)
+    g = np.empty(K)
+    col_norm = np.empty(K)
+    v = np.empty(K)
+    u = np.empty(K)
+    for p in range(start, stop):
+        o0 = off[p]
+        nv = off[p + 1] - o0
+        if nv == 0:
+            for k in range(K):
+                x_out[p, k] = 0.0
+            rnorm[p] = 0.0
+            status[p] = 4
+            n_iter[p] = 0
+            n_active[p] = 0
+            cond[p] = 0.0
+            continue
+        At = buf[:kp * nv].reshape(kp, nv)
+        yv = At[K]
+        for i in range(nv):
+            q = o0 + i
+            row = rows[q]
+            sq = s[q]
+            for k in range(K):
+                At[k, i] = sq * T[row, k]
+            yv[i] = yall[q]
+        for k in range(K + 1, kp):
+            for i in range(nv):
+                At[k, i] = 0.0
+        rn, st, it, na, cn = _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L, z, w,
+                                        g, col_norm, r, v, u)
+        for k in range(K):
+            x_out[p, k] = x[k]
+        rnorm[p] = rn
+        status[p] = st
+        n_iter[p] = it
+        n_active[p] = na
+        cond[p] = cn
+
+
+# ----------------------------------------------------------------- results ---
+
+@dataclass
+class NNLSResult:
+    """Solutions of a batch of NNLS problems ``min ||W^(1/2) (A_p x - b_p)||, x >= 0``.
+
+    Attributes
+    ----------
+    x : (P, K) float64, >= 0
+    rnorm : (P,) float64
+        Residual 2-norm ``||W^(1/2) (A_p x - b_p)||`` over the used samples
+        (scipy's ``rnorm``); the objective is ``rnorm**2``.
+    status : (P,) int8
+        :data:`STATUS` codes.
+    n_iter : (P,) int32
+        Active-set iterations (normal-equation pass plus any fallback).
+    n_active : (P,) int32
+        Number of positive coefficients (the passive set).
+    condition : (P,) float64
+        Estimated 2-norm condition number of the weighted passive columns
+        ``A_P`` (power / inverse-power iteration on ``A_P^T A_P``; a lower
+        bound, typically within a factor 2). 0 when ``x = 0``.
+    n_samples : (P,) int32
+        Samples used (valid, positive weight).
+    """
+
+    x: np.ndarray
+    rnorm: np.ndarray
+    status: np.ndarray
+    n_iter: np.ndarray
+    n_active: np.ndarray
+    condition: np.ndarray
+    n_samples: np.ndarray
+
+    @property
+    def objective(self) -> np.ndarray:
+        """(P,) float64 ``rnorm**2``."""
+        return self.rnorm * self.rnorm
+
+    @classmethod
+    def concatenate(cls, parts) -> NNLSResult:
+        parts = list(parts)
+        if not parts:
+            raise InputError("no NNLS problems were given")
+        return cls(*(np.concatenate([getattr(q, name) for q in parts]) for name in cls.__dataclass_fields__))
+
+
+def _empty_results(P: int, K: int):
+    return (np.empty((P, K)), np.empty(P), np.empty(P, dtype=np.int8), np.empty(P, dtype=np.int32),
+            np.empty(P, dtype=np.int32), np.empty(P))
+
+
+def _run_solver(T, rows, s, y, off, K, tol, max_iter, workers, what="A") -> NNLSResult:
+    P = off.size - 1
+    x, rnorm, status, n_iter, n_active, cond = _empty_results(P, K)
+    _parallel_problems(_solve_range, P, (T, rows, s, y, off, int(K), float(tol), int(max_iter), x, rnorm, status,
+                                         n_iter, n_active, cond), workers)
+    bad = np.flatnonzero(status == 5)
+    if bad.size:
+        raise InputError(f"{what} contains NaN or Inf (or values whose squares overflow) in {bad.size} problem(s), "
+                         f"first: problem {int(bad[0])}")
+    return NNLSResult(x, rnorm, status, n_iter, n_active, cond, np.diff(off).astype(np.int32))
+
+
+# ------------------------------------------------------------ batched NNLS ---
+
+def _check_tol(tol, max_iter, K):
+    try:
+        tol = float(tol)
+    except (TypeError, ValueError):
+        raise InputError(f"tol must be a number, got {tol!r}") from None
+    if not (0.0 < tol < 1.0):
+        raise InputError(f"tol must be in (0, 1), got {tol}")
+    if max_iter is None:
+        max_iter = 3 * K
+    try:
+        max_iter = int(max_iter)
+    except (TypeError, ValueError):
+        raise InputError(f"max_iter must be a positive integer, got {max_iter!r}") from None
+    if max_iter < 1:
+        raise InputError(f"max_iter must be >= 1, got {max_iter}")
+    return tol, max_iter
+
+
+def _as_real(a, name: str, keep_float32: bool = False) -> np.ndarray:
+    try:
+        arr = np.asarray(a)
+        if not (keep_float32 and arr.dtype == np.float32):
+            arr = arr.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a real array: {exc}") from None
+    return arr
+
+
+def _dense_problems(A, b, weights, valid):
+    """Validated views and the flat sample layout of a dense batch."""
+    A = _as_real(A, "A", keep_float32=True)
+    b = _as_real(b, "b")
+    if A.ndim != 3:
+        raise InputError(f"A must have shape (P, n, K), got {A.shape}")
+    P, n, K = A.shape
+    if K < 1:
+        raise InputError(f"A must have at least one column (K >= 1), got shape {A.shape}")
+    if b.shape != (P, n):
+        raise InputError(f"b must have shape {(P, n)} to match A {A.shape}, got {b.shape}")
+    use = np.ones((P, n), dtype=bool)
+    if valid is not None:
+        valid = np.asarray(valid)
+        if valid.shape != (P, n) or valid.dtype != np.bool_:
+            raise InputError(f"valid must be a boolean array of shape {(P, n)}, got {valid.dtype} {valid.shape}")
+        use &= valid
+    wts = None
+    if weights is not None:
+        wts = _as_real(weights, "weights")
+        if wts.shape != (P, n):
+            raise InputError(f"weights must have shape {(P, n)}, got {wts.shape}")
+        if not np.isfinite(wts[use]).all() or (wts[use] < 0).any():
+            raise InputError("weights must be finite and non-negative (in valid samples)")
+        use &= wts > 0
+    rows = np.flatnonzero(use.ravel())
+    counts = use.sum(axis=1)
+    off = np.zeros(P + 1, dtype=np.int64)
+    np.cumsum(counts, out=off[1:])
+    s = np.sqrt(wts.ravel()[rows]) if wts is not None else np.ones(rows.size)
+    y = b.ravel()[rows] * s
+    if not np.isfinite(y).all():
+        raise InputError("b contains NaN or Inf in used samples")
+    T = np.ascontiguousarray(A.reshape(P * n, K))
+    return T, rows.astype(np.int64), np.ascontiguousarray(s), np.ascontiguousarray(y), off, K
+
+
+def batched_nnls(A, b=None, *, weights=None, valid=None, tol: float = 1e-10, max_iter: int | None = None,
+                 workers=None) -> NNLSResult:
+    """Solve many small independent non-negative least-squares problems.
+
+    ``x_p = argmin_{x >= 0} sum_i w_pi (A_p x - b_p)_i^2`` for every problem
+    ``p``: Lawson-Hanson on the normal equations with a least-squares fallback
+    (module docstring). The optimum is scipy.optimize.nnls's (to rounding).
+
+    Parameters
+    ----------
+    A : (P, n, K) array_like, or an iterable of chunks
+        Problem matrices (float32 is used as it is, anything else as float64).
+        With ``b=None``, an iterable of tuples ``(A_c, b_c)``,
+        ``(A_c, b_c, weights_c)`` or ``(A_c, b_c, weights_c, valid_c)``
+        (``weights_c``/``valid_c`` may be None), each a dense batch of
+        ``(P_c, n_c, K)``: the chunks are solved one after another (only one
+        chunk in memory) and the results concatenated.
+    b : (P, n) array_like
+        Right-hand sides.
+    weights : (P, n) array_like, optional, keyword-only
+        Non-negative per-sample weights (the rows are scaled by ``sqrt(w)``);
+        weight 0 drops the sample.
+    valid : (P, n) bool array, optional, keyword-only
+        Samples to use (False: flagged invalid, left out).
+    tol : float, keyword-only
+        Optimality tolerance: the active set stops growing when every free
+        variable's gradient satisfies ``a_j^T r <= tol ||a_j|| ||b||`` (the
+        objective then cannot drop by more than ``tol^2 ||b||^2`` per
+        variable).
+    max_iter : int, optional, keyword-only
+        Active-set iterations per problem (default ``3 K``, as scipy).
+    workers : int or None, keyword-only
+        Threads (None: all cores).
+
+    Returns
+    -------
+    NNLSResult
+        ``x`` (P, K), ``rnorm``, ``status``, ``n_iter``, ``n_active``,
+        ``condition``, ``n_samples``.
+
+    Raises
+    ------
+    InputError
+        Bad shapes, NaN / Inf, negative weights, bad options.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> A = np.array([[[1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]])
+    >>> batched_nnls(A, np.array([[2.0, 1.0, 1.0]])).x
+    array([[1.5, 1. ]])
+    """
+    workers = _resolve_workers(workers)
+    if b is None:
+        if isinstance(A, np.ndarray):
+            raise InputError("b is required when A is an array (pass chunks as an iterable of (A_c, b_c) tuples)")
+        if weights is not None or valid is not None:
+            raise InputError("with chunks, pass weights / valid inside each chunk tuple")
+        return NNLSResult.concatenate(_iter_chunks(A, tol, max_iter, workers))
+    T, rows, s, y, off, K = _dense_problems(A, b, weights, valid)
+    tol, max_iter = _check_tol(tol, max_iter, K)
+    return _run_solver(T, rows, s, y, off, K, tol, max_iter, workers)
+
+
+def _iter_chunks(chunks, tol, max_iter, workers) -> Iterator[NNLSResult]:
+    if not isinstance(chunks, Iterable):
+        raise InputError(f"A must be an array or an iterable of (A_c, b_c, ...) chunks, got {type(chunks).__name__}")
+    K0 = None
+    for i, chunk in enumerate(chunks):
+        if not isinstance(chunk, tuple) or not 2 <= len(chunk) <= 4:
+            raise InputError(f"chunk {i} must be a tuple (A_c, b_c[, weights_c[, valid_c]])")
+        a_c, b_c, w_c, v_c = (*chunk, None, None)[:4]
+        T, rows, s, y, off, K = _dense_problems(a_c, b_c, w_c, v_c)
+        if K0 is not None and K != K0:
+            raise InputError(f"chunk {i} has {K} columns, earlier chunks {K0}")
+        K0 = K
+        tl, mi = _check_tol(tol, max_iter, K)
+        yield _run_solver(T, rows, s, y, off, K, tl, mi, workers, what=f"A (chunk {i})")
+
+
+# ------------------------------------------------------- lumitexel system ---
+
+@numba.njit(cache=True, nogil=True)
+def _sample_system(cos_i, refl, sqrt_w, eta, use_fresnel, cube, cosine_in_data, s, y):
+    """Per-sample row scale ``s`` and right-hand side ``y`` of the fit system (module docstring)."""
+    for q in range(cos_i.size):
+        c = cos_i[q]
+        sc = c * fr_dielectric_scalar(c, eta) if use_fresnel else c
+        yq = refl[q] if cosine_in_data else c * refl[q]
+        if cube:
+            s[q] = sqrt_w[q] * np.cbrt(sc)
+            y[q] = sqrt_w[q] * np.cbrt(yq)
+        else:
+            s[q] = sqrt_w[q] * sc
+            y[q] = sqrt_w[q] * yq
+
+
+@dataclass
+class LumitexelFit:
+    """Per-lumitexel fit of the surface BRDF over a basis (PAPER.md §4).
+
+    Attributes
+    ----------
+    coeffs : (P, K) float64, >= 0
+        Coefficients over the basis in ``space`` (the SkinModel's ``coeffs``
+        for a basis stored in that space; module docstring).
+    residual : (P,) float64
+        ``||A x - y||`` of the fit system, in the fit space (cube-root space:
+        units of (1/sr)^(1/3)); weighted by the sample weights.
+    relative_residual : (P,) float64
+        ``residual / ||y||`` (0 when ``y = 0``).
+    condition : (P,) float64
+        Condition estimate of the lumitexel's active columns (:class:`NNLSResult`).
+    n_samples : (P,) int32
+        Samples used.
+    n_active : (P,) int32
+        Positive coefficients.
+    status : (P,) int8
+        :data:`STATUS` codes.
+    space : str
+    names : tuple of str
+        Basis BRDF names, one per column of ``coeffs``.
+    """
+
+    coeffs: np.ndarray
+    residual: np.ndarray
+    relative_residual: np.ndarray
+    condition: np.ndarray
+    n_samples: np.ndarray
+    n_active: np.ndarray
+    status: np.ndarray
+    space: str
+    names: tuple
+
+    def badly_conditioned(self, *, max_condition: float = 1e6, min_samples: int = 20) -> np.ndarray:
+        """(P,) bool: lumitexels to leave to the texture-space interpolation (PAPER.md §2).
+
+        True where fewer than ``min_samples`` samples were used, the active
+        columns' condition estimate exceeds ``max_condition``, or the solver
+        did not converge (status 2, 3, 4).
+        """
+        return ((self.n_samples < int(min_samples)) | (self.condition > float(max_condition))
+                | (self.status >= 2))
+
+    @classmethod
+    def concatenate(cls, parts) -> LumitexelFit:
+        parts = list(parts)
+        if not parts:
+            raise InputError("no lumitexels were given")
+        arrays = {name: np.concatenate([getattr(q, name) for q in parts])
+                  for name in ("coeffs", "residual", "relative_residual", "condition", "n_samples", "n_active",
+                               "status")}
+        return cls(**arrays, space=parts[0].space, names=parts[0].names)
+
+
+def _check_fit_options(basis, space, interpolation, eta):
+    if not isinstance(basis, BRDFBasis):
+        raise InputError(f"basis must be a BRDFBasis, got {type(basis).__name__}")
+    if space not in SPACES:
+        raise InputError(f"space must be one of {SPACES}, got {space!r}")
+    if interpolation not in INTERPOLATIONS:
+        raise InputError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
+    if eta is not None:
+        try:
+            eta = float(eta)
+        except (TypeError, ValueError):
+            raise InputError(f"eta must be a number or None, got {eta!r}") from None
+        if not (math.isfinite(eta) and eta > 0.0):
+            raise InputError(f"eta must be finite and > 0, got {eta}")
+    return basis.to_space(space), eta
+
+
+def _lumitexel_chunk(wi, wo, refl, valid, weights, where: str):
+    """Validated chunk arrays and the flat list of the samples to use."""
+    wi = _as_real(wi, f"wi_local{where}")
+    wo = _as_real(wo, f"wo_local{where}")
+    refl = _as_real(refl, f"reflectance{where}")
+    if refl.ndim != 2:
+        raise InputError(f"reflectance{where} must have shape (P, n), got {refl.shape}")
+    P, n = refl.shape
+    if wi.shape != (P, n, 3) or wo.shape != (P, n, 3):
+        raise InputError(f"wi_local and wo_local{where} must have shape {(P, n, 3)}, got {wi.shape}, {wo.shape}")
+    use = np.ones((P, n), dtype=bool) if valid is None else np.asarray(valid)
+    if use.shape != (P, n) or use.dtype != np.bool_:
+        raise InputError(f"valid{where} must be a boolean array of shape {(P, n)}, got {use.dtype} {use.shape}")
+    use = use & (wi[..., 2] > 0.0) & (wo[..., 2] > 0.0)
+    sw = None
+    if weights is not None:
+        sw = _as_real(weights, f"weights{where}")
+        if sw.shape != (P, n):
+            raise InputError(f"weights{where} must have shape {(P, n)}, got {sw.shape}")
+        if not np.isfinite(sw[use]).all() or (sw[use] < 0).any():
+            raise InputError(f"weights{where} must be finite and non-negative (in valid samples)")
+        use &= sw > 0
+    rows = np.flatnonzero(use.ravel())
+    wi_v = wi.reshape(-1, 3)[rows]
+    wo_v = wo.reshape(-1, 3)[rows]
+    r_v = refl.ravel()[rows]
+    if not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all()):
+        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
+    if not np.isfinite(r_v).all():
+        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
+    for name, d in (("wi_local", wi_v), ("wo_local", wo_v)):
+        nrm = np.einsum("ij,ij->i", d, d)
+        if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
+            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+    sqrt_w = np.sqrt(sw.ravel()[rows]) if sw is not None else np.ones(rows.size)
+    counts = use.sum(axis=1)
+    off = np.zeros(P + 1, dtype=np.int64)
+    np.cumsum(counts, out=off[1:])
+    return wi_v, wo_v, r_v, sqrt_w, off
+
+
+def _fit_chunk(basis, wi, wo, refl, valid, weights, *, space, interpolation, eta, cosine_in_data, tol, max_iter,
+               workers, where="") -> LumitexelFit:
+    wi_v, wo_v, r_v, sqrt_w, off = _lumitexel_chunk(wi, wo, refl, valid, weights, where)
+    K = basis.n_basis
+    T = basis.gather(wi_v, wo_v, interpolation=interpolation, workers=workers)  # (Nv, K) float32, fit space
+    s = np.empty(r_v.size)
+    y = np.empty(r_v.size)
+    _sample_system(np.ascontiguousarray(wi_v[:, 2]), np.ascontiguousarray(r_v), sqrt_w,
+                   1.0 if eta is None else eta, eta is not None, space == "cube-root", bool(cosine_in_data), s, y)
+    rows = np.arange(r_v.size, dtype=np.int64)
+    res = _run_solver(T, rows, s, y, off, K, tol, max_iter, workers, what=f"the gathered basis values{where}")
+    counts = np.diff(off)
+    y_norm = np.sqrt(np.bincount(np.repeat(np.arange(counts.size), counts), weights=y * y, minlength=counts.size))
+    rel = np.divide(res.rnorm, y_norm, out=np.zeros_like(y_norm), where=y_norm > 0)
+    return LumitexelFit(res.x, res.rnorm, rel, res.condition, res.n_samples, res.n_active, res.status, space,
+                        basis.names)
+
+
+def iter_fit_lumitexels(chunks, basis: BRDFBasis, *, space: str = "cube-root", interpolation: str = "trilinear",
+                        eta: float | None = 1.3, cosine_in_data: bool = False, tol: float = 1e-10,
+                        max_iter: int | None = None, workers=None) -> Iterator[LumitexelFit]:
+    """Fit streamed batches of lumitexels; yields one :class:`LumitexelFit` per chunk.
+
+    Parameters
+    ----------
+    chunks : iterable of tuples
+        ``(wi_local, wo_local, reflectance, valid)`` or
+        ``(wi_local, wo_local, reflectance, valid, weights)`` per chunk, with
+        the shapes of :func:`fit_lumitexels` (``valid`` / ``weights`` may be
+        None). Only one chunk and its gathers are in memory at a time.
+    basis, space, interpolation, eta, cosine_in_data, tol, max_iter, workers
+        As :func:`fit_lumitexels`.
+
+    Yields
+    ------
+    LumitexelFit
+    """
+    workers = _resolve_workers(workers)
+    basis, eta = _check_fit_options(basis, space, interpolation, eta)
+    tol, max_iter = _check_tol(tol, max_iter, basis.n_basis)
+    if not isinstance(chunks, Iterable):
+        raise InputError(f"chunks must be an iterable of tuples, got {type(chunks).__name__}")
+    for i, chunk in enumerate(chunks):
+        if not isinstance(chunk, tuple) or len(chunk) not in (4, 5):
+            raise InputError(f"chunk {i} must be a tuple (wi_local, wo_local, reflectance, valid[, weights])")
+        wi, wo, refl, valid, weights = (*chunk, None)[:5]
+        yield _fit_chunk(basis, wi, wo, refl, valid, weights, space=space, interpolation=interpolation, eta=eta,
+                         cosine_in_data=cosine_in_data, tol=tol, max_iter=max_iter, workers=workers,
+                         where=f" (chunk {i})")
+
+
+def fit_lumitexels(wi_local, wo_local, reflectance, valid, basis: BRDFBasis, *, space: str = "cube-root",
+                   interpolation: str = "trilinear", eta: float | None = 1.3, cosine_in_data: bool = False,
+                   weights=None, chunk_size: int = 1024, tol: float = 1e-10, max_iter: int | None = None,
+                   workers=None, progress=None) -> LumitexelFit:
+    """Fit every lumitexel's interface reflection as a non-negative combination of basis BRDFs (PAPER.md §4).
+
+    Builds each lumitexel's system from the basis gathers chunk by chunk (the
+    ``(P, n, K)`` matrix never exists at once) and solves it with the batched
+    NNLS of :func:`batched_nnls`.
+
+    Parameters
+    ----------
+    wi_local, wo_local : (P, n, 3) array_like
+        Unit directions to the light and to the camera in each surfel's local
+        frame (normal +z), per sample. May be memory maps: only
+        ``chunk_size`` lumitexels are read at a time.
+    reflectance : (P, n) array_like, 1/sr
+        Interface reflection ``R_i = fr_i - Rd / pi`` with ``fr = L / E``
+        (BRDF units, cosine divided out; see ``cosine_in_data``).
+    valid : (P, n) bool array_like or None
+        Samples to use (None: all). Samples with ``wi_z <= 0`` or
+        ``wo_z <= 0`` are always left out.
+    basis : BRDFBasis
+        The basis BRDFs, already convolved with the light's disk kernel
+        (:func:`faceskin.model.brdf.disk_filter`); converted to ``space`` if
+        stored in the other one.
+    space : "cube-root" or "linear", keyword-only
+        Fit space (module docstring): ``"cube-root"`` gives coefficients for
+        ``fs = (sum_k c_k b_k^(1/3))^3``, ``"linear"`` for ``fs = sum_k c_k b_k``.
+    interpolation : "trilinear" or "nearest", keyword-only
+        Table lookup (:meth:`BRDFBasis.gather`).
+    eta : float or None, keyword-only
+        Relative index of refraction: the model columns carry
+        ``Fr(eta, cos theta_l)`` (the SkinModel's ``f_skin = Fr fs``, PAPER.md
+        §1). None: no Fresnel factor (the caller divided it out of ``R``, or
+        the basis includes it).
+    cosine_in_data : bool, keyword-only
+        True when ``reflectance`` already carries ``cos(theta_l)``
+        (``L d^2 / I - cos Rd / pi``, the paper's "not divided out" form).
+    weights : (P, n) array_like, optional, keyword-only
+        Non-negative per-sample weights of the squared residuals.
+    chunk_size : int, keyword-only
+        Lumitexels per chunk (memory ~ ``chunk_size * n * (K * 4 + 100)`` bytes).
+    tol, max_iter, workers : keyword-only
+        As :func:`batched_nnls`.
+    progress : callable, optional, keyword-only
+        Called as ``progress(done, total)`` after each chunk.
+
+    Returns
+    -------
+    LumitexelFit
+        ``coeffs`` (P, K), ``residual``, ``relative_residual``, ``condition``,
+        ``n_samples``, ``n_active``, ``status``.
+
+    Raises
+    ------
+    InputError
+        Bad shapes, NaN / Inf in used samples, non-unit directions, bad options.
+    """
+    try:
+        chunk_size = int(chunk_size)
+    except (TypeError, ValueError):
+        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}") from None
+    if chunk_size < 1:
+        raise InputError(f"chunk_size must be >= 1, got {chunk_size}")
+    shape = np.shape(reflectance)
+    if len(shape) != 2:
+        raise InputError(f"reflectance must have shape (P, n), got {shape}")
+    P = shape[0]
+    if P == 0:
+        raise InputError("no lumitexels were given (P = 0)")
+    for name, arr in (("wi_local", wi_local), ("wo_local", wo_local)):
+        if np.shape(arr) != (*shape, 3):
+            raise InputError(f"{name} must have shape {(*shape, 3)}, got {np.shape(arr)}")
+
+    def chunks():
+        for p0 in range(0, P, chunk_size):
+            p1 = min(P, p0 + chunk_size)
+            yield (np.asarray(wi_local[p0:p1]), np.asarray(wo_local[p0:p1]), np.asarray(reflectance[p0:p1]),
+                   None if valid is None else np.asarray(valid[p0:p1]),
+                   None if weights is None else np.asarray(weights[p0:p1]))
+
+    parts = []
+    for part in iter_fit_lumitexels(chunks(), basis, space=space, interpolation=interpolation, eta=eta,
+                                    cosine_in_data=cosine_in_data, tol=tol, max_iter=max_iter, workers=workers):
+        parts.append(part)
+        if progress is not None:
+            progress(sum(q.coeffs.shape[0] for q in parts), P)
+    return LumitexelFit.concatenate(parts)
