@@ -131,3 +131,14 @@ def make_tile():
                              normal=geo, light_position=lights, camera_center=cams)
 
     return build
+
+
+@pytest.fixture(scope="session")
+def small_basis():
+    """The capture's own (small) basis: ten GGX lobes and a sheen lobe of the library."""
+    return _small_basis()
+
+
+@pytest.fixture(scope="session")
+def capture_size():
+    return CAPTURE_SIZE

@@ -13,6 +13,7 @@ import typer
 from faceskin.cli import basis as _basis
 from faceskin.cli import capture as _capture
 from faceskin.cli import demo as _demo
+from faceskin.cli import fit as _fit
 from faceskin.cli import render as _render
 from faceskin.cli import synth as _synth
 from faceskin.cli import info as _info
@@ -30,6 +31,7 @@ app.add_typer(_basis.app, name="basis")
 app.add_typer(_synth.app, name="synth")
 app.command("capture")(_capture.capture)
 app.command("render")(_render.render)
+app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
 
 EXIT_USER_ERROR = 2

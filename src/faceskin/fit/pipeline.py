@@ -39,6 +39,9 @@ class FitOptions:
     interpolation : BRDF table lookups
     normal_method : "photometric" (default, measured better) or "paper"
     disk_filter : convolve the basis with the LEDs' disk (PAPER.md §4)
+    max_condition, min_samples : a lumitexel whose NNLS system has a larger
+        condition estimate or fewer usable samples is badly conditioned: left
+        out of the NMF and filled by the interpolation when baking
     """
 
     size: int = 1024
@@ -51,6 +54,8 @@ class FitOptions:
     disk_filter: bool = True
     seed: int = 0
     chunk_size: int = 2048
+    max_condition: float = 1e4
+    min_samples: int = 20
 
 
 @dataclass
@@ -148,6 +153,8 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     n = len(store.surfel_set)
     coeffs = np.zeros((n, basis.n_basis))
     resid = np.full(n, np.nan)
+    cond = np.full(n, np.inf)
+    n_samp = np.zeros(n, dtype=np.int64)
     systems = []
     for tile in store.tiles():
         ir = interface_reflection(tile, albedo)
@@ -157,11 +164,14 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
                              chunk_size=opts.chunk_size)
         coeffs[tile.start:tile.stop] = fit.coeffs
         resid[tile.start:tile.stop] = fit.relative_residual
+        cond[tile.start:tile.stop] = fit.condition
+        n_samp[tile.start:tile.stop] = fit.n_samples
         systems.append((tile.start, tile.stop, pad))
     tick("NNLS (full basis)", t0)
 
     t0 = time.perf_counter()
-    seen = np.isfinite(resid)
+    seen = np.isfinite(resid) & (np.nan_to_num(cond, nan=np.inf) <= opts.max_condition) & (n_samp >= opts.min_samples)
+    coeffs[~seen] = np.nan  # badly conditioned: filled by the bake's interpolation
     curve = None
     k = opts.n_nmf
     if k is None or opts.nmf_ks:
@@ -177,8 +187,8 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
         nmf_fit_basis, fit = nmf_mod.refit(pad["wi_local"], pad["wo_local"], pad["reflectance"], pad["valid"],
                                            fit_basis, factors.H, space=opts.space, interpolation=opts.interpolation,
                                            eta=eta, cosine_in_data=True, chunk_size=opts.chunk_size)
-        nmf_coeffs[start:stop] = fit.coeffs
-        resid_nmf[start:stop] = fit.relative_residual
+        nmf_coeffs[start:stop] = np.where(seen[start:stop, None], fit.coeffs, np.nan)
+        resid_nmf[start:stop] = np.where(seen[start:stop], fit.relative_residual, np.nan)
     model_basis = nmf_mod.nmf_basis(factors.H, basis.to_space(opts.space))
     tick(f"NMF (k={k}) + refit", t0)
 
@@ -202,7 +212,8 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     full = SkinModel(coeffs=np.maximum(maps["coeffs_full"], 0).astype(np.float32), basis=basis.to_space(opts.space),
                      provenance=prov, **common)
     counts = {k: int(np.sum(v)) for k, v in vars(store.counts).items() if isinstance(v, np.ndarray)}
+    counts["badly_conditioned"] = int((~seen).sum())
     return FitResult(model=model, full_model=full, curve=curve, counts=counts, timings=timings,
-                     warnings=list(tr.warnings), residual_full=float(np.nanmedian(resid)),
+                     warnings=list(tr.warnings), residual_full=float(np.nanmedian(resid[seen])),
                      residual_nmf=float(np.nanmedian(resid_nmf)))
 

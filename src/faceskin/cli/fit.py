@@ -1,0 +1,36 @@
+"""``faceskin fit CAPTURE OUT``: fit a SkinModel to a capture bundle (work in progress: see the README)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+
+def fit(
+    capture: Path = typer.Argument(..., help="Capture bundle (virtual or real)."),
+    out: Path = typer.Argument(..., help="Model bundle directory to write."),
+    size: int = typer.Option(1024, "--size", help="Map resolution (2048: the paper's)."),
+    k: int = typer.Option(4, "--k", help="NMF bases (0: choose from the error curve)."),
+    space: str = typer.Option("cube-root", "--space", help="cube-root (the paper) | linear"),
+    basis: Path | None = typer.Option(None, "--basis", help="Directory of MERL .binary files instead of the default basis."),
+    curve_png: Path | None = typer.Option(None, "--curve", help="Write the NMF error-vs-k curve (Figure 15) here."),
+) -> None:
+    """Lumitexels -> normals -> albedo -> NNLS -> NMF -> translucency -> baked maps."""
+    from faceskin.fit.basis import plot_error_curve
+    from faceskin.fit.pipeline import FitOptions, fit_capture
+    from faceskin.io.capture_bundle import read_capture
+    from faceskin.io.merl import load_basis
+    from faceskin.io.model_bundle import write_model
+    from faceskin.model.library import default_basis
+
+    cap = read_capture(capture)
+    b = load_basis(basis) if basis is not None else default_basis()
+    res = fit_capture(cap, b, FitOptions(size=size, n_nmf=k or None, space=space))
+    write_model(out, res.model)
+    if curve_png is not None and res.curve is not None:
+        plot_error_curve(res.curve, curve_png, chosen_k=res.model.basis.n_basis)
+    Console().print(f"wrote {out}: k={res.model.basis.n_basis}, median relative residual "
+                    f"{res.residual_full:.3f} (full basis) / {res.residual_nmf:.3f} (NMF); "
+                    f"{res.counts.get('badly_conditioned', 0)} badly conditioned lumitexels filled")
