@@ -92,8 +92,9 @@ def test_fallback_to_the_scan_normal(make_tile):
 
 
 def test_normals_on_the_virtual_capture(lumitexels, normals, gt_texels):
-    """Measured: photometric (chromatic) median 1.34 deg / p95 7.4 deg; on the RGB mean 5.5 / 16;
-    paper 6.4 / 22; the scan's normal 1.33 / 8.1."""
+    """Measured: photometric (chromatic) median 1.30 deg; on the RGB mean 2.55 (with the subjects'
+    specular scaled by 1/F_dr,ext; it was 5.5 with the 3.6x stronger 1/Fr(0) scaling); the paper's estimator
+    12.8 (it was 6.4: its four brightest samples need a strong highlight); the scan's normal 1.33."""
     seen3 = lumitexels.counts.n_cameras >= 3
     truth = gt_texels["normal"]
     err = angular_error_deg(normals.normal, truth)[seen3]
@@ -107,8 +108,8 @@ def test_normals_on_the_virtual_capture(lumitexels, normals, gt_texels):
     assert detail.sum() > 500 and np.median(err[detail]) < 0.92 * np.median(err_scan[detail])
     # the specular-free signal matters (the white surface term bends a fit of the RGB mean), and the
     # paper's half-way estimator is far behind on this broad, sparsely sampled lobe
-    assert np.median(err_mean) > 2 * np.median(err)
-    assert np.median(err_paper) > 3 * np.median(err) and np.median(err_paper) < 12.0
+    assert np.median(err_mean) > 1.5 * np.median(err)
+    assert np.median(err_paper) > 3 * np.median(err) and np.median(err_paper) < 20.0  # measured 12.8
     # bookkeeping: fallback exactly where fewer than 2 cameras gave an estimate
     assert np.array_equal(normals.fallback, normals.n_estimates < 2)
     assert (normals.n_cameras <= normals.n_estimates).all()

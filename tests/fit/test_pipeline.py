@@ -1,8 +1,9 @@
 """The whole fit on the small virtual capture: a valid model, albedo recovery, NMF vs full basis.
 
 The relighting error is measured (printed) but not yet asserted against the
-issue's 5 % target: on this capture the fitted model relights at ~20 %
-relative RMSE against the ground truth's ~1.5 % (work in progress).
+issue's 5 % target: on this small capture (128^2, 39 training lights) the
+fitted model relights a held-out light at ~10 % relative RMSE, the ground
+truth itself at ~1.5 % (sensor noise): work in progress.
 """
 
 import numpy as np

@@ -30,7 +30,7 @@ from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.geometry.parameterize import parameterize
 from faceskin.geometry.topology import check_mesh
 from faceskin.model.brdf import BRDFBasis
-from faceskin.model.fresnel import fresnel_reflectance
+from faceskin.model.fresnel import diffuse_fresnel_reflectance_exact
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import FaceLandmarks, find_landmarks, procedural_face
@@ -165,16 +165,18 @@ def make_subject(
     if distortion is not None:
         provenance["uv_distortion"] = {k: float(v) for k, v in distortion.items()}
     # The model's surface term is Fr(eta, n.wi) fs (PAPER.md §1) and the basis lobes carry their own
-    # Fresnel: the maps target the specular albedo of the lobes themselves, so the coefficients are
-    # divided by Fr(eta, 1) to give Fr fs that albedo at normal incidence (0.03-0.06 on skin).
-    fr0 = float(fresnel_reflectance(1.0, eta))
-    provenance["coefficient_scale_1_over_fr0"] = 1.0 / fr0
+    # Fresnel, so the maps' lobe weights (which target the lobes' own specular albedo, 0.02-0.08) are
+    # divided by the cosine-weighted hemispherical mean of Fr, F_dr,ext(eta) = 2 ∫ Fr(mu) mu dmu
+    # (0.061 at eta 1.3): averaged over incidence, Fr fs then has the lobes' specular albedo. (Dividing
+    # by Fr(eta, 1) instead matches at normal incidence but makes grazing highlights ~3.6x too strong.)
+    fr_mean = float(diffuse_fresnel_reflectance_exact(eta, inside=False))
+    provenance["coefficient_scale"] = 1.0 / fr_mean
     return SkinModel(
         mesh=mesh,
         albedo=maps.albedo,
         translucency=maps.translucency,
         normal=maps.normal,
-        coeffs=(maps.coeffs / np.float32(fr0)).astype(np.float32),
+        coeffs=(maps.coeffs / np.float32(fr_mean)).astype(np.float32),
         basis=basis,
         eta=eta,
         provenance=provenance,
