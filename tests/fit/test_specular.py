@@ -260,7 +260,10 @@ def test_fit_with_noise_recovers_coefficients_of_distinct_lobes(basis):
 
 
 def test_fit_is_the_documented_system(basis):
-    """cube-root: cbrt(cos R) ≈ cbrt(cos Fr) sum x t; linear: cos R ≈ cos Fr sum x b; cosine_in_data; eta, weights."""
+    """cube-root: cbrt(cos R) ≈ cbrt(cos Fr) sum x t; linear: cos R ≈ cos Fr sum x b.
+
+    Also cosine_in_data, and eta=None with weights.
+    """
     rng = np.random.default_rng(11)
     P, n = 6, 200
     wi, wo = _hemisphere(rng, (P, n)), _hemisphere(rng, (P, n))

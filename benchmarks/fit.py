@@ -1,0 +1,353 @@
+"""Benchmark: the surface BRDF fit (batched NNLS over the 59-BRDF basis, PAPER.md §4).
+
+Two parts, in one run:
+
+(a) ``batched_nnls`` against a Python loop of ``scipy.optimize.nnls`` on the
+    same ``--problems`` lumitexels (default 10^4), each 900 samples x 59 basis
+    BRDFs, built from real default-basis gathers (trilinear, cube-root space,
+    the fit system of :mod:`faceskin.fit.specular`) at dome direction pairs.
+    Wall and CPU seconds, the speed-up, and the largest objective difference;
+    then (c) the solver's Gram kernel against OpenBLAS dsyrk on one thread.
+(b) ``fit_lumitexels`` at paper scale: ``--surfels`` lumitexels (default
+    500,000) with ~900 samples each (up to 1,200, padded to 1,200 slots with
+    a ``valid`` mask), streamed in chunks; wall time, peak RSS, the stage split
+    (gather vs. solve, measured on the first chunk) and the FLOP / byte floor
+    of the NNLS stage next to the measured time.
+
+Directions: the virtual dome (:func:`faceskin.rig.dome.make_dome`: 150
+lights, 16 cameras) seen from surfels on a 90 mm sphere around the head
+centre, normals within 70 degrees of the face direction +z; a pair is kept
+when both directions are at least 3 degrees above the surfel's horizon, then
+a random subset of 750-1,200 of those pairs (occlusion, framing; fewer where
+the dome offers fewer: mean ~900, 5th percentile ~700) is kept.
+Reflectance: the model's interface reflection ``Fr fs`` for 3-sparse random
+coefficients over the default basis (cube-root space), times ``1 + 0.02 N(0,
+1)``. Part (b) draws its surfels from a pool of ``--pool`` synthesised
+lumitexels, each reused with a fresh random rotation about its normal (the
+basis is isotropic, so the reflectance is unchanged) and fresh noise, so that
+the synthesis does not dominate the run.
+
+Usage::
+
+    python benchmarks/fit.py                                # (a) 10^4 problems, (b) 500k surfels
+    python benchmarks/fit.py --problems 2000 --surfels 20000  # quick
+    python benchmarks/fit.py --skip-scipy --surfels 500000    # (b) only
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import resource
+import time
+
+import numpy as np
+
+from faceskin.fit.specular import batched_nnls, iter_fit_lumitexels
+from faceskin.model.fresnel import fresnel_reflectance
+from faceskin.model.library import default_basis
+from faceskin.rig.dome import make_dome
+
+N_SLOTS = 1200  # padded samples per lumitexel (the paper: up to 1,200)
+
+
+def _rss_gib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # Linux: KiB
+
+
+def _frames(n: np.ndarray):
+    """Orthonormal (t, s) around unit normals n (Frisvad 2012, branch-free variant of Duff et al. 2017)."""
+    sign = np.where(n[:, 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + n[:, 2])
+    b = n[:, 0] * n[:, 1] * a
+    t = np.stack([1 + sign * n[:, 0] ** 2 * a, sign * b, -sign * n[:, 0]], axis=1)
+    s = np.stack([b, sign + n[:, 1] ** 2 * a, -n[:, 1]], axis=1)
+    return t, s
+
+
+class DomeLumitexels:
+    """Dome direction pairs and synthetic reflectance for surfels on a sphere (module docstring)."""
+
+    def __init__(self, basis, seed: int):
+        rig = make_dome()
+        self.lights = np.array([lt.position for lt in rig.lights], dtype=np.float64)
+        self.cams = np.array([c.center for c in rig.cameras], dtype=np.float64)
+        self.basis = basis
+        self.rng = np.random.default_rng(seed)
+
+    def directions(self, P: int, n_min: int, n_max: int):
+        """(P, N_SLOTS, 3) local wi, wo, (P, N_SLOTS) valid; exactly n_min..n_max valid samples each."""
+        rng = self.rng
+        cos_max = math.cos(math.radians(70.0))
+        z = rng.uniform(cos_max, 1.0, P)
+        phi = rng.uniform(0, 2 * np.pi, P)
+        r = np.sqrt(1 - z * z)
+        n = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        x = 90.0 * n
+        t, s = _frames(n)
+        wi = np.zeros((P, N_SLOTS, 3))
+        wo = np.zeros((P, N_SLOTS, 3))
+        valid = np.zeros((P, N_SLOTS), dtype=bool)
+        z_min = math.sin(math.radians(3.0))
+        for p in range(P):
+            frame = np.stack([t[p], s[p], n[p]])  # rows: local axes
+            dl = self.lights - x[p]
+            dl /= np.linalg.norm(dl, axis=1, keepdims=True)
+            dc = self.cams - x[p]
+            dc /= np.linalg.norm(dc, axis=1, keepdims=True)
+            li = dl @ frame.T
+            co = dc @ frame.T
+            li = li[li[:, 2] > z_min]
+            co = co[co[:, 2] > z_min]
+            pairs = np.stack(np.meshgrid(np.arange(len(li)), np.arange(len(co)), indexing="ij"), -1).reshape(-1, 2)
+            m = min(len(pairs), int(rng.integers(n_min, n_max + 1)))
+            pick = pairs[rng.choice(len(pairs), m, replace=False)]
+            wi[p, :m] = li[pick[:, 0]]
+            wo[p, :m] = co[pick[:, 1]]
+            valid[p, :m] = True
+        return wi, wo, valid
+
+    def reflectance(self, wi, wo, valid):
+        """Clean interface reflection Fr fs for 3-sparse cube-root coefficients; (P, N_SLOTS), 0 where invalid."""
+        P = wi.shape[0]
+        K = self.basis.n_basis
+        X = np.zeros((P, K))
+        for p in range(P):
+            X[p, self.rng.choice(K, 3, replace=False)] = self.rng.uniform(0.2, 1.0, 3) / 3
+        R = np.zeros(valid.shape)
+        for p in range(P):
+            m = valid[p]
+            fs = self.basis.evaluate(X[p], wi[p, m], wo[p, m], interpolation="trilinear")
+            R[p, m] = fresnel_reflectance(wi[p, m, 2], 1.3) * fs
+        return R, X
+
+
+def _rotate_z(v, angle):
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    out = np.empty_like(v)
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    out[..., 2] = v[..., 2]
+    return out
+
+
+# ----------------------------------------------------------------- part a ---
+
+def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int, skip_scipy: bool):
+    from scipy.optimize import nnls
+
+    n, K = 900, basis.n_basis
+    print(f"(a) batched NNLS vs scipy.optimize.nnls: {n_problems:,} problems, {n} samples x {K} basis BRDFs")
+    t_ours = {1: 0.0, workers: 0.0}
+    cpu_ours = {1: 0.0, workers: 0.0}
+    t_sc = cpu_sc = 0.0
+    worst = 0.0
+    status = np.zeros(6, dtype=np.int64)
+    done = 0
+    batched_nnls(np.ones((1, 4, 2)), np.ones((1, 4)))  # load the compiled kernels
+    while done < n_problems:
+        P = min(chunk, n_problems - done)
+        wi, wo = np.empty((0, n, 3)), np.empty((0, n, 3))
+        while len(wi) < P:  # keep the surfels that see at least n dome pairs
+            a, b_, v = gen.directions(P, n, n)
+            full = v.sum(axis=1) == n
+            wi, wo = np.concatenate([wi, a[full, :n]]), np.concatenate([wo, b_[full, :n]])
+        wi, wo = wi[:P], wo[:P]
+        R, _ = gen.reflectance(wi, wo, np.ones((P, n), dtype=bool))
+        R *= 1 + 0.02 * gen.rng.standard_normal(R.shape)
+        cos = wi[..., 2]
+        t = basis.gather(wi.reshape(-1, 3), wo.reshape(-1, 3), interpolation="trilinear").reshape(P, n, K)
+        A = np.cbrt(cos * fresnel_reflectance(cos, 1.3))[..., None] * t.astype(np.float64)
+        b = np.cbrt(cos * R)
+        del t
+        for w in t_ours:
+            c0, t0 = time.process_time(), time.perf_counter()
+            res = batched_nnls(A, b, workers=w)
+            t_ours[w] += time.perf_counter() - t0
+            cpu_ours[w] += time.process_time() - c0
+        status += np.bincount(res.status, minlength=6)
+        if not skip_scipy:
+            c0, t0 = time.process_time(), time.perf_counter()
+            f_ref = np.empty(P)
+            for p in range(P):
+                f_ref[p] = nnls(A[p], b[p])[1] ** 2
+            t_sc += time.perf_counter() - t0
+            cpu_sc += time.process_time() - c0
+            r = np.einsum("pnk,pk->pn", A, res.x) - b
+            f = np.einsum("pn,pn->p", r, r)
+            worst = max(worst, float(np.max(np.abs(f - f_ref) / f_ref)))
+        done += P
+        del A, b
+    print(f"    status counts {dict(enumerate(status.tolist()))}")
+    print()
+    print("| solver | threads | wall s | CPU s | us/problem (wall) | vs scipy (wall) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    if not skip_scipy:
+        print(f"| scipy.optimize.nnls loop | 1 | {t_sc:.2f} | {cpu_sc:.2f} | {t_sc / n_problems * 1e6:.0f} | 1.0x |")
+    for w in sorted(t_ours):
+        ratio = f"{t_sc / t_ours[w]:.1f}x" if not skip_scipy else "-"
+        print(f"| faceskin batched_nnls | {w} | {t_ours[w]:.2f} | {cpu_ours[w]:.2f} | "
+              f"{t_ours[w] / n_problems * 1e6:.0f} | {ratio} |")
+    if not skip_scipy:
+        print(f"\n    largest |f - f_scipy| / f_scipy over all problems: {worst:.2e}")
+    gram = n_problems * n * K * (K + 1)
+    print(f"    Gram A^T A: {gram / 1e9:.1f} GFLOP (P n K (K+1)); at the {workers}-thread wall time that is "
+          f"{gram / t_ours[workers] / 1e9:.1f} GFLOP/s for the whole solver")
+    print()
+
+
+def part_gram(n_problems: int = 200):
+    """The Gram kernel of the solver against OpenBLAS dsyrk (one thread, CPU time per 59 x 900 matrix)."""
+    import threadpoolctl
+    from scipy.linalg import blas
+
+    from faceskin.fit.specular import _gram
+
+    rng = np.random.default_rng(1)
+    n, K = 900, 59
+    kp = (K + 1 + 3) // 4 * 4
+    At = np.zeros((n_problems, kp, n))
+    At[:, :K] = rng.random((n_problems, K, n))
+    G = np.empty((kp, kp))
+    _gram(At[0], G)
+    rows = []
+    c0 = time.process_time()
+    for p in range(n_problems):
+        _gram(At[p], G)
+    rows.append(("faceskin _gram (augmented, K + 1 = 60 rows)", time.process_time() - c0))
+    Af = [np.asfortranarray(At[p, :K].T) for p in range(n_problems)]
+    with threadpoolctl.threadpool_limits(1):
+        blas.dsyrk(1.0, Af[0], trans=1)
+        c0 = time.process_time()
+        for a in Af:
+            blas.dsyrk(1.0, a, trans=1)
+        rows.append(("OpenBLAS dsyrk (scipy.linalg.blas, 1 thread)", time.process_time() - c0))
+    print(f"(c) Gram matrix A^T A of one {n} x {K} problem, one thread, CPU time")
+    print()
+    print("| kernel | us/problem | GFLOP/s (n K (K+1)) |")
+    print("|---|---:|---:|")
+    for name, t in rows:
+        print(f"| {name} | {t / n_problems * 1e6:.0f} | {n_problems * n * K * (K + 1) / t / 1e9:.1f} |")
+    print()
+
+
+# ----------------------------------------------------------------- part b ---
+
+def part_b(basis, gen: DomeLumitexels, surfels: int, pool: int, chunk: int, workers: int):
+    print(f"(b) paper scale: {surfels:,} surfels, up to 1,200 samples each (padded to {N_SLOTS}), "
+          f"{basis.n_basis} basis BRDFs, chunks of {chunk}")
+    t0 = time.perf_counter()
+    pool = min(pool, surfels)
+    wi_pool, wo_pool, valid_pool = gen.directions(pool, 750, 1200)
+    R_pool, _ = gen.reflectance(wi_pool, wo_pool, valid_pool)
+    t_pool = time.perf_counter() - t0
+    print(f"    synthesised a pool of {pool} lumitexels in {t_pool:.1f} s")
+    rng = np.random.default_rng(123)
+    counts = {"samples": 0}
+    t_synth = [0.0]
+
+    def chunks():
+        for c0 in range(0, surfels, chunk):
+            s0 = time.perf_counter()
+            P = min(chunk, surfels - c0)
+            idx = (np.arange(c0, c0 + P) % pool)
+            ang = rng.uniform(0, 2 * np.pi, P)
+            wi = _rotate_z(wi_pool[idx], ang)
+            wo = _rotate_z(wo_pool[idx], ang)
+            valid = valid_pool[idx]
+            R = R_pool[idx] * (1 + 0.02 * rng.standard_normal((P, N_SLOTS)))
+            counts["samples"] += int(valid.sum())
+            t_synth[0] += time.perf_counter() - s0
+            yield wi, wo, R, valid
+
+    # stage split: time every basis gather the fit makes (an instance attribute shadows the method)
+    gather_time = {"wall": 0.0, "cpu": 0.0}
+    plain_gather = basis.gather
+
+    def timed_gather(*a, **kw):
+        g0, p0 = time.perf_counter(), time.process_time()
+        out = plain_gather(*a, **kw)
+        gather_time["wall"] += time.perf_counter() - g0
+        gather_time["cpu"] += time.process_time() - p0
+        return out
+
+    basis.gather = timed_gather
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    n_done = 0
+    status = np.zeros(6, dtype=np.int64)
+    flagged = 0
+    last = w0
+    for part in iter_fit_lumitexels(chunks(), basis, workers=workers):
+        n_done += part.coeffs.shape[0]
+        status += np.bincount(part.status, minlength=6)
+        flagged += int(part.badly_conditioned().sum())
+        now = time.perf_counter()
+        if now - last > 60 or n_done == surfels:
+            el = now - w0
+            eta = el / n_done * (surfels - n_done)
+            print(f"    {n_done:>9,} / {surfels:,} surfels, {el:7.1f} s, ETA {eta:7.1f} s, "
+                  f"peak RSS {_rss_gib():.2f} GiB", flush=True)
+            last = now
+    wall = time.perf_counter() - w0
+    cpu = time.process_time() - c0
+    n_samp = counts["samples"]
+    K = basis.n_basis
+    print(f"    status counts {dict(enumerate(status.tolist()))}; flagged badly conditioned "
+          f"(badly_conditioned defaults): {flagged:,}")
+    print()
+    print("| quantity | value |")
+    print("|---|---:|")
+    print(f"| surfels | {surfels:,} |")
+    print(f"| samples (valid) | {n_samp:,} ({n_samp / surfels:.0f} per surfel) |")
+    print(f"| wall time, fit (incl. {t_synth[0]:.0f} s streaming the synthetic chunks) | {wall:.0f} s "
+          f"({wall / 60:.1f} min) |")
+    print(f"| CPU time | {cpu:.0f} s |")
+    print(f"| peak RSS (whole process, incl. the 344 MB basis and the pool) | {_rss_gib():.2f} GiB |")
+    gw, gc = gather_time["wall"], gather_time["cpu"]
+    print(f"| gather stage (BRDFBasis.gather, trilinear) | {gw:.0f} s wall, {gc:.0f} s CPU, "
+          f"{n_samp / gw / 1e6:.2f} Msamples/s |")
+    rest = wall - gw - t_synth[0]
+    print(f"| solve stage + chunk bookkeeping (the rest) | {rest:.0f} s wall, {cpu - gc:.0f} s CPU |")
+    gram = n_samp * K * (K + 1)
+    gather_bytes = n_samp * 8 * K * 4
+    print(f"| NNLS floor: Gram flops, n K (K+1) per lumitexel | {gram / 1e12:.2f} TFLOP "
+          f"(solve stage at {gram / rest / 1e9:.1f} GFLOP/s Gram-equivalent) |")
+    print(f"| NNLS floor: trilinear gather reads, 8 rows x {K} x 4 B per sample | {gather_bytes / 1e12:.2f} TB "
+          f"(gather stage at {gather_bytes / gw / 1e9:.1f} GB/s) |")
+    print(f"| NNLS floor: float64 A^T written + read, 2 x {K} x 8 B per sample | {n_samp * K * 16 / 1e12:.2f} TB |")
+    basis.__dict__.pop("gather", None)
+    print()
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", type=int, default=10_000, help="problems in part (a) (default 10^4)")
+    ap.add_argument("--surfels", type=int, default=500_000, help="surfels in part (b) (default 5 x 10^5; 0 skips)")
+    ap.add_argument("--pool", type=int, default=4096, help="distinct synthetic lumitexels behind part (b)")
+    ap.add_argument("--chunk", type=int, default=1024, help="lumitexels per chunk")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--skip-scipy", action="store_true", help="part (a) without the scipy loop")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    basis = default_basis("cube-root")
+    print(f"faceskin fit benchmark: default basis ({basis.n_basis} BRDFs, cube-root tables) loaded in "
+          f"{time.perf_counter() - t0:.1f} s")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f} at start, numpy {np.__version__}")
+    print()
+    gen = DomeLumitexels(basis, args.seed)
+    if args.problems > 0:
+        part_a(basis, gen, args.problems, args.chunk, args.workers, args.skip_scipy)
+        part_gram()
+    if args.surfels > 0:
+        part_b(basis, gen, args.surfels, args.pool, args.chunk, args.workers)
+    print(f"load average at the end {os.getloadavg()[0]:.1f}; peak RSS {_rss_gib():.2f} GiB")
+
+
+if __name__ == "__main__":
+    main()
