@@ -91,14 +91,13 @@ References
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterable, Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
+from faceskin._parallel import parallel_for, resolve_workers
 from faceskin.errors import InputError
 from faceskin.model.brdf import INTERPOLATIONS, SPACES, BRDFBasis
 from faceskin.model.fresnel import fr_dielectric_scalar
@@ -131,30 +130,9 @@ _PARALLEL_MIN = 64  # fewer problems than this run on the calling thread
 
 # ------------------------------------------------------------------ threads ---
 
-def _resolve_workers(workers) -> int:
-    if workers is None:
-        return os.cpu_count() or 1
-    try:
-        workers = int(workers)
-    except (TypeError, ValueError):
-        raise InputError(f"workers must be a positive integer or None, got {workers!r}") from None
-    if workers < 1:
-        raise InputError(f"workers must be >= 1, got {workers}")
-    return workers
-
-
 def _parallel_problems(kernel, n_problems: int, args: tuple, workers: int) -> None:
     """Run ``kernel(*args, start, stop)`` over problems ``[0, n_problems)`` on threads (nogil kernels)."""
-    workers = min(workers, max(1, n_problems // (_PARALLEL_MIN // 2)))
-    if workers == 1 or n_problems < _PARALLEL_MIN:
-        kernel(*args, 0, n_problems)
-        return
-    kernel(*args, 0, 0)  # compile / load from the cache on this thread first
-    bounds = np.linspace(0, n_problems, 4 * workers + 1).astype(np.int64)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(kernel, *args, int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-        for fut in futures:
-            fut.result()
+    parallel_for(kernel, n_problems, args, workers, min_items=_PARALLEL_MIN)
 
 
 # ---------------------------------------------------- dense linear algebra ---
@@ -848,7 +826,7 @@ def batched_nnls(A, b=None, *, weights=None, valid=None, tol: float = 1e-10, max
     >>> batched_nnls(A, np.array([[2.0, 1.0, 1.0]])).x
     array([[1.5, 1. ]])
     """
-    workers = _resolve_workers(workers)
+    workers = resolve_workers(workers)
     if b is None:
         if isinstance(A, np.ndarray):
             raise InputError("b is required when A is an array (pass chunks as an iterable of (A_c, b_c) tuples)")
@@ -1046,7 +1024,7 @@ def iter_fit_lumitexels(chunks, basis: BRDFBasis, *, space: str = "cube-root", i
     ------
     LumitexelFit
     """
-    workers = _resolve_workers(workers)
+    workers = resolve_workers(workers)
     basis, eta = _check_fit_options(basis, space, interpolation, eta)
     tol, max_iter = _check_tol(tol, max_iter, basis.n_basis)
     if not isinstance(chunks, Iterable):

@@ -52,13 +52,12 @@ bit-identical to ``merl_index``.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 
+from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
 from faceskin.model.halfdiff import (
     N_PHI_D,
@@ -90,38 +89,9 @@ _TD_STRIDE = N_PHI_D  # 180: stride of one theta_d bin
 
 # ------------------------------------------------------------------ threads ---
 
-def _resolve_workers(workers, n_items: int) -> int:
-    if workers is None:
-        workers = os.cpu_count() or 1
-    try:
-        workers = int(workers)
-    except (TypeError, ValueError):
-        raise InputError(f"workers must be a positive integer or None, got {workers!r}") from None
-    if workers < 1:
-        raise InputError(f"workers must be >= 1, got {workers}")
-    if n_items < _PARALLEL_MIN:
-        return 1
-    return min(workers, max(1, n_items // (_PARALLEL_MIN // 2)))
-
-
 def _parallel_for(kernel, n_items: int, args: tuple, workers) -> None:
-    """Run ``kernel(*args, start, stop)`` over ``[0, n_items)`` in chunks on threads.
-
-    The kernels release the GIL (``nogil=True``), so Python threads run them in
-    parallel without a numba threading layer (safe under Dask's threads and
-    after ``fork``).
-    """
-    workers = _resolve_workers(workers, n_items)
-    if workers == 1:
-        kernel(*args, 0, n_items)
-        return
-    kernel(*args, 0, 0)  # compile / load from cache on this thread first
-    n_chunks = 4 * workers  # a few chunks per worker evens out the load
-    bounds = np.linspace(0, n_items, n_chunks + 1).astype(np.int64)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(kernel, *args, int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-        for fut in futures:
-            fut.result()
+    """:func:`faceskin._parallel.parallel_for` with this module's batch threshold."""
+    parallel_for(kernel, n_items, args, workers, min_items=_PARALLEL_MIN)
 
 
 # ------------------------------------------------------------------ kernels ---
