@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from faceskin.cli.main import EXIT_USER_ERROR, main
 from faceskin.io.merl import MERL_FILE_SIZE, read_merl, write_merl

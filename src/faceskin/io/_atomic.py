@@ -66,7 +66,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from faceskin.errors import FileFormatError
+from faceskin.errors import FileFormatError, SchemaVersionError
 
 __all__ = ["atomic_dir", "atomic_file", "is_temp_name", "recover", "read_json", "write_json", "dumps_json", "ManifestFields"]
 
@@ -531,3 +531,15 @@ class ManifestFields:
         if not isinstance(v, list):
             self.fail(f"'{where}{key}' must be a list")
         return v
+
+
+def check_schema(fields: ManifestFields, d: dict, *, fmt: str, version: int) -> None:
+    """Check ``format`` (if present), ``schema_version`` and ``units == "mm"`` of a manifest."""
+    if "format" in d and d["format"] != fmt:
+        fields.fail(f"format is {d['format']!r}, expected {fmt!r}")
+    v = fields.get(d, "schema_version")
+    if v != version:
+        raise SchemaVersionError(fields.path, f"schema_version {v!r} is not supported (this faceskin reads version {version})")
+    units = fields.get(d, "units")
+    if units != "mm":
+        fields.fail(f"units must be 'mm', got {units!r}")

@@ -47,8 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-from faceskin.errors import CalibrationError, FileFormatError, InputError, MissingFileError, SchemaVersionError
-from faceskin.io._atomic import ManifestFields, atomic_dir, is_temp_name, read_json, recover, write_json
+from faceskin.errors import CalibrationError, FileFormatError, InputError, MissingFileError
+from faceskin.io._atomic import ManifestFields, atomic_dir, check_schema, is_temp_name, read_json, recover, write_json
 from faceskin.io.exr import read_exr_info, read_rgb, write_rgb
 from faceskin.io.mesh import read_mesh, write_mesh
 from faceskin.io.model_bundle import MODEL_MANIFEST, write_model
@@ -212,13 +212,7 @@ def read_sensor(path: str | os.PathLike) -> list[SensorProfile]:
     path = Path(path)
     d = read_json(path)
     f = ManifestFields(path)
-    if "format" in d and d["format"] != SENSOR_FORMAT:
-        f.fail(f"format is {d['format']!r}, expected {SENSOR_FORMAT!r}")
-    v = f.get(d, "schema_version")
-    if v != SENSOR_SCHEMA_VERSION:
-        raise SchemaVersionError(path, f"schema_version {v!r} is not supported (this faceskin reads version {SENSOR_SCHEMA_VERSION})")
-    if f.get(d, "units") != "mm":
-        f.fail(f"units must be 'mm', got {d['units']!r}")
+    check_schema(f, d, fmt=SENSOR_FORMAT, version=SENSOR_SCHEMA_VERSION)
     out = []
     for i, q in enumerate(f.items(d, "profiles")):
         w = f"profiles[{i}]."

@@ -52,11 +52,12 @@ from pathlib import Path
 import numpy as np
 
 import faceskin
-from faceskin.errors import FileFormatError, InputError, MapError, MissingFileError, SchemaVersionError
+from faceskin.errors import FileFormatError, InputError, MapError, MissingFileError
 from faceskin.io._atomic import (
     ManifestFields,
     atomic_dir,
     atomic_file,
+    check_schema,
     dumps_json,
     is_temp_name,
     read_json,
@@ -405,13 +406,7 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
         raise MissingFileError(mfile, "not a complete model bundle: model.json is missing")
     d = read_json(mfile)
     f = ManifestFields(mfile)
-    if "format" in d and d["format"] != MODEL_FORMAT:
-        f.fail(f"format is {d['format']!r}, expected {MODEL_FORMAT!r}")
-    version = f.get(d, "schema_version")
-    if version != SCHEMA_VERSION:
-        raise SchemaVersionError(mfile, f"schema_version {version!r} is not supported (this faceskin reads version {SCHEMA_VERSION})")
-    if f.get(d, "units") != "mm":
-        f.fail(f"units must be 'mm', got {d['units']!r}")
+    check_schema(f, d, fmt=MODEL_FORMAT, version=SCHEMA_VERSION)
     eta = _check_eta(mfile, f.number(d, "eta"))
     space = f.string(d, "fit_space")
     if space not in SPACES:

@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from faceskin.errors import CalibrationError, SchemaVersionError
-from faceskin.io._atomic import ManifestFields, dumps_json, read_json, write_json
+from faceskin.errors import CalibrationError
+from faceskin.io._atomic import ManifestFields, check_schema, dumps_json, read_json, write_json
 from faceskin.model.calibration import Camera, Light, Rig
 
 __all__ = ["RIG_SCHEMA_VERSION", "read_rig", "write_rig", "rig_to_dict", "rig_from_dict", "validate_rig"]
@@ -156,18 +156,6 @@ def rig_to_dict(rig: Rig) -> dict:
         "head_radius": float(rig.head_radius),
         "metadata": rig.metadata,
     }
-
-
-def check_schema(fields: ManifestFields, d: dict, *, fmt: str, version: int) -> None:
-    """Check ``format`` (if present), ``schema_version`` and ``units == "mm"`` of a manifest."""
-    if "format" in d and d["format"] != fmt:
-        fields.fail(f"format is {d['format']!r}, expected {fmt!r}")
-    v = fields.get(d, "schema_version")
-    if v != version:
-        raise SchemaVersionError(fields.path, f"schema_version {v!r} is not supported (this faceskin reads version {version})")
-    units = fields.get(d, "units")
-    if units != "mm":
-        fields.fail(f"units must be 'mm', got {units!r}")
 
 
 def rig_from_dict(d: dict, *, path: str | os.PathLike = "rig.json") -> Rig:
