@@ -16,8 +16,7 @@ from faceskin.fit.normals import estimate_normals
 from faceskin.io.capture_bundle import read_capture
 from faceskin.io.model_bundle import read_model
 from faceskin.model.brdf import BRDFBasis
-from faceskin.model.halfdiff import merl_bin_directions
-from faceskin.model.library import evaluate_lobe, library_specs
+from faceskin.model.library import library_specs, tabulate_lobes
 from faceskin.rig.dome import geodesic_lights, make_dome
 from faceskin.synth.dome import virtual_capture
 from faceskin.synth.subject import make_subject, sensor_sites
@@ -31,9 +30,7 @@ CAPTURE_CAMERAS = 8
 def _small_basis() -> BRDFBasis:
     specs = [s for s in library_specs() if s.family == "ggx"][::4]
     specs.append(next(s for s in library_specs() if s.family == "charlie"))
-    wi, wo = merl_bin_directions()
-    tables = np.stack([evaluate_lobe(s, wi, wo) for s in specs], axis=1).astype(np.float32)
-    return BRDFBasis(tables, tuple(s.name for s in specs))
+    return tabulate_lobes(specs)
 
 
 @pytest.fixture(scope="session")

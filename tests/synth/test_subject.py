@@ -9,9 +9,7 @@ import trimesh
 from faceskin.errors import GeometryError, InputError, MissingFileError
 from faceskin.geometry.raycast import RayCaster
 from faceskin.io.mesh import read_mesh
-from faceskin.model.brdf import BRDFBasis
-from faceskin.model.halfdiff import merl_bin_directions
-from faceskin.model.library import evaluate_lobe, library_specs
+from faceskin.model.library import library_specs, tabulate_lobes
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import procedural_face
@@ -26,9 +24,7 @@ def basis():
     """A few GGX lobes of the default library plus its first sheen lobe, tabulated exactly."""
     specs = [s for s in library_specs() if s.family == "ggx"][::2]
     specs.append(next(s for s in library_specs() if s.family == "charlie"))
-    wi, wo = merl_bin_directions()
-    tables = np.stack([evaluate_lobe(s, wi, wo) for s in specs], axis=1).astype(np.float32)
-    return BRDFBasis(tables, tuple(s.name for s in specs))
+    return tabulate_lobes(specs)
 
 
 @pytest.fixture(scope="module")

@@ -205,6 +205,7 @@ __all__ = [
     "default_basis",
     "evaluate_lobe",
     "library_specs",
+    "tabulate_lobes",
 ]
 
 LIBRARY_VERSION = "faceskin-default-basis-1"
@@ -558,6 +559,17 @@ def _generate(specs, workers) -> np.ndarray:
     out = np.empty((N_SAMPLES, len(specs)), dtype=np.float32)
     _parallel_for(_tabulate_kernel, N_SAMPLES, (families, params, scales, wi, wo, out), workers)
     return out
+
+
+def tabulate_lobes(specs, *, workers=None) -> BRDFBasis:
+    """A basis of some library lobes (``library_specs()`` entries), tabulated as in :func:`default_basis`.
+
+    Not cached; for small bases (tests, experiments) where building all 59 is not needed.
+    """
+    specs = tuple(specs)
+    if not specs:
+        raise InputError("tabulate_lobes needs at least one lobe spec")
+    return BRDFBasis(_generate(specs, workers), tuple(s.name for s in specs))
 
 
 def _load_cached(path: Path, n_lobes: int):
