@@ -48,6 +48,35 @@ the pair is counted in, :class:`LumitexelCounts`):
 So per surfel ``n_candidates = n_samples + n_out_of_frame + n_occluded +
 n_edge + n_nan + n_saturated`` exactly.
 
+Bad input
+---------
+What the capture lacks or gets wrong is either refused or left out, counted
+(:attr:`LumitexelStore.input_counts`) and reported in one line per problem
+(:attr:`LumitexelStore.warnings`); a sample is never made from a bad pixel:
+
+* *missing images*: the (camera, light) pairs without an image give no
+  candidates (``n_missing_images``; a camera or light without any image,
+  ``n_missing_cameras`` / ``n_missing_lights``, is named). No image at all:
+  :class:`~faceskin.errors.MissingFileError` naming the capture's
+  ``images/`` folder.
+* *an image of the wrong size*: refused before anything is measured
+  (:meth:`~faceskin.io.capture_bundle.ImageStore.check_sizes`: a
+  :class:`~faceskin.errors.FileFormatError` naming the file, its size and the
+  camera's): a calibration that disagrees with its images gives garbage.
+* *NaN / Inf pixels* (in-memory captures; the on-disk bundle refuses such an
+  image, :mod:`faceskin.io.capture_bundle`): their samples are left out and
+  counted in ``n_nan``; a warning names the worst images when more than
+  ``NAN_WARN_FRACTION`` of the read samples are lost.
+* *a saturated light*: its saturated samples are left out (``n_saturated``);
+  a light with at least ``SATURATED_LIGHT_FRACTION`` of its samples
+  saturated is named (``n_saturated_lights``).
+* *a camera that sees nothing* (its pose in ``rig.json`` points away from the
+  head, or the scan is elsewhere): named (``n_blind_cameras``), its images
+  are not read. If no camera sees the scan:
+  :class:`~faceskin.errors.GeometryError`; if no sample is left at all (every
+  pixel saturated or NaN): :class:`~faceskin.errors.InputError`, both naming
+  the capture.
+
 Filtering: ``"bilinear"`` (default) interpolates the image at the projected
 point; ``"box"`` averages it over a square matching the surfel's projected
 footprint, ``max(1, sqrt(area cos_o) f / z)`` pixels wide (exact area
@@ -81,13 +110,13 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from faceskin.errors import FileFormatError, GeometryError, InputError
+from faceskin.errors import FileFormatError, GeometryError, InputError, MissingFileError
 from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster
 from faceskin.geometry.subdivision import subdivide_to
 from faceskin.geometry.surfels import Surfels, surfels_from_mesh, surfels_from_texture
 from faceskin.geometry.topology import smooth_vertex_normals
 from faceskin.io._atomic import atomic_dir, read_json, write_json
-from faceskin.io.capture_bundle import CaptureBundle
+from faceskin.io.capture_bundle import CaptureBundle, image_relpath
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import local_frame
 
@@ -95,6 +124,9 @@ __all__ = [
     "COUNT_FIELDS",
     "EDGE_FACTOR",
     "FILTERS",
+    "INPUT_COUNT_FIELDS",
+    "NAN_WARN_FRACTION",
+    "SATURATED_LIGHT_FRACTION",
     "LumitexelCounts",
     "LumitexelStore",
     "LumitexelTile",
@@ -112,6 +144,12 @@ EDGE_FACTOR = 2.0
 """Footprint test: a read pixel must see the surface within this many pixel footprints (over cos_o) of the surfel."""
 SATURATION_RTOL = 1e-6
 """A pixel is saturated at ``>= full_well * (1 - SATURATION_RTOL)`` in any channel."""
+NAN_WARN_FRACTION = 1e-3
+"""A warning when more than this fraction of the samples read from images hit a NaN / Inf pixel."""
+SATURATED_LIGHT_FRACTION = 0.5
+"""A light with at least this fraction of its read samples saturated is named in a warning."""
+INPUT_COUNT_FIELDS = ("n_missing_images", "n_missing_cameras", "n_missing_lights", "n_blind_cameras",
+                      "n_saturated_lights")
 _MIN_COS_EDGE = 0.1
 _FLUSH_SAMPLES = 1 << 22  # buffered samples of one camera before they are written as chunks
 
@@ -380,6 +418,10 @@ class LumitexelStore:
     filter : str
     path : Path or None
         The store directory (None: in memory).
+    warnings : list of str
+        One line per problem of the input (module docstring, "Bad input").
+    input_counts : dict of str -> int
+        The problems counted (``INPUT_COUNT_FIELDS``).
     """
 
     surfel_set: SurfelSet
@@ -392,6 +434,8 @@ class LumitexelStore:
     n_missing_images: int = 0
     filter: str = "bilinear"
     path: Path | None = None
+    warnings: list = field(default_factory=list)
+    input_counts: dict = field(default_factory=dict)
     _tiles: list = field(default_factory=list, repr=False)
 
     # ...................................................... shape ...
@@ -447,6 +491,7 @@ class LumitexelStore:
         out.update(n_surfels=self.n_surfels, n_tiles=self.n_tiles, n_missing_images=int(self.n_missing_images),
                    mean_samples=float(n.mean()) if n.size else 0.0, max_samples=int(n.max(initial=0)),
                    n_empty=int(np.count_nonzero(n == 0)))
+        out.update({k: int(v) for k, v in self.input_counts.items()})
         return out
 
     # ...................................................... disk ...
@@ -486,7 +531,9 @@ class LumitexelStore:
                          size=man.get("size"), kind=man.get("kind", "texture"))
         return cls(surfel_set=sset, counts=counts, tile_size=int(man["tile_size"]), light_position=lp,
                    light_intensity=li, camera_center=cc, full_well=float(man["full_well"]),
-                   n_missing_images=int(man["n_missing_images"]), filter=man["filter"], path=path, _tiles=tiles)
+                   n_missing_images=int(man["n_missing_images"]), filter=man["filter"], path=path,
+                   warnings=[str(w) for w in man.get("warnings", [])],
+                   input_counts={str(k): int(v) for k, v in man.get("input_counts", {}).items()}, _tiles=tiles)
 
 
 # ----------------------------------------------------------------------------
@@ -544,9 +591,21 @@ def extract_lumitexels(
     Raises
     ------
     InputError
-        Bad options, a light with a non-positive intensity, a flag mask of the wrong shape.
+        Bad options, a light with a non-positive intensity, a flag mask of the
+        wrong shape, an in-memory image of the wrong shape, no usable sample
+        left (every read pixel saturated or NaN).
+    MissingFileError
+        The capture has no image at all.
+    FileFormatError
+        An image file whose size is not its camera's (checked from the
+        headers before anything is measured).
     GeometryError
-        No texture surfels (mesh without uvs) or no surfel seen.
+        No texture surfels (mesh without uvs) or no camera sees the scan.
+
+    Notes
+    -----
+    Problems that leave part of the capture usable are counted and reported
+    (``store.warnings``, ``store.input_counts``; module docstring, "Bad input").
     """
     if not isinstance(capture, CaptureBundle):
         raise InputError(f"extract_lumitexels needs a CaptureBundle, got {type(capture).__name__}")
@@ -570,6 +629,9 @@ def extract_lumitexels(
         raise InputError(f"surfels must be a SurfelSet (texture_surfels / subdivided_surfels), got {type(surfels).__name__}")
     if flags is not None and not isinstance(flags, Mapping):
         raise InputError(f"flags must be a mapping (cam, light) -> (H, W) bool, got {type(flags).__name__}")
+    check_sizes = getattr(capture.images, "check_sizes", None)
+    if callable(check_sizes):  # an on-disk ImageStore: every header, before any work (FileFormatError)
+        check_sizes()
     args = dict(filter=filter, depth_tol=depth_tol_mm, eps=epsilon_mm, flags=flags or {}, workers=workers,
                 progress=bool(progress), tile_size=int(tile_size), intensity=intensity)
     if store_dir is None:
@@ -669,6 +731,7 @@ def _write_store_meta(root: Path, store: LumitexelStore) -> None:
         "n_surfels": store.n_surfels, "n_tiles": store.n_tiles, "tile_size": store.tile_size,
         "size": s.size, "kind": s.kind, "filter": store.filter, "full_well": store.full_well,
         "n_missing_images": store.n_missing_images, "totals": store.counts.totals(),
+        "warnings": list(store.warnings), "input_counts": dict(store.input_counts),
         "sample_record": "camera int16, light int16, fr_cos 3 x float32 = L / (I / d^2)",
     })
 
@@ -692,7 +755,18 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
     full_well = float(rig.full_well)
     sat_level = full_well * (1.0 - SATURATION_RTOL) if np.isfinite(full_well) else np.inf
     present = np.array([[(c, l) in capture.images for l in range(n_light)] for c in range(n_cam)], dtype=bool)
+    root = _capture_root(capture)
+    if not present.any():
+        if root is not None:
+            raise MissingFileError(root / "images", f"the capture has no image (expected {n_cam} x {n_light} "
+                                                    "files images/camCC/lightLLL.exr)")
+        raise InputError(f"the capture has no image ({n_cam} cameras x {n_light} lights expected)")
     counts = {f: np.zeros(n, np.int64) for f in COUNT_FIELDS}
+    cam_ok = np.zeros(n_cam, np.int64)  # surfels each camera sees cleanly (-1: not looked at, no image)
+    cam_in_frame = np.zeros(n_cam, np.int64)
+    light_read = np.zeros(n_light, np.int64)  # samples read from images, per light
+    light_sat = np.zeros(n_light, np.int64)
+    image_nan: dict[tuple[int, int], int] = {}
     cams_with_samples = np.zeros(n, np.int64)
     n_tiles = (n + tile_size - 1) // tile_size
 
@@ -713,8 +787,13 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
         # -- pass 2: camera by camera, light by light
         task = bar.add_task("images", total=int(present.sum()))
         for ci, cam in enumerate(rig.cameras):
-            status, xy, width = _camera_status(cam, caster, pos, nrm, hn, s.area, filter=filter, depth_tol=depth_tol)
             pl = present[ci]
+            if not pl.any():
+                cam_ok[ci] = -1
+                continue
+            status, xy, width = _camera_status(cam, caster, pos, nrm, hn, s.area, filter=filter, depth_tol=depth_tol)
+            cam_ok[ci] = int(np.count_nonzero(status == _OK))
+            cam_in_frame[ci] = int(np.count_nonzero(status >= _OCCLUDED))
             n_lf = light_facing[:, pl].sum(axis=1)
             n_lit = lit[:, pl].sum(axis=1)
             counts["n_out_of_frame"] += np.where(status == _OUT_OF_FRAME, n_lf, 0)
@@ -733,6 +812,10 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
                     values, st = _sample(img, bad, xy[sel], width[sel], filter)
                     counts["n_nan"][sel[st == 1]] += 1
                     counts["n_saturated"][sel[st == 2]] += 1
+                    light_read[li] += sel.size
+                    light_sat[li] += int(np.count_nonzero(st == 2))
+                    if (st == 1).any():
+                        image_nan[(ci, int(li))] = int(np.count_nonzero(st == 1))
                     good = st == 0
                     g = sel[good]
                     counts["n_samples"][g] += 1
@@ -755,9 +838,90 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
             sink.close()
 
     cnt = LumitexelCounts(**counts, n_cameras=cams_with_samples)
+    msgs, input_counts = _input_report(rig, root, present, cam_ok, cam_in_frame, light_read, light_sat, image_nan,
+                                       cnt, full_well)
     return LumitexelStore(surfel_set=sset, counts=cnt, tile_size=tile_size, light_position=light_pos,
                           light_intensity=intensity, camera_center=cam_center, full_well=full_well,
-                          n_missing_images=int((~present).sum()), filter=filter, _tiles=tiles)
+                          n_missing_images=int((~present).sum()), filter=filter, warnings=msgs,
+                          input_counts=input_counts, _tiles=tiles)
+
+
+def _capture_root(capture) -> Path | None:
+    """The bundle directory of a capture read from disk (its ImageStore's root), else None."""
+    root = getattr(capture.images, "root", None)
+    return Path(root) if isinstance(root, (str, os.PathLike)) else None
+
+
+def _names(items: list, limit: int = 4) -> str:
+    """``a, b, c, d (+N more)``."""
+    head = ", ".join(str(x) for x in items[:limit])
+    return head + (f" (+{len(items) - limit} more)" if len(items) > limit else "")
+
+
+def _input_report(rig, root, present, cam_ok, cam_in_frame, light_read, light_sat, image_nan, cnt, full_well):
+    """Warnings and counts of the capture's problems (module docstring, "Bad input"); raises when nothing is left.
+
+    ``cam_ok[c]``: surfels camera ``c`` sees cleanly (-1: it has no image);
+    ``cam_in_frame[c]``: facing surfels that project into its frame;
+    ``light_read`` / ``light_sat``: samples read / saturated per light;
+    ``image_nan``: NaN samples per (camera, light) image.
+    """
+    where = f"{root}: " if root is not None else ""
+    n_cam, n_light = present.shape
+    msgs: list[str] = []
+    out = dict.fromkeys(INPUT_COUNT_FIELDS, 0)
+    # -- missing images
+    n_missing = int((~present).sum())
+    out["n_missing_images"] = n_missing
+    if n_missing:
+        gone_c = [c for c in range(n_cam) if not present[c].any()]
+        gone_l = [li for li in range(n_light) if not present[:, li].any()]
+        out["n_missing_cameras"], out["n_missing_lights"] = len(gone_c), len(gone_l)
+        loose = [str(image_relpath(c, li)) for c, li in zip(*np.nonzero(~present), strict=True)
+                 if c not in gone_c and li not in gone_l]
+        msg = f"{where}{n_missing} of {n_cam * n_light} images missing; their samples are left out"
+        if gone_c:
+            msg += "; no image of camera(s) " + _names([f"{c} ({rig.cameras[c].name!r})" for c in gone_c])
+        if gone_l:
+            msg += "; no image under light(s) " + _names([f"{li} ({rig.lights[li].name!r})" for li in gone_l])
+        if loose:
+            msg += "; missing " + _names(loose)
+        msgs.append(msg)
+    # -- cameras that see nothing
+    looked = cam_ok >= 0
+    blind = np.flatnonzero(cam_ok == 0)
+    out["n_blind_cameras"] = int(blind.size)
+    for c in blind:
+        msgs.append(f"{where}camera {c} ({rig.cameras[c].name!r}) sees no surfel of the scan "
+                    f"({int(cam_in_frame[c])} in its frame, none unoccluded with a clean footprint): its images "
+                    "are not used; check its pose in rig.json")
+    if looked.any() and blind.size == int(looked.sum()):
+        raise GeometryError(f"{where}no camera sees the scan (rig.json poses or mesh.ply units wrong?): "
+                            f"{blind.size} camera(s) with images, none sees a surfel")
+    # -- saturated lights
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(light_read > 0, light_sat / np.maximum(light_read, 1), 0.0)
+    hot = np.flatnonzero((light_read > 0) & (frac >= SATURATED_LIGHT_FRACTION))
+    out["n_saturated_lights"] = int(hot.size)
+    for li in hot:
+        how = "every one" if light_sat[li] == light_read[li] else f"{100 * frac[li]:.0f} %"
+        msgs.append(f"{where}light {li} ({rig.lights[li].name!r}) is saturated: {how} of its {int(light_read[li])} "
+                    f"samples at or above full_well {full_well:g} are left out")
+    # -- NaN / Inf pixels
+    n_nan = int(cnt.n_nan.sum())
+    n_read = int(cnt.n_samples.sum()) + n_nan + int(cnt.n_saturated.sum())
+    if n_nan and n_nan > NAN_WARN_FRACTION * n_read:
+        worst = sorted(image_nan.items(), key=lambda kv: (-kv[1], kv[0]))
+        msgs.append(f"{where}{n_nan} samples ({100 * n_nan / n_read:.2g} % of those read) fall on NaN/Inf pixels "
+                    "and are left out; most in " + _names([f"{image_relpath(*k)} ({v})" for k, v in worst], 3))
+    # -- nothing left
+    if int(cnt.n_samples.sum()) == 0:
+        tot = cnt.totals()
+        raise InputError(f"{where}no usable sample: of {tot['n_candidates']} candidate (surfel, camera, light) "
+                         f"pairs {tot['n_saturated']} are saturated, {tot['n_nan']} NaN/Inf, "
+                         f"{tot['n_out_of_frame']} out of frame, {tot['n_occluded']} occluded, "
+                         f"{tot['n_edge']} at an edge")
+    return msgs, out
 
 
 def _flush(sink, buffered: list, tile_size: int) -> None:

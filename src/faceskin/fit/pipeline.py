@@ -205,15 +205,17 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     common = dict(mesh=capture.mesh, albedo=np.clip(maps["albedo"], 1e-4, 0.999).astype(np.float32),
                   translucency=np.maximum(maps["translucency"], 1e-3).astype(np.float32),
                   normal=maps["normal"].astype(np.float32), eta=eta)
+    fit_warnings = [*store.warnings, *tr.warnings]  # bad input, counted (fit/lumitexels.py, fit/translucency.py)
     prov = {"fit": {"size": opts.size, "space": opts.space, "k": int(k), "normal_method": opts.normal_method,
-                    "disk_solid_angle_sr": sa, "warnings": list(tr.warnings)}}
+                    "disk_solid_angle_sr": sa, "warnings": list(fit_warnings)}}
     model = SkinModel(coeffs=np.maximum(maps["coeffs"], 0).astype(np.float32), basis=model_basis,
                       provenance=prov, **common)
     full = SkinModel(coeffs=np.maximum(maps["coeffs_full"], 0).astype(np.float32), basis=basis.to_space(opts.space),
                      provenance=prov, **common)
     counts = {k: int(np.sum(v)) for k, v in vars(store.counts).items() if isinstance(v, np.ndarray)}
     counts["badly_conditioned"] = int((~seen).sum())
+    counts.update(store.input_counts, n_dead_fibres=tr.n_dead_fibres)  # bad input (fit/lumitexels.py "Bad input")
     return FitResult(model=model, full_model=full, curve=curve, counts=counts, timings=timings,
-                     warnings=list(tr.warnings), residual_full=float(np.nanmedian(resid[seen])),
+                     warnings=list(fit_warnings), residual_full=float(np.nanmedian(resid[seen])),
                      residual_nmf=float(np.nanmedian(resid_nmf)))
 

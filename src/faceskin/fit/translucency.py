@@ -136,6 +136,8 @@ class TranslucencyResult:
     warnings : list of str
         Dead fibres, failed channels, sites left out.
     power, softening_mm, mirror : the interpolation's options
+    n_dead_fibres : int (property)
+        Dead fibres skipped, summed over the sites.
     """
 
     sites: list
@@ -144,6 +146,10 @@ class TranslucencyResult:
     power: float = 2.0
     softening_mm: float = 2.0
     mirror: bool = True
+
+    @property
+    def n_dead_fibres(self) -> int:
+        return int(sum(len(s.dead_fibres) for s in self.sites))
 
 
 def _core_profile(r: np.ndarray, core_mm: float, s: np.ndarray, a: np.ndarray, eta: float) -> np.ndarray:
