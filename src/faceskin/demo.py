@@ -4,14 +4,23 @@ Stages (each shows progress and is timed in the report):
 
 1. the default 59-BRDF basis, written as MERL files, and its contact sheet;
 2. a synthetic subject (procedural face, ground-truth maps from traits);
-3. the virtual dome capture (16 cameras x 150 lights, HDR, contact sensor);
+3. the virtual dome capture (16 cameras x 150 lights at 256^2, HDR, contact sensor);
 4. a dome contact sheet (every camera under one light, one camera under many);
 5. renders of the ground truth: hierarchical subsurface, component images
    (surface / subsurface / BRDF approximation, the paper's Figure 12), and the
    real head scan of ``../shared/refdata/heads/leeperrysmith`` with a
-   different subject's traits.
+   different subject's traits;
+6. the fit of the capture with 10 lights and one camera held out
+   (:func:`faceskin.fit.evaluate.holdout_split`): the recovery table against
+   the ground truth (printed and in the report), Figure 11 (photographs beside
+   renders of the fitted model), Figure 12 (its components), Figure 7 (1, 2, 4
+   and 24 NMF bases), Figure 15 (NMF error against k), the fitted maps;
+7. a capture of the real head scan (16 x 150 at 128^2), its fit and recovery
+   table.
 
-``quick=True`` makes a smaller capture (8 cameras x 40 lights at 256^2).
+The 256^2 capture keeps ``make demo`` within 20 minutes on 2 cores (the
+512^2 capture alone takes ~7 minutes, ``benchmarks/render.py``).
+``quick=True`` makes smaller captures (8 cameras x 40 lights at 128^2).
 """
 
 from __future__ import annotations
@@ -35,14 +44,20 @@ HEAD_SCALE_MM = 53.0  # the scan's units are about 53 mm (chin to crown ~4.3 uni
 class DemoConfig:
     n_lights: int = 150
     n_cameras: int = 16
-    image_size: int = 512
-    map_size: int = 512
+    image_size: int = 256     # the fit's time budget (benchmarks/render.py times the 512^2 capture)
+    map_size: int = 256
     render_size: int = 1024
     seed: int = 0
+    n_nmf: int = 4
+    figure7_ks: tuple = (1, 2, 4, 24)
+    head_lights: int = 150    # the head-scan capture (smaller images: it is the second subject)
+    head_cameras: int = 16
+    head_size: int = 128
 
     @classmethod
     def quick(cls) -> DemoConfig:
-        return cls(n_lights=40, n_cameras=8, image_size=256, map_size=256, render_size=512)
+        return cls(n_lights=40, n_cameras=8, image_size=128, map_size=128, render_size=256, figure7_ks=(1, 2, 4),
+                   head_lights=40, head_cameras=8, head_size=96)
 
 
 @dataclass
@@ -121,6 +136,146 @@ def dome_contact_sheet(capture_dir: Path, out_png: Path, *, light: int | None = 
     return out_png
 
 
+def _tone(img: np.ndarray, scale: float) -> np.ndarray:
+    from faceskin.io.png import srgb_encode
+
+    return np.clip(srgb_encode(np.clip(np.asarray(img, np.float64) * scale, 0, 1)), 0, 1)
+
+
+def _grid_png(rows: list, out_png: Path, title: str, *, cell: float = 2.6) -> Path:
+    """A matplotlib grid of (label, RGB image in [0, 1]) rows."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n_r, n_c = len(rows), max(len(r) for r in rows)
+    fig, axes = plt.subplots(n_r, n_c, figsize=(n_c * cell, n_r * (cell + 0.2)), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for i, row in enumerate(rows):
+        for j, (label, img) in enumerate(row):
+            axes[i, j].imshow(img, interpolation="nearest")
+            axes[i, j].set_title(label, fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=90)
+    plt.close(fig)
+    return out_png
+
+
+def _crop_box(masks) -> tuple:
+    m = np.any(np.stack(masks), axis=0)
+    r, c = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if r.size == 0:
+        return slice(None), slice(None)
+    pad = 4
+    return slice(max(r[0] - pad, 0), r[-1] + pad + 1), slice(max(c[0] - pad, 0), c[-1] + pad + 1)
+
+
+def figure11(capture, model, pairs, out_png: Path, *, title: str) -> Path:
+    """Photographs beside renders of the fitted model under the same calibrated camera and light (Figure 11)."""
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    ren = Renderer(model, RenderOptions(subsurface="texture"))
+    rows, views = [], {}
+    for cam, light in pairs:
+        if cam not in views:
+            views[cam] = ren.view(capture.rig.cameras[cam])
+        res = ren.shade(views[cam], [capture.rig.lights[light]])
+        photo = np.asarray(capture.images[(cam, light)], np.float64)
+        ys, xs = _crop_box([res.coverage > 0])
+        scale = 0.8 / max(np.percentile(photo[ys, xs], 99.0), 1e-9)
+        diff = np.abs(res.radiance - photo)
+        rows.append([(f"photograph cam{cam:02d} light{light:03d}", _tone(photo[ys, xs], scale)),
+                     ("render of the fitted model", _tone(res.radiance[ys, xs], scale)),
+                     ("|difference| x 4", _tone(diff[ys, xs], 4 * scale))])
+    return _grid_png(rows, out_png, title)
+
+
+def figure_components(model, camera, light, out_png: Path, *, title: str) -> Path:
+    """Full model, surface only, subsurface only, BRDF approximation only (Figure 12)."""
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    res = Renderer(model, RenderOptions(subsurface="hierarchical")).render(camera, [light])
+    ys, xs = _crop_box([res.coverage > 0])
+    scale = 0.8 / max(np.percentile(res.radiance[ys, xs], 99.0), 1e-9)
+    row = [("full model", _tone(res.radiance[ys, xs], scale)), ("surface only (x 3)", _tone(res.surface[ys, xs], 3 * scale)),
+           ("subsurface only", _tone(res.subsurface[ys, xs], scale)),
+           ("BRDF approximation only", _tone(res.brdf[ys, xs], scale))]
+    return _grid_png([row], out_png, title)
+
+
+def figure7(models_by_k: dict, camera, light, out_png: Path, *, title: str) -> Path:
+    """Renders with different numbers of NMF basis BRDFs (Figure 7), surface term beside the full render."""
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    full, surf = [], []
+    scale = None
+    for k, model in models_by_k.items():
+        res = Renderer(model, RenderOptions(subsurface="texture")).render(camera, [light])
+        ys, xs = _crop_box([res.coverage > 0])
+        if scale is None:
+            scale = 0.8 / max(np.percentile(res.radiance[ys, xs], 99.0), 1e-9)
+        full.append((f"{k} NMF basis BRDF{'s' if k > 1 else ''}", _tone(res.radiance[ys, xs], scale)))
+        surf.append((f"surface term, k = {k} (x 3)", _tone(res.surface[ys, xs], 3 * scale)))
+    return _grid_png([full, surf], out_png, title)
+
+
+def figure_maps(model, truth, out_png: Path, *, title: str) -> Path:
+    """The fitted maps beside the ground truth: albedo, normal, translucency, NMF coefficient weights."""
+    tr_scale = 1.0 / max(float(np.percentile(truth.translucency, 99.5)), 1e-6)
+    c = np.asarray(model.coeffs, np.float64)
+    c3 = c[..., :3] if c.shape[-1] >= 3 else np.concatenate([c, np.zeros(c.shape[:2] + (3 - c.shape[-1],))], -1)
+    c3 = c3 / max(float(np.percentile(c3, 99.5)), 1e-9)
+    rows = []
+    for name, m in (("fitted", model), ("ground truth", truth)):
+        rows.append([(f"{name} albedo Rd", _tone(m.albedo, 1.0)),
+                     (f"{name} normal map", np.clip(np.asarray(m.normal) * 0.5 + 0.5, 0, 1)),
+                     (f"{name} translucency 1/sigma_tr", np.clip(np.asarray(m.translucency) * tr_scale, 0, 1))])
+    rows[0].append(("fitted NMF weights (first 3 as RGB)", np.clip(c3, 0, 1)))
+    return _grid_png(rows, out_png, title)
+
+
+def _recovery_html(rows) -> str:
+    body = "".join(f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td><td>{html.escape(c)}</td></tr>"
+                   for a, b, c in rows)
+    return f"<table><tr><th>quantity</th><th>measured</th><th>target</th></tr>{body}</table>"
+
+
+def _print_recovery(console: Console, title: str, rows) -> None:
+    from rich.table import Table
+
+    t = Table(title=title)
+    for col in ("quantity", "measured", "target"):
+        t.add_column(col)
+    for r in rows:
+        t.add_row(*r)
+    console.print(t)
+
+
+def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, extra_ks=(), progress: bool = True,
+                     seed: int = 0, curve: bool = True):
+    """Fit a virtual capture with held-out lights and camera; returns (FitResult, recovery dict, HoldOut, capture, truth)."""
+    from faceskin.fit.evaluate import holdout_split, recovery
+    from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
+    from faceskin.io.capture_bundle import read_capture
+    from faceskin.io.model_bundle import read_model, write_model
+
+    cap = read_capture(capture_dir)
+    truth = read_model(cap.ground_truth_path)
+    hold = holdout_split(cap.rig)
+    train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
+    size = truth.albedo.shape[0]
+    opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed)
+    if not curve:
+        opts.nmf_ks = ()
+    res = fit_capture(train, basis, opts, progress=progress)
+    write_model(out_dir, res.model)
+    rec = recovery(res, cap, truth, hold)
+    return res, rec, hold, cap, truth
+
+
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
     """Run the demo into ``out``; returns the report's path."""
     from faceskin.analysis.basis_plot import plot_basis_sheet
@@ -173,7 +328,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     with _stage(report, console, "renders"):
         cam = default_camera(subject, cfg.render_size)
         key = parse_light("250,200,650")
-        ren = Renderer(subject, RenderOptions(subsurface="hierarchical", spp=4))
+        ren = Renderer(subject, RenderOptions(subsurface="hierarchical"))
         res = ren.render(cam, [key])
         figs = []
         for name in ("radiance", "surface", "subsurface", "brdf"):
@@ -189,13 +344,62 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                                 seed=cfg.seed + 1, size=cfg.map_size, mesh=head_mesh, basis=basis,
                                 color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"))
             hcam = default_camera(head, cfg.render_size)
-            hres = Renderer(head, RenderOptions(subsurface="hierarchical", spp=4)).render(hcam, [key])
+            hres = Renderer(head, RenderOptions(subsurface="hierarchical")).render(hcam, [key])
             write_png(out / "head_render.png", hres.radiance, exposure=2.0)
             head_html = _img(out / "head_render.png", "real head scan (Lee Perry-Smith), another subject's traits",
                              out, 330)
         else:
             raise MissingFileError(obj, "the real head scan of ../shared/refdata is missing")
     report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
+
+    from faceskin.fit.basis import plot_error_curve
+    from faceskin.fit.evaluate import recovery_rows
+
+    with _stage(report, console, "fit"):
+        res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
+                                                      extra_ks=cfg.figure7_ks, seed=cfg.seed)
+        rows = recovery_rows(rec)
+        _print_recovery(console, "recovery: synthetic subject", rows)
+        plot_error_curve(res.curve, out / "nmf_curve.png", chosen_k=cfg.n_nmf)
+        show = [hold.light_pairs[0], hold.light_pairs[len(hold.light_pairs) // 2], hold.camera_pairs[1]]
+        figure11(cap, res.model, show, out / "figure11.png",
+                 title="Figure 11: photographs (held-out lights / camera) and renders of the fitted model")
+        c0, l0 = hold.camera_pairs[2]
+        figure_components(res.model, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure12.png",
+                          title="Figure 12: components of the fitted model (held-out camera)")
+        figure7(res.models_by_k, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure7.png",
+                title="Figure 7: the fitted model with 1, 2, 4 and 24 NMF basis BRDFs")
+        figure_maps(res.model, truth, out / "maps.png", title="fitted maps and ground truth")
+    warn = "".join(f"<li>{html.escape(w)}</li>" for w in res.warnings)
+    timing = ", ".join(f"{k} {v:.0f} s" for k, v in res.timings.items())
+    report.add("Fit of the virtual capture (held-out lights and camera)",
+               f"<p>Fitted from {len(hold.train_cameras)} cameras x {len(hold.train_lights)} lights; held out: "
+               f"lights {list(hold.lights)} and camera {hold.camera}. Model bundle <code>fit/</code>, "
+               f"{res.model.basis.n_basis} NMF basis BRDFs. Stages: {html.escape(timing)}.</p>"
+               + (f"<p>Warnings:</p><ul>{warn}</ul>" if warn else "")
+               + "<h3>Recovery against the ground truth</h3>" + _recovery_html(rows)
+               + _img(out / "figure11.png", "Figure 11", out) + _img(out / "figure12.png", "Figure 12", out)
+               + _img(out / "figure7.png", "Figure 7", out)
+               + _img(out / "nmf_curve.png", "Figure 15: NMF reconstruction error against k", out, 520)
+               + _img(out / "maps.png", "fitted maps", out))
+
+    with _stage(report, console, "head scan: capture + fit"):
+        hrig = make_dome(cfg.head_lights, cfg.head_cameras, cfg.head_size)
+        head_small = make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
+                                  seed=cfg.seed + 1, size=cfg.head_size, mesh=head_mesh, basis=basis,
+                                  color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"))
+        virtual_capture(head_small, hrig, out / "head_capture", sites=sensor_sites(head_small), seed=cfg.seed + 1,
+                        half=True)
+        hres, hrec, hhold, hcap, htruth = fit_and_evaluate(out / "head_capture", basis, out / "head_fit",
+                                                           n_nmf=cfg.n_nmf, seed=cfg.seed, curve=False)
+        hrows = recovery_rows(hrec)
+        _print_recovery(console, "recovery: real head scan", hrows)
+        figure11(hcap, hres.model, [hhold.light_pairs[0], hhold.camera_pairs[1]], out / "head_figure11.png",
+                 title="head scan: photographs and renders of the fitted model")
+    report.add("Fit of a capture of the real head scan",
+               f"<p>{cfg.head_cameras} cameras x {cfg.head_lights} lights at {cfg.head_size}<sup>2</sup>, "
+               "the same held-out protocol.</p>" + _recovery_html(hrows)
+               + _img(out / "head_figure11.png", "head scan, Figure 11", out))
 
     report.timings["total"] = time.perf_counter() - t_start
     path = report.write()

@@ -110,3 +110,20 @@ def test_bad_inputs(lumitexels):
         flag_lumitexels(lumitexels, min_rcond=2.0)
     with pytest.raises(InputError, match="rows"):
         flag_lumitexels(lumitexels, estimates={"x": np.zeros(3)})
+
+
+def test_surface_albedo_matches_the_directional_albedo(small_basis):
+    """One-hot coefficients: the per-lumitexel albedo equals model.brdf.directional_albedo (same quadrature family)."""
+    from faceskin.fit.bake import surface_albedo
+    from faceskin.model.brdf import directional_albedo
+
+    K = small_basis.n_basis
+    theta = np.radians([0.0, 60.0, 80.0])
+    want = directional_albedo(small_basis, theta, n=32, interpolation="nearest").max(axis=0)  # (K,)
+    got = surface_albedo(2.0 * np.eye(K), small_basis, eta=None)
+    np.testing.assert_allclose(got, 2.0 * want, rtol=0.03)
+    # Fresnel lowers it; NaN rows stay NaN; a combination is the sum of its lobes (linear basis)
+    fr = surface_albedo(np.eye(K), small_basis, eta=1.3)
+    assert (fr < 0.5 * want).all()
+    mixed = surface_albedo(np.array([[1.0] * K, [np.nan] * K]), small_basis, eta=None)
+    assert np.isnan(mixed[1]) and mixed[0] <= want.sum() * 1.03 and mixed[0] >= want.max()

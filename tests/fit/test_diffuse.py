@@ -152,3 +152,25 @@ def test_bad_options(make_tile, lumitexels):
         interface_reflection(tile, r, reduce="max")
     with pytest.raises(InputError, match="surfels"):
         interface_reflection(lumitexels.tile(0), r)
+
+
+def test_refine_albedo_is_exact_with_the_true_surface_term(make_tile):
+    """With the exact surface term subtracted the least-squares Rd is the true one, where the stable minimum is biased."""
+    from faceskin.fit.diffuse import refine_albedo
+
+    n_true = _normals(12, 25)
+    tile = make_tile(n_true, None, _skin(specular=1.5))
+    start = albedo_from_tile(tile, normals=n_true, discard=0.25)
+    wi, wo, n = tile.wi, tile.wo, n_true[tile.sample_surfel]
+    ci = np.einsum("ij,ij->i", wi, n)
+    r = 2 * ci[:, None] * n - wi
+    surface = fresnel_reflectance(ci) * 1.5 * np.clip(np.einsum("ij,ij->i", r, wo), 0, None) ** 40 * ci
+    rd = refine_albedo(tile, start, surface)
+    np.testing.assert_allclose(rd, np.broadcast_to(RD, rd.shape), rtol=1e-5)
+    # without the surface term the high-specular samples are left out (max_surface), still close
+    rough = refine_albedo(tile, start, np.zeros_like(surface))
+    assert np.abs(rough / RD - 1).max() < 0.05
+    with pytest.raises(InputError, match="surface_cos"):
+        refine_albedo(tile, start, surface[:-1])
+    with pytest.raises(InputError, match="NaN"):
+        refine_albedo(tile, start, np.full_like(surface, np.nan))

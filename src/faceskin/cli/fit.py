@@ -16,18 +16,31 @@ def fit(
     space: str = typer.Option("cube-root", "--space", help="cube-root (the paper) | linear"),
     basis: Path | None = typer.Option(None, "--basis", help="Directory of MERL .binary files instead of the default basis."),
     curve_png: Path | None = typer.Option(None, "--curve", help="Write the NMF error-vs-k curve (Figure 15) here."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", metavar="ADDRESS",
+        help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "
+             "('processes' or 'processes:N'). Default: this process."),
 ) -> None:
-    """Lumitexels -> normals -> albedo -> NNLS -> NMF -> translucency -> baked maps."""
+    """Lumitexels -> normals -> albedo -> NNLS -> NMF -> translucency -> baked maps.
+
+    With ``--scheduler`` the per-tile NNLS fits run on Dask workers (same
+    environment on every worker); the result is bit-identical to the
+    single-process fit. A bad address stops before anything is read.
+    """
     from faceskin.fit.basis import plot_error_curve
+    from faceskin.fit.distributed import TilePool
     from faceskin.fit.pipeline import FitOptions, fit_capture
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.merl import load_basis
     from faceskin.io.model_bundle import write_model
     from faceskin.model.library import default_basis
 
-    cap = read_capture(capture)
-    b = load_basis(basis) if basis is not None else default_basis()
-    res = fit_capture(cap, b, FitOptions(size=size, n_nmf=k or None, space=space))
+    with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
+        cap = read_capture(capture)
+        b = load_basis(basis) if basis is not None else default_basis()
+        res = fit_capture(cap, b, FitOptions(size=size, n_nmf=k or None, space=space), scheduler=pool)
+    for line in res.warnings:
+        typer.echo(f"warning: {line}", err=True)
     write_model(out, res.model)
     if curve_png is not None and res.curve is not None:
         plot_error_curve(res.curve, curve_png, chosen_k=res.model.basis.n_basis)

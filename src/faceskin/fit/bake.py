@@ -32,6 +32,7 @@ from faceskin.fit.lumitexels import LumitexelStore, SurfelSet
 from faceskin.geometry.pushpull import push_pull, splat
 
 __all__ = [
+    "surface_albedo",
     "COVERAGE_MEASURED",
     "COVERAGE_FILLED",
     "COVERAGE_EMPTY",
@@ -128,6 +129,62 @@ def _scatter_kernel(offsets, wi, out):  # pragma: no cover - numba kernel
             for r in range(3):
                 for s in range(3):
                     out[j, r, s] += wi[q, r] * wi[q, s]
+
+
+def surface_albedo(coeffs, basis, *, eta: float | None = 1.3, theta_deg=(0.0, 60.0, 80.0), n_polar: int = 6,
+                   chunk: int = 8192) -> np.ndarray:
+    """Largest directional albedo of each fitted surface term, ``max_theta ∫ Fr fs cos dω_o`` (PAPER.md §1).
+
+    Energy conservation requires at most 1: a lumitexel whose fitted
+    coefficients exceed it is extrapolating (huge weights on lobes that no
+    sample saw near their peak) and is flagged by
+    :func:`faceskin.fit.pipeline.fit_capture` like a badly conditioned one.
+
+    Parameters
+    ----------
+    coeffs : (P, K) array_like
+        Non-negative coefficients over ``basis`` (NaN rows give NaN).
+    basis : BRDFBasis
+    eta : float or None, keyword-only
+        The ``Fr(eta, cos_i)`` factor of the model (None: none).
+    theta_deg : sequence of float, keyword-only
+        Incidence angles tested.
+    n_polar : int, keyword-only
+        Polar nodes of the half-vector quadrature per angle (``2 n_polar``
+        azimuths; :func:`faceskin.model.brdf.directional_albedo`'s), which
+        resolves narrow lobes.
+    chunk : keyword-only
+        Evaluation points per batch.
+
+    Returns
+    -------
+    (P,) float64 ndarray
+    """
+    from faceskin.model.fresnel import fresnel_reflectance
+
+    c = np.asarray(coeffs, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != basis.n_basis:
+        raise InputError(f"coeffs must have shape (P, {basis.n_basis}), got {c.shape}")
+    from faceskin.model.brdf import _halfvector_quadrature
+
+    th = np.radians(np.asarray(theta_deg, dtype=np.float64))
+    nodes = [_halfvector_quadrature(float(t), int(n_polar), 2 * int(n_polar)) for t in th]
+    D, A = nodes[0][0].shape[0], th.size
+    wo_all = np.concatenate([wo for wo, _ in nodes])
+    quad_w = np.concatenate([w for _, w in nodes])  # includes cos(theta_o) dω_o
+    wi_all = np.repeat(np.stack([np.sin(th), np.zeros_like(th), np.cos(th)], axis=1), D, axis=0)
+    fr = fresnel_reflectance(wi_all[:, 2], eta) if eta is not None else np.ones(A * D)
+    out = np.full(c.shape[0], np.nan)
+    ok = np.isfinite(c).all(axis=1)
+    idx = np.flatnonzero(ok)
+    step = max(1, int(chunk) // (A * D) + 1)
+    for p0 in range(0, idx.size, step):
+        sel = idx[p0:p0 + step]
+        cc = np.repeat(np.maximum(c[sel], 0), A * D, axis=0)
+        fs = basis.evaluate(cc, np.tile(wi_all, (sel.size, 1)), np.tile(wo_all, (sel.size, 1)), interpolation="nearest")
+        alb = (fs * np.tile(fr * quad_w, sel.size)).reshape(sel.size, A, D).sum(axis=2)
+        out[sel] = alb.max(axis=1)
+    return out
 
 
 def flag_lumitexels(

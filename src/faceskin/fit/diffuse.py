@@ -49,6 +49,20 @@ where the specular signal is only a few percent of the diffuse one. The
 defaults ``discard=0.05`` (the lowest 5 % dropped) and ``min_cos=0.5`` keep
 the bias near 1 % with a 95th percentile under 9 %.
 
+Least-squares refinement (beyond the paper)
+-------------------------------------------
+The stable minimum is biased: the noise floor of a minimum is low, every
+quantile above it carries the broad specular lobe. Once a surface BRDF has
+been fitted, :func:`refine_albedo` re-estimates ``Rd`` per channel by least
+squares on the same non-grazing samples with the fitted surface term
+subtracted, ``Rd = sum D (fr_cos - s) / sum D^2`` with
+``D = Ft(cos_i) Ft(cos_o) cos_i / pi`` and ``s = Fr fs cos_i`` the fitted
+surface term (samples where ``s`` exceeds ``max_surface`` times the diffuse
+term are left out: there a small error of the fitted lobe would dominate).
+:func:`faceskin.fit.pipeline.fit_capture` does this between the full-basis
+fit and the NMF refit (``FitOptions.refine_albedo``); measured in
+``fit/pipeline.py``'s docstring.
+
 Interface reflection (PAPER.md §4)
 ----------------------------------
 The surface-BRDF fit (:mod:`faceskin.fit.specular`) receives, per sample,
@@ -88,6 +102,7 @@ __all__ = [
     "albedo_from_tile",
     "estimate_albedo",
     "interface_reflection",
+    "refine_albedo",
 ]
 
 DISCARD = 0.05
@@ -388,3 +403,72 @@ def interface_reflection(
         r = r_rgb[:, ("red", "green", "blue").index(reduce)].copy()
     return InterfaceReflection(r_cos=r, r_cos_rgb=r_rgb, wi_local=wi_l, wo_local=wo_l, cos_i=ci, valid=valid,
                                sample_surfel=js, offsets=np.asarray(tile.offsets, np.int64), reduce=reduce)
+
+
+def refine_albedo(
+    tile: LumitexelTile,
+    albedo: AlbedoResult,
+    surface_cos,
+    *,
+    min_cos: float | None = None,
+    max_surface: float = 0.5,
+    min_samples: int = 4,
+) -> np.ndarray:
+    """Least-squares ``Rd`` of a tile's surfels with a fitted surface term removed (module docstring).
+
+    Parameters
+    ----------
+    tile : LumitexelTile
+    albedo : AlbedoResult
+        The current estimate (of the whole store or of this tile); its
+        normals define the cosines, its ``rd`` the starting point.
+    surface_cos : (M,) array_like
+        The fitted surface term ``Fr(eta, cos_i) fs(wi, wo) cos_i`` of every
+        sample of the tile (the units of ``tile.fr_cos``).
+    min_cos : float, optional, keyword-only
+        Grazing threshold on both cosines (default: the albedo's own).
+    max_surface : float, keyword-only
+        Samples whose surface term exceeds this fraction of the current
+        diffuse term are left out (0.5).
+    min_samples : int, keyword-only
+        Surfels with fewer usable samples keep their current ``rd`` (4).
+
+    Returns
+    -------
+    (n, 3) float64 ndarray
+        Refined ``Rd`` of the tile's surfels (NaN where the input was NaN).
+    """
+    if not isinstance(tile, LumitexelTile):
+        raise InputError(f"refine_albedo needs a LumitexelTile, got {type(tile).__name__}")
+    if not isinstance(albedo, AlbedoResult):
+        raise InputError(f"albedo must be an AlbedoResult, got {type(albedo).__name__}")
+    s_cos = np.asarray(surface_cos, dtype=np.float64)
+    if s_cos.shape != (tile.fr_cos.shape[0],):
+        raise InputError(f"surface_cos must have shape ({tile.fr_cos.shape[0]},), got {s_cos.shape}")
+    if not np.isfinite(s_cos).all():
+        raise InputError("surface_cos contains NaN or Inf")
+    min_cos = albedo.min_cos if min_cos is None else float(min_cos)
+    if not (0.0 <= min_cos < 1.0) or not (max_surface > 0):
+        raise InputError(f"need 0 <= min_cos < 1 and max_surface > 0, got {min_cos}, {max_surface}")
+    n_all = albedo.rd.shape[0]
+    sl = slice(0, n_all) if n_all == tile.n_surfels else slice(tile.start, tile.stop)
+    rd0, nrm = albedo.rd[sl], albedo.normal[sl]
+    js = tile.sample_surfel
+    ci = np.einsum("ij,ij->i", tile.wi, nrm[js])
+    co = np.einsum("ij,ij->i", tile.wo, nrm[js])
+    # D = Ft(cos_i) Ft(cos_o) cos_i / pi: the diffuse term per unit Rd (PAPER.md §3)
+    d = fresnel_transmittance(np.clip(ci, 0, 1), albedo.eta) * fresnel_transmittance(np.clip(co, 0, 1), albedo.eta) \
+        * np.clip(ci, 0, None) / np.pi
+    diffuse_now = d * rd0.mean(axis=1)[js]
+    use = (ci > min_cos) & (co > min_cos) & np.isfinite(diffuse_now) & (s_cos <= max_surface * diffuse_now)
+    n = tile.n_surfels
+    w = np.where(use, d, 0.0)
+    den = np.bincount(js, weights=w * d, minlength=n)
+    count = np.bincount(js, weights=use.astype(np.float64), minlength=n)
+    fr = np.asarray(tile.fr_cos, dtype=np.float64)
+    out = rd0.copy()
+    ok = (count >= min_samples) & (den > 0) & np.isfinite(rd0).all(axis=1)
+    for ch in range(3):
+        num = np.bincount(js, weights=np.where(use, w * (fr[:, ch] - s_cos), 0.0), minlength=n)
+        out[ok, ch] = np.maximum(num[ok] / den[ok], 0.0)
+    return out

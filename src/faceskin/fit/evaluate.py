@@ -1,18 +1,84 @@
-"""Recovery figures of a fitted model: relighting error against a capture's photographs.
+"""Recovery figures of a fitted model: held-out relighting and errors against a virtual capture's ground truth.
 
 Kept apart from the fit: it renders (``render`` is not a dependency of ``fit``
-in ARCHITECTURE.md, so this module is imported by the demo and tests only).
+in ARCHITECTURE.md, so this module is imported by the demo and tests only),
+and it reads ``ground_truth/``, which ``fit`` never does.
+
+Protocol (:func:`holdout_split`): every ``light_stride``-th light starting at
+``light_offset`` and one camera (by default the middle index, next to the
+front of the dome) are removed from the capture before the fit. The model is
+then rendered under
+
+* held-out lights seen from training cameras, and
+* the held-out camera (under training and held-out lights),
+
+and compared with the photographs on *skin pixels*: pixels fully covered by
+the face, unsaturated, lit (non-zero render).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from faceskin.errors import InputError
+
+__all__ = ["HoldOut", "holdout_split", "recovery", "relighting_error"]
+
+
+@dataclass(frozen=True)
+class HoldOut:
+    """Which cameras and lights a fit may use, and the pairs that test it."""
+
+    train_cameras: tuple
+    train_lights: tuple
+    lights: tuple          # held-out lights
+    camera: int            # held-out camera
+    light_pairs: tuple     # (camera, light): training cameras under held-out lights
+    camera_pairs: tuple    # (held-out camera, light)
+
+
+def holdout_split(rig, *, light_stride: int = 15, light_offset: int = 7, camera: int | None = None,
+                  n_eval_cameras: int = 3, n_eval_lights: int = 5) -> HoldOut:
+    """The held-out lights and camera of a rig (module docstring), and the pairs to evaluate.
+
+    Parameters
+    ----------
+    rig : Rig
+    light_stride, light_offset : int, keyword-only
+        Lights ``light_offset, light_offset + light_stride, ...`` are held out
+        (10 of the dome's 150 by default).
+    camera : int, optional, keyword-only
+        The held-out camera (default ``n_cameras // 2``).
+    n_eval_cameras, n_eval_lights : int, keyword-only
+        Training cameras (spread over the rig) rendered under the held-out
+        lights, and lights (spread over all) rendered from the held-out camera.
+    """
+    n_c, n_l = len(rig.cameras), len(rig.lights)
+    if n_c < 2 or n_l < 2:
+        raise InputError(f"a held-out split needs >= 2 cameras and lights, the rig has {n_c} and {n_l}")
+    stride = max(1, int(light_stride))
+    lights = tuple(range(int(light_offset) % stride if n_l > light_offset else 0, n_l, stride))
+    if len(lights) >= n_l:
+        raise InputError(f"light_stride {light_stride} holds out every light")
+    cam = n_c // 2 if camera is None else int(camera)
+    if not 0 <= cam < n_c:
+        raise InputError(f"camera {cam} is not in the rig (0..{n_c - 1})")
+    train_c = tuple(c for c in range(n_c) if c != cam)
+    train_l = tuple(l for l in range(n_l) if l not in lights)
+    eval_c = [train_c[int(i)] for i in np.linspace(0, len(train_c) - 1, min(n_eval_cameras, len(train_c)))]
+    eval_l = [lights[int(i)] for i in np.linspace(0, len(lights) - 1, min(n_eval_lights, len(lights)))]
+    spread = [int(i) for i in np.linspace(0, n_l - 1, min(n_eval_lights, n_l))]
+    light_pairs = tuple((c, l) for c in dict.fromkeys(eval_c) for l in dict.fromkeys(eval_l))
+    camera_pairs = tuple((cam, l) for l in dict.fromkeys(spread))
+    return HoldOut(train_c, train_l, lights, cam, light_pairs, camera_pairs)
 
 
 def relighting_error(model, capture, pairs, *, subsurface: str = "texture") -> dict:
     """Relative RMSE of renders of ``model`` against the photographs ``capture.images[(cam, light)]``.
 
-    Only fully covered, unsaturated face pixels count ("skin pixels").
+    Only fully covered, unsaturated, lit face pixels count ("skin pixels").
     Returns ``{"per_pair": [...], "rmse_rel": float}`` (the pooled figure).
     """
     from faceskin.render.renderer import Renderer, RenderOptions
@@ -35,3 +101,100 @@ def relighting_error(model, capture, pairs, *, subsurface: str = "texture") -> d
         num += n_
         den += d_
     return {"per_pair": per, "rmse_rel": float(np.sqrt(num / den)) if den > 0 else float("nan")}
+
+
+def _texel_values(model, texels: np.ndarray, size: int, name: str) -> np.ndarray:
+    """A model map at the fit's texels (resampled at the texel centres when the resolutions differ)."""
+    from faceskin.model.texture import sample_bilinear
+
+    tex = getattr(model, name)
+    if tex.shape[0] == size and tex.shape[1] == size:
+        return tex[texels[:, 0], texels[:, 1]].astype(np.float64)
+    uv = np.stack([(texels[:, 1] + 0.5) / size, (texels[:, 0] + 0.5) / size], axis=1)
+    return np.asarray(sample_bilinear(tex, uv), dtype=np.float64)
+
+
+def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, min_cameras: int = 3,
+             relight: bool = True) -> dict:
+    """The recovery figures of a fit against the capture's ground truth (issue 4's table).
+
+    Parameters
+    ----------
+    result : FitResult
+        Of :func:`faceskin.fit.pipeline.fit_capture` with texture surfels.
+    capture : CaptureBundle
+        The *whole* capture (the held-out photographs are read from it).
+    ground_truth : SkinModel
+        The model that made the capture.
+    holdout : HoldOut, optional
+        The split the fit used; None skips the relighting figures.
+    min_cameras : int, keyword-only
+        Normals are scored on texels whose estimate kept >= this many cameras.
+    relight : bool, keyword-only
+        Render the held-out pairs (the slow part).
+
+    Returns
+    -------
+    dict with ``normal_median_deg``, ``normal_p95_deg``, ``normal_texels``,
+    ``albedo_median_rel`` (3,), ``sigma_tr_rel`` {site: (3,)},
+    ``residual_full``, ``residual_nmf``, and with ``holdout``:
+    ``relight_lights``, ``relight_camera``, ``relight_lights_full``,
+    ``relight_camera_full``, ``relight_lights_truth``, ``relight_camera_truth``.
+    """
+    from faceskin.geometry.surfels import surfels_from_texture
+
+    if result.texels is None:
+        raise InputError("recovery needs a fit on texture surfels (FitResult.texels is None)")
+    model = result.model
+    size = model.albedo.shape[0]
+    tx = result.texels
+    good = result.good if result.good is not None else np.ones(tx.shape[0], bool)
+    seen = good & (result.n_cameras >= min_cameras)
+    n_fit = _texel_values(model, tx, size, "normal")[seen]
+    n_gt = _texel_values(ground_truth, tx, size, "normal")[seen]
+    n_fit /= np.linalg.norm(n_fit, axis=1, keepdims=True)
+    n_gt /= np.linalg.norm(n_gt, axis=1, keepdims=True)
+    ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n_fit, n_gt), -1.0, 1.0)))
+    a_fit = _texel_values(model, tx, size, "albedo")[good]
+    a_gt = _texel_values(ground_truth, tx, size, "albedo")[good]
+    out = {"normal_median_deg": float(np.median(ang)), "normal_p95_deg": float(np.percentile(ang, 95)),
+           "normal_texels": int(seen.sum()),
+           "albedo_median_rel": np.median(np.abs(a_fit - a_gt) / a_gt, axis=0),
+           "albedo_texels": int(good.sum()),
+           "residual_full": result.residual_full, "residual_nmf": result.residual_nmf}
+    gs, gtx = surfels_from_texture(ground_truth.mesh, ground_truth.translucency.shape[0])
+    gt_tr = ground_truth.translucency[gtx[:, 0], gtx[:, 1]].astype(np.float64)
+    out["sigma_tr_rel"] = {}
+    for site in result.sites:
+        j = int(np.argmin(np.linalg.norm(gs.position - site.position, axis=1)))
+        out["sigma_tr_rel"][site.location] = np.abs(site.sigma_tr * gt_tr[j] - 1.0)
+    if holdout is not None and relight:
+        for key, pairs in (("lights", holdout.light_pairs), ("camera", holdout.camera_pairs)):
+            out[f"relight_{key}"] = relighting_error(model, capture, pairs)["rmse_rel"]
+            out[f"relight_{key}_full"] = relighting_error(result.full_model, capture, pairs)["rmse_rel"]
+            out[f"relight_{key}_truth"] = relighting_error(ground_truth, capture, pairs)["rmse_rel"]
+    return out
+
+
+def recovery_rows(rec: dict) -> list[tuple[str, str, str]]:
+    """(quantity, measured, target) rows of :func:`recovery`'s figures, for reports."""
+    def pct(v):
+        return " / ".join(f"{100 * float(x):.2f} %" for x in np.atleast_1d(v))
+
+    rows = [("normal angular error, median (texels seen by >= 3 cameras)", f"{rec['normal_median_deg']:.2f}°",
+             "<= 2°"),
+            ("normal angular error, 95th percentile", f"{rec['normal_p95_deg']:.2f}°", "<= 6°"),
+            ("albedo Rd median relative error (R / G / B)", pct(rec["albedo_median_rel"]), "<= 3 %")]
+    for loc, v in rec["sigma_tr_rel"].items():
+        rows.append((f"sigma_tr at the {loc} sensor site (R / G / B)", pct(v), "within 5 %"))
+    if "relight_lights" in rec:
+        rows += [("relighting, held-out lights (4-basis NMF model)", pct(rec["relight_lights"]), "<= 5 %"),
+                 ("relighting, held-out camera (4-basis NMF model)", pct(rec["relight_camera"]), "<= 5 %"),
+                 ("relighting, held-out lights / camera (full-basis model)",
+                  f"{pct(rec['relight_lights_full'])} / {pct(rec['relight_camera_full'])}", ""),
+                 ("relighting, ground truth itself (sensor noise floor)",
+                  f"{pct(rec['relight_lights_truth'])} / {pct(rec['relight_camera_truth'])}", "")]
+    ratio = rec["residual_nmf"] / rec["residual_full"]
+    rows.append(("NMF fit residual / full-basis fit residual (median relative)",
+                 f"{rec['residual_nmf']:.4f} / {rec['residual_full']:.4f} = {ratio:.3f}", "<= 1.10"))
+    return rows

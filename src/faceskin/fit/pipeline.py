@@ -9,6 +9,36 @@ reads ``ground_truth/``.
 
 Held-out lights and cameras (for relighting tests) are removed from the
 capture before the fit (:func:`subset_capture`).
+
+Beside the paper (options, measured)
+------------------------------------
+After the NMF refit the albedo is re-estimated by least squares with the
+fitted surface term removed (``refine_albedo``,
+:func:`faceskin.fit.diffuse.refine_albedo`) and the NMF coefficients are
+refitted against it; lumitexels whose surface term breaks the energy bound
+(``max_albedo``) are flagged and filled. The full-basis model keeps the
+stable-minimum albedo its coefficients were fitted against. Measured on a
+16-camera x 150-light capture at 256^2 (default basis, 10 lights and one
+camera held out, relative RMSE on skin pixels of held-out lights /
+held-out camera; the ground truth itself: 1.6 %):
+
+    paper's chain (stable minimum)         NMF-4 7.0 % / 4.1 %   full basis 5.4 %
+    + least-squares albedo refinement      NMF-4 6.4 % / 3.8 %   full basis 5.4 %
+    NMF weighted by the BRDFs' RMS         NMF-4 6.7 % / 3.8 %   (no gain: not kept)
+    linear fit space instead of cube-root  NMF-4 27 % / 104 %    (sharp lobes extrapolate)
+
+Swapping one fitted map into the ground truth (same capture) attributes the
+rest: the normal map 5.4 %, the surface coefficients 5.2 %, the albedo 3.2 %
+(4.6 % with the stable minimum alone), the translucency map 0.0 %.
+
+Scale-out: the per-tile NNLS fits (full basis, NMF refits) are independent
+tile by tile and run where ``fit_capture(..., scheduler=...)`` says
+(:mod:`faceskin.fit.distributed`): in this process (None, the default), on
+local worker processes (``"processes"``), or on a Dask cluster (its
+scheduler's address, ``"tcp://host:8786"``; every worker runs the same
+environment). The basis goes to each worker once; tiles are streamed, a few
+per worker in flight. Each lumitexel's problem is solved on its own, so the
+fit is bit-identical wherever its tiles run (tests/fit/test_distributed.py).
 """
 
 from __future__ import annotations
@@ -42,6 +72,20 @@ class FitOptions:
     max_condition, min_samples : a lumitexel whose NNLS system has a larger
         condition estimate or fewer usable samples is badly conditioned: left
         out of the NMF and filled by the interpolation when baking
+    refine_albedo : after the full-basis fit, re-estimate the albedo by least
+        squares with the fitted surface term removed
+        (:func:`faceskin.fit.diffuse.refine_albedo`; beyond the paper, whose
+        stable minimum is kept when False); the NMF refit then uses it
+    max_albedo : lumitexels whose fitted surface term has a larger directional
+        albedo (``∫ Fr fs cos`` at 0, 60, 80°, :func:`faceskin.fit.bake.surface_albedo`)
+        are extrapolating: flagged, filled by the interpolation. Energy
+        conservation says 1; the default 1.5 leaves room for the model's
+        own grazing excess (``Fr fs`` over lobes that carry their own Fresnel:
+        the synthetic subjects reach 1.41 at 80°). Measured on the test
+        capture (held-out lights, relative RMSE): 1.0 -> 37 %, 1.5 -> 28 %,
+        1.0 at angles up to 60° only -> 214 %
+    extra_ks : further numbers of NMF bases to fit models for (the paper's
+        Figure 7: 1, 2, 4 and 24 bases), in ``FitResult.models_by_k``
     """
 
     size: int = 1024
@@ -56,6 +100,9 @@ class FitOptions:
     chunk_size: int = 2048
     max_condition: float = 1e4
     min_samples: int = 20
+    refine_albedo: bool = True
+    extra_ks: tuple = ()
+    max_albedo: float = 1.5
 
 
 @dataclass
@@ -68,6 +115,11 @@ class FitResult:
     warnings: list = field(default_factory=list)
     residual_full: float = float("nan")
     residual_nmf: float = float("nan")
+    texels: np.ndarray | None = None       # (N, 2) int64 texel (row, col) of every lumitexel (texture surfels)
+    n_cameras: np.ndarray | None = None    # (N,) cameras whose normal estimate was kept
+    good: np.ndarray | None = None         # (N,) lumitexels trusted by the bake
+    sites: list = field(default_factory=list)  # contact-sensor fits (fit/translucency.SiteFit)
+    models_by_k: dict = field(default_factory=dict)  # FitOptions.extra_ks -> SkinModel (and k itself)
 
 
 class _Remapped(Mapping):
@@ -116,17 +168,100 @@ def _light_solid_angle(capture: CaptureBundle) -> float:
     return float(np.mean(sa)) if sa else 0.0
 
 
+_FILTERED: dict = {}
+
+
+def _fit_basis(basis: BRDFBasis, space: str, solid_angle: float) -> BRDFBasis:
+    """The basis in the fit space, disk-filtered (PAPER.md §4); the last few are kept (a demo fits two captures)."""
+    key = (id(basis.tables), basis.names, space, round(float(solid_angle), 12))
+    hit = _FILTERED.get(key)
+    if hit is not None and hit[0] is basis.tables:
+        return hit[1]
+    out = basis.to_space(space)
+    if solid_angle > 0:
+        out = disk_filter(out, solid_angle)
+    if len(_FILTERED) >= 2:
+        _FILTERED.pop(next(iter(_FILTERED)))
+    _FILTERED[key] = (basis.tables, out)
+    return out
+
+
+def _albedo_slice(albedo, tile):
+    """The AlbedoResult of one tile's surfels (what a worker needs of the whole store's)."""
+    s_ = slice(tile.start, tile.stop)
+    return replace(albedo, rd=albedo.rd[s_], n_used=albedo.n_used[s_], normal=albedo.normal[s_])
+
+
+def _fit_tile_system(tile, albedo, fit_basis, opts, eta):
+    from faceskin.fit.diffuse import interface_reflection
+    from faceskin.fit.specular import fit_lumitexels
+
+    ir = interface_reflection(tile, albedo)
+    pad = ir.padded()
+    fit = fit_lumitexels(pad["wi_local"], pad["wo_local"], pad["reflectance"], pad["valid"], fit_basis,
+                         space=opts.space, interpolation=opts.interpolation, eta=eta, cosine_in_data=True,
+                         chunk_size=opts.chunk_size)
+    return ir, fit
+
+
+def _surface_cos(ir, coeffs, fit_basis, opts, eta):
+    """The fitted surface term ``Fr(eta, cos_i) fs cos_i`` of every sample (PAPER.md §1), 0 below the horizon."""
+    from faceskin.model.fresnel import fresnel_reflectance
+
+    c = np.nan_to_num(coeffs[ir.sample_surfel], nan=0.0)
+    ci = np.clip(ir.cos_i, 0.0, 1.0)
+    up = (ir.wi_local[:, 2] > 0) & (ir.wo_local[:, 2] > 0)
+    wi = np.where(up[:, None], ir.wi_local, [0.0, 0.0, 1.0])
+    wo = np.where(up[:, None], ir.wo_local, [0.0, 0.0, 1.0])
+    fs = fit_basis.evaluate(c, wi, wo, interpolation=opts.interpolation)
+    return np.where(up, fresnel_reflectance(ci, eta) * fs * ci, 0.0)
+
+
+def _drop_unphysical(c, fit_basis, eta, max_albedo):
+    """Set rows whose surface term's directional albedo exceeds ``max_albedo`` to NaN (in place); returns them."""
+    from faceskin.fit.bake import surface_albedo
+
+    bad = np.isfinite(c).all(axis=1) & ~(surface_albedo(c, fit_basis, eta=eta) <= max_albedo)
+    c[bad] = np.nan
+    return bad
+
+
+def _full_basis_tile(tile, albedo, fit_basis, opts, eta):
+    """One tile's full-basis NNLS: coeffs (n, K), relative residual, condition, samples."""
+    _, fit = _fit_tile_system(tile, albedo, fit_basis, opts, eta)
+    return fit.coeffs, fit.relative_residual, fit.condition, fit.n_samples
+
+
+def _nmf_tile(tile, albedo, nmf_fit_basis, opts, eta, refine=False):
+    """One tile's refit against the NMF basis: coeffs (n, k), relative residual (n,), refined rd or None."""
+    from faceskin.fit.diffuse import refine_albedo
+
+    ir, fit = _fit_tile_system(tile, albedo, nmf_fit_basis, opts, eta)
+    rd = refine_albedo(tile, albedo, _surface_cos(ir, fit.coeffs, nmf_fit_basis, opts, eta)) if refine else None
+    return fit.coeffs, fit.relative_residual, rd
+
+
 def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | None = None, *,
-                progress: bool = True, eta: float = 1.3) -> FitResult:
-    """Fit a SkinModel to a capture (PAPER.md §2-5); see the module docstring."""
+                progress: bool = True, eta: float = 1.3, scheduler=None) -> FitResult:
+    """Fit a SkinModel to a capture (PAPER.md §2-5); see the module docstring.
+
+    ``scheduler`` says where the per-tile NNLS fits run
+    (:func:`faceskin.fit.distributed.map_tiles`): None (this process),
+    ``"processes"`` / ``"processes:N"`` (local worker processes), a Dask
+    scheduler address (``"tcp://host:8786"``), or an open
+    :class:`~faceskin.fit.distributed.TilePool` / ``distributed.Client``
+    (shared by every tile loop; a string opens a pool per loop). The result
+    is the same bit for bit wherever the tiles run. A bad scheduler is an
+    :class:`~faceskin.errors.InputError` naming it.
+    """
     from rich.console import Console
 
     from faceskin.fit import basis as nmf_mod
-    from faceskin.fit.bake import bake_maps, flag_lumitexels
-    from faceskin.fit.diffuse import estimate_albedo, interface_reflection
+    from faceskin.fit.bake import bake_maps, flag_lumitexels, surface_albedo
+    from faceskin.fit.diffuse import estimate_albedo
+    from faceskin.fit.distributed import map_tiles
     from faceskin.fit.lumitexels import extract_lumitexels
     from faceskin.fit.normals import estimate_normals
-    from faceskin.fit.specular import fit_lumitexels
     from faceskin.fit.translucency import estimate_translucency
 
     opts = options or FitOptions()
@@ -146,32 +281,27 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     tick("normals + albedo", t0)
 
     t0 = time.perf_counter()
-    fit_basis = basis.to_space(opts.space)
     sa = _light_solid_angle(capture)
-    if opts.disk_filter and sa > 0:
-        fit_basis = disk_filter(fit_basis, sa)
+    fit_basis = _fit_basis(basis, opts.space, sa if opts.disk_filter else 0.0)
     n = len(store.surfel_set)
     coeffs = np.zeros((n, basis.n_basis))
     resid = np.full(n, np.nan)
     cond = np.full(n, np.inf)
     n_samp = np.zeros(n, dtype=np.int64)
-    systems = []
-    for tile in store.tiles():
-        ir = interface_reflection(tile, albedo)
-        pad = ir.padded()
-        fit = fit_lumitexels(pad["wi_local"], pad["wo_local"], pad["reflectance"], pad["valid"], fit_basis,
-                             space=opts.space, interpolation=opts.interpolation, eta=eta, cosine_in_data=True,
-                             chunk_size=opts.chunk_size)
-        coeffs[tile.start:tile.stop] = fit.coeffs
-        resid[tile.start:tile.stop] = fit.relative_residual
-        cond[tile.start:tile.stop] = fit.condition
-        n_samp[tile.start:tile.stop] = fit.n_samples
-        systems.append((tile.start, tile.stop, pad))
+    for tile, out in map_tiles(_full_basis_tile, store.tiles(), fit_basis, opts, eta, scheduler=scheduler,
+                               extra=lambda t: (_albedo_slice(albedo, t),), progress=progress,
+                               label="NNLS tiles", total=store.n_tiles):
+        s_ = slice(tile.start, tile.stop)
+        coeffs[s_], resid[s_], cond[s_], n_samp[s_] = out
     tick("NNLS (full basis)", t0)
 
     t0 = time.perf_counter()
     seen = np.isfinite(resid) & (np.nan_to_num(cond, nan=np.inf) <= opts.max_condition) & (n_samp >= opts.min_samples)
     coeffs[~seen] = np.nan  # badly conditioned: filled by the bake's interpolation
+    # energy: a surface term reflecting more than it receives extrapolates (fit/bake.surface_albedo)
+    unphysical = seen & ~(surface_albedo(coeffs, fit_basis, eta=eta) <= opts.max_albedo)
+    seen &= ~unphysical
+    coeffs[unphysical] = np.nan
     curve = None
     k = opts.n_nmf
     if k is None or opts.nmf_ks:
@@ -180,17 +310,50 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
         if k is None:
             k = nmf_mod.choose_k(curve)
     factors = nmf_mod.nmf(coeffs[seen], int(k), seed=opts.seed, max_points=opts.nmf_points)
+    nmf_fit_basis = nmf_mod.nmf_basis(factors.H, fit_basis)
     nmf_coeffs = np.zeros((n, int(k)))
     resid_nmf = np.full(n, np.nan)
-    nmf_fit_basis = None
-    for start, stop, pad in systems:
-        nmf_fit_basis, fit = nmf_mod.refit(pad["wi_local"], pad["wo_local"], pad["reflectance"], pad["valid"],
-                                           fit_basis, factors.H, space=opts.space, interpolation=opts.interpolation,
-                                           eta=eta, cosine_in_data=True, chunk_size=opts.chunk_size)
-        nmf_coeffs[start:stop] = np.where(seen[start:stop, None], fit.coeffs, np.nan)
-        resid_nmf[start:stop] = np.where(seen[start:stop], fit.relative_residual, np.nan)
-    model_basis = nmf_mod.nmf_basis(factors.H, basis.to_space(opts.space))
+    rd_refined = albedo.rd.copy()
+    for tile, (c_, r_, rd_) in map_tiles(_nmf_tile, store.tiles(), nmf_fit_basis, opts, eta, opts.refine_albedo,
+                                         scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t),),
+                                         progress=progress, label="NMF refit tiles", total=store.n_tiles):
+        s_ = slice(tile.start, tile.stop)
+        nmf_coeffs[s_] = np.where(seen[s_, None], c_, np.nan)
+        resid_nmf[s_] = np.where(seen[s_], r_, np.nan)
+        if rd_ is not None:
+            rd_refined[s_] = rd_
+    unphysical_nmf = _drop_unphysical(nmf_coeffs, nmf_fit_basis, eta, opts.max_albedo)
     tick(f"NMF (k={k}) + refit", t0)
+    stable_albedo = albedo
+    if opts.refine_albedo:
+        # the NMF coefficients again, against the refined albedo's interface reflection
+        t0 = time.perf_counter()
+        albedo = replace(albedo, rd=rd_refined)
+        for tile, (c_, _, _) in map_tiles(_nmf_tile, store.tiles(), nmf_fit_basis, opts, eta,
+                                          scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t),),
+                                          progress=progress, label="NMF refit tiles (refined albedo)",
+                                          total=store.n_tiles):
+            s_ = slice(tile.start, tile.stop)
+            nmf_coeffs[s_] = np.where(seen[s_, None], c_, np.nan)
+        unphysical_nmf = _drop_unphysical(nmf_coeffs, nmf_fit_basis, eta, opts.max_albedo)
+        tick("albedo refinement + NMF refit", t0)
+    extra = {}
+    for kk in sorted({int(x) for x in opts.extra_ks} - {int(k)}):
+        if not 1 <= kk <= min(basis.n_basis, int(seen.sum())):
+            raise InputError(f"extra_ks: {kk} NMF bases are not possible with {basis.n_basis} basis BRDFs")
+        t0 = time.perf_counter()
+        f_k = nmf_mod.nmf(coeffs[seen], kk, seed=opts.seed, max_points=opts.nmf_points)
+        nb_k = nmf_mod.nmf_basis(f_k.H, fit_basis)
+        c_k = np.full((n, kk), np.nan)
+        for tile, (c_, _, _) in map_tiles(_nmf_tile, store.tiles(), nb_k, opts, eta, scheduler=scheduler,
+                                          extra=lambda t: (_albedo_slice(albedo, t),), progress=progress,
+                                          label=f"NMF k={kk} tiles", total=store.n_tiles):
+            s_ = slice(tile.start, tile.stop)
+            c_k[s_] = np.where(seen[s_, None], c_, np.nan)
+        _drop_unphysical(c_k, nb_k, eta, opts.max_albedo)
+        extra[kk] = (f_k.H, c_k)
+        tick(f"NMF (k={kk}) + refit", t0)
+    model_basis = nmf_mod.nmf_basis(factors.H, basis.to_space(opts.space))
 
     t0 = time.perf_counter()
     tr = estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,
@@ -198,7 +361,9 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     flags = flag_lumitexels(store)
     good = flags.good & albedo.valid
     baked = bake_maps(store, {"albedo": albedo.rd, "normal": normals.normal, "translucency": tr.translucency,
-                              "coeffs": nmf_coeffs, "coeffs_full": coeffs}, size=opts.size, good=good)
+                              "coeffs": nmf_coeffs, "coeffs_full": coeffs, "albedo_stable": stable_albedo.rd,
+                              **{f"coeffs_k{kk}": c for kk, (_, c) in extra.items()}},
+                      size=opts.size, good=good)
     tick("translucency + bake", t0)
 
     maps = baked.maps
@@ -210,12 +375,20 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
                     "disk_solid_angle_sr": sa, "warnings": list(fit_warnings)}}
     model = SkinModel(coeffs=np.maximum(maps["coeffs"], 0).astype(np.float32), basis=model_basis,
                       provenance=prov, **common)
+    # the full-basis model keeps the albedo its coefficients were fitted against (the stable minimum)
     full = SkinModel(coeffs=np.maximum(maps["coeffs_full"], 0).astype(np.float32), basis=basis.to_space(opts.space),
-                     provenance=prov, **common)
+                     provenance=prov, **{**common, "albedo": np.clip(maps["albedo_stable"], 1e-4, 0.999).astype(np.float32)})
+    by_k = {int(k): model}
+    for kk, (h_k, _) in extra.items():
+        by_k[kk] = replace(model, coeffs=np.maximum(maps[f"coeffs_k{kk}"], 0).astype(np.float32),
+                           basis=nmf_mod.nmf_basis(h_k, basis.to_space(opts.space)))
     counts = {k: int(np.sum(v)) for k, v in vars(store.counts).items() if isinstance(v, np.ndarray)}
     counts["badly_conditioned"] = int((~seen).sum())
+    counts["unphysical_full"] = int(unphysical.sum())
+    counts["unphysical_nmf"] = int(unphysical_nmf.sum())
     counts.update(store.input_counts, n_dead_fibres=tr.n_dead_fibres)  # bad input (fit/lumitexels.py "Bad input")
     return FitResult(model=model, full_model=full, curve=curve, counts=counts, timings=timings,
                      warnings=list(fit_warnings), residual_full=float(np.nanmedian(resid[seen])),
-                     residual_nmf=float(np.nanmedian(resid_nmf)))
+                     residual_nmf=float(np.nanmedian(resid_nmf)), texels=store.texels, n_cameras=normals.n_cameras,
+                     good=good & seen, sites=list(tr.sites), models_by_k=dict(sorted(by_k.items())))
 

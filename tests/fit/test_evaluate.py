@@ -1,0 +1,26 @@
+"""The held-out protocol of the recovery figures."""
+
+import pytest
+
+from faceskin.errors import InputError
+from faceskin.fit.evaluate import holdout_split
+from faceskin.rig.dome import make_dome
+
+
+def test_holdout_split_of_the_demo_dome():
+    rig = make_dome(150, 16, 64)
+    h = holdout_split(rig)
+    assert h.lights == tuple(range(7, 150, 15)) and len(h.lights) == 10 and h.camera == 8
+    assert set(h.train_lights).isdisjoint(h.lights) and len(h.train_lights) == 140
+    assert h.camera not in h.train_cameras and len(h.train_cameras) == 15
+    assert all(c in h.train_cameras and l in h.lights for c, l in h.light_pairs)
+    assert all(c == h.camera for c, _ in h.camera_pairs) and len(h.camera_pairs) == 5
+    assert len(h.light_pairs) == 15
+
+
+def test_holdout_split_bad_input():
+    rig = make_dome(10, 4, 32)
+    with pytest.raises(InputError, match="camera 9"):
+        holdout_split(rig, camera=9)
+    with pytest.raises(InputError, match="every light"):
+        holdout_split(rig, light_stride=1, light_offset=0)
