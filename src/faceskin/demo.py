@@ -375,7 +375,11 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     report.add("Fit of the virtual capture (held-out lights and camera)",
                f"<p>Fitted from {len(hold.train_cameras)} cameras x {len(hold.train_lights)} lights; held out: "
                f"lights {list(hold.lights)} and camera {hold.camera}. Model bundle <code>fit/</code>, "
-               f"{res.model.basis.n_basis} NMF basis BRDFs. Stages: {html.escape(timing)}.</p>"
+               f"{res.model.basis.n_basis} NMF basis BRDFs. Stages: {html.escape(timing)}. "
+               f"Of {res.texels.shape[0]} lumitexels, {res.counts['badly_conditioned']} were badly conditioned "
+               f"(too few samples, condition, or a full-basis surface term over the energy bound) and "
+               f"{res.counts['unphysical_nmf']} NMF surface terms broke the energy bound: all filled by "
+               "push-pull from their neighbours.</p>"
                + (f"<p>Warnings:</p><ul>{warn}</ul>" if warn else "")
                + "<h3>Recovery against the ground truth</h3>" + _recovery_html(rows)
                + _img(out / "figure11.png", "Figure 11", out) + _img(out / "figure12.png", "Figure 12", out)

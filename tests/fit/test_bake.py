@@ -119,9 +119,12 @@ def test_surface_albedo_matches_the_directional_albedo(small_basis):
 
     K = small_basis.n_basis
     theta = np.radians([0.0, 60.0, 80.0])
-    want = directional_albedo(small_basis, theta, n=32, interpolation="nearest").max(axis=0)  # (K,)
-    got = surface_albedo(2.0 * np.eye(K), small_basis, eta=None)
-    np.testing.assert_allclose(got, 2.0 * want, rtol=0.03)
+    # the same half-vector quadrature (6 polar nodes): equal to rounding; 6 nodes are within 6 % of 32
+    want = directional_albedo(small_basis, theta, n=6, interpolation="nearest").max(axis=0)  # (K,)
+    got = surface_albedo(2.0 * np.eye(K), small_basis, eta=None, n_polar=6)
+    np.testing.assert_allclose(got, 2.0 * want, rtol=1e-9)
+    fine = directional_albedo(small_basis, theta, n=32, interpolation="nearest").max(axis=0)
+    np.testing.assert_allclose(got, 2.0 * fine, rtol=0.06)
     # Fresnel lowers it; NaN rows stay NaN; a combination is the sum of its lobes (linear basis)
     fr = surface_albedo(np.eye(K), small_basis, eta=1.3)
     assert (fr < 0.5 * want).all()
