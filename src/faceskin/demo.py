@@ -50,6 +50,7 @@ class DemoConfig:
     seed: int = 0
     n_nmf: int = 4
     figure7_ks: tuple = (1, 2, 4, 24)
+    nmf_ks: tuple = (1, 2, 3, 4, 6, 8, 12, 16, 24)  # Figure 15
     head_lights: int = 150    # the head-scan capture (smaller images: it is the second subject)
     head_cameras: int = 16
     head_size: int = 128
@@ -57,7 +58,7 @@ class DemoConfig:
     @classmethod
     def quick(cls) -> DemoConfig:
         return cls(n_lights=40, n_cameras=8, image_size=128, map_size=128, render_size=256, figure7_ks=(1, 2, 4),
-                   head_lights=40, head_cameras=8, head_size=96)
+                   nmf_ks=(1, 2, 3, 4, 6, 8), head_lights=40, head_cameras=8, head_size=96)
 
 
 @dataclass
@@ -255,7 +256,7 @@ def _print_recovery(console: Console, title: str, rows) -> None:
 
 
 def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, extra_ks=(), progress: bool = True,
-                     seed: int = 0, curve: bool = True):
+                     seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24)):
     """Fit a virtual capture with held-out lights and camera; returns (FitResult, recovery dict, HoldOut, capture, truth)."""
     from faceskin.fit.evaluate import holdout_split, recovery
     from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
@@ -267,9 +268,8 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     hold = holdout_split(cap.rig)
     train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
     size = truth.albedo.shape[0]
-    opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed)
-    if not curve:
-        opts.nmf_ks = ()
+    opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed,
+                      nmf_ks=tuple(nmf_ks) if curve else ())
     res = fit_capture(train, basis, opts, progress=progress)
     write_model(out_dir, res.model)
     rec = recovery(res, cap, truth, hold)
@@ -357,7 +357,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
 
     with _stage(report, console, "fit"):
         res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
-                                                      extra_ks=cfg.figure7_ks, seed=cfg.seed)
+                                                      extra_ks=cfg.figure7_ks, seed=cfg.seed, nmf_ks=cfg.nmf_ks)
         rows = recovery_rows(rec)
         _print_recovery(console, "recovery: synthetic subject", rows)
         plot_error_curve(res.curve, out / "nmf_curve.png", chosen_k=cfg.n_nmf)
