@@ -33,6 +33,10 @@ class FileFormatError(FaceskinError):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
 
+    def __reduce__(self):
+        # pickled by (path, problem), so that the error crosses to and from Dask worker processes intact
+        return type(self), (self.path, self.problem)
+
 
 class MissingFileError(FileFormatError, FileNotFoundError):
     """A file the format requires is absent."""
