@@ -8,9 +8,17 @@ triangles (a UV sphere), so most rays hit, as for a face filling the frame.
 Rows:
 
 * ``faceskin intersect``: ``RayCaster.intersect`` -> t, face, barycentrics
-  (embreex ``EmbreeScene.run(output=True)`` plus the float64 refinement);
+  (Embree 4's ``rtcIntersect1`` called from a numba kernel, plus the float64 refinement);
 * ``faceskin trace``: the same plus position, shading normal, uv;
 * ``faceskin occluded``: Embree's occlusion query (shadow rays, t_max = 2 m);
+* ``faceskin camera_faces``: the same primary rays answered by the z-buffer rasteriser
+  (``RayCaster.camera_faces``: the face of each pixel-centre ray);
+* ``embreex run`` / ``embreex occluded``: the previous backend, embreex's
+  ``EmbreeScene.run`` (its Cython loop over ``rtcIntersect1``), same scene and rays;
+* ``shadows: ...``: segments from every hit point (lifted 0.02 mm) to a point
+  light, in image order: ``RayCaster.occluded`` (single rays), the renderer's
+  way (16 consecutive rays per ``rtcOccluded16`` packet, from a numba kernel),
+  and embreex's OCCLUDED query.
 * ``trimesh intersects_first``: ``trimesh.ray.ray_pyembree`` face ids only;
 * ``trimesh intersects_location``: trimesh's default query for hit points
   (``mesh.ray.intersects_location(..., multiple_hits=False)``) plus
@@ -25,10 +33,14 @@ from __future__ import annotations
 import argparse
 import time
 
+import numba
 import numpy as np
 import trimesh
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh as EmbreexTriangleMesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
+from faceskin.geometry import embree
 from faceskin.geometry.raycast import RayCaster
 from faceskin.model.mesh import TriMesh
 from faceskin.rig.dome import dome_cameras
@@ -41,6 +53,20 @@ def _best(fn, repeat):
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+@numba.njit
+def _packets(fns, scene, o, d, far, out):
+    """The renderer's shadow rays: 16 consecutive rays per ``rtcOccluded16`` packet."""
+    f, u, addr, valid, valid_addr = embree.workspace()
+    for p in range(0, o.shape[0], embree.PACKET):
+        n = min(embree.PACKET, o.shape[0] - p)
+        for k in range(n):
+            i = p + k
+            embree.set_lane(f, u, valid, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], far[i])
+        embree.occluded16(fns, scene, valid, n, addr, valid_addr)
+        for k in range(n):
+            out[p + k] = embree.lane_occluded(f, k)
 
 
 def main() -> None:
@@ -65,12 +91,15 @@ def main() -> None:
     t0 = time.perf_counter()
     rc1 = RayCaster(mesh, n_threads=1)
     rc2 = RayCaster(mesh, n_threads=2)
+    rc1.scene, rc2.scene  # the Embree scenes are built on first use
     build_ours = (time.perf_counter() - t0) / 2
     t0 = time.perf_counter()
     tri = RayMeshIntersector(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False))
     tri.intersects_first(o[:1], d[:1])  # builds trimesh's scene
     build_trimesh = time.perf_counter() - t0
 
+    rc1.intersect(o[:10], d[:10])  # compile / load the kernels
+    rc1.occluded(o[:10], d[:10], 1.0)
     sec, (t, face, bary) = _best(lambda: rc1.intersect(o, d), args.repeat)
     ref_face = face
     rows.append(("faceskin intersect (1 thread)", sec, face))
@@ -80,6 +109,23 @@ def main() -> None:
     rows.append(("faceskin trace (1 thread)", sec, hits.face))
     sec, occ = _best(lambda: rc1.occluded(o, d, 2000.0), args.repeat)
     rows.append(("faceskin occluded (1 thread)", sec, np.where(occ, ref_face, -1)))
+    if cam.width * cam.height == n_rays:
+        rc1.camera_faces(cam)
+        sec, f_raster = _best(lambda: rc1.camera_faces(cam), args.repeat)
+        rows.append(("faceskin camera_faces (1 thread)", sec, f_raster.astype(np.int64)))
+        sec, f_raster2 = _best(lambda: rc2.camera_faces(cam), args.repeat)
+        rows.append(("faceskin camera_faces (2 threads)", sec, f_raster2.astype(np.int64)))
+
+    es = rtcore_scene.EmbreeScene(robust=True)
+    EmbreexTriangleMesh(scene=es, vertices=(mesh.vertices - rc1.shift).astype(np.float32),
+                        indices=mesh.faces.astype(np.int32))
+    o32, d32 = (o - rc1.shift).astype(np.float32), d.astype(np.float32)
+    es.run(o32[:1], d32[:1])
+    sec, res = _best(lambda: es.run(o32, d32, output=True), args.repeat)
+    rows.append(("embreex run (previous backend)", sec, res["primID"].astype(np.int64)))
+    far = np.full(n_rays, 2000.0, np.float32)
+    sec, occ_x = _best(lambda: es.run(o32, d32, dists=far.copy(), query="OCCLUDED"), args.repeat)
+    rows.append(("embreex occluded", sec, np.where(occ_x != -1, ref_face, -1)))
 
     sec, f_tm = _best(lambda: tri.intersects_first(o, d), args.repeat)
     rows.append(("trimesh intersects_first", sec, f_tm))
@@ -96,11 +142,39 @@ def main() -> None:
     sec, any_tm = _best(lambda: tri.intersects_any(o, d), args.repeat)
     rows.append(("trimesh intersects_any", sec, np.where(any_tm, ref_face, -1)))
 
+    # shadow segments from the hit points to a point light up and to the side of the camera
+    light = cam.center + np.array([600.0, 500.0, 0.0])
+    hit = ref_face >= 0
+    p = o[hit] + t[hit, None] * d[hit]
+    n_f = mesh.face_normals()[ref_face[hit]]
+    n_f = np.where((np.einsum("ij,ij->i", n_f, -d[hit]) < 0)[:, None], -n_f, n_f)
+    so = p + 0.02 * n_f
+    seg = light - so
+    seg_len = np.linalg.norm(seg, axis=1)
+    seg_dir = seg / seg_len[:, None]
+    shadow_rows = []
+    sec, occ_e = _best(lambda: rc1.occluded(so, seg_dir, seg_len - 1e-4, epsilon_mm=0.0), args.repeat)
+    shadow_rows.append(("shadows: RayCaster.occluded (1 thread)", sec, occ_e))
+    so32 = np.ascontiguousarray((so - rc1.shift).astype(np.float32))
+    sd32 = np.ascontiguousarray(seg_dir.astype(np.float32))
+    far32 = (seg_len - 1e-4).astype(np.float32)
+    occ_p = np.empty(so.shape[0], bool)
+    fns, handle = rc1.scene.functions, rc1.scene.handle
+    _packets(fns, handle, so32[:16], sd32[:16], far32[:16], occ_p[:16])  # compile
+    sec, _ = _best(lambda: _packets(fns, handle, so32, sd32, far32, occ_p), args.repeat)
+    shadow_rows.append(("shadows: 16-ray packets (1 thread)", sec, occ_p.copy()))
+    sec, occ_x = _best(lambda: es.run(so32, sd32, dists=far32.copy(), query="OCCLUDED") != -1, args.repeat)
+    shadow_rows.append(("shadows: embreex occluded", sec, occ_x))
+
     print(f"scene build: faceskin {build_ours * 1e3:.0f} ms, trimesh {build_trimesh * 1e3:.0f} ms")
     print(f"{'path':36s} {'time (s)':>9s} {'Mrays/s':>8s} {'hit %':>6s} {'same face as faceskin %':>24s}")
     for name, sec, f in rows:
         same = 100.0 * np.mean(f == ref_face)
         print(f"{name:36s} {sec:9.3f} {n_rays / sec / 1e6:8.2f} {100.0 * np.mean(f >= 0):6.1f} {same:24.2f}")
+    print(f"{'shadow segments':36s} {'time (s)':>9s} {'Mseg/s':>8s} {'occl %':>6s} {'same as Embree %':>24s}")
+    for name, sec, occ in shadow_rows:
+        same = 100.0 * np.mean(occ == occ_e)
+        print(f"{name:36s} {sec:9.3f} {occ.size / sec / 1e6:8.2f} {100.0 * np.mean(occ):6.1f} {same:24.2f}")
 
 
 if __name__ == "__main__":

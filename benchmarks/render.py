@@ -6,7 +6,9 @@ Stages, each in its own process so that peak memory is its own:
   render that compiles the numba kernels;
 * ``direct``: the same camera and light, direct lighting only (Lambertian BRDF approximation
   with shadows, spp 4), in faceskin and in Mitsuba 3 (``llvm_ad_rgb`` with a ``diffuse`` BSDF,
-  ``direct`` integrator, 4 spp; falls back to ``scalar_rgb``), as a ratio;
+  ``direct`` integrator, 4 spp; falls back to ``scalar_rgb``), as a ratio. Both are warmed up
+  (kernels compiled / JIT cache filled), both timed from scene set-up (``Renderer(...)`` /
+  ``load_dict``) to the image, alternately ``--repeat`` times; the best of each is reported;
 * ``capture``: the full demo-scale capture, 16 cameras x 150 lights at 512^2 (``--lights`` to
   scale down; the time is then also extrapolated to 150 lights).
 
@@ -15,6 +17,7 @@ Usage::
     python benchmarks/render.py                 # everything (the capture takes minutes)
     python benchmarks/render.py --lights 20     # a shorter capture, extrapolated
     python benchmarks/render.py --stage direct  # one stage
+    python benchmarks/render.py --stage direct --repeat 5
 """
 
 from __future__ import annotations
@@ -55,7 +58,9 @@ def stage_render1024(tmp: Path) -> dict:
     return {"seconds": time.perf_counter() - t0, "face_pixels": int((res.coverage > 0).sum())}
 
 
-def stage_direct(tmp: Path) -> dict:
+def stage_direct(tmp: Path, repeat: int = 3) -> dict:
+    import os
+
     import numpy as np
 
     from faceskin.cli.render import default_camera, parse_light
@@ -66,28 +71,36 @@ def stage_direct(tmp: Path) -> dict:
     cam = default_camera(model, 1024)
     light = parse_light("250,200,650")
     opts = RenderOptions(subsurface="brdf", surface=False, spp=4)
-    Renderer(model, opts).render(default_camera(model, 64), [light])  # compile
-    t0 = time.perf_counter()
-    ren = Renderer(model, opts)
-    ours = ren.render(cam, [light])
-    t_ours = time.perf_counter() - t0
+    Renderer(model, opts).render(default_camera(model, 64), [light])  # compile / load the kernels
     variant = "llvm_ad_rgb"
     try:
         mi = fm.load_mitsuba(variant)
     except fm.MitsubaUnavailable:
         variant = "scalar_rgb"
         mi = fm.load_mitsuba(variant)
-    ply = fm.write_ply_for_mitsuba(tmp / "face.ply", model.mesh, ren.caster.vertex_normals)
+    ply = fm.write_ply_for_mitsuba(tmp / "face.ply", model.mesh, Renderer(model, opts).caster.vertex_normals)
     rd = model.albedo.reshape(-1, 3).mean(axis=0).tolist()
     scene = fm.scene_dict(ply, cam, [light], {"type": "diffuse", "reflectance": {"type": "rgb", "value": rd}}, spp=4)
-    fm.render_mitsuba(fm.scene_dict(ply, default_camera(model, 64), [light], scene["face"]["bsdf"], spp=4))  # JIT warm-up
-    t0 = time.perf_counter()
-    ref = fm.render_mitsuba(scene)
-    t_mi = time.perf_counter() - t0
+    warm = fm.scene_dict(ply, default_camera(model, 64), [light], scene["face"]["bsdf"], spp=4)
+    fm.render_mitsuba(warm)  # JIT warm-up
+    # alternate the two renderers (both warm, both timed from scene set-up: Renderer() / load_dict) so that
+    # load from other jobs hits both alike; report the best of `repeat` runs of each
+    t_ours, t_mi = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        ours = Renderer(model, opts).render(cam, [light])
+        t_ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        ref = fm.render_mitsuba(scene)
+        t_mi.append(time.perf_counter() - t0)
     del mi
-    return {"seconds": t_ours, "mitsuba_seconds": t_mi, "mitsuba_variant": variant,
-            "ratio_mitsuba_over_faceskin": t_mi / t_ours, "mean_ours": float(np.mean(ours.radiance)),
-            "mean_mitsuba": float(np.mean(ref))}
+    best, best_mi = min(t_ours), min(t_mi)
+    return {"seconds": best, "mitsuba_seconds": best_mi, "mitsuba_variant": variant,
+            "ratio_mitsuba_over_faceskin": best_mi / best,
+            "median_ratio": float(np.median(np.array(t_mi) / np.array(t_ours))),
+            "runs_ours": [round(t, 3) for t in t_ours], "runs_mitsuba": [round(t, 3) for t in t_mi],
+            "load_avg": [round(x, 2) for x in os.getloadavg()],
+            "mean_ours": float(np.mean(ours.radiance)), "mean_mitsuba": float(np.mean(ref))}
 
 
 def stage_capture(tmp: Path, n_lights: int) -> dict:
@@ -105,9 +118,9 @@ def stage_capture(tmp: Path, n_lights: int) -> dict:
             "extrapolated_150_lights_s": secs * 150 / n_lights}
 
 
-def _child(stage: str, tmp: str, lights: int) -> None:
+def _child(stage: str, tmp: str, lights: int, repeat: int) -> None:
     tmp_p = Path(tmp)
-    out = {"render1024": lambda: stage_render1024(tmp_p), "direct": lambda: stage_direct(tmp_p),
+    out = {"render1024": lambda: stage_render1024(tmp_p), "direct": lambda: stage_direct(tmp_p, repeat),
            "capture": lambda: stage_capture(tmp_p, lights)}[stage]()
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print("RESULT " + json.dumps(out))
@@ -117,17 +130,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stage", choices=["render1024", "direct", "capture", "all"], default="all")
     ap.add_argument("--lights", type=int, default=150)
-    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    ap.add_argument("--repeat", type=int, default=3, help="direct stage: timed runs of each renderer")
+    ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        _child(args.child[0], args.child[1], int(args.child[2]))
+        _child(args.child[0], args.child[1], int(args.child[2]), int(args.child[3]))
         return
     stages = ["render1024", "direct", "capture"] if args.stage == "all" else [args.stage]
     with tempfile.TemporaryDirectory() as tmp:
         _subject(Path(tmp))  # made once, outside the timings
         rows = []
         for st in stages:
-            proc = subprocess.run([sys.executable, __file__, "--child", st, tmp, str(args.lights)],
+            proc = subprocess.run([sys.executable, __file__, "--child", st, tmp, str(args.lights), str(args.repeat)],
                                   capture_output=True, text=True)
             line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
             if proc.returncode != 0 or not line:

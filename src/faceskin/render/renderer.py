@@ -22,10 +22,24 @@ surface only, subsurface only, BRDF approximation only.
 
 Shading uses the model's normal map (object space) for the surface and
 subsurface terms and the triangle's normal for the horizon / self-shadow test.
-Shadow rays leave the surface ``SHADOW_OFFSET_MM`` along the geometric normal.
-The surface term's coefficient map is re-expressed exactly on its numerical
-rank (:func:`compress_coefficients`) so that a pixel gathers ``r <= K``
-table values instead of ``K``.
+Shadow rays leave the surface ``SHADOW_OFFSET_MM`` along the geometric
+normal. The surface term's coefficient map is
+re-expressed exactly on its numerical rank (:func:`compress_coefficients`) so
+that a pixel gathers ``r <= K`` table values instead of ``K``.
+
+Execution. Primary visibility is the caster's z-buffer rasterisation
+(:meth:`~faceskin.geometry.raycast.RayCaster.camera_faces`, equal to ray
+casting up to ties); shadow rays are traced by Embree 4 from inside the
+kernels, 16 coherent rays per packet (:mod:`faceskin.geometry.embree`). Every
+per-sample step (hit point, attributes, map lookups, shadows,
+shading) runs in numba kernels built from the same per-batch functions
+(:func:`_hit_samples`, :func:`_light_range`, :func:`_shade_range`):
+:meth:`Renderer.view` stores the samples in a :class:`View` (the subsurface
+modes need them), while :meth:`Renderer.render` in the ``"brdf"`` and ``"none"``
+modes runs everything fused -- one task per thread, each rasterising bands of
+``BAND`` image rows into its own buffers and shading them row by row, without
+per-sample image arrays; its images equal ``shade(view(camera), lights)`` bit
+for bit (``tests/render/test_renderer_fused.py``).
 """
 
 from __future__ import annotations
@@ -36,12 +50,13 @@ import numba
 import numpy as np
 
 from faceskin.errors import GeometryError, InputError
-from faceskin.geometry.raycast import RayCaster
+from faceskin.geometry import embree
+from faceskin.geometry.raycast import (RayCaster, fixed_origin_constants, hit_from_constants, raster_band,
+                                      sample_direction, sample_positions, sample_ray_matrix)
 from faceskin.geometry.surfels import surfels_from_texture
-from faceskin.model.brdf import BRDFBasis
+from faceskin.model.brdf import BRDFBasis, gather_rows
 from faceskin.model.calibration import Camera, Light
 from faceskin.model.dipole import coefficients_from_rd_translucency
-from faceskin.model.brdf import gather_rows
 from faceskin.model.fresnel import fr_dielectric_scalar, fresnel_transmittance
 from faceskin.model.skin import SkinModel, local_frame
 from faceskin.model.texture import sample_bilinear
@@ -49,7 +64,13 @@ from faceskin.render.lights import DirectionalSamples, PointSamples, disk_sample
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
 SHADOW_OFFSET_MM = 0.02
+SHADOW_EPSILON_MM = 1e-4
+"""A shadow ray starts ``SHADOW_OFFSET_MM`` along the triangle's normal plus ``SHADOW_EPSILON_MM``
+along its direction, and stops ``SHADOW_EPSILON_MM`` short of the light's distance."""
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
+_FAR = 1e37  # Embree's "infinite" tfar
+_SAFE_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no nnan / ninf: NaN tests stay exact
+_CHUNK = 2048  # samples per parallel task of the per-sample kernels
 
 
 # ------------------------------------------------------------------ options ---
@@ -177,18 +198,168 @@ def shading_frames(n: np.ndarray) -> np.ndarray:
     return np.stack(local_frame(n), axis=1)
 
 
-@numba.njit(cache=True, parallel=True)
-def _light_kernel(position, normal, gnormal, light, is_point, wi, dist, cos_i):
-    """Unit direction to a light sample, its distance and the cosine (0 below either horizon)."""
-    for i in numba.prange(position.shape[0]):
+# ------------------------------------------------------ per-sample kernels ---
+# One set of per-sample functions serves the View path (Renderer.view / shade) and the fused
+# direct-lighting path (Renderer.render in the "brdf" / "none" modes): same arithmetic, same order.
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bilinear_weights(h, w, u, v):
+    """Texel corners and weights of a bilinear lookup at ``(u, v)``, as in ``model.texture.sample_bilinear``."""
+    x = u * w - 0.5
+    y = v * h - 0.5
+    x = min(max(x, 0.0), w - 1.0)
+    y = min(max(y, 0.0), h - 1.0)
+    x0 = min(int(x), w - 2) if w > 1 else 0
+    y0 = min(int(y), h - 2) if h > 1 else 0
+    fx = x - x0 if w > 1 else 0.0
+    fy = y - y0 if h > 1 else 0.0
+    x1 = x0 + 1 if w > 1 else 0
+    y1 = y0 + 1 if h > 1 else 0
+    return x0, x1, y0, y1, fx, fy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bilinear_channel(tex, x0, x1, y0, y1, fx, fy, k):
+    return ((1 - fy) * ((1 - fx) * tex[y0, x0, k] + fx * tex[y0, x1, k])
+            + fy * ((1 - fx) * tex[y1, x0, k] + fx * tex[y1, x1, k]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map, albedo, wmap,
+                 eta, full, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local, ok):
+    """Everything the shading needs at the first hit of ``n`` camera samples, sample ``j`` into slot ``j``.
+
+    Per sample (its triangle ``fids[j]``, pixel position ``(pxs[j], pys[j])``):
+    the ray (:func:`~faceskin.geometry.raycast.sample_direction`);
+    ``t`` and the barycentrics in float64 (Moller-Trumbore from the camera
+    centre, :func:`~faceskin.geometry.raycast.hit_from_constants`); position
+    ``o + t d``; the triangle normal turned towards the camera; the shading
+    normal from the normal map, or the interpolated vertex normal where the
+    map is empty (zero) or faces away from the triangle; ``Ft(eta, n . wo)``;
+    the albedo ``Rd`` clipped to [0, 0.999]; with ``full`` also ``wo``, the uv,
+    the surface coefficients, the local frame (Duff et al. 2017) and ``wo`` in
+    it. ``ok[j]`` is False (nothing else written) where the ray misses the
+    triangle's plane. One call per batch: the per-sample work takes no array
+    arguments (numba reference-counts those on every call). ``uv`` and ``wo``
+    must hold ``n`` rows even without ``full`` (scratch). The work runs in
+    branch-free passes (:func:`_hit_geometry`, :func:`_hit_maps`) that LLVM
+    vectorises (AVX2 / AVX-512 gathers), then the ``full`` extras.
+    """
+    bary = np.empty((n, 2))
+    _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnormals, position, gnormal, uv, wo, bary,
+                  ok)
+    _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albedo, eta, normal, ft_o, rd)
+    if full:
+        for j in range(n):
+            if not ok[j]:
+                continue
+            x0, x1, y0, y1, fx, fy = _bilinear_weights(wmap.shape[0], wmap.shape[1], uv[j, 0], uv[j, 1])
+            for k in range(wmap.shape[2]):
+                weights[j, k] = np.float32(_bilinear_channel(wmap, x0, x1, y0, y1, fx, fy, k))
+            # local frame (t, s, n), Duff et al. 2017, as faceskin.model.skin.local_frame
+            nx, ny, nz = normal[j, 0], normal[j, 1], normal[j, 2]
+            wx, wy, wz = wo[j, 0], wo[j, 1], wo[j, 2]
+            sign = 1.0 if nz >= 0.0 else -1.0
+            a = -1.0 / (sign + nz)
+            b = nx * ny * a
+            frame[j, 0, 0], frame[j, 0, 1], frame[j, 0, 2] = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
+            frame[j, 1, 0], frame[j, 1, 1], frame[j, 1, 2] = b, sign + ny * ny * a, -ny
+            frame[j, 2, 0], frame[j, 2, 1], frame[j, 2, 2] = nx, ny, nz
+            for r in range(3):
+                wo_local[j, r] = frame[j, r, 0] * wx + frame[j, r, 1] * wy + frame[j, r, 2] * wz
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_SAFE_FASTMATH)
+def _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnormals, position, gnormal, uv, wo, bary,
+                  ok):
+    """Pass 1 of :func:`_hit_samples`: ray, hit, position, facing triangle normal, uv, ``wo``, barycentrics.
+
+    Branch-free (a sample whose ray misses its triangle's plane gets
+    ``ok = False`` and harmless finite uvs / barycentrics).
+    """
+    ox, oy, oz = center[0], center[1], center[2]
+    for j in range(n):
+        f = fids[j]
+        dx, dy, dz = sample_direction(mat, pxs[j], pys[j])
+        hit, t, bu, bv = hit_from_constants(hit_consts, f, dx, dy, dz)
+        ok[j] = hit
+        bu = bu if hit else 0.0
+        bv = bv if hit else 0.0
+        bw = 1.0 - bu - bv
+        position[j, 0] = ox + t * dx
+        position[j, 1] = oy + t * dy
+        position[j, 2] = oz + t * dz
+        gx, gy, gz = fnormals[f, 0], fnormals[f, 1], fnormals[f, 2]
+        flip = -1.0 if gx * dx + gy * dy + gz * dz > 0.0 else 1.0  # facing wo = -d
+        gnormal[j, 0], gnormal[j, 1], gnormal[j, 2] = flip * gx, flip * gy, flip * gz
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        uv[j, 0] = bw * uvs[i0, 0] + bu * uvs[i1, 0] + bv * uvs[i2, 0]
+        uv[j, 1] = bw * uvs[i0, 1] + bu * uvs[i1, 1] + bv * uvs[i2, 1]
+        wo[j, 0], wo[j, 1], wo[j, 2] = -dx, -dy, -dz
+        bary[j, 0], bary[j, 1] = bu, bv
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_SAFE_FASTMATH)
+def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albedo, eta, normal, ft_o, rd):
+    """Pass 2 of :func:`_hit_samples`: shading normal, ``Ft(eta, n . wo)``, clipped albedo (branch-free)."""
+    same_grid = albedo.shape[0] == normal_map.shape[0] and albedo.shape[1] == normal_map.shape[1]
+    for j in range(n):
+        f = fids[j]
+        tu, tv = uv[j, 0], uv[j, 1]
+        gx, gy, gz = gnormal[j, 0], gnormal[j, 1], gnormal[j, 2]
+        # shading normal: the normal map where it holds a normal facing the triangle's side
+        x0, x1, y0, y1, fx, fy = _bilinear_weights(normal_map.shape[0], normal_map.shape[1], tu, tv)
+        nx = _bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 0)
+        ny = _bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 1)
+        nz = _bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 2)
+        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        inv = 1.0 / length if length > 0.0 else 1.0
+        nx, ny, nz = nx * inv, ny * inv, nz * inv
+        use_map = np.isfinite(nx) and np.isfinite(ny) and np.isfinite(nz) and nx * gx + ny * gy + nz * gz > 0.0
+        # else the mesh's smooth normal: barycentric interpolation of the vertex normals
+        bu, bv = bary[j, 0], bary[j, 1]
+        bw = 1.0 - bu - bv
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        vx = bw * vnormals[i0, 0] + bu * vnormals[i1, 0] + bv * vnormals[i2, 0]
+        vy = bw * vnormals[i0, 1] + bu * vnormals[i1, 1] + bv * vnormals[i2, 1]
+        vz = bw * vnormals[i0, 2] + bu * vnormals[i1, 2] + bv * vnormals[i2, 2]
+        vlen = np.sqrt(vx * vx + vy * vy + vz * vz)
+        vinv = 1.0 / vlen if vlen > 0.0 else np.nan  # degenerate vertex normals: NaN, as numpy gives
+        nx = nx if use_map else vx * vinv
+        ny = ny if use_map else vy * vinv
+        nz = nz if use_map else vz * vinv
+        normal[j, 0], normal[j, 1], normal[j, 2] = nx, ny, nz
+        ft_o[j] = 1.0 - fr_dielectric_scalar(nx * wo[j, 0] + ny * wo[j, 1] + nz * wo[j, 2], eta)  # cosine clipped
+        if not same_grid:
+            x0, x1, y0, y1, fx, fy = _bilinear_weights(albedo.shape[0], albedo.shape[1], tu, tv)
+        for k in range(3):
+            rd[j, k] = min(max(_bilinear_channel(albedo, x0, x1, y0, y1, fx, fy, k), 0.0), 0.999)
+
+
+@numba.njit(cache=True, nogil=True)
+def _light_range(position, normal, gnormal, light, is_point, fns, scene, shift, wi, dist, cos_i):
+    """Unit ``wi`` towards one light sample, its distance and ``cos_i`` (0 below either horizon or in shadow).
+
+    The shadow ray of a lit sample starts ``SHADOW_OFFSET_MM`` along the
+    triangle normal plus ``SHADOW_EPSILON_MM`` along ``wi`` and stops
+    ``SHADOW_EPSILON_MM`` short of the light's distance; Embree traces the rays
+    of 16 consecutive lit samples as one packet (coherent rays), in float32
+    coordinates centred by ``shift``.
+    """
+    f32, u32, addr, valid, valid_addr = embree.workspace()
+    lanes = np.empty(embree.PACKET, dtype=np.int64)
+    n_lanes = 0
+    n = position.shape[0]
+    for i in range(n):
         if is_point:
             dx = light[0] - position[i, 0]
             dy = light[1] - position[i, 1]
             dz = light[2] - position[i, 2]
             d = np.sqrt(dx * dx + dy * dy + dz * dz)
-            dx /= d
-            dy /= d
-            dz /= d
+            inv = 1.0 / d if d > 0.0 else 0.0  # a point at the light itself: no direction, unlit
+            dx *= inv
+            dy *= inv
+            dz *= inv
         else:
             dx, dy, dz, d = light[0], light[1], light[2], np.inf
         wi[i, 0] = dx
@@ -198,15 +369,37 @@ def _light_kernel(position, normal, gnormal, light, is_point, wi, dist, cos_i):
         c = normal[i, 0] * dx + normal[i, 1] * dy + normal[i, 2] * dz
         g = gnormal[i, 0] * dx + gnormal[i, 1] * dy + gnormal[i, 2] * dz
         cos_i[i] = c if (c > 0.0 and g > 0.0) else 0.0
+        tmax = d - SHADOW_EPSILON_MM
+        if cos_i[i] > 0.0 and tmax > 0.0:
+            sx = position[i, 0] + SHADOW_OFFSET_MM * gnormal[i, 0] + SHADOW_EPSILON_MM * dx - shift[0]
+            sy = position[i, 1] + SHADOW_OFFSET_MM * gnormal[i, 1] + SHADOW_EPSILON_MM * dy - shift[1]
+            sz = position[i, 2] + SHADOW_OFFSET_MM * gnormal[i, 2] + SHADOW_EPSILON_MM * dz - shift[2]
+            embree.set_lane(f32, u32, valid, n_lanes, np.float32(sx), np.float32(sy), np.float32(sz),
+                            np.float32(dx), np.float32(dy), np.float32(dz), np.float32(min(tmax, _FAR)))
+            lanes[n_lanes] = i
+            n_lanes += 1
+        if n_lanes == embree.PACKET or (n_lanes > 0 and i == n - 1):
+            embree.occluded16(fns, scene, valid, n_lanes, addr, valid_addr)
+            for k in range(n_lanes):
+                if embree.lane_occluded(f32, k):
+                    cos_i[lanes[k]] = 0.0
+            n_lanes = 0
 
 
-@numba.njit(cache=True, parallel=True)
-def _direct_kernel(idx, wi, cos_i, e_perp, falloff_point, dist, frame, wo_local, weights, tables, cube,
-                   interp, eta, fresnel_surface, do_surface, surface, brdf):
-    """Accumulate the surface term ``Fr fs E`` and the BRDF-approximation irradiance ``Ft E / pi``."""
-    for j in numba.prange(idx.shape[0]):
-        i = idx[j]
+@numba.njit(cache=True, nogil=True)
+def _shade_range(wi, cos_i, dist, e_perp, falloff_point, frame, wo_local, weights, tables, cube, interp, eta,
+                 fresnel_surface, do_surface, surface, brdf):
+    """Accumulate the surface term ``Fr fs E`` and the BRDF-approximation irradiance ``Ft E / pi`` of one light sample.
+
+    ``E = I cos_i / d^2`` (point) or ``E_perp cos_i`` (direction); ``fs`` is
+    the model's BRDF (``sum_j w_j T_j`` over the compressed basis, cubed in
+    the cube-root space), times ``Fr(eta, cos_i)`` unless ``fresnel_surface``
+    is False.
+    """
+    for i in range(cos_i.shape[0]):
         c = cos_i[i]
+        if not c > 0.0:
+            continue
         scale = c / (dist[i] * dist[i]) if falloff_point else c
         if do_surface:
             wl0 = frame[i, 0, 0] * wi[i, 0] + frame[i, 0, 1] * wi[i, 1] + frame[i, 0, 2] * wi[i, 2]
@@ -225,6 +418,222 @@ def _direct_kernel(idx, wi, cos_i, e_perp, falloff_point, dist, frame, wo_local,
         ft = 1.0 - fr_dielectric_scalar(c, eta)
         for k in range(3):
             brdf[i, k] += ft / np.pi * e_perp[k] * scale
+
+
+@numba.njit(cache=True, parallel=True)
+def _view_kernel(samples, face, width, m, sxs, sys_, center, mat, hit_consts, faces, vnormals, uvs, fnormals,
+                 normal_map, albedo, wmap, eta, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local,
+                 ok):
+    """:func:`_hit_samples` of every camera sample that sees a triangle, by chunks.
+
+    ``samples``: flat sample indices ``(row * width + col) * m^2 + ky * m + kx``;
+    ``sxs``, ``sys_``: :func:`~faceskin.geometry.raycast.sample_positions`.
+    """
+    spp = m * m
+    n = samples.shape[0]
+    for c in numba.prange((n + _CHUNK - 1) // _CHUNK):
+        lo, hi = c * _CHUNK, min(n, (c + 1) * _CHUNK)
+        fids = np.empty(hi - lo, dtype=np.int64)
+        pxs = np.empty(hi - lo)
+        pys = np.empty(hi - lo)
+        for j in range(lo, hi):
+            s_idx = samples[j]
+            pixel = s_idx // spp
+            sub = s_idx - pixel * spp
+            row = pixel // width
+            ky = sub // m
+            fids[j - lo] = face[s_idx]
+            pxs[j - lo] = sxs[(pixel - row * width) * m + sub - ky * m]
+            pys[j - lo] = sys_[row * m + ky]
+        _hit_samples(hi - lo, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
+                     albedo, wmap, eta, True, position[lo:hi], normal[lo:hi], gnormal[lo:hi], uv[lo:hi], wo[lo:hi],
+                     ft_o[lo:hi], rd[lo:hi], weights[lo:hi], frame[lo:hi], wo_local[lo:hi], ok[lo:hi])
+
+
+@numba.njit(cache=True, parallel=True)
+def _light_terms_kernel(position, normal, gnormal, light, is_point, fns, scene, shift, wi, dist, cos_i):
+    """:func:`_light_range` over chunks of points."""
+    n = position.shape[0]
+    for c in numba.prange((n + _CHUNK - 1) // _CHUNK):
+        lo, hi = c * _CHUNK, min(n, (c + 1) * _CHUNK)
+        _light_range(position[lo:hi], normal[lo:hi], gnormal[lo:hi], light, is_point, fns, scene, shift,
+                     wi[lo:hi], dist[lo:hi], cos_i[lo:hi])
+
+
+@numba.njit(cache=True, parallel=True)
+def _direct_view_kernel(position, normal, gnormal, frame, wo_local, weights, where, value, is_point, fns, scene,
+                        shift, tables, cube, interp, eta, fresnel_surface, do_surface, surface, brdf):
+    """Surface and BRDF-approximation terms of every light sample at a View's samples, chunk by chunk."""
+    n = position.shape[0]
+    for c in numba.prange((n + _CHUNK - 1) // _CHUNK):
+        lo, hi = c * _CHUNK, min(n, (c + 1) * _CHUNK)
+        wi = np.empty((hi - lo, 3))
+        dist = np.empty(hi - lo)
+        cos_i = np.empty(hi - lo)
+        for li in range(where.shape[0]):
+            _light_range(position[lo:hi], normal[lo:hi], gnormal[lo:hi], where[li], is_point[li], fns, scene, shift,
+                         wi, dist, cos_i)
+            _shade_range(wi, cos_i, dist, value[li], is_point[li], frame[lo:hi], wo_local[lo:hi], weights[lo:hi],
+                         tables, cube, interp, eta, fresnel_surface, do_surface, surface[lo:hi], brdf[lo:hi])
+
+
+@numba.njit(cache=True, parallel=True)
+def _direct_image_kernel(n_workers, raster_proj, raster_faces, box, band_start, band_tris, band, n_bands, width,
+                         height, m, sxs, sys_, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
+                         albedo, wmap, eta, where, value, is_point, fns, scene, shift, tables, cube, interp,
+                         fresnel_surface, do_surface, subsurface_brdf, img_radiance, img_surface, img_subsurface,
+                         img_brdf, img_coverage):
+    """The whole direct-lighting render, band by band of ``BAND`` image rows: no per-sample image arrays.
+
+    ``n_workers`` tasks (one per thread) take the bands in turn (worker ``w``:
+    bands ``w, w + n_workers, ...``; neighbouring bands cost about the same),
+    each with its own buffers allocated once (fresh pages cost a page fault
+    and a zeroing each). Per band: the z-buffer rasterisation of the camera
+    (:func:`~faceskin.geometry.raycast.raster_band`, the faces
+    :meth:`~faceskin.geometry.raycast.RayCaster.camera_faces` gives), then
+    :func:`_direct_rows`.
+    """
+    mw = width * m
+    for w in numba.prange(n_workers):  # one task per thread, bands dealt out in turn: buffers allocated once
+        zbuf = np.empty(band * mw)
+        fbuf = np.empty(band * mw, dtype=np.int32)
+        for b in range(w, n_bands, n_workers):
+            yb = raster_band(raster_proj, raster_faces, box, band_start, band_tris, sxs, sys_, width, height, m, band,
+                             b, zbuf, fbuf)
+            y0 = b * band
+            if yb >= y0:
+                _direct_rows(y0 // m, yb // m + 1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_consts, faces,
+                             vnormals, uvs, fnormals, normal_map, albedo, wmap, eta, where, value, is_point, fns,
+                             scene, shift, tables, cube, interp, fresnel_surface, do_surface, subsurface_brdf,
+                             img_radiance, img_surface, img_subsurface, img_brdf, img_coverage)
+
+
+@numba.njit(cache=True, nogil=True)
+def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_consts, faces, vnormals, uvs, fnormals,
+                normal_map, albedo, wmap, eta, where, value, is_point, fns, scene, shift, tables, cube, interp,
+                fresnel_surface, do_surface, subsurface_brdf, img_radiance, img_surface, img_subsurface, img_brdf,
+                img_coverage):
+    """Image rows ``row0 .. row1 - 1`` of the direct render; ``fbuf`` holds the faces of sample rows ``y0 ..``.
+
+    Per row: :func:`_hit_samples` of the row's samples that see a triangle, then per
+    light sample :func:`_light_range` and :func:`_shade_range`, then
+    ``brdf *= Ft(wo) Rd`` and the box filter over each pixel's samples
+    (float64 sums, scaled by ``1 / spp``, then float32; ``radiance = surface +
+    subsurface`` in float32) -- the steps and order of
+    ``Renderer.shade(Renderer.view(camera), lights)``. Pixels that see no
+    triangle are left as they are (zeros).
+    """
+    spp = m * m
+    mw = width * m
+    weight = 1.0 / spp
+    nmax = width * spp
+    nr = wmap.shape[2]
+    full = do_surface
+    nf = nmax if full else 1
+    position = np.empty((nmax, 3))
+    normal = np.empty((nmax, 3))
+    gnormal = np.empty((nmax, 3))
+    uv = np.empty((nmax, 2))  # scratch of _hit_samples even without the surface term
+    wo = np.empty((nmax, 3))
+    ft_o = np.empty(nmax)
+    rd = np.empty((nmax, 3))
+    weights = np.empty((nf, nr), dtype=np.float32)
+    frame = np.empty((nf, 3, 3))
+    wo_local = np.empty((nf, 3))
+    col_of = np.empty(nmax, dtype=np.int64)
+    fids = np.empty(nmax, dtype=np.int64)
+    pxs = np.empty(nmax)
+    pys = np.empty(nmax)
+    ok = np.empty(nmax, dtype=np.bool_)
+    surface_buf = np.empty((nmax, 3))
+    brdf_buf = np.empty((nmax, 3))
+    wi = np.empty((nmax, 3))
+    dist = np.empty(nmax)
+    cos_i = np.empty(nmax)
+    for row in range(row0, row1):
+        n_hit = 0
+        for col in range(width):
+            for ky in range(m):
+                for kx in range(m):
+                    f = fbuf[(row * m + ky - y0) * mw + col * m + kx]
+                    if f >= 0:
+                        fids[n_hit] = f
+                        pxs[n_hit] = sxs[col * m + kx]
+                        pys[n_hit] = sys_[row * m + ky]
+                        col_of[n_hit] = col
+                        n_hit += 1
+        _hit_samples(n_hit, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
+                     albedo, wmap, eta, full, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local,
+                     ok)
+        nj = 0
+        for j in range(n_hit):  # keep the samples whose ray met the plane (all but measure-zero cases), in order
+            if ok[j]:
+                if nj != j:
+                    _move_slot(j, nj, full, position, normal, gnormal, ft_o, rd, weights, frame, wo_local)
+                    col_of[nj] = col_of[j]
+                nj += 1
+        if nj == 0:
+            continue
+        surface = surface_buf[:nj]
+        brdf = brdf_buf[:nj]
+        surface[:] = 0.0
+        brdf[:] = 0.0
+        for li in range(where.shape[0]):
+            _light_range(position[:nj], normal[:nj], gnormal[:nj], where[li], is_point[li], fns, scene, shift,
+                         wi[:nj], dist[:nj], cos_i[:nj])
+            _shade_range(wi[:nj], cos_i[:nj], dist[:nj], value[li], is_point[li], frame[:nj], wo_local[:nj],
+                         weights[:nj], tables, cube, interp, eta, fresnel_surface, do_surface, surface, brdf)
+        j = 0
+        while j < nj:
+            col = col_of[j]
+            acc_s0 = acc_s1 = acc_s2 = 0.0
+            acc_b0 = acc_b1 = acc_b2 = 0.0
+            count = 0
+            while j < nj and col_of[j] == col:
+                acc_s0 += surface[j, 0]
+                acc_s1 += surface[j, 1]
+                acc_s2 += surface[j, 2]
+                acc_b0 += brdf[j, 0] * (ft_o[j] * rd[j, 0])
+                acc_b1 += brdf[j, 1] * (ft_o[j] * rd[j, 1])
+                acc_b2 += brdf[j, 2] * (ft_o[j] * rd[j, 2])
+                count += 1
+                j += 1
+            if do_surface:  # else the zeros np.zeros gave, pages untouched
+                img_surface[row, col, 0] = np.float32(acc_s0 * weight)
+                img_surface[row, col, 1] = np.float32(acc_s1 * weight)
+                img_surface[row, col, 2] = np.float32(acc_s2 * weight)
+            img_brdf[row, col, 0] = np.float32(acc_b0 * weight)
+            img_brdf[row, col, 1] = np.float32(acc_b1 * weight)
+            img_brdf[row, col, 2] = np.float32(acc_b2 * weight)
+            for k in range(3):
+                ss = img_brdf[row, col, k] if subsurface_brdf else np.float32(0.0)
+                if subsurface_brdf:
+                    img_subsurface[row, col, k] = ss
+                img_radiance[row, col, k] = img_surface[row, col, k] + ss
+            img_coverage[row, col] = np.float32(count * weight)
+
+
+@numba.njit(cache=True, nogil=True)
+def _move_slot(j, k, full, position, normal, gnormal, ft_o, rd, weights, frame, wo_local):
+    """Copy the per-sample values of slot ``j`` to slot ``k`` (compaction of a row)."""
+    position[k] = position[j]
+    normal[k] = normal[j]
+    gnormal[k] = gnormal[j]
+    ft_o[k] = ft_o[j]
+    rd[k] = rd[j]
+    if full:
+        weights[k] = weights[j]
+        frame[k] = frame[j]
+        wo_local[k] = wo_local[j]
+
+
+@numba.njit(cache=True, nogil=True)
+def _splat_kernel(pixel, values, out):
+    """``out[pixel[i]] += values[i]`` in sample order (float64), as ``numpy.bincount`` with weights."""
+    for i in range(pixel.shape[0]):
+        p = pixel[i]
+        for k in range(values.shape[1]):
+            out[p, k] += values[i, k]
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -283,39 +692,53 @@ class Renderer:
                                      model.basis.space)
         self._irr = None  # texture surfels for the subsurface term (built lazily)
         self._tex_state = None
+        # contiguous inputs of the per-sample kernels, in the dtypes sample_bilinear reads them in
+        mesh = model.mesh
+        self._mesh_arrays = (np.ascontiguousarray(mesh.faces, dtype=np.int64),
+                             np.ascontiguousarray(self.caster.vertex_normals, dtype=np.float64),
+                             np.ascontiguousarray(mesh.uvs, dtype=np.float64),
+                             np.ascontiguousarray(self.caster._face_normals, dtype=np.float64))
+        self._map_arrays = (_texture(model.normal), _texture(model.albedo), _texture(self._weights))
 
     # ............................................................ views ...
-    def view(self, camera: Camera, *, spp: int | None = None) -> View:
-        """Trace the camera's primary rays (stratified ``spp`` per pixel) and look up the maps."""
+    def _grid(self, spp) -> tuple[int, int]:
         spp = int(spp or self.options.spp)
         m = int(round(np.sqrt(spp)))
         if m * m != spp:
             raise InputError(f"spp must be a square number (1, 4, 9, 16, ...), got {spp}")
-        w, h = camera.width, camera.height
-        offs = (np.arange(m) + 0.5) / m
-        ox, oy = np.meshgrid(offs, offs)
-        cols, rows = np.meshgrid(np.arange(w), np.arange(h))
-        px = (cols.ravel()[:, None] + ox.ravel()[None]).ravel()
-        py = (rows.ravel()[:, None] + oy.ravel()[None]).ravel()
-        pixel = np.repeat(np.arange(w * h), spp)
-        origins, dirs = camera.pixel_rays(np.stack([px, py], axis=1))
-        hits = self.caster.trace(origins, dirs)
-        ok = hits.hit
-        if not ok.any():
+        return spp, m
+
+    def _embree_args(self):
+        """Embree function table, scene handle and centring shift for the kernels."""
+        sc = self.caster.scene
+        return sc.functions, sc.handle, np.ascontiguousarray(self.caster.shift, dtype=np.float64)
+
+    def view(self, camera: Camera, *, spp: int | None = None) -> View:
+        """Trace the camera's primary rays (stratified ``spp`` per pixel) and look up the maps.
+
+        Sample ``(kx, ky)`` of pixel ``(col, row)`` is at ``(col + (kx + 0.5)/m, row + (ky + 0.5)/m)``,
+        ``m = sqrt(spp)``; the samples of a View are ordered by pixel, then sample.
+        """
+        spp, m = self._grid(spp)
+        face = self.caster.camera_faces(camera, samples_per_side=m)
+        samples = np.flatnonzero(face >= 0)
+        if samples.size == 0:
             raise GeometryError(f"camera '{camera.name}' sees no part of the face")
-        pos = hits.position[ok]
-        uv = hits.uv[ok]
-        wo = -dirs[ok]
-        gn = hits.geometric_normal[ok]
-        gn = np.where((np.einsum("ij,ij->i", gn, wo) < 0)[:, None], -gn, gn)
-        n = self._shading_normal(uv, hits.normal[ok], gn)
-        cos_o = np.clip(np.einsum("ij,ij->i", n, wo), 0.0, 1.0)
-        rd = np.clip(sample_bilinear(self.model.albedo, uv), 0.0, 0.999)
-        frame = shading_frames(n)
-        view = View(camera=camera, pixel=pixel[ok], weight=1.0 / spp, position=pos, normal=n, gnormal=gn, uv=uv,
-                    wo=wo, ft_o=fresnel_transmittance(cos_o, self.eta), rd=rd,
-                    weights=sample_bilinear(self._weights, uv).astype(np.float32),
-                    frame=frame, wo_local=np.einsum("nij,nj->ni", frame, wo))
+        n, r = samples.size, self._weights.shape[2]
+        position, normal, gnormal, wo, rd = (np.empty((n, 3)) for _ in range(5))
+        uv, ft_o, ok = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=bool)
+        weights, frame, wo_local = np.empty((n, r), np.float32), np.empty((n, 3, 3)), np.empty((n, 3))
+        _view_kernel(samples, face, camera.width, m, sample_positions(camera.width, m),
+                     sample_positions(camera.height, m), camera.center, sample_ray_matrix(camera),
+                     fixed_origin_constants(self.caster._tri, camera.center), *self._mesh_arrays,
+                     *self._map_arrays, self.eta, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame,
+                     wo_local, ok)
+        arrays = [samples, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local]
+        if not ok.all():  # float64 refinement found the ray parallel to the triangle: no hit
+            arrays = [np.ascontiguousarray(a[ok]) for a in arrays]
+        samples, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local = arrays
+        view = View(camera=camera, pixel=samples // spp, weight=1.0 / spp, position=position, normal=normal,
+                    gnormal=gnormal, uv=uv, wo=wo, ft_o=ft_o, rd=rd, weights=weights, frame=frame, wo_local=wo_local)
         if self.options.subsurface == "hierarchical":
             from faceskin.render.subsurface import dipole_constants
 
@@ -344,13 +767,12 @@ class Renderer:
         """One light sample: unit ``wi`` (N, 3), distance (N,), ``cos_i`` (N,, 0 where unlit or shadowed)."""
         kind, where, _ = sample
         n = points.shape[0]
+        where = np.asarray(where, dtype=np.float64)
         wi, dist, cos_i = np.empty((n, 3)), np.empty(n), np.empty(n)
-        _light_kernel(points, normals, gnormals, where, kind == "point", wi, dist, cos_i)
-        idx = np.nonzero(cos_i > 0.0)[0]
-        if idx.size:
-            blocked = self.caster.occluded(points[idx] + SHADOW_OFFSET_MM * gnormals[idx], wi[idx], dist[idx],
-                                           epsilon_mm=1e-4)
-            cos_i[idx[blocked]] = 0.0
+        _light_terms_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                            np.ascontiguousarray(normals, dtype=np.float64),
+                            np.ascontiguousarray(gnormals, dtype=np.float64), where, kind == "point",
+                            *self._embree_args(), wi, dist, cos_i)
         return wi, dist, cos_i
 
     @staticmethod
@@ -369,6 +791,14 @@ class Renderer:
             else:
                 for d, e in zip(em.directions, em.irradiance):
                     yield ("dir", _normalize(np.asarray(d, float)), np.asarray(e, float))
+
+    @classmethod
+    def _light_arrays(cls, emitters):
+        """Every light sample as arrays: position or direction (L, 3), intensity or irradiance (L, 3), is_point (L,)."""
+        samples = list(cls._samples(emitters))
+        where = np.array([s[1] for s in samples], dtype=np.float64).reshape(-1, 3)
+        value = np.array([s[2] for s in samples], dtype=np.float64).reshape(-1, 3)
+        return where, value, np.array([s[0] == "point" for s in samples], dtype=bool)
 
     def transmitted_irradiance(self, emitters) -> np.ndarray:
         """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed."""
@@ -447,22 +877,22 @@ class Renderer:
             out.append(self.to_images(view, surface, sss, brdf))
         return out
 
+    def _shading_args(self):
+        opts = self.options
+        return (self._tables.tables, self._tables.space == "cube-root", opts.interpolation == "trilinear", self.eta,
+                bool(opts.surface_fresnel), bool(opts.surface))
+
     def _direct(self, view: View, emitters):
         """Surface term and BRDF-approximation term at the view's samples, (N, 3) each."""
         n = view.n
         surface = np.zeros((n, 3))
         brdf = np.zeros((n, 3))
-        opts = self.options
-        tables = self._tables.tables
-        weights = np.ascontiguousarray(view.weights, dtype=np.float32)
-        for sample in self._samples(emitters):
-            wi, dist, cos_i = self._light_terms(view.position, view.normal, view.gnormal, sample)
-            lit = np.nonzero(cos_i > 0)[0]
-            if lit.size == 0:
-                continue
-            _direct_kernel(lit, wi, cos_i, sample[2], sample[0] == "point", dist, view.frame, view.wo_local,
-                           weights, tables, self._tables.space == "cube-root", opts.interpolation == "trilinear",
-                           self.eta, bool(opts.surface_fresnel), bool(opts.surface), surface, brdf)
+        where, value, is_point = self._light_arrays(emitters)
+        tables, cube, interp, eta, fresnel_surface, do_surface = self._shading_args()
+        _direct_view_kernel(view.position, view.normal, view.gnormal, view.frame, view.wo_local,
+                            np.ascontiguousarray(view.weights, dtype=np.float32), where, value, is_point,
+                            *self._embree_args(), tables, cube, interp, eta, fresnel_surface, do_surface, surface,
+                            brdf)
         brdf *= view.ft_o[:, None] * view.rd
         return surface, brdf
 
@@ -470,17 +900,50 @@ class Renderer:
         """Splat per-sample components into (H, W, 3) images (box filter over the pixel's samples)."""
         cam = view.camera
         npx = cam.width * cam.height
+        pixel = np.ascontiguousarray(view.pixel, dtype=np.int64)
 
         def img(values):
-            out = np.empty((npx, 3), dtype=np.float64)
-            for c in range(3):
-                out[:, c] = np.bincount(view.pixel, weights=values[:, c], minlength=npx)
+            out = np.zeros((npx, 3), dtype=np.float64)
+            _splat_kernel(pixel, np.ascontiguousarray(values, dtype=np.float64), out)
             return (out * view.weight).reshape(cam.height, cam.width, 3).astype(np.float32)
 
         s, ss, b = img(surface), img(subsurface), img(brdf)
-        cov = (np.bincount(view.pixel, minlength=npx) * view.weight).reshape(cam.height, cam.width).astype(np.float32)
+        cov = (np.bincount(pixel, minlength=npx) * view.weight).reshape(cam.height, cam.width).astype(np.float32)
         return RenderResult(radiance=s + ss, surface=s, subsurface=ss, brdf=b, coverage=cov)
 
     def render(self, camera: Camera, lights) -> RenderResult:
-        """Render one image: trace, shade, splat."""
-        return self.shade(self.view(camera), lights)
+        """Render one image: trace, shade, splat.
+
+        In the ``"brdf"`` and ``"none"`` subsurface modes the whole render is
+        one fused kernel (:func:`_direct_image_kernel`); its images equal
+        ``shade(view(camera), lights)``.
+        """
+        if self.options.subsurface not in ("brdf", "none"):
+            return self.shade(self.view(camera), lights)
+        where, value, is_point = self._light_arrays(emitter_samples(lights, self.options))
+        spp, m = self._grid(None)
+        raster = self.caster.camera_raster(camera, samples_per_side=m)
+        if raster is None:  # a triangle crosses the camera's plane: the View path ray casts
+            return self.shade(self.view(camera), lights)
+        w, h = camera.width, camera.height
+        radiance, surface, subsurface, brdf = (np.zeros((h, w, 3), np.float32) for _ in range(4))
+        coverage = np.zeros((h, w), np.float32)
+        tables, cube, interp, eta, fresnel_surface, do_surface = self._shading_args()
+        args = (max(1, min(numba.get_num_threads(), raster.n_bands)), *raster.arrays()[:5], raster.band, raster.n_bands, w, h, m, raster.sxs, raster.sys_, camera.center,
+                sample_ray_matrix(camera), fixed_origin_constants(self.caster._tri, camera.center), *self._mesh_arrays,
+                *self._map_arrays, eta, where, value, is_point, *self._embree_args(), tables, cube, interp,
+                fresnel_surface, do_surface, self.options.subsurface == "brdf", radiance, surface, subsurface, brdf,
+                coverage)
+        with numba.parallel_chunksize(1):  # the face fills some bands more than others: deal bands out one by one
+            _direct_image_kernel(*args)
+        if not coverage.any():
+            raise GeometryError(f"camera '{camera.name}' sees no part of the face")
+        return RenderResult(radiance=radiance, surface=surface, subsurface=subsurface, brdf=brdf, coverage=coverage)
+
+
+def _texture(a: np.ndarray) -> np.ndarray:
+    """A map as the kernels read it: C-contiguous (H, W, C), float64 if it is float64, else float32."""
+    a = np.asarray(a)
+    if a.ndim == 2:
+        a = a[..., None]
+    return np.ascontiguousarray(a, dtype=np.float64 if a.dtype == np.float64 else np.float32)
