@@ -145,6 +145,7 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
     t_sc = cpu_sc = 0.0
     worst = 0.0
     status = np.zeros(6, dtype=np.int64)
+    n_f64 = 0
     done = 0
     batched_nnls(np.ones((1, 4, 2)), np.ones((1, 4)))  # load the compiled kernels
     while done < n_problems:
@@ -168,6 +169,7 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
             t_ours[w] += time.perf_counter() - t0
             cpu_ours[w] += time.process_time() - c0
         status += np.bincount(res.status, minlength=6)
+        n_f64 += int(res.float64_gram.sum())
         if not skip_scipy:
             c0, t0 = time.process_time(), time.perf_counter()
             f_ref = np.empty(P)
@@ -180,7 +182,8 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
             worst = max(worst, float(np.max(np.abs(f - f_ref) / f_ref)))
         done += P
         del A, b
-    print(f"    status counts {dict(enumerate(status.tolist()))}")
+    print(f"    status counts {dict(enumerate(status.tolist()))}; mixed-precision problems that needed the "
+          f"float64 Gram fallback: {n_f64} ({n_f64 / n_problems:.2%})")
     print()
     print("| solver | threads | wall s | CPU s | us/problem (wall) | vs scipy (wall) |")
     print("|---|---:|---:|---:|---:|---:|")
@@ -195,6 +198,9 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
     gram = n_problems * n * K * (K + 1)
     print(f"    Gram A^T A: {gram / 1e9:.1f} GFLOP (P n K (K+1)); at the {workers}-thread wall time that is "
           f"{gram / t_ours[workers] / 1e9:.1f} GFLOP/s for the whole solver")
+    a_bytes = n_problems * n * K * 8
+    print(f"    floor: reading the float64 A once is {a_bytes / 1e9:.2f} GB ({n * K * 8 / 1e3:.0f} KB per problem); "
+          f"at the {workers}-thread wall time {a_bytes / t_ours[workers] / 1e9:.1f} GB/s")
     print()
 
 
@@ -216,7 +222,14 @@ def part_gram(n_problems: int = 200):
     c0 = time.process_time()
     for p in range(n_problems):
         _gram(At[p], G)
-    rows.append(("faceskin _gram (augmented, K + 1 = 60 rows)", time.process_time() - c0))
+    rows.append(("faceskin _gram float64 (augmented, K + 1 = 60 rows)", time.process_time() - c0))
+    At32 = At.astype(np.float32)
+    G32 = np.empty((kp, kp), dtype=np.float32)
+    _gram(At32[0], G32)
+    c0 = time.process_time()
+    for p in range(n_problems):
+        _gram(At32[p], G32)
+    rows.append(("faceskin _gram float32 (the mixed-precision solver's)", time.process_time() - c0))
     Af = [np.asfortranarray(At[p, :K].T) for p in range(n_problems)]
     with threadpoolctl.threadpool_limits(1):
         blas.dsyrk(1.0, Af[0], trans=1)

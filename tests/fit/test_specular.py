@@ -158,6 +158,91 @@ def test_chunks_threads_and_dtypes_give_the_same_bytes():
     np.testing.assert_array_equal(batched_nnls(A32, b).x, batched_nnls(A32.astype(np.float64), b).x)
 
 
+def test_mixed_precision_path_and_float64_fallback():
+    """The float32 active set is verified in float64; where it cannot be trusted the float64 Gram path runs.
+
+    * well-conditioned problems: no fallback, same optimum as the pure float64 solver (objective to 1e-12);
+    * cond(A) = 1e9: the float64 Gram path (and its least-squares fallback) is used where the float64 check
+      fails; elsewhere the mixed-precision answer has the float64 solver's objective;
+    * entries ~1e20 (finite, but their squares overflow float32): the float64 path, still scipy's optimum.
+    """
+    from faceskin.fit.specular import _dense_problems, _run_solver
+
+    rng = np.random.default_rng(14)
+    P, n, K = 40, 90, 14
+    A = rng.random((P, n, K))
+    b = A @ rng.uniform(-0.5, 1.0, K) + 0.1 * rng.standard_normal((P, n))
+    mixed = batched_nnls(A, b)
+    assert not mixed.float64_gram.any()
+    T, rows, s, y, off, K_ = _dense_problems(A, b, None, None)
+    pure = _run_solver(T, rows, s, y, off, K_, 1e-10, 3 * K, 1, mixed=False)
+    assert pure.float64_gram.all()
+    np.testing.assert_allclose(mixed.rnorm**2, pure.rnorm**2, rtol=1e-12)
+    np.testing.assert_allclose(mixed.x, pure.x, atol=1e-10)
+
+    A9 = _conditioned(rng, 20, 80, 15, 1e9)
+    b9 = rng.standard_normal((20, 80))
+    res9 = batched_nnls(A9, b9)
+    pure9 = _run_solver(*_dense_problems(A9, b9, None, None), 1e-10, 45, 1, mixed=False)
+    f64 = res9.float64_gram
+    assert 0 < f64.sum() < 20  # some, not all (measured 3 of 20)
+    np.testing.assert_array_equal(res9.x[f64], pure9.x[f64])  # the fallback is the float64 solver, bit for bit
+    np.testing.assert_allclose(res9.rnorm**2, pure9.rnorm**2, rtol=1e-9)  # measured 5e-13
+
+    big = 1e20 * A[:10]
+    res_big = batched_nnls(big, 1e20 * b[:10])
+    assert res_big.float64_gram.all() and set(res_big.status) == {0}
+    _assert_same_optimum(big, 1e20 * b[:10], res_big, _scipy(big, 1e20 * b[:10])[1])
+
+
+def test_float64_stage_repairs_a_wrong_float32_active_set():
+    """Step 2 of the mixed-precision solver, started from deliberately wrong active sets, still reaches scipy's optimum.
+
+    Warm starts: the optimum's passive set with half its columns removed and three wrong ones added
+    (positive values), and an all-positive start; the float64 stage must add, drop and verify.
+    """
+    from faceskin.fit.specular import _kkt_violation, _lh_exact
+
+    rng = np.random.default_rng(15)
+    P, n, K = 30, 120, 12
+    A = _conditioned(rng, P, n, K, 1e3) + 0.02 * rng.random((P, n, K))
+    b = np.einsum("pnk,pk->pn", A, np.where(rng.random((P, K)) < 0.5, 0.0, rng.uniform(0.1, 1.0, (P, K))))
+    b += 0.05 * rng.standard_normal((P, n))
+    x_ref, f_ref = _scipy(A, b)
+    kp = (K + 1 + 3) // 4 * 4
+    n_added = n_dropped = 0
+    for p in range(P):
+        At = np.zeros((kp, n))
+        At[:K] = A[p].T
+        At[K] = b[p]
+        col_norm = np.linalg.norm(A[p], axis=0)
+        for start in ("wrong", "all"):
+            x = np.where(x_ref[p] > 0, x_ref[p], 0.0)
+            if start == "wrong":
+                on = np.flatnonzero(x > 0)
+                x[on[: len(on) // 2]] = 0.0
+                off_ = np.flatnonzero(x_ref[p] == 0)
+                x[off_[:3]] = 0.5
+            else:
+                x = np.full(K, 0.3)
+            n_added += int(np.sum((x == 0) & (x_ref[p] > 0)))
+            n_dropped += int(np.sum((x > 0) & (x_ref[p] == 0)))
+            bufs = dict(pidx=np.empty(K, np.int64), inpass=np.empty(K, bool), rejected=np.empty(K, bool),
+                        L=np.zeros((K, K)), z=np.empty(2 * K), g=np.empty(K), r=np.empty(n), G64=np.empty((K, K)),
+                        c64=np.empty(K), have=np.empty(K, bool), hv=np.empty(K + 1, np.int64))
+            npass, n_iter, limit, f, y_norm = _lh_exact(At, n, K, 1e-10, 3 * K, x, bufs["pidx"], bufs["inpass"],
+                                                        bufs["rejected"], bufs["L"], bufs["z"], bufs["g"],
+                                                        bufs["r"], bufs["G64"], bufs["c64"], bufs["have"],
+                                                        bufs["hv"], col_norm)
+            assert not limit
+            assert _kkt_violation(bufs["g"], x, K, col_norm, y_norm) <= 1e-8
+            assert (x >= 0).all()
+            f_true = np.sum((A[p] @ x - b[p]) ** 2)
+            np.testing.assert_allclose(f, f_true, rtol=1e-10)
+            assert abs(f_true - f_ref[p]) <= 1e-9 * f_ref[p]
+    assert n_added > 30 and n_dropped > 30  # the starts really were wrong
+
+
 def test_bad_input_raises_typed_errors():
     A = np.ones((2, 5, 3))
     b = np.ones((2, 5))

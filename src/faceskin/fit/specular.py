@@ -72,6 +72,31 @@ Safeguards:
    passive columns ~1e2-1e4) the fallback is practically never taken; tests
    match scipy.optimize.nnls's objective to 1e-6 up to ``cond(A) = 1e9``.
 
+Mixed precision (the default path)
+----------------------------------
+The Gram matrix is the dominant cost, so it is first formed in float32 (twice
+the FMA lanes, half the bytes; benchmarks/fit.py) -- but float32 alone is not
+enough: ``cond(G) ~ 1e10 > 1 / eps_float32``. It is used only to *find* the
+active set:
+
+1. float32 ``G32 = [A y]^T [A y]`` (from a float32 copy of the float64 ``A^T``);
+   Lawson-Hanson on it (in float64 arithmetic) with the gradient threshold
+   raised to ``max(tol, 1e-7)`` and the dependence threshold to ``1e-7``
+   (below those the float32 entries are rounding noise).
+2. Lawson-Hanson again in float64, warm-started from that solution
+   (:func:`_lh_exact`): the Gram entries of the passive columns are computed
+   in float64 from ``A`` (``n`` flops each, only for columns that enter), and
+   every outer iteration takes one corrected semi-normal-equations step and
+   then the full float64 gradient ``A^T (y - A x)`` from ``A`` -- so columns
+   the float32 pass missed or wrongly kept are added / dropped here, and the
+   stopping test is the exact one.
+3. The result is accepted when the KKT check on that float64 gradient passes
+   (tolerance as above), the iteration limit was not hit and the passive
+   columns' condition estimate is below 1e6; otherwise (and when the data
+   do not fit float32's range) the problem is solved again by the float64
+   path above (``NNLSResult.float64_gram``). On the default basis's dome
+   systems no problem needed it (benchmarks/fit.py).
+
 The input check is free: a NaN, Inf or overflowing entry makes a diagonal of
 ``G`` (or ``||y||^2``, computed as one more row of the Gram matrix) non-finite.
 
@@ -123,6 +148,8 @@ STATUS = {
 
 _FAST = {"reassoc", "contract"}
 _DEP_TOL = 1e-12  # relative Cholesky pivot below which a column counts as dependent
+_DEP_TOL32 = 1e-7  # the same on the float32 Gram matrix (its entries carry relative errors ~1e-7)
+_TOL32 = 1e-7  # smallest relative gradient the float32 pass acts on (below that it is rounding noise)
 _KKT_TOL = 1e-8  # relative KKT violation that sends a problem to the fallback
 _COND_MAX = 1e6  # condition estimate of A_P above which the normal equations are not trusted
 _PARALLEL_MIN = 64  # fewer problems than this run on the calling thread
@@ -141,17 +168,20 @@ def _parallel_problems(kernel, n_problems: int, args: tuple, workers: int) -> No
 def _gram(At, G):
     """``G = At At^T`` for ``At`` (Kp, n), ``Kp % 4 == 0``: 4 x 4 register blocks, dot products over n.
 
+    ``At`` and ``G`` are both float64 or both float32 (sums in that precision).
+
     Only the upper blocks are computed, then mirrored: ``n Kp (Kp + 4) / 2``
     multiply-adds. The 16 accumulators vectorise over ``n`` (AVX2 FMA; about
     OpenBLAS's dsyrk or faster at 59 x 900: benchmarks/fit.py, part c).
     """
     kp, n = At.shape
+    zero = At.dtype.type(0)  # accumulate in the precision of At (float32: twice the lanes per FMA)
     for k in range(0, kp, 4):
         for m in range(k, kp, 4):
-            s00 = s01 = s02 = s03 = 0.0
-            s10 = s11 = s12 = s13 = 0.0
-            s20 = s21 = s22 = s23 = 0.0
-            s30 = s31 = s32 = s33 = 0.0
+            s00 = s01 = s02 = s03 = zero
+            s10 = s11 = s12 = s13 = zero
+            s20 = s21 = s22 = s23 = zero
+            s30 = s31 = s32 = s33 = zero
             for i in range(n):
                 x0 = At[k, i]
                 x1 = At[k + 1, i]
@@ -195,7 +225,7 @@ def _dot(a, b, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def _chol_append(G, pidx, npass, L, j):
+def _chol_append(G, pidx, npass, L, j, dep_tol):
     """Append column ``j`` to the Cholesky factor ``L`` of ``G[pidx, pidx]`` (row ``npass``).
 
     Returns the new squared pivot relative to ``G_jj`` (the squared sine of the
@@ -211,7 +241,7 @@ def _chol_append(G, pidx, npass, L, j):
     for b in range(npass):
         d -= L[npass, b] * L[npass, b]
     rel = d / G[j, j]
-    if rel > _DEP_TOL:
+    if rel > dep_tol:
         L[npass, npass] = math.sqrt(d)
     return rel
 
@@ -232,10 +262,11 @@ def _chol_solve(L, npass, rhs, z):
 
 
 @numba.njit(cache=True, nogil=True)
-def _chol_rebuild(G, pidx, npass, L):
-    """Factor ``G[pidx, pidx]`` from scratch; returns how many leading columns were accepted."""
-    for a in range(npass):
-        if _chol_append(G, pidx, a, L, pidx[a]) <= _DEP_TOL:
+def _chol_rebuild(G, pidx, npass, L, dep_tol, start=0):
+    """Factor ``G[pidx, pidx]`` (rows ``start..npass-1``, the rows before kept); returns how many leading columns
+    were accepted."""
+    for a in range(start, npass):
+        if _chol_append(G, pidx, a, L, pidx[a], dep_tol) <= dep_tol:
             return a
     return npass
 
@@ -285,11 +316,87 @@ def _condition_estimate(G, pidx, npass, L, v, u):
 # ------------------------------------------------------------- active set ---
 
 @numba.njit(cache=True, nogil=True)
-def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w, col_norm):
+def _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol):
+    """Lawson-Hanson's inner loop on the passive set ``pidx[:npass]`` (factor ``L`` of ``G_PP``).
+
+    Solves the unconstrained subproblem ``G_PP z = c_P``, steps from the
+    feasible ``x`` towards ``z`` until a variable reaches 0, drops it, and
+    repeats until ``z > 0``. ``best`` is the column just added (its first
+    value must be positive, LH's test) or -1 for a warm start. Returns
+    ``(npass, n_iter)``.
+    """
+    first = best >= 0
+    while True:
+        n_iter += 1
+        for a in range(npass):
+            z[a] = c[pidx[a]]
+        _chol_solve(L, npass, z, z)
+        if first and z[npass - 1] <= 0.0:
+            # the new column cannot carry a positive weight: rounding; reject it (LH's test)
+            npass -= 1
+            inpass[best] = False
+            rejected[best] = True
+            return npass, n_iter
+        first = False
+        alpha = 2.0
+        amin = -1
+        for a in range(npass):
+            if z[a] <= 0.0:
+                xa = x[pidx[a]]
+                t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
+                if t < alpha:
+                    alpha = t
+                    amin = a
+        if amin < 0:  # all positive: accept the subproblem's solution
+            for a in range(npass):
+                x[pidx[a]] = z[a]
+            for j in range(K):
+                rejected[j] = False
+            return npass, n_iter
+        # step towards z until the blocking variable reaches 0; drop it and any other zeros
+        keep = 0
+        first_drop = npass
+        for a in range(npass):
+            j = pidx[a]
+            xj = x[j] + alpha * (z[a] - x[j])
+            if a != amin and xj > 0.0:
+                x[j] = xj
+                pidx[keep] = j
+                keep += 1
+            else:
+                x[j] = 0.0
+                inpass[j] = False
+                first_drop = min(first_drop, a)
+        npass = keep
+        # rows of L before the first dropped column are unchanged: refactor from there on
+        npass = _drop_dependent(G, pidx, first_drop, npass, L, x, inpass, dep_tol)
+        if n_iter >= max_iter:
+            return npass, n_iter
+
+
+@numba.njit(cache=True, nogil=True)
+def _drop_dependent(G, pidx, start, npass, L, x, inpass, dep_tol):
+    """Refactor ``G[pidx, pidx]`` from row ``start`` on (rows before it are kept); columns the factorisation
+    rejects leave the passive set (x = 0)."""
+    good = _chol_rebuild(G, pidx, npass, L, dep_tol, start)
+    while good < npass:  # cannot happen in exact arithmetic (a subset of accepted columns)
+        j = pidx[good]
+        x[j] = 0.0
+        inpass[j] = False
+        for a in range(good, npass - 1):
+            pidx[a] = pidx[a + 1]
+        npass -= 1
+        good = _chol_rebuild(G, pidx, npass, L, dep_tol, good)
+    return npass
+
+
+@numba.njit(cache=True, nogil=True)
+def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w, col_norm, dep_tol):
     """Lawson-Hanson NNLS on the normal equations ``G x = c`` (FNNLS form).
 
     Returns ``(npass, n_iter, hit_limit)``; ``x`` (K) holds the solution,
     ``pidx[:npass]`` the passive set in Cholesky order, ``L`` its factor.
+    ``dep_tol``: relative Cholesky pivot below which a column is dependent.
     """
     for j in range(K):
         x[j] = 0.0
@@ -320,64 +427,14 @@ def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, 
         if best < 0:
             converged = True  # KKT: no direction of descent
             break
-        if _chol_append(G, pidx, npass, L, best) <= _DEP_TOL:
+        if _chol_append(G, pidx, npass, L, best, dep_tol) <= dep_tol:
             rejected[best] = True  # (numerically) in the span of the passive columns
             continue
         pidx[npass] = best
         inpass[best] = True
         npass += 1
-        first = True
-        while True:
-            n_iter += 1
-            for a in range(npass):
-                z[a] = c[pidx[a]]
-            _chol_solve(L, npass, z, z)
-            if first and z[npass - 1] <= 0.0:
-                # the new column cannot carry a positive weight: rounding; reject it (LH's test)
-                npass -= 1
-                inpass[best] = False
-                rejected[best] = True
-                break
-            first = False
-            alpha = 2.0
-            amin = -1
-            for a in range(npass):
-                if z[a] <= 0.0:
-                    xa = x[pidx[a]]
-                    t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
-                    if t < alpha:
-                        alpha = t
-                        amin = a
-            if amin < 0:  # all positive: accept the subproblem's solution
-                for a in range(npass):
-                    x[pidx[a]] = z[a]
-                for j in range(K):
-                    rejected[j] = False
-                break
-            # step towards z until the blocking variable reaches 0; drop it and any other zeros
-            keep = 0
-            for a in range(npass):
-                j = pidx[a]
-                xj = x[j] + alpha * (z[a] - x[j])
-                if a != amin and xj > 0.0:
-                    x[j] = xj
-                    pidx[keep] = j
-                    keep += 1
-                else:
-                    x[j] = 0.0
-                    inpass[j] = False
-            npass = keep
-            good = _chol_rebuild(G, pidx, npass, L)
-            while good < npass:  # cannot happen in exact arithmetic (a subset of accepted columns)
-                j = pidx[good]
-                x[j] = 0.0
-                inpass[j] = False
-                for a in range(good, npass - 1):
-                    pidx[a] = pidx[a + 1]
-                npass -= 1
-                good = _chol_rebuild(G, pidx, npass, L)
-            if n_iter >= max_iter:
-                break
+        npass, n_iter = _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter,
+                                    dep_tol)
     return npass, n_iter, not converged
 
 
@@ -532,7 +589,7 @@ def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L,
     for k in range(K):
         col_norm[k] = math.sqrt(G[k, k]) if G[k, k] > 0.0 else 0.0
     npass, n_iter, limit = _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w,
-                                      col_norm)
+                                      col_norm, _DEP_TOL)
     # one corrected semi-normal-equations step on the passive set (Björck 1987):
     # r = y - A_P x_P, dz = (R^T R)^-1 A_P^T r with the Cholesky factor R = L^T
     if npass > 0:
@@ -570,7 +627,7 @@ def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L,
             if x[k] > 0.0:
                 pidx[npass] = k
                 npass += 1
-        npass = _chol_rebuild(G, pidx, npass, L)
+        npass = _chol_rebuild(G, pidx, npass, L, _DEP_TOL)
         cond = _condition_estimate(G, pidx, npass, L, v, u)
     n_active = 0
     for k in range(K):
@@ -580,12 +637,203 @@ def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L,
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve_range(T, rows, s, yall, off, K, tol, max_iter, x_out, rnorm, status, n_iter, n_active, cond,
-                 start, stop):
+def _load_transposed(T, rows, s, yall, o0, nv, K, At):
+    """``At[:K, :nv] = (s_q T[rows[q]])^T``, ``At[K] = y``, rows ``K+1..`` zero (float32 or float64 ``At``).
+
+    ``rows`` empty: sample ``q`` is row ``q`` of ``T``; ``s`` empty: no row scale.
+    """
+    ident = rows.size == 0
+    unit = s.size == 0
+    dt = At.dtype.type
+    for i in range(nv):
+        q = o0 + i
+        row = q if ident else rows[q]
+        sq = 1.0 if unit else s[q]
+        for k in range(K):
+            At[k, i] = dt(sq * T[row, k])
+        At[K, i] = dt(yall[q])
+    for k in range(K + 1, At.shape[0]):
+        for i in range(nv):
+            At[k, i] = dt(0.0)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _to_float32(At, nv, At32):
+    """``At32 = float32(At)`` over the first ``nv`` columns (contiguous rows: vectorised conversion)."""
+    for k in range(At.shape[0]):
+        src = At[k]
+        dst = At32[k]
+        for i in range(nv):
+            dst[i] = np.float32(src[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _gram_columns(At, nv, K, cols, ncols, G64, c64, have, hv, nh):
+    """Float64 Gram entries of columns ``cols[:ncols]`` with every column gathered so far (``hv[:nh]``), and ``c64``.
+
+    ``At`` (Kp, nv) holds ``A^T`` in rows ``0..K-1`` and ``y`` in row ``K``.
+    Returns the new ``nh``.
+    """
+    yv = At[K]
+    for a in range(ncols):
+        j = cols[a]
+        if have[j]:
+            continue
+        aj = At[j]
+        hv[nh] = j
+        nh += 1
+        have[j] = True
+        for b in range(nh):
+            m = hv[b]
+            v = _dot(At[m], aj, nv)
+            G64[m, j] = v
+            G64[j, m] = v
+        c64[j] = _dot(aj, yv, nv)
+    return nh
+
+
+@numba.njit(cache=True, nogil=True)
+def _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G64, c64, have, hv, col_norm):
+    """Lawson-Hanson in float64, warm-started from the float32 pass's solution ``x`` (mixed precision, step 2).
+
+    Every quantity is float64 and computed from ``A`` itself (``At``: ``A^T``
+    and ``y``, as :func:`_solve_one`): the Gram entries of the columns that
+    enter the passive set (on demand, ``n`` flops per entry), and in each
+    outer iteration the full gradient ``A^T (y - A x)`` after one corrected
+    semi-normal-equations step. Returns ``(npass, n_iter, hit_limit,
+    ||y - A x||^2, ||y||)``; ``g`` holds the final gradient.
+    """
+    for j in range(K):
+        have[j] = False
+        inpass[j] = False
+        rejected[j] = False
+    npass = 0
+    for j in range(K):
+        if x[j] > 0.0:
+            pidx[npass] = j
+            npass += 1
+        else:
+            x[j] = 0.0
+    nh = _gram_columns(At, nv, K, pidx, npass, G64, c64, have, hv, 0)
+    y_norm = math.sqrt(_dot(At[K], At[K], nv))
+    npass = _drop_dependent(G64, pidx, 0, npass, L, x, inpass, _DEP_TOL)
+    for a in range(npass):
+        inpass[pidx[a]] = True
+    n_iter = 0
+    if npass > 0:
+        npass, n_iter = _inner_loop(G64, c64, K, x, pidx, inpass, rejected, L, z, npass, -1, n_iter, max_iter,
+                                    _DEP_TOL)
+    threshold = tol * y_norm
+    converged = False
+    f = 0.0
+    while True:
+        # one corrected semi-normal-equations step on the passive set (Björck 1987), then the exact gradient
+        if npass > 0:
+            _residual(At, At[K], nv, x, pidx, npass, r)
+            for a in range(npass):
+                z[a] = _dot(At[pidx[a]], r, nv)
+            _chol_solve(L, npass, z, z)
+            ok = True
+            for a in range(npass):
+                if x[pidx[a]] + z[a] <= 0.0:
+                    ok = False
+            if ok:
+                for a in range(npass):
+                    x[pidx[a]] += z[a]
+        f = _residual_gradient(At, At[K], nv, K, x, r, g)
+        if n_iter >= max_iter:
+            break
+        added = False
+        best = -1
+        while True:
+            best = -1
+            best_val = threshold
+            for j in range(K):
+                if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
+                    continue
+                val = g[j] / col_norm[j]
+                if val > best_val:
+                    best_val = val
+                    best = j
+            if best < 0:
+                break
+            hv[K] = best  # scratch slot: the one column to add
+            nh = _gram_columns(At, nv, K, hv[K:], 1, G64, c64, have, hv, nh)
+            if _chol_append(G64, pidx, npass, L, best, _DEP_TOL) <= _DEP_TOL:
+                rejected[best] = True
+                continue
+            added = True
+            break
+        if not added:
+            converged = True
+            break
+        pidx[npass] = best
+        inpass[best] = True
+        npass += 1
+        npass, n_iter = _inner_loop(G64, c64, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter,
+                                    _DEP_TOL)
+    return npass, n_iter, not converged, f, y_norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_mixed(At, nv, K, tol, max_iter, At32, G32, G, c, x, pidx, inpass, rejected, L, z, w, g, col_norm, r, v,
+                 u, G64, c64, have, hv):
+    """Mixed precision: active set from a float32 Gram matrix, solution and KKT check in float64.
+
+    ``At`` (Kp, nv) float64 holds ``A^T`` and ``y`` (as :func:`_solve_one`).
+    Returns ``(ok, rnorm, n_iter, n_active, cond)``; ``ok`` False when the
+    float64 verification fails (or float32 cannot hold the data): the caller
+    then solves the problem with the float64 Gram matrix (:func:`_solve_one`).
+    """
+    _to_float32(At, nv, At32)
+    _gram(At32, G32)  # float32: twice the FMA lanes of float64, half the bytes
+    kp = G32.shape[0]
+    dmax = 0.0
+    finite = True
+    for k in range(K + 1):
+        d = np.float64(G32[k, k])
+        finite = finite and math.isfinite(d)
+        dmax = max(dmax, d)
+    if not finite or not dmax > 1e-30:  # NaN / Inf, or beyond float32's range: the float64 path (which checks)
+        return False, 0.0, 0, 0, 0.0
+    for a in range(kp):
+        for b in range(kp):
+            G[a, b] = G32[a, b]
+    for k in range(K):
+        c[k] = G[k, K]
+        if G[k, k] > 1e-20 * dmax:
+            col_norm[k] = math.sqrt(G[k, k])  # relative error ~1e-7: only scales the gradient tests
+        else:  # tiny against the other columns: float32 may have underflowed; exact norm
+            col_norm[k] = math.sqrt(_dot(At[k], At[k], nv))
+    y1 = math.sqrt(G[K, K]) if G[K, K] > 0.0 else 0.0
+    # step 1: the active set from the float32 Gram matrix (gradients below ~1e-6 are rounding noise there)
+    npass, it1, _ = _lh_normal(G, c, K, y1, max(tol, _TOL32), max_iter, x, pidx, inpass, rejected, L, z, w,
+                               col_norm, _DEP_TOL32)
+    # step 2: float64 from A itself, warm-started on that active set
+    npass, it2, limit, f, y_norm = _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G64,
+                                            c64, have, hv, col_norm)
+    if limit or _kkt_violation(g, x, K, col_norm, y_norm) > _KKT_TOL:
+        return False, 0.0, 0, 0, 0.0
+    cond = _condition_estimate(G64, pidx, npass, L, v, u)
+    if cond > _COND_MAX:
+        return False, 0.0, 0, 0, 0.0
+    n_active = 0
+    for k in range(K):
+        if x[k] > 0.0:
+            n_active += 1
+    return True, math.sqrt(max(f, 0.0)), it1 + it2, n_active, cond
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_range(T, rows, s, yall, off, K, tol, max_iter, mixed, x_out, rnorm, status, n_iter, n_active, cond,
+                 f64_gram, start, stop):
     """Problems ``start..stop``: problem ``p`` has samples ``off[p]..off[p+1]``.
 
-    Sample ``q`` is the row ``T[rows[q]]`` (float32 or float64, ``K`` values)
-    scaled by ``s[q]``, with right-hand side ``yall[q]``.
+    Sample ``q`` is the row ``T[rows[q]]`` (float32 or float64, ``K`` values;
+    ``rows`` empty: row ``q``) scaled by ``s[q]`` (``s`` empty: 1), with
+    right-hand side ``yall[q]``. ``mixed``: try the mixed-precision solver
+    first (:func:`_solve_mixed`); ``f64_gram[p]`` records where the float64
+    Gram matrix was used.
     """
     if stop <= start:
         return
@@ -594,13 +842,19 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, x_out, rnorm, status, 
     for p in range(start, stop):
         nmax = max(nmax, off[p + 1] - off[p])
     buf = np.zeros(kp * nmax)
+    buf32 = np.zeros(kp * nmax, dtype=np.float32)
     r = np.empty(nmax)
     G = np.empty((kp, kp))
+    G32 = np.empty((kp, kp), dtype=np.float32)
+    G64 = np.empty((K, K))
     c = np.empty(K)
+    c64 = np.empty(K)
     x = np.empty(K)
     pidx = np.empty(K, dtype=np.int64)
+    hv = np.empty(K + 1, dtype=np.int64)
     inpass = np.empty(K, dtype=np.bool_)
     rejected = np.empty(K, dtype=np.bool_)
+    have = np.empty(K, dtype=np.bool_)
     L = np.zeros((K, K))
     z = np.empty(2 * K)
     w = np.empty(K)
@@ -611,6 +865,7 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, x_out, rnorm, status, 
     for p in range(start, stop):
         o0 = off[p]
         nv = off[p + 1] - o0
+        f64_gram[p] = False
         if nv == 0:
             for k in range(K):
                 x_out[p, k] = 0.0
@@ -621,19 +876,17 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, x_out, rnorm, status, 
             cond[p] = 0.0
             continue
         At = buf[:kp * nv].reshape(kp, nv)
-        yv = At[K]
-        for i in range(nv):
-            q = o0 + i
-            row = rows[q]
-            sq = s[q]
-            for k in range(K):
-                At[k, i] = sq * T[row, k]
-            yv[i] = yall[q]
-        for k in range(K + 1, kp):
-            for i in range(nv):
-                At[k, i] = 0.0
-        rn, st, it, na, cn = _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L, z, w,
-                                        g, col_norm, r, v, u)
+        _load_transposed(T, rows, s, yall, o0, nv, K, At)
+        ok = False
+        if mixed:
+            ok, rn, it, na, cn = _solve_mixed(At, nv, K, tol, max_iter, buf32[:kp * nv].reshape(kp, nv), G32, G, c,
+                                              x, pidx, inpass, rejected, L, z, w, g, col_norm, r, v, u, G64, c64,
+                                              have, hv)
+            st = 0
+        if not ok:
+            f64_gram[p] = True
+            rn, st, it, na, cn = _solve_one(At, At[K], nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L, z,
+                                            w, g, col_norm, r, v, u)
         for k in range(K):
             x_out[p, k] = x[k]
         rnorm[p] = rn
@@ -667,6 +920,12 @@ class NNLSResult:
         bound, typically within a factor 2). 0 when ``x = 0``.
     n_samples : (P,) int32
         Samples used (valid, positive weight).
+    float64_gram : (P,) bool
+        The problem was solved with the float64 Gram matrix: the
+        mixed-precision solver's float64 verification failed (KKT violation,
+        iteration limit, condition estimate above 1e6) or the data do not fit
+        float32 (module docstring). False: its float32 active set, completed
+        and verified in float64, was the answer.
     """
 
     x: np.ndarray
@@ -676,6 +935,7 @@ class NNLSResult:
     n_active: np.ndarray
     condition: np.ndarray
     n_samples: np.ndarray
+    float64_gram: np.ndarray
 
     @property
     def objective(self) -> np.ndarray:
@@ -695,16 +955,19 @@ def _empty_results(P: int, K: int):
             np.empty(P, dtype=np.int32), np.empty(P))
 
 
-def _run_solver(T, rows, s, y, off, K, tol, max_iter, workers, what="A") -> NNLSResult:
+def _run_solver(T, rows, s, y, off, K, tol, max_iter, workers, what="A", mixed=True) -> NNLSResult:
+    """Solve problem ``p`` on samples ``off[p]..off[p+1]``: rows ``T[rows[q]] * s[q]`` (empty ``rows`` / ``s``:
+    row ``q`` / scale 1), right-hand sides ``y[q]``."""
     P = off.size - 1
     x, rnorm, status, n_iter, n_active, cond = _empty_results(P, K)
-    _parallel_problems(_solve_range, P, (T, rows, s, y, off, int(K), float(tol), int(max_iter), x, rnorm, status,
-                                         n_iter, n_active, cond), workers)
+    f64 = np.empty(P, dtype=np.bool_)
+    _parallel_problems(_solve_range, P, (T, rows, s, y, off, int(K), float(tol), int(max_iter), bool(mixed), x,
+                                         rnorm, status, n_iter, n_active, cond, f64), workers)
     bad = np.flatnonzero(status == 5)
     if bad.size:
         raise InputError(f"{what} contains NaN or Inf (or values whose squares overflow) in {bad.size} problem(s), "
                          f"first: problem {int(bad[0])}")
-    return NNLSResult(x, rnorm, status, n_iter, n_active, cond, np.diff(off).astype(np.int32))
+    return NNLSResult(x, rnorm, status, n_iter, n_active, cond, np.diff(off).astype(np.int32), f64)
 
 
 # ------------------------------------------------------------ batched NNLS ---
@@ -748,6 +1011,13 @@ def _dense_problems(A, b, weights, valid):
         raise InputError(f"A must have at least one column (K >= 1), got shape {A.shape}")
     if b.shape != (P, n):
         raise InputError(f"b must have shape {(P, n)} to match A {A.shape}, got {b.shape}")
+    T = np.ascontiguousarray(A.reshape(P * n, K))
+    if valid is None and weights is None:  # every sample, unscaled: no index / scale arrays
+        y = np.ascontiguousarray(b.reshape(P * n))
+        if not np.isfinite(y).all():
+            raise InputError("b contains NaN or Inf in used samples")
+        off = np.arange(0, P * n + 1, n, dtype=np.int64) if n > 0 else np.zeros(P + 1, dtype=np.int64)
+        return T, np.empty(0, dtype=np.int64), np.empty(0), y, off, K
     use = np.ones((P, n), dtype=bool)
     if valid is not None:
         valid = np.asarray(valid)
@@ -770,7 +1040,6 @@ def _dense_problems(A, b, weights, valid):
     y = b.ravel()[rows] * s
     if not np.isfinite(y).all():
         raise InputError("b contains NaN or Inf in used samples")
-    T = np.ascontiguousarray(A.reshape(P * n, K))
     return T, rows.astype(np.int64), np.ascontiguousarray(s), np.ascontiguousarray(y), off, K
 
 
@@ -996,8 +1265,7 @@ def _fit_chunk(basis, wi, wo, refl, valid, weights, *, space, interpolation, eta
     y = np.empty(r_v.size)
     _sample_system(np.ascontiguousarray(wi_v[:, 2]), np.ascontiguousarray(r_v), sqrt_w,
                    1.0 if eta is None else eta, eta is not None, space == "cube-root", bool(cosine_in_data), s, y)
-    rows = np.arange(r_v.size, dtype=np.int64)
-    res = _run_solver(T, rows, s, y, off, K, tol, max_iter, workers, what=f"the gathered basis values{where}")
+    res = _run_solver(T, np.empty(0, dtype=np.int64), s, y, off, K, tol, max_iter, workers, what=f"the gathered basis values{where}")
     counts = np.diff(off)
     y_norm = np.sqrt(np.bincount(np.repeat(np.arange(counts.size), counts), weights=y * y, minlength=counts.size))
     rel = np.divide(res.rnorm, y_norm, out=np.zeros_like(y_norm), where=y_norm > 0)
