@@ -144,3 +144,47 @@ def test_bad_options(lumitexels, make_tile):
             normals_from_tile(tile, **kw)
     with pytest.raises(InputError, match="LumitexelStore"):
         estimate_normals(tile)
+
+
+def _diffuse_and_lobe(rd=0.5, eta=1.3, ks=2.0, alpha=0.05):
+    """Diffuse term plus a white Fr-weighted lobe around the half vector; returns (fr_cos_fn, surface_cos_fn)."""
+    from faceskin.model.fresnel import fresnel_reflectance
+
+    def surface(wi, wo, n):
+        ci = np.clip(np.einsum("ij,ij->i", wi, n), 0, None)
+        h = wi + wo
+        h /= np.linalg.norm(h, axis=1, keepdims=True)
+        return ks * fresnel_reflectance(ci, eta) * np.exp(-(1 - np.einsum("ij,ij->i", h, n)) / alpha) * ci
+
+    diffuse = _diffuse(rd, eta)
+
+    def fr_cos(wi, wo, n, *_):
+        return diffuse(wi, wo, n) + surface(wi, wo, n)[:, None]
+
+    return fr_cos, surface
+
+
+def test_refined_normals_recover_the_truth_with_the_surface_term_removed(make_tile):
+    from faceskin.fit.normals import refine_normals
+
+    rng = np.random.default_rng(11)
+    n_true = _tilted(30, 30, rng)
+    fr_cos, surface = _diffuse_and_lobe()
+    tile = make_tile(n_true, None, fr_cos, n_lights=80, n_cameras=8)
+    start = n_true + 0.04 * rng.normal(size=n_true.shape)  # ~3 deg off: a photometric estimate's error
+    start /= np.linalg.norm(start, axis=1, keepdims=True)
+    js = tile.sample_surfel
+    s_cos = surface(tile.wi, tile.wo, n_true[js])  # the fitted surface term (exact here)
+    new = refine_normals(tile, start, s_cos, eta=1.3)
+    ignored = refine_normals(tile, start, np.zeros_like(s_cos), eta=1.3)  # the lobe left in the data
+    e0, e1, e2 = (angular_error_deg(v, n_true) for v in (start, new, ignored))
+    print("start / refined / lobe not removed, median deg:", np.median(e0), np.median(e1), np.median(e2),
+          "max", e0.max(), e1.max())
+    assert np.median(e0) > 2.0
+    # exact model: exact up to float32 storage and the Fresnel factors (two passes from the start)
+    assert np.median(e1) < 0.1 and e1.max() < 0.25
+    assert np.median(e2) > 5 * np.median(e1)
+    with pytest.raises(InputError, match="surface_cos"):
+        refine_normals(tile, start, s_cos[:-1])
+    with pytest.raises(InputError, match="normal must be"):
+        refine_normals(tile, start[:-1], s_cos)

@@ -2,14 +2,16 @@
 
 The capture is small (40 lights, 8 cameras, 128^2): held out by
 ``holdout_split`` are lights 7, 22, 37 and camera 4. Measured here
-(2026-12-15): normals median 1.23°, p95 6.4°; albedo median (0.51, 0.64,
-0.74) %; sigma_tr within 0.13 %; NMF / full residual 0.1995 / 0.1975;
-relighting (NMF-3 model) held-out lights 28.9 %, held-out camera 7.3 %
-(full basis 23.8 % / 9.0 %, ground truth 1.5 % / 1.6 %); 2453 of 11957
-lumitexels flagged by the energy bound. With 37 lights the
+(2026-12-15, with the data-space NMF basis and the refined normals):
+normals median 1.01°, p95 5.3°; albedo median (0.47, 0.61, 0.73) %;
+sigma_tr within 0.13 %; NMF / full residual 0.1977 / 0.1975; relighting
+(NMF-3 model) held-out lights 22.9 %, held-out camera 6.6 % (full basis
+23.8 % / 9.0 %, ground truth 1.5 % / 1.6 %; before those two steps 28.9 % /
+7.3 %, normals 1.23° / 6.4°); 5 of 11957 lumitexels flagged by the energy
+bound (2453 before). With 37 lights the
 held-out side lights (rim-lit, grazing highlights) are far from any training
 light; the issue's targets are for the demo's 16 x 150 capture and are
-printed by ``faceskin demo`` (5.3 % / 5.8 % there).
+printed by ``faceskin demo`` (3.9 % / 4.1 % there, 5.3 % / 5.8 % before).
 """
 
 import numpy as np
@@ -26,7 +28,7 @@ def fitted(capture, small_basis, capture_size, ground_truth):
     res = fit_capture(train, small_basis, FitOptions(size=capture_size, n_nmf=3, nmf_ks=(1, 2, 3, 4), extra_ks=(1,)),
                       progress=False)
     rec = recovery(res, capture, ground_truth, hold)
-    print({k: v for k, v in rec.items()})
+    print({k: v for k, v in rec.items()}, res.counts["unphysical_nmf"], res.texels.shape[0])
     return res, hold, rec
 
 
@@ -63,15 +65,16 @@ def test_subset_capture_maps_indices(capture):
 def test_recovery_figures(fitted):
     """Measured: see the printed dict (pytest -s)."""
     res, hold, rec = fitted
-    assert rec["normal_median_deg"] <= 2.0 and rec["normal_p95_deg"] <= 10.0
+    assert rec["normal_median_deg"] <= 1.5 and rec["normal_p95_deg"] <= 7.0
     assert (rec["albedo_median_rel"] <= 0.03).all()
     for loc, err in rec["sigma_tr_rel"].items():
         assert (err <= 0.05).all(), loc
     # the ground truth relights at the sensor-noise floor; the fit within the bounds measured on this capture
     assert rec["relight_lights_truth"] < 0.03 and rec["relight_camera_truth"] < 0.03
-    assert rec["relight_lights"] < 0.35 and rec["relight_camera"] < 0.10
-    # lumitexels whose NMF surface term breaks the energy bound are flagged and filled (measured 20 % here)
-    assert 0 < res.counts["unphysical_nmf"] < 0.25 * res.texels.shape[0]
+    assert rec["relight_lights"] < 0.27 and rec["relight_camera"] < 0.08
+    # lumitexels whose NMF surface term breaks the energy bound are flagged and filled: measured 5 of 11,957
+    # here with the data-space basis (2,453 with the coefficient NMF's, whose lobes extrapolated)
+    assert res.counts["unphysical_nmf"] < 0.01 * res.texels.shape[0]
 
 
 def test_models_by_k(fitted, capture):

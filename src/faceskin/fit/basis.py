@@ -36,6 +36,34 @@ columns as the first fit) and from the unfiltered basis for the SkinModel
 that is rendered (:func:`nmf_basis` takes either; in the linear space the
 disk filter commutes with the combination).
 
+The basis refitted in the data space (beyond the paper)
+-------------------------------------------------------
+The NMF factors the coefficient vectors, a proxy: two coefficient vectors
+that are far apart can predict nearly the same radiance (the basis BRDFs are
+strongly correlated, the systems' condition numbers ~1e4), and the
+Frobenius loss weights every coefficient alike whatever it contributes to
+the data. :func:`refit_basis_in_data_space` then minimises the fit
+objective itself over ``H`` and the weights ``w_p``,
+
+    f(W, H) = sum_p ||A_p H^T w_p - y_p||^2,
+
+by alternating exact block minimisations (each lowers ``f``), with the
+systems ``A_p`` (``n_p x K``) and data ``y_p`` of
+:mod:`faceskin.fit.specular` entering only through ``G_p = A_p^T A_p``,
+``b_p = A_p^T y_p`` and ``||y_p||^2``:
+
+* ``W`` step, ``H`` fixed: per point the ``k``-variable NNLS with Gram
+  ``H G_p H^T`` and right-hand side ``H b_p`` (the refit of
+  :func:`refit`, on the normal equations);
+* ``H`` step, ``W`` fixed: ``f`` is a convex quadratic in ``vec(H)``
+  (``k K`` variables; ``A_p H^T w_p = (w_p^T (x) A_p) vec(H^T)``) with the
+  normal matrix ``sum_p (w_p w_p^T) (x) G_p`` and right-hand side
+  ``sum_p w_p (x) b_p``: one NNLS of ``k K`` variables, solved on the
+  Cholesky factor of the (slightly regularised) normal matrix.
+
+After every ``H`` step the rows of ``H`` are scaled to unit sum (``W``
+inversely), as :func:`nmf` does. Started from the coefficient-space NMF.
+
 Choosing ``k``
 --------------
 :func:`nmf_error_curve` gives the relative reconstruction error
@@ -60,6 +88,7 @@ from faceskin.fit.specular import LumitexelFit, fit_lumitexels
 from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis
 
 __all__ = [
+    "DataRefit",
     "NMFCurve",
     "NMFFactors",
     "choose_k",
@@ -68,6 +97,7 @@ __all__ = [
     "nmf_error_curve",
     "plot_error_curve",
     "refit",
+    "refit_basis_in_data_space",
 ]
 
 _TABLE_ROWS = 1 << 17  # rows per block when combining tables (keeps temporaries ~ 30 MB)
@@ -340,6 +370,157 @@ def plot_error_curve(curve: NMFCurve, out_png, *, chosen_k: int | None = None, t
     fig.tight_layout()
     with atomic_file(out_png) as tmp:
         fig.savefig(os.fspath(tmp), format="png", facecolor="white")
+
+
+# ---------------------------------------------------- data-space refit ---
+
+@dataclass
+class DataRefit:
+    """The NMF basis refitted against the data (:func:`refit_basis_in_data_space`).
+
+    Attributes
+    ----------
+    W : (P, k) float64, >= 0
+        Weights of the points (the last ``W`` step, against ``H``).
+    H : (k, K) float64, >= 0
+        Rows sum to 1 (a zero row only for a component without weight).
+    objective : (n_iter + 1,) float64
+        ``f(W, H) = sum_p ||A_p H^T w_p - y_p||^2`` of the starting ``H``
+        (with its own ``W`` step) and after every iteration; non-increasing.
+    relative_residual : float
+        ``sqrt(f / sum_p ||y_p||^2)`` at the end.
+    """
+
+    W: np.ndarray
+    H: np.ndarray
+    objective: np.ndarray
+    relative_residual: float
+
+
+_BETA_MAX = 4.0  # largest extrapolation step of the data-space refit
+
+
+def _gram_nnls(Q, b):
+    """``argmin_{w >= 0} w^T Q w - 2 b^T w`` of every problem: Q (P, k, k) PSD, b (P, k)."""
+    from faceskin.fit.specular import batched_nnls
+
+    k = Q.shape[1]
+    ridge = 1e-12 * np.maximum(np.trace(Q, axis1=1, axis2=2), 1e-300) / k
+    R = np.linalg.cholesky(Q + ridge[:, None, None] * np.eye(k)).transpose(0, 2, 1)  # Q = R^T R
+    rhs = np.linalg.solve(R.transpose(0, 2, 1), b[..., None])[..., 0]  # R^T z = b
+    return batched_nnls(R, rhs, workers=1).x
+
+
+def _h_step(W, G, b, K):
+    """``argmin_{H >= 0} f(W, H)``: the ``k K``-variable NNLS on the normal matrix (module docstring)."""
+    from scipy.optimize import nnls
+
+    P, k = W.shape
+    ww = (W[:, :, None] * W[:, None, :]).reshape(P, k * k)
+    M = (ww.T @ G.reshape(P, K * K)).reshape(k, k, K, K).transpose(0, 2, 1, 3).reshape(k * K, k * K)
+    M = 0.5 * (M + M.T)
+    r = (W.T @ b).reshape(k * K)  # blocks j: sum_p w_pj b_p
+    ridge = 1e-12 * max(float(np.trace(M)), 1e-300) / (k * K)
+    L = np.linalg.cholesky(M + ridge * np.eye(k * K))
+    z = np.linalg.solve(L, r)
+    x, _ = nnls(L.T, z, maxiter=50 * k * K)
+    return x.reshape(k, K)
+
+
+def refit_basis_in_data_space(gram, rhs, H, *, y_sq=None, n_iter: int = 8, extrapolate: float = 0.5) -> DataRefit:
+    """Refit the NMF basis ``H`` against the fit's data instead of the coefficients (module docstring).
+
+    Parameters
+    ----------
+    gram : (P, K, K) array_like
+        ``G_p = A_p^T A_p`` of each point's fit system (symmetric PSD).
+    rhs : (P, K) array_like
+        ``b_p = A_p^T y_p``.
+    H : (k, K) array_like, >= 0
+        Starting basis (:attr:`NMFFactors.H`).
+    y_sq : (P,) array_like, optional, keyword-only
+        ``||y_p||^2`` (only for the reported objective; default 0).
+    n_iter : int, keyword-only
+        Alternations of an ``H`` step and a ``W`` step (8).
+
+    Returns
+    -------
+    DataRefit
+    """
+    try:
+        G = np.asarray(gram, dtype=np.float64)
+        b = np.asarray(rhs, dtype=np.float64)
+        H = np.array(H, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"gram, rhs and H must be real arrays: {exc}") from None
+    if G.ndim != 3 or G.shape[1] != G.shape[2] or G.shape[0] < 1:
+        raise InputError(f"gram must have shape (P, K, K), got {G.shape}")
+    P, K = G.shape[:2]
+    if b.shape != (P, K):
+        raise InputError(f"rhs must have shape {(P, K)}, got {b.shape}")
+    if H.ndim != 2 or H.shape[1] != K or not 1 <= H.shape[0] <= K:
+        raise InputError(f"H must have shape (k, {K}) with 1 <= k <= {K}, got {H.shape}")
+    for name, a in (("gram", G), ("rhs", b), ("H", H)):
+        if not np.isfinite(a).all():
+            raise InputError(f"{name} contains NaN or Inf")
+    if (H < 0).any():
+        raise InputError("H must be non-negative")
+    yy = np.zeros(P) if y_sq is None else np.asarray(y_sq, dtype=np.float64)
+    if yy.shape != (P,) or not np.isfinite(yy).all():
+        raise InputError(f"y_sq must be a finite array of shape ({P},), got {yy.shape}")
+    if isinstance(n_iter, bool) or int(n_iter) != n_iter or int(n_iter) < 0:
+        raise InputError(f"n_iter must be an integer >= 0, got {n_iter!r}")
+    extrapolate = float(extrapolate)
+    if not (math.isfinite(extrapolate) and extrapolate >= 0):
+        raise InputError(f"extrapolate must be finite and >= 0, got {extrapolate}")
+    return _data_refit_kernel(G, b, H, yy, int(n_iter), extrapolate)
+
+
+def _data_refit_kernel(G, b, H, yy, n_iter, extrapolate):
+    K = G.shape[1]
+
+    def w_step(H):
+        """``argmin_W f(W, H)`` and ``f`` there (from the k x k Grams, one pass over G)."""
+        live = H.sum(axis=1) > 0
+        W = np.zeros((G.shape[0], H.shape[0]))
+        Hl = H[live]
+        Q = Hl @ (G @ Hl.T)  # (P, k, k): H G_p H^T
+        r = b @ Hl.T
+        w = _gram_nnls(Q, r)
+        W[:, live] = w
+        f = float(np.einsum("pj,pjl,pl->", w, Q, w) - 2.0 * np.einsum("pj,pj->", w, r) + yy.sum())
+        return W, f
+
+    def unit_rows(H):
+        scale = H.sum(axis=1)
+        live = scale > 0
+        H[live] /= scale[live, None]
+        return H
+
+    W, f = w_step(H)
+    obj = [f]
+    beta, beta_max = extrapolate, min(1.0, _BETA_MAX)
+    for _ in range(n_iter):
+        h_new = unit_rows(_h_step(W, G, b, K))
+        w_new, f_new = w_step(h_new)
+        if beta > 0:
+            # extrapolation along the last step (Ang & Gillis 2019), kept only where it lowers f
+            h_ex = unit_rows(np.maximum(h_new + beta * (h_new - H), 0.0))
+            w_ex, f_ex = w_step(h_ex)
+            if f_ex < f_new:
+                h_new, w_new, f_new = h_ex, w_ex, f_ex
+                beta = min(beta_max, 1.5 * beta)
+                beta_max = min(_BETA_MAX, 1.1 * beta_max)
+            else:
+                beta_max = beta
+                beta /= 2.0
+        H, W = h_new, w_new
+        obj.append(f_new)
+    order = np.argsort(-W.sum(axis=0), kind="stable")  # as nmf: by decreasing total weight
+    W, H = W[:, order], H[order]
+    ysum = float(yy.sum())
+    rel = float(np.sqrt(max(obj[-1], 0.0) / ysum)) if ysum > 0 else float("nan")
+    return DataRefit(W=W, H=H, objective=np.array(obj), relative_residual=rel)
 
 
 # ------------------------------------------------------------ new tables ---

@@ -60,7 +60,9 @@ subtracted, ``Rd = sum D (fr_cos - s) / sum D^2`` with
 surface term (samples where ``s`` exceeds ``max_surface`` times the diffuse
 term are left out: there a small error of the fitted lobe would dominate).
 :func:`faceskin.fit.pipeline.fit_capture` does this between the full-basis
-fit and the NMF refit (``FitOptions.refine_albedo``); measured in
+fit and the NMF refit (``FitOptions.refine_albedo``), with the normals
+refined in the same pass (:func:`faceskin.fit.normals.refine_normals`,
+``FitOptions.refine_normals``) as the albedo's normals; measured in
 ``fit/pipeline.py``'s docstring.
 
 Interface reflection (PAPER.md §4)

@@ -50,6 +50,20 @@ cameras; median / 95th percentile):
 * ``paper``: 6.4 / 22 deg (with 120 lights instead of 40: 3.8 / 12 deg);
 * the scan's smooth normal alone: 1.33 / 8.1 deg.
 
+Refinement against the fitted surface term (beyond the paper)
+-------------------------------------------------------------
+Once a surface BRDF has been fitted, :func:`refine_normals` solves the
+photometric-stereo system again on the mean over RGB with the fitted surface
+term subtracted, ``mean_c(fr_cos) - s = (mean Rd / pi) Ft(n.wi) Ft(n.wo) (n . wi)``,
+over all cameras jointly (the mean has several times the signal of the
+chromatic projection; the subtraction removes the lobe that bent the RGB-mean
+fit). Weighted least squares in ``fr_cos`` units for ``b = (mean Rd / pi) n``
+with the Fresnel factors at the current normal, repeated; samples where
+either cosine is at or below ``min_cos`` or where the fitted surface term
+exceeds ``max_surface`` times the diffuse term are left out. A lumitexel
+keeps its normal when its 3 x 3 system is ill-conditioned or the new normal
+turns by more than ``max_turn_deg``. Measured in ``fit/pipeline.py``.
+
 The paper's estimator needs a sharp, densely sampled highlight: with a broad
 lobe and lights ~30 deg apart its four brightest samples include the diffuse
 cosine lobe, whose maximum lies along ``n`` itself, so each camera's
@@ -70,7 +84,8 @@ from faceskin.errors import InputError
 from faceskin.fit.lumitexels import LumitexelStore, LumitexelTile
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
 
-__all__ = ["METHODS", "OUTLIER_DEG", "NormalResult", "estimate_normals", "normals_from_tile", "angular_error_deg"]
+__all__ = ["METHODS", "OUTLIER_DEG", "NormalResult", "estimate_normals", "normals_from_tile", "angular_error_deg",
+           "refine_normals"]
 
 METHODS = ("photometric", "paper")
 OUTLIER_DEG = 15.0
@@ -400,3 +415,86 @@ def _normals_kernel(offsets, camera, y, wi, wo, n0, paper, k, min_cos, iteration
                 d = min(max(est[i, 0] * nx + est[i, 1] * ny + est[i, 2] * nz, -1.0), 1.0)
                 acc += np.arccos(d) ** 2
         spread[j] = np.degrees(np.sqrt(acc / kept))
+
+
+def refine_normals(tile: LumitexelTile, normal, surface_cos, *, eta: float = ETA_SKIN, min_cos: float = 0.2,
+                   max_surface: float = 0.5, max_turn_deg: float = 10.0, iterations: int = 2) -> np.ndarray:
+    """Normals of a tile's surfels re-estimated with a fitted surface term removed (module docstring).
+
+    Parameters
+    ----------
+    tile : LumitexelTile
+    normal : (n, 3) array_like
+        The current unit normals of the tile's surfels (the frames ``surface_cos`` was evaluated in).
+    surface_cos : (M,) array_like
+        The fitted surface term ``Fr(eta, cos_i) fs(wi, wo) cos_i`` of every
+        sample (units of ``tile.fr_cos``; 0 where not evaluated).
+    eta : float, keyword-only
+    min_cos : float, keyword-only
+        Samples with ``n . wi`` or ``n . wo`` at or below this are left out (0.2).
+    max_surface : float, keyword-only
+        Samples whose surface term exceeds this fraction of the diffuse term are left out (0.5).
+    max_turn_deg : float, keyword-only
+        A new normal farther than this from ``normal`` is not trusted (10 deg).
+    iterations : int, keyword-only
+        Fresnel re-weighting passes (2).
+
+    Returns
+    -------
+    (n, 3) float64 ndarray
+        Unit normals (the input where no refinement was trusted).
+    """
+    if not isinstance(tile, LumitexelTile):
+        raise InputError(f"refine_normals needs a LumitexelTile, got {type(tile).__name__}")
+    nrm = np.asarray(normal, dtype=np.float64)
+    if nrm.shape != (tile.n_surfels, 3) or not np.isfinite(nrm).all():
+        raise InputError(f"normal must be a finite ({tile.n_surfels}, 3) array, got {nrm.shape}")
+    s_cos = np.asarray(surface_cos, dtype=np.float64)
+    if s_cos.shape != (tile.fr_cos.shape[0],) or not np.isfinite(s_cos).all():
+        raise InputError(f"surface_cos must be a finite array of shape ({tile.fr_cos.shape[0]},)")
+    min_cos, max_surface, max_turn_deg = float(min_cos), float(max_surface), float(max_turn_deg)
+    if not (-1.0 <= min_cos < 1.0 and max_surface > 0 and 0 < max_turn_deg <= 180):
+        raise InputError(f"need -1 <= min_cos < 1, max_surface > 0, 0 < max_turn_deg <= 180, got "
+                         f"{min_cos}, {max_surface}, {max_turn_deg}")
+    if isinstance(iterations, bool) or int(iterations) != iterations or int(iterations) < 1:
+        raise InputError(f"iterations must be an integer >= 1, got {iterations!r}")
+    return _refine_normals_kernel(tile, nrm / np.linalg.norm(nrm, axis=1, keepdims=True), s_cos, float(eta),
+                                  min_cos, max_surface, max_turn_deg, int(iterations))
+
+
+def _refine_normals_kernel(tile, nrm0, s_cos, eta, min_cos, max_surface, max_turn_deg, iterations):
+    from faceskin.model.fresnel import fresnel_transmittance
+
+    js = tile.sample_surfel
+    n = tile.n_surfels
+    wi, wo = tile.wi, tile.wo
+    d = np.asarray(tile.fr_cos, dtype=np.float64).mean(axis=1) - s_cos  # the diffuse part, fr_cos units
+    ci0 = np.einsum("ij,ij->i", wi, nrm0[js])
+    co0 = np.einsum("ij,ij->i", wo, nrm0[js])
+    # the samples are chosen once, at the current normal (the surface term was evaluated there)
+    use = (ci0 > min_cos) & (co0 > min_cos) & (s_cos <= max_surface * np.maximum(d, 0.0)) & (d > 0)
+    nrm = nrm0.copy()
+    ok = np.zeros(n, bool)
+    for _ in range(iterations):
+        ci = np.einsum("ij,ij->i", wi, nrm[js])
+        co = np.einsum("ij,ij->i", wo, nrm[js])
+        ft = fresnel_transmittance(np.clip(ci, 0, 1), eta) * fresnel_transmittance(np.clip(co, 0, 1), eta)
+        # d_q = Ft_q (b . wi_q), b = (mean Rd / pi) n: rows a_q = Ft_q wi_q (PAPER.md §3)
+        a = np.where(use[:, None], ft[:, None] * wi, 0.0)
+        M = np.empty((n, 3, 3))
+        for r in range(3):
+            for c in range(r, 3):
+                M[:, r, c] = M[:, c, r] = np.bincount(js, weights=a[:, r] * a[:, c], minlength=n)
+        rhs = np.stack([np.bincount(js, weights=a[:, r] * np.where(use, d, 0.0), minlength=n) for r in range(3)], 1)
+        tr = np.trace(M, axis1=1, axis2=2)
+        det = np.linalg.det(M)
+        good = (tr > 0) & (det > 1e-3 * (tr / 3.0) ** 3)
+        b = np.zeros((n, 3))
+        b[good] = np.linalg.solve(M[good], rhs[good][..., None])[..., 0]
+        length = np.linalg.norm(b, axis=1)
+        good &= length > 0
+        cand = np.where(good[:, None], b / np.where(length > 0, length, 1.0)[:, None], nrm0)
+        turn = np.einsum("ij,ij->i", cand, nrm0)
+        ok = good & (turn >= np.cos(np.radians(max_turn_deg)))
+        nrm = np.where(ok[:, None], cand, nrm0)
+    return nrm

@@ -3,8 +3,10 @@
 Stages: lumitexels (texture surfels at the bake resolution) -> fine normals
 -> stable-minimum albedo -> interface reflection -> batched NNLS over the
 disk-filtered basis (cube-root space by default) -> NMF of the coefficients
-(k given, or chosen from the error curve) -> refit against the NMF basis ->
-translucency from the contact sensor -> bake into uv maps. ``fit`` never
+(k given, or chosen from the error curve) -> its basis refitted against the
+data -> refit against the NMF basis -> albedo and normals refined against the
+fitted surface term -> refit again -> translucency from the contact sensor ->
+bake into uv maps. ``fit`` never
 reads ``ground_truth/``.
 
 Held-out lights and cameras (for relighting tests) are removed from the
@@ -12,24 +14,65 @@ capture before the fit (:func:`subset_capture`).
 
 Beside the paper (options, measured)
 ------------------------------------
-After the NMF refit the albedo is re-estimated by least squares with the
-fitted surface term removed (``refine_albedo``,
-:func:`faceskin.fit.diffuse.refine_albedo`) and the NMF coefficients are
-refitted against it; lumitexels whose surface term breaks the energy bound
-(``max_albedo``) are flagged and filled. The full-basis model keeps the
-stable-minimum albedo its coefficients were fitted against. Measured on a
-16-camera x 150-light capture at 256^2 (default basis, 10 lights and one
-camera held out, relative RMSE on skin pixels of held-out lights /
-held-out camera; the ground truth itself: 1.6 %):
+After the coefficient NMF its basis ``H`` is refitted against the data
+itself (``nmf_data_iters``, ``nmf_data_points``): the Gram matrices of the
+cube-root-space systems of 4,000 random well-conditioned lumitexels are
+gathered in one tile pass (:func:`_gram_tile`, through ``map_tiles``), then
+``H`` and the weights are alternated 50 times
+(:func:`faceskin.fit.basis.refit_basis_in_data_space`). After the NMF refit
+the albedo is re-estimated by least squares with the fitted surface term
+removed (``refine_albedo``, :func:`faceskin.fit.diffuse.refine_albedo`), the
+normals are re-estimated by photometric stereo on the RGB mean with that
+surface term removed (``refine_normals``,
+:func:`faceskin.fit.normals.refine_normals`, in the same tile pass; the
+albedo is refined against the new normals), and the NMF coefficients are
+refitted against both; lumitexels whose surface term breaks the energy
+bound (``max_albedo``) are flagged and filled. The full-basis model keeps
+the stable-minimum albedo and the photometric normals its coefficients were
+fitted against. Measured on the demo capture (16 cameras x 150 lights at
+256^2, default basis, 10 lights and one camera held out, relative RMSE on
+skin pixels of held-out lights / held-out camera; the ground truth itself
+1.6 / 1.6 %; full basis 4.35 / 4.98 % throughout):
 
-    paper's chain (stable minimum)         NMF-4 7.0 % / 4.1 %   full basis 5.4 %
-    + least-squares albedo refinement      NMF-4 6.4 % / 3.8 %   full basis 5.4 %
+    measured on an earlier state of the code (this table before 2026-12-15):
+    paper's chain (stable minimum)         NMF-4 7.0 % / 4.1 %
+    + least-squares albedo refinement      NMF-4 6.4 % / 3.8 %
     NMF weighted by the BRDFs' RMS         NMF-4 6.7 % / 3.8 %   (no gain: not kept)
+    NMF on all 60k lumitexels, not 5,000   NMF-4 6.43 % vs 6.36 % (no gain: not kept)
     linear fit space instead of cube-root  NMF-4 27 % / 104 %    (sharp lobes extrapolate)
+    measured now (2026-12-15):
+    stable minimum + albedo refinement     NMF-4 5.30 % / 5.82 %  (NMF / full residual 1.031)
+    + H refitted in data space, 5,000 pts, 8 alternations        NMF-4 4.90 % / 5.22 %  (residual 1.013)
+      20,000 points, 25 alternations                             NMF-4 4.70 % / 4.98 %
+      4,000 points, 50 alternations, extrapolated (kept)          NMF-4 4.53 % / 4.98 %  (residual 1.011)
+      10,000 points, 50 alternations                             NMF-4 4.52 % / 4.97 %  (+25 s: not kept)
+      refitted again after the albedo refinement                 NMF-4 4.42 % / 5.07 %  (not kept)
+      max_albedo 2.0 instead of 1.5                              NMF-4 4.51 % / 4.98 %  (no gain: not kept)
+    + normals refined against the fitted surface term (kept)     NMF-4 3.87 % / 4.08 %
+      (normal error median / p95: 0.72 / 5.0 deg -> 0.58 / 3.5 deg; albedo median
+      0.56 / 0.68 / 0.83 %; 82 lumitexels flagged by the energy bound, 38 before)
 
-Swapping one fitted map into the ground truth (same capture) attributes the
-rest: the normal map 5.4 %, the surface coefficients 5.2 %, the albedo 3.2 %
-(4.6 % with the stable minimum alone), the translucency map 0.0 %.
+Cost on the demo capture (2 cores): the Gram pass ~3-5 s, the alternations
+~3 s, the normal refinement ~10-15 s inside the albedo refinement's tile
+pass; on the quick demo's capture (8 x 40, 128^2) about 1 s in all.
+
+On held-out data points (4,000-point fits scored on 10,000 other
+lumitexels' systems) the data-space objective per point is 1.830 for the
+coefficient NMF's basis, 1.762 after 8 plain alternations, 1.749 after 50
+extrapolated ones (converged; 150 give 1.749) and 1.708 for the full
+basis: the refit closes two thirds of the gap to the full basis; the number
+of points beyond ~2,000 does not matter. Its cost on the demo capture is
+~5 s for the Gram pass and ~3 s for the alternations.
+
+Swapping maps between the fit and the ground truth (same capture, before
+the normal refinement) attributed the rest to the normals: the ground truth
+with the fitted normal map relit at 4.7 / 5.1 %, with the fitted albedo at
+3.6 / 4.1 %, with the fitted surface term at 3.0 / 3.4 %; the fit with the
+true normals and albedo at 3.0 / 3.4 %, with the true albedo alone at 5.1 /
+5.5 % (the fitted albedo partly compensates the normal errors). The held-out
+lights' pooled error is dominated by one camera under rim lights (surface
+term 60-75 % of the signal, 20-26 % error there, grazing highlights at the
+nose and lips).
 
 Scale-out: the per-tile NNLS fits (full basis, NMF refits) are independent
 tile by tile and run where ``fit_capture(..., scheduler=...)`` says
@@ -47,6 +90,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 
 from faceskin.errors import InputError
@@ -76,6 +120,11 @@ class FitOptions:
         squares with the fitted surface term removed
         (:func:`faceskin.fit.diffuse.refine_albedo`; beyond the paper, whose
         stable minimum is kept when False); the NMF refit then uses it
+    refine_normals : in the albedo refinement's tile pass, re-estimate the
+        normals with the fitted surface term removed
+        (:func:`faceskin.fit.normals.refine_normals`; beyond the paper); the
+        final NMF refit, the refined albedo and the model's normal map use
+        them (only with ``refine_albedo``)
     max_albedo : lumitexels whose fitted surface term has a larger directional
         albedo (``∫ Fr fs cos`` at 0, 60, 80°, :func:`faceskin.fit.bake.surface_albedo`)
         are extrapolating: flagged, filled by the interpolation. Energy
@@ -85,7 +134,16 @@ class FitOptions:
         capture (held-out lights, relative RMSE): 1.0 -> 37 %, 1.5 -> 28 %,
         1.0 at angles up to 60° only -> 214 %
     extra_ks : further numbers of NMF bases to fit models for (the paper's
-        Figure 7: 1, 2, 4 and 24 bases), in ``FitResult.models_by_k``
+        Figure 7: 1, 2, 4 and 24 bases), in ``FitResult.models_by_k`` (their
+        bases are the coefficient-space NMF's, not refitted in the data space)
+    nmf_data_iters : after the NMF of the coefficients, refit its basis
+        ``H`` against the fit's data (the lumitexels' cube-root-space
+        systems) by this many alternations of ``H`` and the weights
+        (:func:`faceskin.fit.basis.refit_basis_in_data_space`; beyond the
+        paper; 0: the paper's NMF basis); measured in the module docstring
+    nmf_data_points : lumitexels (random, of the well-conditioned ones) whose
+        systems that refit uses (None: all; each holds a K x K Gram matrix,
+        28 kB for the default 59 BRDFs)
     """
 
     size: int = 1024
@@ -103,6 +161,9 @@ class FitOptions:
     refine_albedo: bool = True
     extra_ks: tuple = ()
     max_albedo: float = 1.5
+    nmf_data_iters: int = 50
+    nmf_data_points: int | None = 4000
+    refine_normals: bool = True
 
 
 @dataclass
@@ -120,6 +181,7 @@ class FitResult:
     good: np.ndarray | None = None         # (N,) lumitexels trusted by the bake
     sites: list = field(default_factory=list)  # contact-sensor fits (fit/translucency.SiteFit)
     models_by_k: dict = field(default_factory=dict)  # FitOptions.extra_ks -> SkinModel (and k itself)
+    nmf_data_objective: np.ndarray | None = None  # fit/basis.DataRefit.objective of the data-space refit
 
 
 class _Remapped(Mapping):
@@ -232,13 +294,167 @@ def _full_basis_tile(tile, albedo, fit_basis, opts, eta):
     return fit.coeffs, fit.relative_residual, fit.condition, fit.n_samples
 
 
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _gram_kernel(T, sc, y, off, G, b, yy):  # pragma: no cover - numba kernel
+    """Per lumitexel p: ``G_p = A^T A``, ``b_p = A^T y`` and ``||y||^2``, ``A = sc[:, None] T`` on rows off[p]:off[p+1].
+
+    The Gram matrix of ``[A, y]^T`` (``K + 1`` rows, padded to a multiple of
+    4) in 4 x 4 register blocks with dot products over the samples (upper
+    blocks, mirrored); sequential sums, the same bits wherever it runs.
+    """
+    K = T.shape[1]
+    kp = (K + 1 + 3) // 4 * 4
+    n_max = 0
+    for p in range(off.size - 1):
+        n_max = max(n_max, off[p + 1] - off[p])
+    At = np.zeros((kp, n_max))
+    S = np.empty((kp, kp))
+    for p in range(off.size - 1):
+        n = off[p + 1] - off[p]
+        for i in range(n):
+            q = off[p] + i
+            for j in range(K):
+                At[j, i] = sc[q] * T[q, j]
+            At[K, i] = y[q]
+        for k in range(0, kp, 4):
+            for m in range(k, kp, 4):
+                s00 = s01 = s02 = s03 = 0.0
+                s10 = s11 = s12 = s13 = 0.0
+                s20 = s21 = s22 = s23 = 0.0
+                s30 = s31 = s32 = s33 = 0.0
+                for i in range(n):
+                    x0 = At[k, i]
+                    x1 = At[k + 1, i]
+                    x2 = At[k + 2, i]
+                    x3 = At[k + 3, i]
+                    y0 = At[m, i]
+                    y1 = At[m + 1, i]
+                    y2 = At[m + 2, i]
+                    y3 = At[m + 3, i]
+                    s00 += x0 * y0
+                    s01 += x0 * y1
+                    s02 += x0 * y2
+                    s03 += x0 * y3
+                    s10 += x1 * y0
+                    s11 += x1 * y1
+                    s12 += x1 * y2
+                    s13 += x1 * y3
+                    s20 += x2 * y0
+                    s21 += x2 * y1
+                    s22 += x2 * y2
+                    s23 += x2 * y3
+                    s30 += x3 * y0
+                    s31 += x3 * y1
+                    s32 += x3 * y2
+                    s33 += x3 * y3
+                S[k, m], S[k, m + 1], S[k, m + 2], S[k, m + 3] = s00, s01, s02, s03
+                S[k + 1, m], S[k + 1, m + 1], S[k + 1, m + 2], S[k + 1, m + 3] = s10, s11, s12, s13
+                S[k + 2, m], S[k + 2, m + 1], S[k + 2, m + 2], S[k + 2, m + 3] = s20, s21, s22, s23
+                S[k + 3, m], S[k + 3, m + 1], S[k + 3, m + 2], S[k + 3, m + 3] = s30, s31, s32, s33
+        for j in range(K):
+            for m in range(j, K):
+                G[p, j, m] = S[j, m]
+                G[p, m, j] = S[j, m]
+            b[p, j] = S[j, K]
+        yy[p] = S[K, K]
+
+
+def _gram_tile(tile, albedo, rows, fit_basis, opts, eta):
+    """The fit systems of some of a tile's lumitexels (local ``rows``) as Gram data (fit/basis.py).
+
+    The system of :func:`faceskin.fit.specular.fit_lumitexels` (cube-root or
+    linear space, ``cosine_in_data``): ``A_p = diag(s) T`` with
+    ``s = cbrt(cos_i Fr(eta, cos_i))`` and the gathered tables ``T``,
+    ``y = cbrt(R_cos)`` (signed). Returns ``G`` (m, K, K), ``b`` (m, K),
+    ``||y||^2`` (m,).
+    """
+    from faceskin.fit.diffuse import interface_reflection
+    from faceskin.model.fresnel import fresnel_reflectance
+
+    rows = np.asarray(rows, dtype=np.int64)
+    K = fit_basis.n_basis
+    G = np.zeros((rows.size, K, K))
+    b = np.zeros((rows.size, K))
+    yy = np.zeros(rows.size)
+    if rows.size == 0:
+        return G, b, yy
+    sub = _sub_tile(tile, rows)
+    ir = interface_reflection(sub, replace(albedo, rd=albedo.rd[rows], n_used=albedo.n_used[rows],
+                                           normal=albedo.normal[rows]))
+    use = ir.valid & (ir.wi_local[:, 2] > 0) & (ir.wo_local[:, 2] > 0)
+    off = np.zeros(rows.size + 1, np.int64)
+    np.cumsum(np.bincount(ir.sample_surfel[use], minlength=rows.size), out=off[1:])
+    wi, wo = ir.wi_local[use], ir.wo_local[use]
+    T = fit_basis.to_space(opts.space).gather(wi, wo, interpolation=opts.interpolation, workers=1)
+    ci = wi[:, 2]
+    sc = ci * fresnel_reflectance(ci, eta)
+    yq = ir.r_cos[use]
+    if opts.space == "cube-root":
+        sc, yq = np.cbrt(sc), np.cbrt(yq)
+    _gram_kernel(np.ascontiguousarray(T), np.ascontiguousarray(sc), np.ascontiguousarray(yq), off, G, b, yy)
+    return G, b, yy
+
+
+def _sub_tile(tile, rows):
+    """The lumitexels of some of a tile's surfels (local ``rows``, in that order) as a tile of their own."""
+    from faceskin.fit.lumitexels import LumitexelTile
+
+    lo, hi = tile.offsets[rows], tile.offsets[rows + 1]
+    counts = hi - lo
+    q = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(int(counts.sum()))
+    off = np.zeros(rows.size + 1, np.int64)
+    np.cumsum(counts, out=off[1:])
+    return LumitexelTile(start=0, stop=int(rows.size), offsets=off, camera=np.asarray(tile.camera)[q],
+                         light=np.asarray(tile.light)[q], fr_cos=np.asarray(tile.fr_cos)[q],
+                         position=tile.position[rows], normal=tile.normal[rows],
+                         light_position=tile.light_position, camera_center=tile.camera_center)
+
+
 def _nmf_tile(tile, albedo, nmf_fit_basis, opts, eta, refine=False):
-    """One tile's refit against the NMF basis: coeffs (n, k), relative residual (n,), refined rd or None."""
+    """One tile's refit against the NMF basis: coeffs (n, k), relative residual (n,), refined rd and normals or None."""
     from faceskin.fit.diffuse import refine_albedo
 
     ir, fit = _fit_tile_system(tile, albedo, nmf_fit_basis, opts, eta)
-    rd = refine_albedo(tile, albedo, _surface_cos(ir, fit.coeffs, nmf_fit_basis, opts, eta)) if refine else None
-    return fit.coeffs, fit.relative_residual, rd
+    if not refine:
+        return fit.coeffs, fit.relative_residual, None, None
+    s_cos = _surface_cos(ir, fit.coeffs, nmf_fit_basis, opts, eta)
+    nrm = None
+    if opts.refine_normals:
+        from faceskin.fit.normals import refine_normals
+
+        nrm = refine_normals(tile, albedo.normal, s_cos, eta=eta)
+        albedo = replace(albedo, normal=nrm)
+    return fit.coeffs, fit.relative_residual, refine_albedo(tile, albedo, s_cos), nrm
+
+
+def _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, seen, scheduler, progress, timings):
+    """The NMF basis refitted against the fit's data on its points (fit/basis.refit_basis_in_data_space)."""
+    from faceskin.fit import basis as nmf_mod
+    from faceskin.fit.distributed import map_tiles
+
+    t0 = time.perf_counter()
+    pts = np.flatnonzero(seen)
+    if opts.nmf_data_points is not None and opts.nmf_data_points < pts.size:
+        rng = np.random.default_rng(opts.seed + 1)
+        pts = np.sort(rng.choice(pts, int(opts.nmf_data_points), replace=False))
+    K = fit_basis.n_basis
+    G = np.zeros((pts.size, K, K))
+    b = np.zeros((pts.size, K))
+    yy = np.zeros(pts.size)
+
+    def rows_of(t):
+        lo, hi = np.searchsorted(pts, [t.start, t.stop])
+        return pts[lo:hi] - t.start
+
+    for tile, (g_, b_, y_) in map_tiles(_gram_tile, store.tiles(), fit_basis, opts, eta, scheduler=scheduler,
+                                        extra=lambda t: (_albedo_slice(albedo, t), rows_of(t)), progress=progress,
+                                        label="NMF basis data tiles", total=store.n_tiles):
+        lo, hi = np.searchsorted(pts, [tile.start, tile.stop])
+        G[lo:hi], b[lo:hi], yy[lo:hi] = g_, b_, y_
+    timings["NMF basis: data gather"] = time.perf_counter() - t0
+    ref = nmf_mod.refit_basis_in_data_space(G, b, factors.H, y_sq=yy, n_iter=opts.nmf_data_iters)
+    timings["NMF basis: data refit"] = time.perf_counter() - t0 - timings["NMF basis: data gather"]
+    return replace(factors, H=ref.H), ref
 
 
 def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | None = None, *,
@@ -310,11 +526,16 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
         if k is None:
             k = nmf_mod.choose_k(curve)
     factors = nmf_mod.nmf(coeffs[seen], int(k), seed=opts.seed, max_points=opts.nmf_points)
+    data_refit = None
+    if opts.nmf_data_iters > 0:
+        factors, data_refit = _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, seen, scheduler,
+                                             progress, timings)
     nmf_fit_basis = nmf_mod.nmf_basis(factors.H, fit_basis)
     nmf_coeffs = np.zeros((n, int(k)))
     resid_nmf = np.full(n, np.nan)
     rd_refined = albedo.rd.copy()
-    for tile, (c_, r_, rd_) in map_tiles(_nmf_tile, store.tiles(), nmf_fit_basis, opts, eta, opts.refine_albedo,
+    n_refined = albedo.normal.copy()
+    for tile, (c_, r_, rd_, n_) in map_tiles(_nmf_tile, store.tiles(), nmf_fit_basis, opts, eta, opts.refine_albedo,
                                          scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t),),
                                          progress=progress, label="NMF refit tiles", total=store.n_tiles):
         s_ = slice(tile.start, tile.stop)
@@ -322,14 +543,16 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
         resid_nmf[s_] = np.where(seen[s_], r_, np.nan)
         if rd_ is not None:
             rd_refined[s_] = rd_
+        if n_ is not None:
+            n_refined[s_] = n_
     unphysical_nmf = _drop_unphysical(nmf_coeffs, nmf_fit_basis, eta, opts.max_albedo)
     tick(f"NMF (k={k}) + refit", t0)
     stable_albedo = albedo
     if opts.refine_albedo:
         # the NMF coefficients again, against the refined albedo's interface reflection
         t0 = time.perf_counter()
-        albedo = replace(albedo, rd=rd_refined)
-        for tile, (c_, _, _) in map_tiles(_nmf_tile, store.tiles(), nmf_fit_basis, opts, eta,
+        albedo = replace(albedo, rd=rd_refined, normal=n_refined)
+        for tile, (c_, _, _, _) in map_tiles(_nmf_tile, store.tiles(), nmf_fit_basis, opts, eta,
                                           scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t),),
                                           progress=progress, label="NMF refit tiles (refined albedo)",
                                           total=store.n_tiles):
@@ -345,7 +568,7 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
         f_k = nmf_mod.nmf(coeffs[seen], kk, seed=opts.seed, max_points=opts.nmf_points)
         nb_k = nmf_mod.nmf_basis(f_k.H, fit_basis)
         c_k = np.full((n, kk), np.nan)
-        for tile, (c_, _, _) in map_tiles(_nmf_tile, store.tiles(), nb_k, opts, eta, scheduler=scheduler,
+        for tile, (c_, _, _, _) in map_tiles(_nmf_tile, store.tiles(), nb_k, opts, eta, scheduler=scheduler,
                                           extra=lambda t: (_albedo_slice(albedo, t),), progress=progress,
                                           label=f"NMF k={kk} tiles", total=store.n_tiles):
             s_ = slice(tile.start, tile.stop)
@@ -360,8 +583,9 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
                                head_center=capture.rig.head_center)
     flags = flag_lumitexels(store)
     good = flags.good & albedo.valid
-    baked = bake_maps(store, {"albedo": albedo.rd, "normal": normals.normal, "translucency": tr.translucency,
+    baked = bake_maps(store, {"albedo": albedo.rd, "normal": albedo.normal, "translucency": tr.translucency,
                               "coeffs": nmf_coeffs, "coeffs_full": coeffs, "albedo_stable": stable_albedo.rd,
+                              "normal_stable": stable_albedo.normal,
                               **{f"coeffs_k{kk}": c for kk, (_, c) in extra.items()}},
                       size=opts.size, good=good)
     tick("translucency + bake", t0)
@@ -375,9 +599,11 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
                     "disk_solid_angle_sr": sa, "warnings": list(fit_warnings)}}
     model = SkinModel(coeffs=np.maximum(maps["coeffs"], 0).astype(np.float32), basis=model_basis,
                       provenance=prov, **common)
-    # the full-basis model keeps the albedo its coefficients were fitted against (the stable minimum)
+    # the full-basis model keeps the albedo and normals its coefficients were fitted against (the stable minimum)
     full = SkinModel(coeffs=np.maximum(maps["coeffs_full"], 0).astype(np.float32), basis=basis.to_space(opts.space),
-                     provenance=prov, **{**common, "albedo": np.clip(maps["albedo_stable"], 1e-4, 0.999).astype(np.float32)})
+                     provenance=prov, **{**common,
+                                         "albedo": np.clip(maps["albedo_stable"], 1e-4, 0.999).astype(np.float32),
+                                         "normal": maps["normal_stable"].astype(np.float32)})
     by_k = {int(k): model}
     for kk, (h_k, _) in extra.items():
         by_k[kk] = replace(model, coeffs=np.maximum(maps[f"coeffs_k{kk}"], 0).astype(np.float32),
@@ -390,5 +616,6 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     return FitResult(model=model, full_model=full, curve=curve, counts=counts, timings=timings,
                      warnings=list(fit_warnings), residual_full=float(np.nanmedian(resid[seen])),
                      residual_nmf=float(np.nanmedian(resid_nmf)), texels=store.texels, n_cameras=normals.n_cameras,
-                     good=good & seen, sites=list(tr.sites), models_by_k=dict(sorted(by_k.items())))
+                     good=good & seen, sites=list(tr.sites), models_by_k=dict(sorted(by_k.items())),
+                     nmf_data_objective=None if data_refit is None else data_refit.objective)
 
