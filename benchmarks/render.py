@@ -85,7 +85,11 @@ def stage_direct(tmp: Path, repeat: int = 3) -> dict:
     fm.render_mitsuba(warm)  # JIT warm-up
     # alternate the two renderers (both warm, both timed from scene set-up: Renderer() / load_dict) so that
     # load from other jobs hits both alike; report the best of `repeat` runs of each
-    t_ours, t_mi = [], []
+    # Mitsuba's Embree traversal is not watertight by default; faceskin's is (RTC_SCENE_FLAG_ROBUST): time
+    # Mitsuba both ways
+    robust = {**scene, "embree_use_robust_intersections": True}
+    fm.render_mitsuba(robust)
+    t_ours, t_mi, t_rob = [], [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
         ours = Renderer(model, opts).render(cam, [light])
@@ -93,11 +97,16 @@ def stage_direct(tmp: Path, repeat: int = 3) -> dict:
         t0 = time.perf_counter()
         ref = fm.render_mitsuba(scene)
         t_mi.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fm.render_mitsuba(robust)
+        t_rob.append(time.perf_counter() - t0)
     del mi
     best, best_mi = min(t_ours), min(t_mi)
     return {"seconds": best, "mitsuba_seconds": best_mi, "mitsuba_variant": variant,
             "ratio_mitsuba_over_faceskin": best_mi / best,
             "median_ratio": float(np.median(np.array(t_mi) / np.array(t_ours))),
+            "mitsuba_robust_seconds": min(t_rob), "ratio_mitsuba_robust_over_faceskin": min(t_rob) / best,
+            "runs_mitsuba_robust": [round(t, 3) for t in t_rob],
             "runs_ours": [round(t, 3) for t in t_ours], "runs_mitsuba": [round(t, 3) for t in t_mi],
             "load_avg": [round(x, 2) for x in os.getloadavg()],
             "mean_ours": float(np.mean(ours.radiance)), "mean_mitsuba": float(np.mean(ref))}

@@ -54,11 +54,13 @@ class DemoConfig:
     head_lights: int = 150    # the head-scan capture (smaller images: it is the second subject)
     head_cameras: int = 16
     head_size: int = 128
+    face_resolution_mm: float = 1.0  # marching-cubes grid of the procedural face (then simplified to 40k triangles)
 
     @classmethod
     def quick(cls) -> DemoConfig:
         return cls(n_lights=40, n_cameras=8, image_size=128, map_size=128, render_size=256, figure7_ks=(1, 2, 4),
-                   nmf_ks=(1, 2, 3, 4, 6, 8), head_lights=40, head_cameras=8, head_size=96)
+                   nmf_ks=(1, 2, 3, 4, 6, 8), head_lights=40, head_cameras=8, head_size=96,
+                   face_resolution_mm=1.5)  # 40k triangles either way; its SLIM converges in ~2 s instead of ~20 s
 
 
 @dataclass
@@ -309,7 +311,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
 
     traits = Traits(age=31, gender="male", skin_type="caucasian", condition="normal")
     with _stage(report, console, "subject"):
-        subject = make_subject(traits, seed=cfg.seed, size=cfg.map_size, basis=basis)
+        subject = make_subject(traits, seed=cfg.seed, size=cfg.map_size, basis=basis,
+                               resolution_mm=cfg.face_resolution_mm)
         write_model(out / "subject", subject)
     report.add("Synthetic subject", f"<p>Traits: {html.escape(json.dumps(traits.__dict__))}, seed {cfg.seed}, "
                f"{subject.mesh.n_faces} triangles, {cfg.map_size}<sup>2</sup> maps (model bundle "

@@ -515,7 +515,7 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
                 img_coverage):
     """Image rows ``row0 .. row1 - 1`` of the direct render; ``fbuf`` holds the faces of sample rows ``y0 ..``.
 
-    Per row: :func:`_hit_samples` of the row's samples that see a triangle, then per
+    Per pair of rows: :func:`_hit_samples` of their samples that see a triangle, then per
     light sample :func:`_light_range` and :func:`_shade_range`, then
     ``brdf *= Ft(wo) Rd`` and the box filter over each pixel's samples
     (float64 sums, scaled by ``1 / spp``, then float32; ``radiance = surface +
@@ -526,7 +526,7 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
     spp = m * m
     mw = width * m
     weight = 1.0 / spp
-    nmax = width * spp
+    nmax = 2 * width * spp  # two image rows at a time
     nr = wmap.shape[2]
     full = do_surface
     nf = nmax if full else 1
@@ -550,18 +550,23 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
     wi = np.empty((nmax, 3))
     dist = np.empty(nmax)
     cos_i = np.empty(nmax)
-    for row in range(row0, row1):
+    for row in range(row0, row1, 2):
+        # the samples of rows row, row + 1 in blocks of 2 x 2 pixels (a shadow packet of 16 rays is one block
+        # at spp 4: a compact footprint traverses Embree's BVH faster than 4 pixels of one row)
+        n_rows = min(2, row1 - row)
         n_hit = 0
-        for col in range(width):
-            for ky in range(m):
-                for kx in range(m):
-                    f = fbuf[(row * m + ky - y0) * mw + col * m + kx]
-                    if f >= 0:
-                        fids[n_hit] = f
-                        pxs[n_hit] = sxs[col * m + kx]
-                        pys[n_hit] = sys_[row * m + ky]
-                        col_of[n_hit] = col
-                        n_hit += 1
+        for c0 in range(0, width, 2):
+            for dr in range(n_rows):
+                for col in range(c0, min(c0 + 2, width)):
+                    for ky in range(m):
+                        for kx in range(m):
+                            f = fbuf[((row + dr) * m + ky - y0) * mw + col * m + kx]
+                            if f >= 0:
+                                fids[n_hit] = f
+                                pxs[n_hit] = sxs[col * m + kx]
+                                pys[n_hit] = sys_[(row + dr) * m + ky]
+                                col_of[n_hit] = dr * width + col  # the pixel within the row pair
+                                n_hit += 1
         _hit_samples(n_hit, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
                      albedo, wmap, eta, full, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local,
                      ok)
@@ -585,11 +590,12 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
                          weights[:nj], tables, cube, interp, eta, fresnel_surface, do_surface, surface, brdf)
         j = 0
         while j < nj:
-            col = col_of[j]
+            pix = col_of[j]
+            r, col = row + pix // width, pix % width
             acc_s0 = acc_s1 = acc_s2 = 0.0
             acc_b0 = acc_b1 = acc_b2 = 0.0
             count = 0
-            while j < nj and col_of[j] == col:
+            while j < nj and col_of[j] == pix:
                 acc_s0 += surface[j, 0]
                 acc_s1 += surface[j, 1]
                 acc_s2 += surface[j, 2]
@@ -599,18 +605,18 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
                 count += 1
                 j += 1
             if do_surface:  # else the zeros np.zeros gave, pages untouched
-                img_surface[row, col, 0] = np.float32(acc_s0 * weight)
-                img_surface[row, col, 1] = np.float32(acc_s1 * weight)
-                img_surface[row, col, 2] = np.float32(acc_s2 * weight)
-            img_brdf[row, col, 0] = np.float32(acc_b0 * weight)
-            img_brdf[row, col, 1] = np.float32(acc_b1 * weight)
-            img_brdf[row, col, 2] = np.float32(acc_b2 * weight)
+                img_surface[r, col, 0] = np.float32(acc_s0 * weight)
+                img_surface[r, col, 1] = np.float32(acc_s1 * weight)
+                img_surface[r, col, 2] = np.float32(acc_s2 * weight)
+            img_brdf[r, col, 0] = np.float32(acc_b0 * weight)
+            img_brdf[r, col, 1] = np.float32(acc_b1 * weight)
+            img_brdf[r, col, 2] = np.float32(acc_b2 * weight)
             for k in range(3):
-                ss = img_brdf[row, col, k] if subsurface_brdf else np.float32(0.0)
+                ss = img_brdf[r, col, k] if subsurface_brdf else np.float32(0.0)
                 if subsurface_brdf:
-                    img_subsurface[row, col, k] = ss
-                img_radiance[row, col, k] = img_surface[row, col, k] + ss
-            img_coverage[row, col] = np.float32(count * weight)
+                    img_subsurface[r, col, k] = ss
+                img_radiance[r, col, k] = img_surface[r, col, k] + ss
+            img_coverage[r, col] = np.float32(count * weight)
 
 
 @numba.njit(cache=True, nogil=True)
