@@ -242,8 +242,9 @@ def _hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uv
     triangle's plane. One call per batch: the per-sample work takes no array
     arguments (numba reference-counts those on every call). ``uv`` and ``wo``
     must hold ``n`` rows even without ``full`` (scratch). The work runs in
-    branch-free passes (:func:`_hit_geometry`, :func:`_hit_maps`) that LLVM
-    vectorises (AVX2 / AVX-512 gathers), then the ``full`` extras.
+    passes (:func:`_hit_geometry`, :func:`_hit_maps`, then the ``full``
+    extras): short loops with few live values (measured 3 % faster than one
+    loop doing everything; LLVM does not vectorise these gathers either way).
     """
     bary = np.empty((n, 2))
     _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnormals, position, gnormal, uv, wo, bary,
@@ -301,7 +302,7 @@ def _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnorma
 
 @numba.njit(cache=True, nogil=True, fastmath=_SAFE_FASTMATH)
 def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albedo, eta, normal, ft_o, rd):
-    """Pass 2 of :func:`_hit_samples`: shading normal, ``Ft(eta, n . wo)``, clipped albedo (branch-free)."""
+    """Pass 2 of :func:`_hit_samples`: shading normal, ``Ft(eta, n . wo)``, clipped albedo."""
     same_grid = albedo.shape[0] == normal_map.shape[0] and albedo.shape[1] == normal_map.shape[1]
     for j in range(n):
         f = fids[j]
@@ -315,19 +316,17 @@ def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albed
         length = np.sqrt(nx * nx + ny * ny + nz * nz)
         inv = 1.0 / length if length > 0.0 else 1.0
         nx, ny, nz = nx * inv, ny * inv, nz * inv
-        use_map = np.isfinite(nx) and np.isfinite(ny) and np.isfinite(nz) and nx * gx + ny * gy + nz * gz > 0.0
-        # else the mesh's smooth normal: barycentric interpolation of the vertex normals
-        bu, bv = bary[j, 0], bary[j, 1]
-        bw = 1.0 - bu - bv
-        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        vx = bw * vnormals[i0, 0] + bu * vnormals[i1, 0] + bv * vnormals[i2, 0]
-        vy = bw * vnormals[i0, 1] + bu * vnormals[i1, 1] + bv * vnormals[i2, 1]
-        vz = bw * vnormals[i0, 2] + bu * vnormals[i1, 2] + bv * vnormals[i2, 2]
-        vlen = np.sqrt(vx * vx + vy * vy + vz * vz)
-        vinv = 1.0 / vlen if vlen > 0.0 else np.nan  # degenerate vertex normals: NaN, as numpy gives
-        nx = nx if use_map else vx * vinv
-        ny = ny if use_map else vy * vinv
-        nz = nz if use_map else vz * vinv
+        if not (np.isfinite(nx) and np.isfinite(ny) and np.isfinite(nz) and nx * gx + ny * gy + nz * gz > 0.0):
+            # the mesh's smooth normal: barycentric interpolation of the vertex normals
+            bu, bv = bary[j, 0], bary[j, 1]
+            bw = 1.0 - bu - bv
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            vx = bw * vnormals[i0, 0] + bu * vnormals[i1, 0] + bv * vnormals[i2, 0]
+            vy = bw * vnormals[i0, 1] + bu * vnormals[i1, 1] + bv * vnormals[i2, 1]
+            vz = bw * vnormals[i0, 2] + bu * vnormals[i1, 2] + bv * vnormals[i2, 2]
+            vlen = np.sqrt(vx * vx + vy * vy + vz * vz)
+            vinv = 1.0 / vlen if vlen > 0.0 else np.nan  # degenerate vertex normals: NaN, as numpy gives
+            nx, ny, nz = vx * vinv, vy * vinv, vz * vinv
         normal[j, 0], normal[j, 1], normal[j, 2] = nx, ny, nz
         ft_o[j] = 1.0 - fr_dielectric_scalar(nx * wo[j, 0] + ny * wo[j, 1] + nz * wo[j, 2], eta)  # cosine clipped
         if not same_grid:
