@@ -1,4 +1,4 @@
-"""Chunked thread parallelism for GIL-free numba kernels (shared by model/ and fit/).
+"""Chunked thread parallelism for GIL-free numba kernels, and its argument checks (shared by model/ and fit/).
 
 The kernels are compiled with ``nogil=True``, so plain Python threads run them
 in parallel without numba's threading layer (safe under Dask's threads and
@@ -15,17 +15,22 @@ import numpy as np
 from faceskin.errors import InputError
 
 
+def positive_int(value, what: str, *, expected: str = "a positive integer") -> int:
+    """``value`` as an int >= 1; an InputError naming ``what`` otherwise (``expected``: what the message asks for)."""
+    try:
+        n = int(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be {expected}, got {value!r}") from None
+    if n < 1:
+        raise InputError(f"{what} must be >= 1, got {n}")
+    return n
+
+
 def resolve_workers(workers) -> int:
     """``workers`` as a positive int (None: every core); InputError otherwise."""
     if workers is None:
         return os.cpu_count() or 1
-    try:
-        workers = int(workers)
-    except (TypeError, ValueError):
-        raise InputError(f"workers must be a positive integer or None, got {workers!r}") from None
-    if workers < 1:
-        raise InputError(f"workers must be >= 1, got {workers}")
-    return workers
+    return positive_int(workers, "workers", expected="a positive integer or None")
 
 
 def parallel_for(kernel, n_items: int, args: tuple, workers, *, min_items: int) -> None:

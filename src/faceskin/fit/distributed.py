@@ -43,6 +43,7 @@ import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 
+from faceskin._parallel import positive_int
 from faceskin.errors import InputError
 
 __all__ = ["CONNECT_TIMEOUT_S", "IN_FLIGHT_PER_SLOT", "WORKER_TIMEOUT_S", "TilePool", "map_tiles"]
@@ -120,8 +121,8 @@ class TilePool:
 
         if spec != LOCAL_PROCESSES and n_workers is None:
             n_workers = spec.split(":", 1)[1]
-        n = _positive_int((os.cpu_count() or 1) if n_workers is None else n_workers, f"{spec!r}: worker processes")
-        t = _positive_int(threads_per_worker, f"{spec!r}: threads per worker")
+        n = positive_int((os.cpu_count() or 1) if n_workers is None else n_workers, f"{spec!r}: worker processes")
+        t = positive_int(threads_per_worker, f"{spec!r}: threads per worker")
         self._cluster = LocalCluster(n_workers=n, threads_per_worker=t, processes=True,
                                      dashboard_address=":0")  # any free port: 8787 may be taken
         try:
@@ -287,16 +288,6 @@ def _identify(address: str, timeout: float) -> str:
         raise InputError(f"Dask scheduler {address!r}: the peer is not a Dask scheduler (its reply gave "
                          f"{type(exc).__name__})") from None
     return str(info.get("type", "server")) if isinstance(info, dict) else "server"
-
-
-def _positive_int(value, what: str) -> int:
-    try:
-        n = int(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a positive integer, got {value!r}") from None
-    if n < 1:
-        raise InputError(f"{what} must be >= 1, got {n}")
-    return n
 
 
 def map_tiles(func: Callable, tiles: Iterable, *shared, scheduler=None, extra: Callable | None = None,
