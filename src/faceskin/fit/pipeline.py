@@ -94,6 +94,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
+from faceskin.fit.specular import _gram
 from faceskin.io.capture_bundle import CaptureBundle
 from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.skin import SkinModel
@@ -299,8 +300,9 @@ def _gram_kernel(T, sc, y, off, G, b, yy):  # pragma: no cover - numba kernel
     """Per lumitexel p: ``G_p = A^T A``, ``b_p = A^T y`` and ``||y||^2``, ``A = sc[:, None] T`` on rows off[p]:off[p+1].
 
     The Gram matrix of ``[A, y]^T`` (``K + 1`` rows, padded to a multiple of
-    4) in 4 x 4 register blocks with dot products over the samples (upper
-    blocks, mirrored); sequential sums, the same bits wherever it runs.
+    4) by the NNLS's own kernel (:func:`faceskin.fit.specular._gram`: 4 x 4
+    register blocks, dot products over the samples); sequential sums, the
+    same bits wherever it runs.
     """
     K = T.shape[1]
     kp = (K + 1 + 3) // 4 * 4
@@ -316,41 +318,7 @@ def _gram_kernel(T, sc, y, off, G, b, yy):  # pragma: no cover - numba kernel
             for j in range(K):
                 At[j, i] = sc[q] * T[q, j]
             At[K, i] = y[q]
-        for k in range(0, kp, 4):
-            for m in range(k, kp, 4):
-                s00 = s01 = s02 = s03 = 0.0
-                s10 = s11 = s12 = s13 = 0.0
-                s20 = s21 = s22 = s23 = 0.0
-                s30 = s31 = s32 = s33 = 0.0
-                for i in range(n):
-                    x0 = At[k, i]
-                    x1 = At[k + 1, i]
-                    x2 = At[k + 2, i]
-                    x3 = At[k + 3, i]
-                    y0 = At[m, i]
-                    y1 = At[m + 1, i]
-                    y2 = At[m + 2, i]
-                    y3 = At[m + 3, i]
-                    s00 += x0 * y0
-                    s01 += x0 * y1
-                    s02 += x0 * y2
-                    s03 += x0 * y3
-                    s10 += x1 * y0
-                    s11 += x1 * y1
-                    s12 += x1 * y2
-                    s13 += x1 * y3
-                    s20 += x2 * y0
-                    s21 += x2 * y1
-                    s22 += x2 * y2
-                    s23 += x2 * y3
-                    s30 += x3 * y0
-                    s31 += x3 * y1
-                    s32 += x3 * y2
-                    s33 += x3 * y3
-                S[k, m], S[k, m + 1], S[k, m + 2], S[k, m + 3] = s00, s01, s02, s03
-                S[k + 1, m], S[k + 1, m + 1], S[k + 1, m + 2], S[k + 1, m + 3] = s10, s11, s12, s13
-                S[k + 2, m], S[k + 2, m + 1], S[k + 2, m + 2], S[k + 2, m + 3] = s20, s21, s22, s23
-                S[k + 3, m], S[k + 3, m + 1], S[k + 3, m + 2], S[k + 3, m + 3] = s30, s31, s32, s33
+        _gram(At[:, :n], S)
         for j in range(K):
             for m in range(j, K):
                 G[p, j, m] = S[j, m]

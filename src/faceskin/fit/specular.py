@@ -122,7 +122,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from faceskin._parallel import parallel_for, resolve_workers
+from faceskin._parallel import parallel_for, positive_int, resolve_workers
 from faceskin.errors import InputError
 from faceskin.model.brdf import INTERPOLATIONS, SPACES, BRDFBasis
 from faceskin.model.fresnel import fr_dielectric_scalar
@@ -316,6 +316,65 @@ def _condition_estimate(G, pidx, npass, L, v, u):
 # ------------------------------------------------------------- active set ---
 
 @numba.njit(cache=True, nogil=True)
+def _lh_step(K, x, z, pidx, npass, inpass, rejected):
+    """One step of Lawson-Hanson's inner loop, given the subproblem's solution ``z`` on ``pidx[:npass]``.
+
+    If every ``z > 0`` it is accepted (``x_P = z``, the rejections cleared)
+    and ``(-1, npass)`` is returned. Otherwise ``x`` steps towards ``z`` until
+    the blocking variable reaches 0 (ratio test); it and any other zeros leave
+    the passive set, which is compacted in order. Returns ``(npass_new,
+    first_drop)``: the new passive count and the position of the first
+    dropped column (rows of a Cholesky factor before it are unchanged).
+    """
+    alpha = 2.0
+    amin = -1
+    for a in range(npass):
+        if z[a] <= 0.0:
+            xa = x[pidx[a]]
+            t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
+            if t < alpha:
+                alpha = t
+                amin = a
+    if amin < 0:  # all positive: accept the subproblem's solution
+        for a in range(npass):
+            x[pidx[a]] = z[a]
+        for j in range(K):
+            rejected[j] = False
+        return -1, npass
+    # step towards z until the blocking variable reaches 0; drop it and any other zeros
+    keep = 0
+    first_drop = npass
+    for a in range(npass):
+        j = pidx[a]
+        xj = x[j] + alpha * (z[a] - x[j])
+        if a != amin and xj > 0.0:
+            x[j] = xj
+            pidx[keep] = j
+            keep += 1
+        else:
+            x[j] = 0.0
+            inpass[j] = False
+            first_drop = min(first_drop, a)
+    return keep, first_drop
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _entering_column(w, K, inpass, rejected, col_norm, threshold):
+    """Lawson-Hanson's entering column: the largest scale-free gradient ``w_j / ||a_j||`` above ``threshold``
+    among the columns neither passive nor rejected (-1: none, KKT holds)."""
+    best = -1
+    best_val = threshold
+    for j in range(K):
+        if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
+            continue
+        val = w[j] / col_norm[j]  # scale-free: |cos(a_j, r)| ||r||
+        if val > best_val:
+            best_val = val
+            best = j
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
 def _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol):
     """Lawson-Hanson's inner loop on the passive set ``pidx[:npass]`` (factor ``L`` of ``G_PP``).
 
@@ -338,35 +397,9 @@ def _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, m
             rejected[best] = True
             return npass, n_iter
         first = False
-        alpha = 2.0
-        amin = -1
-        for a in range(npass):
-            if z[a] <= 0.0:
-                xa = x[pidx[a]]
-                t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
-                if t < alpha:
-                    alpha = t
-                    amin = a
-        if amin < 0:  # all positive: accept the subproblem's solution
-            for a in range(npass):
-                x[pidx[a]] = z[a]
-            for j in range(K):
-                rejected[j] = False
+        keep, first_drop = _lh_step(K, x, z, pidx, npass, inpass, rejected)
+        if keep < 0:  # all positive: the subproblem's solution was accepted
             return npass, n_iter
-        # step towards z until the blocking variable reaches 0; drop it and any other zeros
-        keep = 0
-        first_drop = npass
-        for a in range(npass):
-            j = pidx[a]
-            xj = x[j] + alpha * (z[a] - x[j])
-            if a != amin and xj > 0.0:
-                x[j] = xj
-                pidx[keep] = j
-                keep += 1
-            else:
-                x[j] = 0.0
-                inpass[j] = False
-                first_drop = min(first_drop, a)
         npass = keep
         # rows of L before the first dropped column are unchanged: refactor from there on
         npass = _drop_dependent(G, pidx, first_drop, npass, L, x, inpass, dep_tol)
@@ -415,15 +448,7 @@ def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, 
             row = G[pidx[a]]
             for j in range(K):
                 w[j] -= xa * row[j]
-        best = -1
-        best_val = threshold
-        for j in range(K):
-            if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
-                continue
-            val = w[j] / col_norm[j]  # scale-free: |cos(a_j, r)| ||r||
-            if val > best_val:
-                best_val = val
-                best = j
+        best = _entering_column(w, K, inpass, rejected, col_norm, threshold)
         if best < 0:
             converged = True  # KKT: no direction of descent
             break
@@ -500,15 +525,7 @@ def _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, z
     converged = False
     while n_iter < max_iter:
         _residual_gradient(At, yv, nv, K, x, r, w)
-        best = -1
-        best_val = threshold
-        for j in range(K):
-            if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
-                continue
-            val = w[j] / col_norm[j]
-            if val > best_val:
-                best_val = val
-                best = j
+        best = _entering_column(w, K, inpass, rejected, col_norm, threshold)
         if best < 0:
             converged = True  # KKT: no direction of descent
             break
@@ -532,32 +549,9 @@ def _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, z
                 rejected[best] = True
                 break
             first = False
-            alpha = 2.0
-            amin = -1
-            for a in range(npass):
-                if z[a] <= 0.0:
-                    xa = x[pidx[a]]
-                    t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
-                    if t < alpha:
-                        alpha = t
-                        amin = a
-            if amin < 0:
-                for a in range(npass):
-                    x[pidx[a]] = z[a]
-                for j in range(K):
-                    rejected[j] = False
+            keep, _ = _lh_step(K, x, z, pidx, npass, inpass, rejected)
+            if keep < 0:
                 break
-            keep = 0
-            for a in range(npass):
-                j = pidx[a]
-                xj = x[j] + alpha * (z[a] - x[j])
-                if a != amin and xj > 0.0:
-                    x[j] = xj
-                    pidx[keep] = j
-                    keep += 1
-                else:
-                    x[j] = 0.0
-                    inpass[j] = False
             npass = keep
             if n_iter >= max_iter:
                 break
@@ -746,15 +740,7 @@ def _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G
         added = False
         best = -1
         while True:
-            best = -1
-            best_val = threshold
-            for j in range(K):
-                if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
-                    continue
-                val = g[j] / col_norm[j]
-                if val > best_val:
-                    best_val = val
-                    best = j
+            best = _entering_column(g, K, inpass, rejected, col_norm, threshold)
             if best < 0:
                 break
             hv[K] = best  # scratch slot: the one column to add
@@ -981,13 +967,7 @@ def _check_tol(tol, max_iter, K):
         raise InputError(f"tol must be in (0, 1), got {tol}")
     if max_iter is None:
         max_iter = 3 * K
-    try:
-        max_iter = int(max_iter)
-    except (TypeError, ValueError):
-        raise InputError(f"max_iter must be a positive integer, got {max_iter!r}") from None
-    if max_iter < 1:
-        raise InputError(f"max_iter must be >= 1, got {max_iter}")
-    return tol, max_iter
+    return tol, positive_int(max_iter, "max_iter")
 
 
 def _as_real(a, name: str, keep_float32: bool = False) -> np.ndarray:
@@ -1365,12 +1345,7 @@ def fit_lumitexels(wi_local, wo_local, reflectance, valid, basis: BRDFBasis, *, 
     InputError
         Bad shapes, NaN / Inf in used samples, non-unit directions, bad options.
     """
-    try:
-        chunk_size = int(chunk_size)
-    except (TypeError, ValueError):
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}") from None
-    if chunk_size < 1:
-        raise InputError(f"chunk_size must be >= 1, got {chunk_size}")
+    chunk_size = positive_int(chunk_size, "chunk_size")
     shape = np.shape(reflectance)
     if len(shape) != 2:
         raise InputError(f"reflectance must have shape (P, n), got {shape}")
