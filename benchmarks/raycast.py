@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numba
 import numpy as np
 import trimesh
 from embreex import rtcore_scene
@@ -53,20 +52,6 @@ def _best(fn, repeat):
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
-
-
-@numba.njit
-def _packets(fns, scene, o, d, far, out):
-    """The renderer's shadow rays: 16 consecutive rays per ``rtcOccluded16`` packet."""
-    f, u, addr, valid, valid_addr = embree.workspace()
-    for p in range(0, o.shape[0], embree.PACKET):
-        n = min(embree.PACKET, o.shape[0] - p)
-        for k in range(n):
-            i = p + k
-            embree.set_lane(f, u, valid, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], far[i])
-        embree.occluded16(fns, scene, valid, n, addr, valid_addr)
-        for k in range(n):
-            out[p + k] = embree.lane_occluded(f, k)
 
 
 def main() -> None:
@@ -160,8 +145,8 @@ def main() -> None:
     far32 = (seg_len - 1e-4).astype(np.float32)
     occ_p = np.empty(so.shape[0], bool)
     fns, handle = rc1.scene.functions, rc1.scene.handle
-    _packets(fns, handle, so32[:16], sd32[:16], far32[:16], occ_p[:16])  # compile
-    sec, _ = _best(lambda: _packets(fns, handle, so32, sd32, far32, occ_p), args.repeat)
+    embree.occluded_packets(fns, handle, so32[:16], sd32[:16], far32[:16], occ_p[:16])  # compile
+    sec, _ = _best(lambda: embree.occluded_packets(fns, handle, so32, sd32, far32, occ_p), args.repeat)
     shadow_rows.append(("shadows: 16-ray packets (1 thread)", sec, occ_p.copy()))
     sec, occ_x = _best(lambda: es.run(so32, sd32, dists=far32.copy(), query="OCCLUDED") != -1, args.repeat)
     shadow_rows.append(("shadows: embreex occluded", sec, occ_x))

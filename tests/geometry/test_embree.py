@@ -66,7 +66,7 @@ def test_occlusion_equals_embreex(head):
     np.testing.assert_array_equal(got, ref)
     # the 16-wide packets answer like single rays
     got16 = np.empty(len(o), bool)
-    _occluded16(scene.functions, scene.handle, o, d, far, got16)
+    embree.occluded_packets(scene.functions, scene.handle, o, d, far, got16)
     np.testing.assert_array_equal(got16, ref)
 
 
@@ -127,14 +127,3 @@ def _occluded(fns, scene, o, d, far, out):
                                   d[i, 1], d[i, 2], far[i])
 
 
-@numba.njit
-def _occluded16(fns, scene, o, d, far, out):
-    f, u, addr, valid, valid_addr = embree.workspace()
-    for p in range(0, o.shape[0], embree.PACKET):
-        n = min(embree.PACKET, o.shape[0] - p)
-        for k in range(n):
-            i = p + k
-            embree.set_lane(f, u, valid, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], far[i])
-        embree.occluded16(fns, scene, valid, n, addr, valid_addr)
-        for k in range(n):
-            out[p + k] = embree.lane_occluded(f, k)

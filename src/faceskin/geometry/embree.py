@@ -56,6 +56,7 @@ __all__ = [
     "library_path",
     "occluded1",
     "occluded16",
+    "occluded_packets",
     "set_lane",
     "workspace",
 ]
@@ -369,3 +370,21 @@ def occluded16(fns, scene, valid, n_lanes, addr, valid_addr):
 def lane_occluded(f, k):
     """After :func:`occluded16`: was lane ``k`` blocked?"""
     return f[8 * _P + k] < 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def occluded_packets(fns, scene, o, d, far, out):  # pragma: no cover - numba kernel
+    """Segments ``o + t d``, ``0 <= t <= far`` (float32, scene coordinates): ``out[i]`` True where blocked.
+
+    Rays ``16 p .. 16 p + 15`` go to Embree as one ``rtcOccluded16`` packet
+    (:func:`set_lane`, :func:`occluded16`), in the order given.
+    """
+    f, u, addr, valid, valid_addr = workspace()
+    for p in range(0, o.shape[0], _P):
+        n = min(_P, o.shape[0] - p)
+        for k in range(n):
+            i = p + k
+            set_lane(f, u, valid, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], far[i])
+        occluded16(fns, scene, valid, n, addr, valid_addr)
+        for k in range(n):
+            out[p + k] = lane_occluded(f, k)
