@@ -59,7 +59,7 @@ from faceskin.model.calibration import Camera, Light
 from faceskin.model.dipole import coefficients_from_rd_translucency
 from faceskin.model.fresnel import fr_dielectric_scalar, fresnel_transmittance
 from faceskin.model.skin import SkinModel, local_frame
-from faceskin.model.texture import sample_bilinear
+from faceskin.model.texture import bilinear_channel, bilinear_weights, sample_bilinear
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
@@ -202,28 +202,6 @@ def shading_frames(n: np.ndarray) -> np.ndarray:
 # One set of per-sample functions serves the View path (Renderer.view / shade) and the fused
 # direct-lighting path (Renderer.render in the "brdf" / "none" modes): same arithmetic, same order.
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _bilinear_weights(h, w, u, v):
-    """Texel corners and weights of a bilinear lookup at ``(u, v)``, as in ``model.texture.sample_bilinear``."""
-    x = u * w - 0.5
-    y = v * h - 0.5
-    x = min(max(x, 0.0), w - 1.0)
-    y = min(max(y, 0.0), h - 1.0)
-    x0 = min(int(x), w - 2) if w > 1 else 0
-    y0 = min(int(y), h - 2) if h > 1 else 0
-    fx = x - x0 if w > 1 else 0.0
-    fy = y - y0 if h > 1 else 0.0
-    x1 = x0 + 1 if w > 1 else 0
-    y1 = y0 + 1 if h > 1 else 0
-    return x0, x1, y0, y1, fx, fy
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _bilinear_channel(tex, x0, x1, y0, y1, fx, fy, k):
-    return ((1 - fy) * ((1 - fx) * tex[y0, x0, k] + fx * tex[y0, x1, k])
-            + fy * ((1 - fx) * tex[y1, x0, k] + fx * tex[y1, x1, k]))
-
-
 @numba.njit(cache=True, nogil=True)
 def _hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map, albedo, wmap,
                  eta, full, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local, ok):
@@ -254,9 +232,9 @@ def _hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uv
         for j in range(n):
             if not ok[j]:
                 continue
-            x0, x1, y0, y1, fx, fy = _bilinear_weights(wmap.shape[0], wmap.shape[1], uv[j, 0], uv[j, 1])
+            x0, x1, y0, y1, fx, fy = bilinear_weights(wmap.shape[0], wmap.shape[1], uv[j, 0], uv[j, 1])
             for k in range(wmap.shape[2]):
-                weights[j, k] = np.float32(_bilinear_channel(wmap, x0, x1, y0, y1, fx, fy, k))
+                weights[j, k] = np.float32(bilinear_channel(wmap, x0, x1, y0, y1, fx, fy, k))
             # local frame (t, s, n), Duff et al. 2017, as faceskin.model.skin.local_frame
             nx, ny, nz = normal[j, 0], normal[j, 1], normal[j, 2]
             wx, wy, wz = wo[j, 0], wo[j, 1], wo[j, 2]
@@ -309,10 +287,10 @@ def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albed
         tu, tv = uv[j, 0], uv[j, 1]
         gx, gy, gz = gnormal[j, 0], gnormal[j, 1], gnormal[j, 2]
         # shading normal: the normal map where it holds a normal facing the triangle's side
-        x0, x1, y0, y1, fx, fy = _bilinear_weights(normal_map.shape[0], normal_map.shape[1], tu, tv)
-        nx = _bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 0)
-        ny = _bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 1)
-        nz = _bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 2)
+        x0, x1, y0, y1, fx, fy = bilinear_weights(normal_map.shape[0], normal_map.shape[1], tu, tv)
+        nx = bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 0)
+        ny = bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 1)
+        nz = bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 2)
         length = np.sqrt(nx * nx + ny * ny + nz * nz)
         inv = 1.0 / length if length > 0.0 else 1.0
         nx, ny, nz = nx * inv, ny * inv, nz * inv
@@ -330,9 +308,9 @@ def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albed
         normal[j, 0], normal[j, 1], normal[j, 2] = nx, ny, nz
         ft_o[j] = 1.0 - fr_dielectric_scalar(nx * wo[j, 0] + ny * wo[j, 1] + nz * wo[j, 2], eta)  # cosine clipped
         if not same_grid:
-            x0, x1, y0, y1, fx, fy = _bilinear_weights(albedo.shape[0], albedo.shape[1], tu, tv)
+            x0, x1, y0, y1, fx, fy = bilinear_weights(albedo.shape[0], albedo.shape[1], tu, tv)
         for k in range(3):
-            rd[j, k] = min(max(_bilinear_channel(albedo, x0, x1, y0, y1, fx, fy, k), 0.0), 0.999)
+            rd[j, k] = min(max(bilinear_channel(albedo, x0, x1, y0, y1, fx, fy, k), 0.0), 0.999)
 
 
 @numba.njit(cache=True, nogil=True)
