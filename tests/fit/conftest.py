@@ -25,12 +25,24 @@ from faceskin.synth.traits import Traits
 CAPTURE_SIZE = 128  # maps, surfels and images
 CAPTURE_LIGHTS = 40
 CAPTURE_CAMERAS = 8
+TINY_SIZE, TINY_LIGHTS, TINY_CAMERAS = 64, 16, 4  # the tiny capture of the bad-input and Dask tests
 
 
 def _small_basis() -> BRDFBasis:
     specs = [s for s in library_specs() if s.family == "ggx"][::4]
     specs.append(next(s for s in library_specs() if s.family == "charlie"))
     return tabulate_lobes(specs)
+
+
+@pytest.fixture(scope="session")
+def tiny_capture_path(tmp_path_factory, small_basis):
+    """A tiny capture (64^2 maps and images, 16 lights, 4 cameras; ~5 s). Shared: copy it before altering it."""
+    model = make_subject(Traits(31, "male", "caucasian"), seed=3, size=TINY_SIZE, basis=small_basis,
+                         resolution_mm=4.0)
+    out = tmp_path_factory.mktemp("tiny_capture") / "capture"
+    virtual_capture(model, make_dome(TINY_LIGHTS, TINY_CAMERAS, TINY_SIZE), out, sites=sensor_sites(model), seed=0,
+                    progress=False)
+    return out
 
 
 @pytest.fixture(scope="session")

@@ -25,33 +25,18 @@ from faceskin.io.capture_bundle import image_relpath, read_capture
 from faceskin.io.exr import write_rgb
 from faceskin.io.merl import write_merl
 from faceskin.io.model_bundle import read_model
-from faceskin.model.library import library_specs, tabulate_lobes
-from faceskin.rig.dome import make_dome
-from faceskin.synth.dome import virtual_capture
-from faceskin.synth.subject import make_subject, sensor_sites
-from faceskin.synth.traits import Traits
 
-SIZE, N_LIGHTS, N_CAMERAS = 64, 16, 4
-
-
-def _basis():
-    specs = [s for s in library_specs() if s.family == "ggx"][::4]
-    specs.append(next(s for s in library_specs() if s.family == "charlie"))
-    return tabulate_lobes(specs)
+SIZE, N_LIGHTS, N_CAMERAS = 64, 16, 4  # conftest.py's tiny capture (TINY_SIZE, TINY_LIGHTS, TINY_CAMERAS)
 
 
 @pytest.fixture(scope="module")
-def basis():
-    return _basis()
+def basis(small_basis):
+    return small_basis
 
 
 @pytest.fixture(scope="module")
-def clean_path(tmp_path_factory, basis):
-    model = make_subject(Traits(31, "male", "caucasian"), seed=3, size=SIZE, basis=basis, resolution_mm=4.0)
-    out = tmp_path_factory.mktemp("bad_input") / "clean"
-    virtual_capture(model, make_dome(N_LIGHTS, N_CAMERAS, SIZE), out, sites=sensor_sites(model), seed=0,
-                    progress=False)
-    return out
+def clean_path(tiny_capture_path):
+    return tiny_capture_path
 
 
 @pytest.fixture(scope="module")

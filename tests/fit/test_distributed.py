@@ -18,29 +18,18 @@ from faceskin.fit import lumitexels as lumitexels_mod
 from faceskin.fit.distributed import IN_FLIGHT_PER_SLOT, TilePool, map_tiles
 from faceskin.fit.pipeline import FitOptions, fit_capture
 from faceskin.io.capture_bundle import read_capture
-from faceskin.model.library import library_specs, tabulate_lobes
-from faceskin.rig.dome import make_dome
-from faceskin.synth.dome import virtual_capture
-from faceskin.synth.subject import make_subject, sensor_sites
-from faceskin.synth.traits import Traits
 
-SIZE, N_LIGHTS, N_CAMERAS, TILE_SIZE = 64, 16, 4, 256
+SIZE, TILE_SIZE = 64, 256  # SIZE: conftest.py's tiny capture (TINY_SIZE)
 
 
 @pytest.fixture(scope="module")
-def basis():
-    specs = [s for s in library_specs() if s.family == "ggx"][::4]
-    specs.append(next(s for s in library_specs() if s.family == "charlie"))
-    return tabulate_lobes(specs)
+def basis(small_basis):
+    return small_basis
 
 
 @pytest.fixture(scope="module")
-def capture(tmp_path_factory, basis):
-    model = make_subject(Traits(31, "male", "caucasian"), seed=3, size=SIZE, basis=basis, resolution_mm=4.0)
-    out = tmp_path_factory.mktemp("distributed") / "capture"
-    virtual_capture(model, make_dome(N_LIGHTS, N_CAMERAS, SIZE), out, sites=sensor_sites(model), seed=0,
-                    progress=False)
-    return read_capture(out)
+def capture(tiny_capture_path):
+    return read_capture(tiny_capture_path)
 
 
 @pytest.fixture(scope="module")
