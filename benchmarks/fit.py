@@ -7,7 +7,10 @@ Two parts, in one run:
     BRDFs, built from real default-basis gathers (trilinear, cube-root space,
     the fit system of :mod:`faceskin.fit.specular`) at dome direction pairs.
     Wall and CPU seconds, the speed-up, and the largest objective difference;
-    then (c) the solver's Gram kernel against OpenBLAS dsyrk on one thread.
+    then (c) the solver's Gram kernel against OpenBLAS dsyrk on one thread,
+    and (d) the floors of this machine under the speed-up: reading ``A`` once
+    from memory, and the float32 Gram matrix at the FMA peak, each on 1 and 2
+    threads, with the largest speed-up they leave possible.
 (b) ``fit_lumitexels`` at paper scale: ``--surfels`` lumitexels (default
     500,000) with ~900 samples each (up to 1,200, padded to 1,200 slots with
     a ``valid`` mask), streamed in chunks; wall time, peak RSS, the stage split
@@ -43,9 +46,10 @@ import platform
 import resource
 import time
 
+import numba
 import numpy as np
 
-from faceskin.fit.specular import batched_nnls, iter_fit_lumitexels
+from faceskin.fit.specular import _gram, _run_solver, batched_nnls, iter_fit_lumitexels
 from faceskin.model.fresnel import fresnel_reflectance
 from faceskin.model.library import default_basis
 from faceskin.rig.dome import make_dome
@@ -181,6 +185,7 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
             f = np.einsum("pn,pn->p", r, r)
             worst = max(worst, float(np.max(np.abs(f - f_ref) / f_ref)))
         done += P
+        last = (A[:1].copy(), b[:1].copy())
         del A, b
     print(f"    status counts {dict(enumerate(status.tolist()))}; mixed-precision problems that needed the "
           f"float64 Gram fallback: {n_f64} ({n_f64 / n_problems:.2%})")
@@ -201,6 +206,102 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
     a_bytes = n_problems * n * K * 8
     print(f"    floor: reading the float64 A once is {a_bytes / 1e9:.2f} GB ({n * K * 8 / 1e3:.0f} KB per problem); "
           f"at the {workers}-thread wall time {a_bytes / t_ours[workers] / 1e9:.1f} GB/s")
+    print()
+    return (t_sc / n_problems if not skip_scipy else None), t_ours[workers] / n_problems, last
+
+
+# ------------------------------------------------------------ part floor ---
+
+@numba.njit(nogil=True, fastmath=True, cache=True)
+def _read_pass(A, start, stop, out, slot):
+    """Sum of ``A[start:stop]`` (every element read once: the memory floor of any solver given ``A``)."""
+    s = 0.0
+    for p in range(start, stop):
+        for i in range(A.shape[1]):
+            for k in range(A.shape[2]):
+                s += A[p, i, k]
+    out[slot] = s
+
+
+@numba.njit(nogil=True, cache=True)
+def _gram_loop(At32, G32, reps):
+    """The solver's float32 Gram kernel ``reps`` times on one L2-resident problem (its FMA floor)."""
+    for _ in range(reps):
+        _gram(At32, G32)
+
+
+def _threads(target, args_per_thread) -> float:
+    import threading
+
+    ths = [threading.Thread(target=target, args=a) for a in args_per_thread]
+    t0 = time.perf_counter()
+    for th in ths:
+        th.start()
+    for th in ths:
+        th.join()
+    return time.perf_counter() - t0
+
+
+def part_floor(workers: int, t_scipy: float | None, t_ours: float | None, A_hot=None, b_hot=None,
+               n_problems: int = 1000, repeats: int = 3):
+    """Floors of the 20x target on this machine: reading A once, and the float32 Gram matrix at the FMA peak.
+
+    Any solver given the dense float64 ``(P, 900, 59)`` A reads it at least
+    once; ours (and any Lawson-Hanson on the normal equations) also forms the
+    Gram matrix, here in float32 at the FMA peak. Both are timed alone, on 1
+    and on ``workers`` threads (best of ``repeats``), and the bound they put
+    on the speed-up over the scipy loop of part (a) is printed; then the
+    whole solver on one cache-resident problem of part (a) (``A_hot``,
+    ``b_hot``), its cost without memory traffic.
+    """
+    n, K = 900, 59
+    kp = (K + 1 + 3) // 4 * 4
+    rng = np.random.default_rng(2)
+    A = rng.random((n_problems, n, K))  # 425 KB per problem, far beyond the caches
+    out = np.zeros(max(workers, 1))
+    _read_pass(A, 0, 1, out, 0)
+    At32 = [np.ascontiguousarray(rng.random((kp, n)), dtype=np.float32) for _ in range(workers)]
+    G32 = [np.empty((kp, kp), dtype=np.float32) for _ in range(workers)]
+    _gram_loop(At32[0], G32[0], 1)
+    reps = 2000
+    # the whole solver on one cache-resident problem, solved n_hot times (rows all point at the same n samples)
+    gen_a = A[0] if A_hot is None else A_hot[0]
+    b_hot = gen_a @ np.abs(rng.standard_normal(K)) if b_hot is None else b_hot[0]
+    T1 = np.ascontiguousarray(gen_a)
+    n_hot = 2000
+    hot_rows = np.tile(np.arange(n, dtype=np.int64), n_hot)
+    hot_y = np.tile(b_hot, n_hot)
+    hot_off = np.arange(0, n_hot * n + 1, n, dtype=np.int64)
+    _run_solver(T1, hot_rows[:n], np.empty(0), hot_y[:n], hot_off[:2], K, 1e-10, 3 * K, 1)
+    rows = {}
+    for w in sorted({1, workers}):
+        bounds = np.linspace(0, n_problems, w + 1).astype(int)
+        t_read = min(_threads(_read_pass, [(A, bounds[i], bounds[i + 1], out, i) for i in range(w)])
+                     for _ in range(repeats))
+        t_gram = min(_threads(_gram_loop, [(At32[i], G32[i], reps // w) for i in range(w)]) for _ in range(repeats))
+        t_hot = min(_threads(lambda: _run_solver(T1, hot_rows, np.empty(0), hot_y, hot_off, K, 1e-10, 3 * K, w), [()])
+                    for _ in range(repeats))
+        rows[w] = (t_read / n_problems * 1e6, t_gram / (reps // w * w) * 1e6, t_hot / n_hot * 1e6)
+    print(f"(d) floors on this machine: per problem, wall time of the {workers}-thread throughput (best of {repeats})")
+    print()
+    print("| piece | 1 thread, us | " + (f"{workers} threads, us | scaling |" if workers > 1 else ""))
+    print("|---|---:|" + ("---:|---:|" if workers > 1 else ""))
+    names = (f"read the float64 A once ({n * K * 8 / 1e3:.0f} KB per problem, from memory)",
+             "float32 Gram matrix, 60 x 60 x 900, L2-resident (the FMA peak)",
+             "the whole solver on one L2-resident dome problem (no memory traffic)")
+    for j, name in enumerate(names):
+        line = f"| {name} | {rows[1][j]:.1f} |"
+        if workers > 1:
+            line += f" {rows[workers][j]:.1f} | {rows[1][j] / rows[workers][j]:.2f}x |"
+        print(line)
+    r, g, _ = rows[workers]
+    print(f"\n    read + Gram back to back: {r + g:.1f} us; perfectly overlapped: {max(r, g):.1f} us "
+          f"(the solver's active-set stages come on top)")
+    if t_scipy is not None:
+        print(f"    scipy loop {t_scipy * 1e6:.0f} us/problem: the 20x target needs <= {t_scipy / 20 * 1e6:.1f} us; "
+              f"these two pieces alone allow at most {t_scipy * 1e6 / (r + g):.1f}x back to back, "
+              f"{t_scipy * 1e6 / max(r, g):.1f}x perfectly overlapped"
+              + (f"; measured {t_scipy / t_ours:.1f}x" if t_ours else ""))
     print()
 
 
@@ -355,8 +456,9 @@ def main(argv=None) -> None:
     print()
     gen = DomeLumitexels(basis, args.seed)
     if args.problems > 0:
-        part_a(basis, gen, args.problems, args.chunk, args.workers, args.skip_scipy)
+        t_scipy, t_ours, (A1, b1) = part_a(basis, gen, args.problems, args.chunk, args.workers, args.skip_scipy)
         part_gram()
+        part_floor(args.workers, t_scipy, t_ours, A1, b1)
     if args.surfels > 0:
         part_b(basis, gen, args.surfels, args.pool, args.chunk, args.workers)
     print(f"load average at the end {os.getloadavg()[0]:.1f}; peak RSS {_rss_gib():.2f} GiB")

@@ -228,7 +228,7 @@ def test_float64_stage_repairs_a_wrong_float32_active_set():
             n_added += int(np.sum((x == 0) & (x_ref[p] > 0)))
             n_dropped += int(np.sum((x > 0) & (x_ref[p] == 0)))
             bufs = dict(pidx=np.empty(K, np.int64), inpass=np.empty(K, bool), rejected=np.empty(K, bool),
-                        L=np.zeros((K, K)), z=np.empty(2 * K), g=np.empty(K), r=np.empty(n), G64=np.empty((K, K)),
+                        L=np.zeros((K + 1, K)), z=np.empty(2 * K), g=np.empty(K), r=np.empty(n), G64=np.empty((K, K)),
                         c64=np.empty(K), have=np.empty(K, bool), hv=np.empty(K + 1, np.int64))
             npass, n_iter, limit, f, y_norm = _lh_exact(At, n, K, 1e-10, 3 * K, x, bufs["pidx"], bufs["inpass"],
                                                         bufs["rejected"], bufs["L"], bufs["z"], bufs["g"],

@@ -228,37 +228,45 @@ def _dot(a, b, n):
 def _chol_append(G, pidx, npass, L, j, dep_tol):
     """Append column ``j`` to the Cholesky factor ``L`` of ``G[pidx, pidx]`` (row ``npass``).
 
-    Returns the new squared pivot relative to ``G_jj`` (the squared sine of the
-    angle between ``a_j`` and the span of the passive columns); the row is
-    only valid when that is above the dependence threshold.
+    ``L`` is ``(K + 1, K)``: the factor in its lower triangle and, in its last
+    row, the reciprocal pivots ``1 / L[a, a]`` (the substitutions multiply
+    instead of divide: a division has ~4x a multiply's latency, on the
+    dependence chain of every step). Returns the new squared pivot relative to
+    ``G_jj`` (the squared sine of the angle between ``a_j`` and the span of
+    the passive columns); the row is only valid when that is above the
+    dependence threshold.
     """
+    dinv = L[L.shape[0] - 1]
     for a in range(npass):
         s = G[pidx[a], j]
         for b in range(a):
             s -= L[a, b] * L[npass, b]
-        L[npass, a] = s / L[a, a]
+        L[npass, a] = s * dinv[a]
     d = G[j, j]
     for b in range(npass):
         d -= L[npass, b] * L[npass, b]
     rel = d / G[j, j]
     if rel > dep_tol:
-        L[npass, npass] = math.sqrt(d)
+        piv = math.sqrt(d)
+        L[npass, npass] = piv
+        dinv[npass] = 1.0 / piv
     return rel
 
 
 @numba.njit(cache=True, nogil=True)
 def _chol_solve(L, npass, rhs, z):
     """``z = (L L^T)^-1 rhs`` (first ``npass`` entries); ``z`` may alias ``rhs``."""
+    dinv = L[L.shape[0] - 1]
     for a in range(npass):
         s = rhs[a]
         for b in range(a):
             s -= L[a, b] * z[b]
-        z[a] = s / L[a, a]
+        z[a] = s * dinv[a]
     for a in range(npass - 1, -1, -1):
         s = z[a]
         for b in range(a + 1, npass):
             s -= L[b, a] * z[b]
-        z[a] = s / L[a, a]
+        z[a] = s * dinv[a]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -367,9 +375,9 @@ def _entering_column(w, K, inpass, rejected, col_norm, threshold):
     for j in range(K):
         if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
             continue
-        val = w[j] / col_norm[j]  # scale-free: |cos(a_j, r)| ||r||
-        if val > best_val:
-            best_val = val
+        # scale-free: w_j / ||a_j|| = |cos(a_j, r)| ||r||; compared without a division (one per new best only)
+        if w[j] > best_val * col_norm[j]:
+            best_val = w[j] / col_norm[j]
             best = j
     return best
 
@@ -841,7 +849,7 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, mixed, x_out, rnorm, s
     inpass = np.empty(K, dtype=np.bool_)
     rejected = np.empty(K, dtype=np.bool_)
     have = np.empty(K, dtype=np.bool_)
-    L = np.zeros((K, K))
+    L = np.zeros((K + 1, K))  # factor, then the reciprocal pivots (_chol_append)
     z = np.empty(2 * K)
     w = np.empty(K)
     g = np.empty(K)
