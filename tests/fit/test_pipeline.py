@@ -87,3 +87,29 @@ def test_models_by_k(fitted, capture):
     e1 = relighting_error(one, capture, hold.light_pairs[:3])["rmse_rel"]
     e3 = relighting_error(res.model, capture, hold.light_pairs[:3])["rmse_rel"]
     assert e3 < e1
+
+
+def test_untrusted_normals_keep_the_scan_normal(lumitexels, normals, capture_size):
+    """normal_fill="scan": the texel of every untrusted lumitexel holds the scan's smooth normal, the trusted ones
+    their estimate; "interpolate" (the paper's) fills the untrusted ones from their neighbours instead."""
+    from faceskin.errors import InputError
+    from faceskin.fit.pipeline import bake_normals
+
+    sset = lumitexels.surfel_set
+    est = normals.normal
+    rng = np.random.default_rng(4)
+    good = rng.random(len(sset)) > 0.3
+    scan = bake_normals(lumitexels, {"normal": est}, good, size=capture_size, fill="scan")["normal"]
+    interp = bake_normals(lumitexels, {"normal": est}, good, size=capture_size, fill="interpolate")["normal"]
+    r, c = sset.texels[:, 0], sset.texels[:, 1]
+    unit = est / np.linalg.norm(est, axis=1, keepdims=True)
+    np.testing.assert_allclose(scan[r[good], c[good]], unit[good], atol=1e-6)
+    np.testing.assert_allclose(scan[r[~good], c[~good]], sset.surfels.normal[~good], atol=1e-6)
+    np.testing.assert_allclose(interp[r[good], c[good]], unit[good], atol=1e-6)
+    # the interpolated fill differs from the scan's normal on the untrusted texels (not the same map)
+    dev = np.degrees(np.arccos(np.clip(np.sum(interp[r[~good], c[~good]] * sset.surfels.normal[~good], axis=1), -1, 1)))
+    assert np.median(dev) > 0.1
+    with pytest.raises(InputError, match="normal_fill"):
+        bake_normals(lumitexels, {"normal": est}, good, size=capture_size, fill="nearest")
+    with pytest.raises(InputError, match="normal_fill"):
+        fit_capture(capture=None, basis=None, options=FitOptions(normal_fill="push-pull"))

@@ -51,6 +51,17 @@ skin pixels of held-out lights / held-out camera; the ground truth itself
     + normals refined against the fitted surface term (kept)     NMF-4 3.87 % / 4.08 %
       (normal error median / p95: 0.72 / 5.0 deg -> 0.58 / 3.5 deg; albedo median
       0.56 / 0.68 / 0.83 %; 82 lumitexels flagged by the energy bound, 38 before)
+    + untrusted lumitexels keep the scan's normal (normal_fill="scan", kept;
+      the paper's push-pull fill from the neighbours is "interpolate")
+                                                                 NMF-4 3.84 % / 4.08 %  (full 4.32 / 4.99 %)
+      on the demo's real head scan capture (16 x 150 at 128^2):  NMF-4 12.83 % / 9.21 % -> 8.25 % / 9.13 %
+                                                                 (full 13.02 / 10.37 -> 8.88 / 10.28 %)
+      The fit's renders of those 20 held-out views differ from the ground
+      truth's own renders by 11.7 % before, 8.1 % after; with the ground
+      truth's normal map swapped into the fit, by 6.0 %: the back of the head
+      and the ears had taken normals push-pulled from across the curvature.
+      The normal figures on texels seen by >= 3 cameras do not change (those
+      texels are trusted).
 
 Cost on the demo capture (2 cores): the Gram pass ~3-5 s, the alternations
 ~3 s, the normal refinement ~10-15 s inside the albedo refinement's tile
@@ -100,6 +111,10 @@ from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.skin import SkinModel
 
 
+NORMAL_FILLS = ("scan", "interpolate")
+"""Values of :attr:`FitOptions.normal_fill`."""
+
+
 @dataclass
 class FitOptions:
     """Settings of :func:`fit_capture`.
@@ -145,6 +160,12 @@ class FitOptions:
     nmf_data_points : lumitexels (random, of the well-conditioned ones) whose
         systems that refit uses (None: all; each holds a K x K Gram matrix,
         28 kB for the default 59 BRDFs)
+    normal_fill : the normal map's texels whose lumitexel the bake does not
+        trust (flagged, or no albedo): ``"scan"`` (default; beyond the paper)
+        keeps the scan's smooth normal there, ``"interpolate"`` (the paper's
+        fill) push-pulls the trusted neighbours' photometric normals into
+        them -- across the curvature of ears, eyelids and the back of the
+        head; measured in the module docstring
     """
 
     size: int = 1024
@@ -165,6 +186,7 @@ class FitOptions:
     nmf_data_iters: int = 50
     nmf_data_points: int | None = 4000
     refine_normals: bool = True
+    normal_fill: str = "scan"
 
 
 @dataclass
@@ -425,6 +447,28 @@ def _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, see
     return replace(factors, H=ref.H), ref
 
 
+def bake_normals(store, normals: dict, good: np.ndarray, *, size: int, fill: str = "scan") -> dict:
+    """Normal maps from per-lumitexel normals (``name -> (N, 3)``), untrusted lumitexels filled per ``fill``.
+
+    ``fill="scan"`` (:attr:`FitOptions.normal_fill`): a lumitexel outside
+    ``good`` takes the scan's smooth normal, and push-pull fills only the
+    texels without a surfel (outside the uv charts); ``"interpolate"`` (the
+    paper's): push-pull from the trusted lumitexels' normals
+    (:func:`faceskin.fit.bake.bake_maps`). Returns ``name -> (size, size, 3)``
+    float32 unit normals.
+    """
+    from faceskin.fit.bake import bake_maps
+
+    if fill not in NORMAL_FILLS:
+        raise InputError(f"normal_fill must be one of {NORMAL_FILLS}, got {fill!r}")
+    good = np.asarray(good, dtype=bool)
+    if fill == "interpolate":
+        return bake_maps(store, normals, size=size, good=good).maps
+    scan = store.surfel_set.surfels.normal
+    kept = {name: np.where(good[:, None], np.asarray(v, dtype=np.float64), scan) for name, v in normals.items()}
+    return bake_maps(store, kept, size=size).maps
+
+
 def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | None = None, *,
                 progress: bool = True, eta: float = 1.3, scheduler=None) -> FitResult:
     """Fit a SkinModel to a capture (PAPER.md §2-5); see the module docstring.
@@ -449,6 +493,8 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     from faceskin.fit.translucency import estimate_translucency
 
     opts = options or FitOptions()
+    if opts.normal_fill not in NORMAL_FILLS:
+        raise InputError(f"normal_fill must be one of {NORMAL_FILLS}, got {opts.normal_fill!r}")
     console = Console(quiet=not progress)
     timings: dict[str, float] = {}
 
@@ -551,11 +597,12 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
                                head_center=capture.rig.head_center)
     flags = flag_lumitexels(store)
     good = flags.good & albedo.valid
-    baked = bake_maps(store, {"albedo": albedo.rd, "normal": albedo.normal, "translucency": tr.translucency,
+    baked = bake_maps(store, {"albedo": albedo.rd, "translucency": tr.translucency,
                               "coeffs": nmf_coeffs, "coeffs_full": coeffs, "albedo_stable": stable_albedo.rd,
-                              "normal_stable": stable_albedo.normal,
                               **{f"coeffs_k{kk}": c for kk, (_, c) in extra.items()}},
                       size=opts.size, good=good)
+    baked.maps.update(bake_normals(store, {"normal": albedo.normal, "normal_stable": stable_albedo.normal}, good,
+                                   size=opts.size, fill=opts.normal_fill))
     tick("translucency + bake", t0)
 
     maps = baked.maps
