@@ -5,9 +5,11 @@ The capture is small (40 lights, 8 cameras, 128^2): held out by
 (2026-12-15, with the data-space NMF basis and the refined normals):
 normals median 1.01°, p95 5.3°; albedo median (0.47, 0.61, 0.73) %;
 sigma_tr within 0.13 %; NMF / full residual 0.1977 / 0.1975; relighting
-(NMF-3 model) held-out lights 22.9 %, held-out camera 6.6 % (full basis
-23.8 % / 9.0 %, ground truth 1.5 % / 1.6 %; before those two steps 28.9 % /
-7.3 %, normals 1.23° / 6.4°); 5 of 11957 lumitexels flagged by the energy
+(NMF-3 model) held-out lights 22.1 %, held-out camera 5.5 % (full basis
+23.0 % / 8.3 %, ground truth 1.5 % / 1.6 %; with the paper's push-pull fill
+of untrusted normals instead of the scan's normal 22.9 % / 6.6 %; before
+the data-space basis and the normal refinement 28.9 % / 7.3 %, normals
+1.23° / 6.4°); 5 of 11957 lumitexels flagged by the energy
 bound (2453 before). With 37 lights the
 held-out side lights (rim-lit, grazing highlights) are far from any training
 light; the issue's targets are for the demo's 16 x 150 capture and are
