@@ -167,6 +167,12 @@ def _grid_png(rows: list, out_png: Path, title: str, *, cell: float = 2.6) -> Pa
     return out_png
 
 
+def _and_list(items) -> str:
+    """``"1, 2, 4 and 24"``."""
+    items = [str(x) for x in items]
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 def _crop_box(masks) -> tuple:
     m = np.any(np.stack(masks), axis=0)
     r, c = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
@@ -209,8 +215,11 @@ def figure_components(model, camera, light, out_png: Path, *, title: str) -> Pat
     return _grid_png([row], out_png, title)
 
 
-def figure7(models_by_k: dict, camera, light, out_png: Path, *, title: str) -> Path:
-    """Renders with different numbers of NMF basis BRDFs (Figure 7), surface term beside the full render."""
+def figure7(models_by_k: dict, camera, light, out_png: Path, *, title: str, errors: dict | None = None) -> Path:
+    """Renders with different numbers of NMF basis BRDFs (Figure 7), surface term beside the full render.
+
+    ``errors``: k -> (held-out lights, held-out camera) relative RMSE, written under each render.
+    """
     from faceskin.render.renderer import Renderer, RenderOptions
 
     full, surf = [], []
@@ -220,7 +229,10 @@ def figure7(models_by_k: dict, camera, light, out_png: Path, *, title: str) -> P
         ys, xs = _crop_box([res.coverage > 0])
         if scale is None:
             scale = 0.8 / max(np.percentile(res.radiance[ys, xs], 99.0), 1e-9)
-        full.append((f"{k} NMF basis BRDF{'s' if k > 1 else ''}", _tone(res.radiance[ys, xs], scale)))
+        label = f"{k} NMF basis BRDF{'s' if k > 1 else ''}"
+        if errors and k in errors:
+            label += f"\nrelit {100 * errors[k][0]:.1f} % / {100 * errors[k][1]:.1f} %"
+        full.append((label, _tone(res.radiance[ys, xs], scale)))
         surf.append((f"surface term, k = {k} (x 3)", _tone(res.surface[ys, xs], 3 * scale)))
     return _grid_png([full, surf], out_png, title)
 
@@ -356,7 +368,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
 
     from faceskin.fit.basis import plot_error_curve
-    from faceskin.fit.evaluate import recovery_rows
+    from faceskin.fit.evaluate import recovery_rows, relighting_error
 
     with _stage(report, console, "fit"):
         res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
@@ -370,8 +382,11 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         c0, l0 = hold.camera_pairs[2]
         figure_components(res.model, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure12.png",
                           title="Figure 12: components of the fitted model (held-out camera)")
+        k_errors = {k: (relighting_error(m, cap, hold.light_pairs)["rmse_rel"],
+                        relighting_error(m, cap, hold.camera_pairs)["rmse_rel"]) for k, m in res.models_by_k.items()}
         figure7(res.models_by_k, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure7.png",
-                title="Figure 7: the fitted model with 1, 2, 4 and 24 NMF basis BRDFs")
+                title=f"Figure 7: the fitted model with {_and_list(sorted(res.models_by_k))} NMF basis BRDFs "
+                      "(relit: held-out lights / held-out camera)", errors=k_errors)
         figure_maps(res.model, truth, out / "maps.png", title="fitted maps and ground truth")
     warn = "".join(f"<li>{html.escape(w)}</li>" for w in res.warnings)
     timing = ", ".join(f"{k} {v:.0f} s" for k, v in res.timings.items())

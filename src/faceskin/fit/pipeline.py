@@ -150,8 +150,9 @@ class FitOptions:
         capture (held-out lights, relative RMSE): 1.0 -> 37 %, 1.5 -> 28 %,
         1.0 at angles up to 60° only -> 214 %
     extra_ks : further numbers of NMF bases to fit models for (the paper's
-        Figure 7: 1, 2, 4 and 24 bases), in ``FitResult.models_by_k`` (their
-        bases are the coefficient-space NMF's, not refitted in the data space)
+        Figure 7: 1, 2, 4 and 24 bases), in ``FitResult.models_by_k``; their
+        bases are refitted in the data space like the main model's (on the
+        same gathered systems) when ``nmf_data_iters > 0``
     nmf_data_iters : after the NMF of the coefficients, refit its basis
         ``H`` against the fit's data (the lumitexels' cube-root-space
         systems) by this many alternations of ``H`` and the weights
@@ -417,12 +418,31 @@ def _nmf_tile(tile, albedo, nmf_fit_basis, opts, eta, refine=False):
     return fit.coeffs, fit.relative_residual, refine_albedo(tile, albedo, s_cos), nrm
 
 
-def _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, seen, scheduler, progress, timings):
-    """The NMF basis refitted against the fit's data on its points (fit/basis.refit_basis_in_data_space)."""
+def _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, seen, scheduler, progress, timings,
+                               systems=None):
+    """The NMF basis refitted against the fit's data on its points (fit/basis.refit_basis_in_data_space).
+
+    Returns ``(factors, DataRefit, systems)``; ``systems`` (the gathered
+    ``G, b, ||y||^2`` of the points) can be passed back to refit another
+    basis (another k) without a second pass over the tiles.
+    """
     from faceskin.fit import basis as nmf_mod
-    from faceskin.fit.distributed import map_tiles
 
     t0 = time.perf_counter()
+    if systems is None:
+        systems = _data_systems(store, albedo, fit_basis, opts, eta, seen, scheduler, progress)
+        timings["NMF basis: data gather"] = time.perf_counter() - t0
+    G, b, yy = systems
+    t1 = time.perf_counter()
+    ref = nmf_mod.refit_basis_in_data_space(G, b, factors.H, y_sq=yy, n_iter=opts.nmf_data_iters)
+    timings[f"NMF basis: data refit (k={factors.H.shape[0]})"] = time.perf_counter() - t1
+    return replace(factors, H=ref.H), ref, systems
+
+
+def _data_systems(store, albedo, fit_basis, opts, eta, seen, scheduler, progress):
+    """``G_p = A_p^T A_p``, ``b_p = A_p^T y_p``, ``||y_p||^2`` of ``nmf_data_points`` random trusted lumitexels."""
+    from faceskin.fit.distributed import map_tiles
+
     pts = np.flatnonzero(seen)
     if opts.nmf_data_points is not None and opts.nmf_data_points < pts.size:
         rng = np.random.default_rng(opts.seed + 1)
@@ -441,10 +461,7 @@ def _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, see
                                         label="NMF basis data tiles", total=store.n_tiles):
         lo, hi = np.searchsorted(pts, [tile.start, tile.stop])
         G[lo:hi], b[lo:hi], yy[lo:hi] = g_, b_, y_
-    timings["NMF basis: data gather"] = time.perf_counter() - t0
-    ref = nmf_mod.refit_basis_in_data_space(G, b, factors.H, y_sq=yy, n_iter=opts.nmf_data_iters)
-    timings["NMF basis: data refit"] = time.perf_counter() - t0 - timings["NMF basis: data gather"]
-    return replace(factors, H=ref.H), ref
+    return G, b, yy
 
 
 def bake_normals(store, normals: dict, good: np.ndarray, *, size: int, fill: str = "scan") -> dict:
@@ -540,10 +557,10 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
         if k is None:
             k = nmf_mod.choose_k(curve)
     factors = nmf_mod.nmf(coeffs[seen], int(k), seed=opts.seed, max_points=opts.nmf_points)
-    data_refit = None
+    data_refit = systems = None
     if opts.nmf_data_iters > 0:
-        factors, data_refit = _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, seen, scheduler,
-                                             progress, timings)
+        factors, data_refit, systems = _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, factors, seen,
+                                                                  scheduler, progress, timings)
     nmf_fit_basis = nmf_mod.nmf_basis(factors.H, fit_basis)
     nmf_coeffs = np.zeros((n, int(k)))
     resid_nmf = np.full(n, np.nan)
@@ -580,6 +597,9 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
             raise InputError(f"extra_ks: {kk} NMF bases are not possible with {basis.n_basis} basis BRDFs")
         t0 = time.perf_counter()
         f_k = nmf_mod.nmf(coeffs[seen], kk, seed=opts.seed, max_points=opts.nmf_points)
+        if systems is not None:  # the same data-space refit as the main model's, on the same gathered systems
+            f_k, _, _ = _refit_basis_in_data_space(store, albedo, fit_basis, opts, eta, f_k, seen, scheduler,
+                                                   progress, timings, systems=systems)
         nb_k = nmf_mod.nmf_basis(f_k.H, fit_basis)
         c_k = np.full((n, kk), np.nan)
         for tile, (c_, _, _, _) in map_tiles(_nmf_tile, store.tiles(), nb_k, opts, eta, scheduler=scheduler,
