@@ -1,6 +1,6 @@
 """Benchmark: the surface BRDF fit (batched NNLS over the 59-BRDF basis, PAPER.md §4).
 
-Two parts, in one run:
+Four parts, in one run:
 
 (a) ``batched_nnls`` against a Python loop of ``scipy.optimize.nnls`` on the
     same ``--problems`` lumitexels (default 10^4), each 900 samples x 59 basis
@@ -9,8 +9,9 @@ Two parts, in one run:
     Wall and CPU seconds, the speed-up, and the largest objective difference;
     then (c) the solver's Gram kernel against OpenBLAS dsyrk on one thread,
     and (d) the floors of this machine under the speed-up: reading ``A`` once
-    from memory, and the float32 Gram matrix at the FMA peak, each on 1 and 2
-    threads, with the largest speed-up they leave possible.
+    from memory, and the solver's float32 Gram kernel on cached data (its
+    GFLOP/s printed), each on 1 and ``--workers`` threads, with the largest
+    speed-up the two leave; then the whole solver on one cached problem.
 (b) ``fit_lumitexels`` at paper scale: ``--surfels`` lumitexels (default
     500,000) with ~900 samples each (up to 1,200, padded to 1,200 slots with
     a ``valid`` mask), streamed in chunks; wall time, peak RSS, the stage split
@@ -286,9 +287,11 @@ def part_floor(workers: int, t_scipy: float | None, t_ours: float | None, A_hot=
     print()
     print("| piece | 1 thread, us | " + (f"{workers} threads, us | scaling |" if workers > 1 else ""))
     print("|---|---:|" + ("---:|---:|" if workers > 1 else ""))
+    gflop = n * kp * (kp + 4) / 2 * 2 / 1e3  # the 4 x 4-block kernel's multiply-adds, x 2, in GFLOP per µs
     names = (f"read the float64 A once ({n * K * 8 / 1e3:.0f} KB per problem, from memory)",
-             "float32 Gram matrix, 60 x 60 x 900, L2-resident (the FMA peak)",
-             "the whole solver on one L2-resident dome problem (no memory traffic)")
+             f"the solver's float32 Gram kernel, {kp} x {kp} x {n}, cached "
+             f"({gflop / rows[1][1]:.0f} GFLOP/s on 1 thread)",
+             "the whole solver on one dome problem whose A is cached (its row indices and y stream)")
     for j, name in enumerate(names):
         line = f"| {name} | {rows[1][j]:.1f} |"
         if workers > 1:

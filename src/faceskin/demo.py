@@ -218,7 +218,9 @@ def figure_components(model, camera, light, out_png: Path, *, title: str) -> Pat
 def figure7(models_by_k: dict, camera, light, out_png: Path, *, title: str, errors: dict | None = None) -> Path:
     """Renders with different numbers of NMF basis BRDFs (Figure 7), surface term beside the full render.
 
-    ``errors``: k -> (held-out lights, held-out camera) relative RMSE, written under each render.
+    ``errors``: k -> (held-out lights, held-out camera) relative RMSE, written under each render. The models
+    share the main model's albedo and normal maps (refined against its surface term): only the surface term
+    differs from k to k.
     """
     from faceskin.render.renderer import Renderer, RenderOptions
 
@@ -382,8 +384,11 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         c0, l0 = hold.camera_pairs[2]
         figure_components(res.model, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure12.png",
                           title="Figure 12: components of the fitted model (held-out camera)")
-        k_errors = {k: (relighting_error(m, cap, hold.light_pairs)["rmse_rel"],
-                        relighting_error(m, cap, hold.camera_pairs)["rmse_rel"]) for k, m in res.models_by_k.items()}
+        # the main model's figures are the recovery table's; the other k share its albedo and normal maps
+        # (refined against the main model's surface term) and differ only in the surface term
+        k_errors = {k: (rec["relight_lights"], rec["relight_camera"]) if m is res.model else
+                    (relighting_error(m, cap, hold.light_pairs)["rmse_rel"],
+                     relighting_error(m, cap, hold.camera_pairs)["rmse_rel"]) for k, m in res.models_by_k.items()}
         figure7(res.models_by_k, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure7.png",
                 title=f"Figure 7: the fitted model with {_and_list(sorted(res.models_by_k))} NMF basis BRDFs "
                       "(relit: held-out lights / held-out camera)", errors=k_errors)
@@ -397,11 +402,12 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                f"Of {res.texels.shape[0]} lumitexels, {res.counts['badly_conditioned']} were badly conditioned "
                f"(too few samples, condition, or a full-basis surface term over the energy bound) and "
                f"{res.counts['unphysical_nmf']} NMF surface terms broke the energy bound: all filled by "
-               "push-pull from their neighbours.</p>"
+               "push-pull from their neighbours (in the normal map: the scan's own normal).</p>"
                + (f"<p>Warnings:</p><ul>{warn}</ul>" if warn else "")
                + "<h3>Recovery against the ground truth</h3>" + _recovery_html(rows)
                + _img(out / "figure11.png", "Figure 11", out) + _img(out / "figure12.png", "Figure 12", out)
-               + _img(out / "figure7.png", "Figure 7", out)
+               + _img(out / "figure7.png", "Figure 7 (the models share the main model's albedo and normal maps: "
+                      "only the surface term differs)", out)
                + _img(out / "nmf_curve.png", "Figure 15: NMF reconstruction error against k", out, 520)
                + _img(out / "maps.png", "fitted maps", out))
 

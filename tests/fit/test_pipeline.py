@@ -82,6 +82,7 @@ def test_recovery_figures(fitted):
 def test_models_by_k(fitted, capture):
     res, hold, _ = fitted
     assert sorted(res.models_by_k) == [1, 3] and res.models_by_k[3] is res.model
+    assert "NMF basis: data refit (k=1)" in res.timings  # the extra model's basis is refitted in the data space
     one = res.models_by_k[1]
     one.validate()
     assert one.basis.n_basis == 1 and one.coeffs.shape[-1] == 1
@@ -101,8 +102,11 @@ def test_untrusted_normals_keep_the_scan_normal(lumitexels, normals, capture_siz
     est = normals.normal
     rng = np.random.default_rng(4)
     good = rng.random(len(sset)) > 0.3
-    scan = bake_normals(lumitexels, {"normal": est}, good, size=capture_size, fill="scan")["normal"]
-    interp = bake_normals(lumitexels, {"normal": est}, good, size=capture_size, fill="interpolate")["normal"]
+    maps_s = bake_normals(lumitexels, {"normal": est, "other": est}, good, size=capture_size, fill="scan")
+    maps_i = bake_normals(lumitexels, {"normal": est, "other": est}, good, size=capture_size, fill="interpolate")
+    for m in (*maps_s.values(), *maps_i.values()):  # every map unit length, gutters included
+        np.testing.assert_allclose(np.linalg.norm(m, axis=2), 1.0, atol=1e-5)
+    scan, interp = maps_s["normal"], maps_i["normal"]
     r, c = sset.texels[:, 0], sset.texels[:, 1]
     unit = est / np.linalg.norm(est, axis=1, keepdims=True)
     np.testing.assert_allclose(scan[r[good], c[good]], unit[good], atol=1e-6)
@@ -113,5 +117,9 @@ def test_untrusted_normals_keep_the_scan_normal(lumitexels, normals, capture_siz
     assert np.median(dev) > 0.1
     with pytest.raises(InputError, match="normal_fill"):
         bake_normals(lumitexels, {"normal": est}, good, size=capture_size, fill="nearest")
+    with pytest.raises(InputError, match="good"):
+        bake_normals(lumitexels, {"normal": est}, good.astype(float), size=capture_size)
+    with pytest.raises(InputError, match="normals"):
+        bake_normals(lumitexels, {"normal": est[:-1]}, good, size=capture_size)
     with pytest.raises(InputError, match="normal_fill"):
         fit_capture(capture=None, basis=None, options=FitOptions(normal_fill="push-pull"))

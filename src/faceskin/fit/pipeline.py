@@ -60,8 +60,8 @@ skin pixels of held-out lights / held-out camera; the ground truth itself
       truth's own renders by 11.7 % before, 8.1 % after; with the ground
       truth's normal map swapped into the fit, by 6.0 %: the back of the head
       and the ears had taken normals push-pulled from across the curvature.
-      The normal figures on texels seen by >= 3 cameras do not change (those
-      texels are trusted).
+      The normal figures on texels seen by >= 3 cameras measured the same to
+      the printed digits (almost all of them are trusted).
 
 Cost on the demo capture (2 cores): the Gram pass ~3-5 s, the alternations
 ~3 s, the normal refinement ~10-15 s inside the albedo refinement's tile
@@ -478,12 +478,22 @@ def bake_normals(store, normals: dict, good: np.ndarray, *, size: int, fill: str
 
     if fill not in NORMAL_FILLS:
         raise InputError(f"normal_fill must be one of {NORMAL_FILLS}, got {fill!r}")
-    good = np.asarray(good, dtype=bool)
+    n = len(store.surfel_set)
+    good = np.asarray(good)
+    if good.shape != (n,) or good.dtype != bool:
+        raise InputError(f"good must be a ({n},) bool array, got {good.dtype} {good.shape}")
+    arrays = {}
+    for name, v in normals.items():
+        a = np.asarray(v, dtype=np.float64)
+        if a.shape != (n, 3):
+            raise InputError(f"normals[{name!r}] must have shape {(n, 3)}, got {a.shape}")
+        arrays[name] = a
+    unit = tuple(arrays)  # every map renormalised after the fill
     if fill == "interpolate":
-        return bake_maps(store, normals, size=size, good=good).maps
+        return bake_maps(store, arrays, size=size, good=good, unit_vectors=unit).maps
     scan = store.surfel_set.surfels.normal
-    kept = {name: np.where(good[:, None], np.asarray(v, dtype=np.float64), scan) for name, v in normals.items()}
-    return bake_maps(store, kept, size=size).maps
+    kept = {name: np.where(good[:, None], a, scan) for name, a in arrays.items()}
+    return bake_maps(store, kept, size=size, unit_vectors=unit).maps
 
 
 def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | None = None, *,
