@@ -55,7 +55,7 @@ skin pixels of held-out lights / held-out camera; the ground truth itself
       the paper's push-pull fill from the neighbours is "interpolate")
                                                                  NMF-4 3.84 % / 4.08 %  (full 4.32 / 4.99 %)
       on the demo's real head scan capture (16 x 150 at 128^2):  NMF-4 12.83 % / 9.21 % -> 8.25 % / 9.13 %
-                                                                 (full 13.02 / 10.37 -> 8.88 / 10.28 %)
+                                                                 (full 13.02 / 10.37 -> 8.93 / 10.28 %)
       The fit's renders of those 20 held-out views differ from the ground
       truth's own renders by 11.7 % before, 8.1 % after; with the ground
       truth's normal map swapped into the fit, by 6.0 %: the back of the head
