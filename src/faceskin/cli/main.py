@@ -1,7 +1,9 @@
 """The ``faceskin`` command: one module per command group; thin (parse, call, report).
 
 Every error a user can cause (:class:`faceskin.errors.FaceskinError`) is printed
-as one line on stderr with a non-zero exit status (2), never a traceback.
+as one line on stderr with a non-zero exit status (2), never a traceback; so is
+an operating-system error reading or writing a file (a missing or unwritable
+output folder, a full disk: status 1), naming the path.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
 
 EXIT_USER_ERROR = 2
+EXIT_OS_ERROR = 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,6 +47,10 @@ def main(argv: list[str] | None = None) -> int:
     except FaceskinError as exc:
         typer.echo(f"faceskin: error: {exc}", err=True)
         return EXIT_USER_ERROR
+    except OSError as exc:  # the file system refused (permissions, a full disk, a path through a file)
+        where = f"{exc.filename}: " if exc.filename else ""
+        typer.echo(f"faceskin: error: {where}{exc.strerror or exc}", err=True)
+        return EXIT_OS_ERROR
     except typer.Abort:
         typer.echo("faceskin: aborted", err=True)
         return 1
