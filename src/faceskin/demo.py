@@ -167,6 +167,19 @@ def _grid_png(rows: list, out_png: Path, title: str, *, cell: float = 2.6) -> Pa
     return out_png
 
 
+def _timing_text(timings: dict) -> str:
+    """The fit's stage times; the nested "NMF basis: ..." entries (recorded before the stage that holds them) are
+    shown inside it, so that the list adds up."""
+    parts, nested = [], []
+    for name, sec in timings.items():
+        if name.startswith("NMF basis:"):
+            nested.append(f"{name[len('NMF basis: '):]} {sec:.0f} s")
+            continue
+        parts.append(f"{name} {sec:.0f} s" + (f" (of which {', '.join(nested)})" if nested else ""))
+        nested = []
+    return ", ".join(parts + nested)
+
+
 def _and_list(items) -> str:
     """``"1, 2, 4 and 24"``."""
     items = [str(x) for x in items]
@@ -394,7 +407,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                       "(relit: held-out lights / held-out camera)", errors=k_errors)
         figure_maps(res.model, truth, out / "maps.png", title="fitted maps and ground truth")
     warn = "".join(f"<li>{html.escape(w)}</li>" for w in res.warnings)
-    timing = ", ".join(f"{k} {v:.0f} s" for k, v in res.timings.items())
+    timing = _timing_text(res.timings)
     report.add("Fit of the virtual capture (held-out lights and camera)",
                f"<p>Fitted from {len(hold.train_cameras)} cameras x {len(hold.train_lights)} lights; held out: "
                f"lights {list(hold.lights)} and camera {hold.camera}. Model bundle <code>fit/</code>, "

@@ -111,3 +111,12 @@ def test_an_unwritable_output_folder_is_one_line_error(tmp_path, capsys):
     assert code == EXIT_OS_ERROR == 1
     assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and str(out) in lines[0]
     assert blocker.read_text() == "not a folder"  # nothing written over it
+
+
+def test_demo_timing_list_nests_the_basis_refit():
+    """The demo's stage list shows the nested "NMF basis: ..." times inside the stage that holds them (no double count)."""
+    from faceskin.demo import _timing_text
+
+    text = _timing_text({"lumitexels": 24.0, "NMF basis: data gather": 5.0, "NMF basis: data refit (k=4)": 3.0,
+                         "NMF (k=4) + refit": 106.0, "bake": 6.0})
+    assert text == "lumitexels 24 s, NMF (k=4) + refit 106 s (of which data gather 5 s, data refit (k=4) 3 s), bake 6 s"
