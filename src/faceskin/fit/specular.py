@@ -484,6 +484,24 @@ def _residual(At, yv, nv, x, pidx, npass, r):
 
 
 @numba.njit(cache=True, nogil=True)
+def _csne_step(At, yv, nv, x, pidx, npass, L, z, r):
+    """One corrected semi-normal-equations step on the passive set (Björck 1987), in place on ``x``.
+
+    ``r = y - A_P x_P``, ``dz = (R^T R)^-1 A_P^T r`` with the Cholesky factor
+    ``R = L^T`` of ``G_PP``; taken only if it keeps every passive value positive.
+    """
+    _residual(At, yv, nv, x, pidx, npass, r)
+    for a in range(npass):
+        z[a] = _dot(At[pidx[a]], r, nv)
+    _chol_solve(L, npass, z, z)
+    for a in range(npass):
+        if x[pidx[a]] + z[a] <= 0.0:
+            return
+    for a in range(npass):
+        x[pidx[a]] += z[a]
+
+
+@numba.njit(cache=True, nogil=True)
 def _residual_gradient(At, yv, nv, K, x, r, g):
     """``r = y - A x``, ``g = A^T r`` from the float64 ``At`` (K rows used); returns ``||r||^2``."""
     for i in range(nv):
@@ -595,17 +613,7 @@ def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L,
     # one corrected semi-normal-equations step on the passive set (Björck 1987):
     # r = y - A_P x_P, dz = (R^T R)^-1 A_P^T r with the Cholesky factor R = L^T
     if npass > 0:
-        _residual(At, yv, nv, x, pidx, npass, r)
-        for a in range(npass):
-            z[a] = _dot(At[pidx[a]], r, nv)
-        _chol_solve(L, npass, z, z)
-        ok = True
-        for a in range(npass):
-            if x[pidx[a]] + z[a] <= 0.0:
-                ok = False
-        if ok:
-            for a in range(npass):
-                x[pidx[a]] += z[a]
+        _csne_step(At, yv, nv, x, pidx, npass, L, z, r)
     f = _residual_gradient(At, yv, nv, K, x, r, g)
     cond = _condition_estimate(G, pidx, npass, L, v, u)
     kkt_ok = _kkt_violation(g, x, K, col_norm, y_norm) <= _KKT_TOL
@@ -731,17 +739,7 @@ def _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G
     while True:
         # one corrected semi-normal-equations step on the passive set (Björck 1987), then the exact gradient
         if npass > 0:
-            _residual(At, At[K], nv, x, pidx, npass, r)
-            for a in range(npass):
-                z[a] = _dot(At[pidx[a]], r, nv)
-            _chol_solve(L, npass, z, z)
-            ok = True
-            for a in range(npass):
-                if x[pidx[a]] + z[a] <= 0.0:
-                    ok = False
-            if ok:
-                for a in range(npass):
-                    x[pidx[a]] += z[a]
+            _csne_step(At, At[K], nv, x, pidx, npass, L, z, r)
         f = _residual_gradient(At, At[K], nv, K, x, r, g)
         if n_iter >= max_iter:
             break
