@@ -6,7 +6,11 @@ Four parts, in one run:
     same ``--problems`` lumitexels (default 10^4), each 900 samples x 59 basis
     BRDFs, built from real default-basis gathers (trilinear, cube-root space,
     the fit system of :mod:`faceskin.fit.specular`) at dome direction pairs.
-    Wall and CPU seconds, the speed-up, and the largest objective difference;
+    Wall and CPU seconds, the speed-up, and the largest objective difference,
+    for two inputs of the same systems: dense float64 ``A`` (``batched_nnls``)
+    and the form the fit itself hands the solver (``_fit_chunk``: the float32
+    gathered basis rows ``T`` with float64 per-sample scales ``s`` and
+    right-hand sides, ``A = s T`` exactly; half the bytes to read);
     then (c) the solver's Gram kernel against OpenBLAS dsyrk on one thread,
     and (d) the floors of this machine under the speed-up: reading ``A`` once
     from memory, and the solver's float32 Gram kernel on cached data (its
@@ -147,12 +151,16 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
     print(f"(a) batched NNLS vs scipy.optimize.nnls: {n_problems:,} problems, {n} samples x {K} basis BRDFs")
     t_ours = {1: 0.0, workers: 0.0}
     cpu_ours = {1: 0.0, workers: 0.0}
+    t_form = {1: 0.0, workers: 0.0}  # the fit's own call: float32 gathered rows, per-sample scales
+    cpu_form = {1: 0.0, workers: 0.0}
     t_sc = cpu_sc = 0.0
-    worst = 0.0
+    worst = worst_form = 0.0
     status = np.zeros(6, dtype=np.int64)
     n_f64 = 0
     done = 0
-    batched_nnls(np.ones((1, 4, 2)), np.ones((1, 4)))  # load the compiled kernels
+    batched_nnls(np.ones((1, 4, 2)), np.ones((1, 4)))  # load the compiled kernels (both input types)
+    _run_solver(np.ones((4, 2), dtype=np.float32), np.empty(0, dtype=np.int64), np.ones(4), np.ones(4),
+                np.array([0, 4], dtype=np.int64), 2, 1e-10, 6, 1)
     while done < n_problems:
         P = min(chunk, n_problems - done)
         wi, wo = np.empty((0, n, 3)), np.empty((0, n, 3))
@@ -165,14 +173,24 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
         R *= 1 + 0.02 * gen.rng.standard_normal(R.shape)
         cos = wi[..., 2]
         t = basis.gather(wi.reshape(-1, 3), wo.reshape(-1, 3), interpolation="trilinear").reshape(P, n, K)
-        A = np.cbrt(cos * fresnel_reflectance(cos, 1.3))[..., None] * t.astype(np.float64)
+        scale = np.cbrt(cos * fresnel_reflectance(cos, 1.3))
+        A = scale[..., None] * t.astype(np.float64)
         b = np.cbrt(cos * R)
+        # the same systems as fit_lumitexels hands them to the solver (fit/specular._fit_chunk): the float32
+        # gathered basis rows T, the float64 row scales s and right-hand sides y; A = s T exactly (float64)
+        T32 = np.ascontiguousarray(t.reshape(P * n, K))
+        s_f, y_f = np.ascontiguousarray(scale.reshape(-1)), np.ascontiguousarray(b.reshape(-1))
+        off = np.arange(0, P * n + 1, n, dtype=np.int64)
         del t
         for w in t_ours:
             c0, t0 = time.process_time(), time.perf_counter()
             res = batched_nnls(A, b, workers=w)
             t_ours[w] += time.perf_counter() - t0
             cpu_ours[w] += time.process_time() - c0
+            c0, t0 = time.process_time(), time.perf_counter()
+            res_form = _run_solver(T32, np.empty(0, dtype=np.int64), s_f, y_f, off, K, 1e-10, 3 * K, w)
+            t_form[w] += time.perf_counter() - t0
+            cpu_form[w] += time.process_time() - c0
         status += np.bincount(res.status, minlength=6)
         n_f64 += int(res.float64_gram.sum())
         if not skip_scipy:
@@ -182,14 +200,21 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
                 f_ref[p] = nnls(A[p], b[p])[1] ** 2
             t_sc += time.perf_counter() - t0
             cpu_sc += time.process_time() - c0
-            r = np.einsum("pnk,pk->pn", A, res.x) - b
-            f = np.einsum("pn,pn->p", r, r)
-            worst = max(worst, float(np.max(np.abs(f - f_ref) / f_ref)))
+            for rr, which in ((res, "dense"), (res_form, "form")):
+                r = np.einsum("pnk,pk->pn", A, rr.x) - b
+                f = np.einsum("pn,pn->p", r, r)
+                gap = float(np.max(np.abs(f - f_ref) / f_ref))
+                if which == "dense":
+                    worst = max(worst, gap)
+                else:
+                    worst_form = max(worst_form, gap)
+        status += np.bincount(res_form.status, minlength=6)
+        n_f64 += int(res_form.float64_gram.sum())
         done += P
         last = (A[:1].copy(), b[:1].copy())
-        del A, b
-    print(f"    status counts {dict(enumerate(status.tolist()))}; mixed-precision problems that needed the "
-          f"float64 Gram fallback: {n_f64} ({n_f64 / n_problems:.2%})")
+        del A, b, T32
+    print(f"    status counts (both forms) {dict(enumerate(status.tolist()))}; mixed-precision solves that needed "
+          f"the float64 Gram fallback: {n_f64} of {2 * n_problems}")
     print()
     print("| solver | threads | wall s | CPU s | us/problem (wall) | vs scipy (wall) |")
     print("|---|---:|---:|---:|---:|---:|")
@@ -197,16 +222,24 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
         print(f"| scipy.optimize.nnls loop | 1 | {t_sc:.2f} | {cpu_sc:.2f} | {t_sc / n_problems * 1e6:.0f} | 1.0x |")
     for w in sorted(t_ours):
         ratio = f"{t_sc / t_ours[w]:.1f}x" if not skip_scipy else "-"
-        print(f"| faceskin batched_nnls | {w} | {t_ours[w]:.2f} | {cpu_ours[w]:.2f} | "
+        print(f"| faceskin batched_nnls, dense float64 A | {w} | {t_ours[w]:.2f} | {cpu_ours[w]:.2f} | "
               f"{t_ours[w] / n_problems * 1e6:.0f} | {ratio} |")
+    for w in sorted(t_form):
+        ratio = f"{t_sc / t_form[w]:.1f}x" if not skip_scipy else "-"
+        print(f"| faceskin, the fit's own call (float32 gathered rows x float64 scales) | {w} | {t_form[w]:.2f} | "
+              f"{cpu_form[w]:.2f} | {t_form[w] / n_problems * 1e6:.0f} | {ratio} |")
     if not skip_scipy:
-        print(f"\n    largest |f - f_scipy| / f_scipy over all problems: {worst:.2e}")
+        print(f"\n    largest |f - f_scipy| / f_scipy over all problems: dense {worst:.2e}, the fit's call "
+              f"{worst_form:.2e}")
     gram = n_problems * n * K * (K + 1)
     print(f"    Gram A^T A: {gram / 1e9:.1f} GFLOP (P n K (K+1)); at the {workers}-thread wall time that is "
           f"{gram / t_ours[workers] / 1e9:.1f} GFLOP/s for the whole solver")
     a_bytes = n_problems * n * K * 8
     print(f"    floor: reading the float64 A once is {a_bytes / 1e9:.2f} GB ({n * K * 8 / 1e3:.0f} KB per problem); "
           f"at the {workers}-thread wall time {a_bytes / t_ours[workers] / 1e9:.1f} GB/s")
+    f_bytes = n_problems * n * (K * 4 + 16)
+    print(f"    the fit's call reads {f_bytes / 1e9:.2f} GB ({n * (K * 4 + 16) / 1e3:.0f} KB per problem: float32 rows, "
+          f"float64 scales and y); at the {workers}-thread wall time {f_bytes / t_form[workers] / 1e9:.1f} GB/s")
     print()
     return (t_sc / n_problems if not skip_scipy else None), t_ours[workers] / n_problems, last
 
