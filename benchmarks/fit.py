@@ -200,14 +200,12 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
                 f_ref[p] = nnls(A[p], b[p])[1] ** 2
             t_sc += time.perf_counter() - t0
             cpu_sc += time.process_time() - c0
-            for rr, which in ((res, "dense"), (res_form, "form")):
-                r = np.einsum("pnk,pk->pn", A, rr.x) - b
-                f = np.einsum("pn,pn->p", r, r)
-                gap = float(np.max(np.abs(f - f_ref) / f_ref))
-                if which == "dense":
-                    worst = max(worst, gap)
-                else:
-                    worst_form = max(worst_form, gap)
+            def gap(x):
+                r = np.einsum("pnk,pk->pn", A, x) - b
+                return float(np.max(np.abs(np.einsum("pn,pn->p", r, r) - f_ref) / f_ref))
+
+            worst = max(worst, gap(res.x))
+            worst_form = max(worst_form, gap(res_form.x))
         status += np.bincount(res_form.status, minlength=6)
         n_f64 += int(res_form.float64_gram.sum())
         done += P

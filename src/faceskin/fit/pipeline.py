@@ -105,7 +105,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.fit.specular import _gram
+from faceskin.fit.specular import _gram, _load_transposed
 from faceskin.io.capture_bundle import CaptureBundle
 from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.skin import SkinModel
@@ -323,9 +323,10 @@ def _gram_kernel(T, sc, y, off, G, b, yy):  # pragma: no cover - numba kernel
     """Per lumitexel p: ``G_p = A^T A``, ``b_p = A^T y`` and ``||y||^2``, ``A = sc[:, None] T`` on rows off[p]:off[p+1].
 
     The Gram matrix of ``[A, y]^T`` (``K + 1`` rows, padded to a multiple of
-    4) by the NNLS's own kernel (:func:`faceskin.fit.specular._gram`: 4 x 4
-    register blocks, dot products over the samples); sequential sums, the
-    same bits wherever it runs.
+    4), loaded and formed by the NNLS's own kernels
+    (:func:`faceskin.fit.specular._load_transposed`, :func:`~faceskin.fit.specular._gram`:
+    4 x 4 register blocks, dot products over the samples); sequential sums,
+    the same bits wherever it runs.
     """
     K = T.shape[1]
     kp = (K + 1 + 3) // 4 * 4
@@ -334,13 +335,10 @@ def _gram_kernel(T, sc, y, off, G, b, yy):  # pragma: no cover - numba kernel
         n_max = max(n_max, off[p + 1] - off[p])
     At = np.zeros((kp, n_max))
     S = np.empty((kp, kp))
+    every_row = np.empty(0, dtype=np.int64)  # sample q is row q of T
     for p in range(off.size - 1):
         n = off[p + 1] - off[p]
-        for i in range(n):
-            q = off[p] + i
-            for j in range(K):
-                At[j, i] = sc[q] * T[q, j]
-            At[K, i] = y[q]
+        _load_transposed(T, every_row, sc, y, off[p], n, K, At[:, :n])
         _gram(At[:, :n], S)
         for j in range(K):
             for m in range(j, K):
