@@ -314,3 +314,73 @@ def test_bad_input_raises_typed_errors():
         df.fit_sum_of_gaussians(1.2, 1.0)
     with pytest.raises(InputError, match="strictly increasing"):
         df.fit_sum_of_gaussians(0.3, 1.0, variances_mm2=[1.0, 0.5])
+
+
+def _blur_rows_reference(src, sigma, truncate):
+    """The straightforward blur (weights by recurrence per output texel, bounds tested per tap)."""
+    import math
+
+    h, w, n_ch = src.shape
+    out = np.empty_like(src)
+    for i in range(h):
+        for j in range(w):
+            s = sigma[i, j]
+            radius = int(math.ceil(truncate * s)) if s > 0.0 else 0
+            acc = src[i, j].copy()
+            total = 1.0
+            if radius > 0:
+                inv2s2 = 0.5 / (s * s)
+                g, q, step = 1.0, math.exp(-inv2s2), math.exp(-2.0 * inv2s2)
+                for d in range(1, radius + 1):
+                    g *= q
+                    q *= step
+                    if j - d >= 0:
+                        acc += g * src[i, j - d]
+                    if j + d < w:
+                        acc += g * src[i, j + d]
+                    total += 2.0 * g
+            out[i, j] = acc / total
+    return out
+
+
+def _diffuse_reference(e, wt, mpt, cov, v, truncate=4.0):
+    """diffuse_texture's algorithm as plain loops: incremental separable blurs, normalised convolution."""
+    import math
+
+    h, w = cov.shape
+    mpt = df._fill_uncovered(mpt, cov > 0.0)  # uncovered texels take their nearest covered texel's stretch
+    state = np.concatenate([e * cov[..., None], cov[..., None]], axis=-1)
+    acc = np.zeros((h, w, 3))
+    prev = 0.0
+    for k in range(v.size):
+        sd = math.sqrt(v[k] - prev)
+        prev = v[k]
+        tmp = _blur_rows_reference(state, sd * (1.0 / mpt[..., 0]), truncate)
+        state = _blur_rows_reference(tmp.transpose(1, 0, 2), sd * (1.0 / mpt[..., 1]).T, truncate).transpose(1, 0, 2)
+        ok = state[..., 3] > 1e-300
+        acc[ok] += wt[..., k][ok] * state[..., :3][ok] / state[..., 3][ok][:, None]
+    acc /= np.pi
+    acc[cov <= 0.0] = 0.0
+    return acc
+
+
+def test_diffusion_kernels_equal_the_plain_loops_bit_for_bit():
+    """The prepared, transposing kernels reproduce the straightforward loops' arithmetic exactly."""
+    rng = np.random.default_rng(4)
+    h, w = 23, 31
+    j, i = np.meshgrid(np.arange(w), np.arange(h))
+    cov = (((i - 11.0) ** 2 + (j - 14.0) ** 2) < 10.0 ** 2).astype(float)
+    mpt = rng.uniform(0.2, 0.7, (h, w, 2))
+    wt = rng.uniform(0.0, 0.1, (h, w, 3, 10))
+    e = rng.uniform(0.0, 2.0, (h, w, 3))
+    v = df.DEFAULT_VARIANCES_MM2
+    ref = _diffuse_reference(e, wt, mpt, cov, v)
+    td = df.TextureDiffusion(wt, mpt, cov)
+    got = td(e)
+    assert got.tobytes() == ref.tobytes()
+    np.testing.assert_allclose(td(2.0 * e), 2.0 * got, rtol=1e-13)  # the prepared object serves many calls
+    assert df.diffuse_texture(e, wt, mpt, cov).tobytes() == got.tobytes()
+    with pytest.raises(InputError):
+        td(np.ones((h, w + 1, 3)))
+    with pytest.raises(InputError):
+        td(-np.ones((h, w, 3)))

@@ -54,3 +54,48 @@ def test_contact_profile_recovers_sigma_tr():
 def test_contact_profile_bad_input():
     with pytest.raises(InputError):
         contact_profile([1.2, 0.3, 0.3], [1.0, 1.0, 1.0])
+
+
+def _photograph_numpy(radiance, imager, rng):
+    """The imager as plain numpy (the reference the kernels reproduce bit for bit)."""
+    from faceskin.synth.sensor import POISSON_EXACT_BELOW
+
+    counts, sats = [], []
+    for t in imager.exposures:
+        lam = (np.clip(radiance, 0.0, None) * (t * imager.electrons_per_unit)).astype(np.float32)
+        z = rng.standard_normal(size=lam.shape, dtype=np.float32)
+        electrons = lam + z * np.sqrt(lam + np.float32(imager.read_noise_e ** 2))
+        small = np.nonzero((lam > 0) & (lam < POISSON_EXACT_BELOW))
+        if small[0].size:
+            electrons[small] = (rng.poisson(lam[small]).astype(np.float32)
+                                + rng.standard_normal(small[0].size, dtype=np.float32) * np.float32(imager.read_noise_e))
+        electrons = np.clip(electrons, 0.0, imager.full_well_e)
+        c = np.floor(electrons / imager.gain + 0.5).astype(np.uint16)
+        counts.append(c)
+        sats.append(c >= (2 ** imager.bits - 1) - 1)
+    num = np.zeros(counts[0].shape)
+    den = np.zeros_like(num)
+    for c, s, t in zip(counts, sats, imager.exposures):
+        w = np.where(s, 0.0, t)
+        num += w * (c.astype(np.float64) * imager.gain / (t * imager.electrons_per_unit))
+        den += w
+    all_sat = den <= 0.0
+    merged = np.where(all_sat, imager.saturation_radiance, num / np.where(all_sat, 1.0, den))
+    return merged.astype(np.float32), all_sat.any(axis=-1)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_photograph_equals_the_numpy_imager_bit_for_bit(dtype):
+    """Same draws in the same order, same float32 / float64 steps: the kernels change no byte."""
+    imager = ImagerModel()
+    gen = np.random.default_rng(11)
+    img = np.zeros((64, 80, 3))
+    img[8:56, 10:70] = gen.gamma(0.5, 0.3, (48, 60, 3))  # dark (exact Poisson) to saturated
+    img[20:24, 30:34] = 3.0 * imager.saturation_radiance
+    img[30, 5] = -0.1
+    img = img.astype(dtype)
+    a, sa = photograph(img, imager, np.random.default_rng(5))
+    b, sb = _photograph_numpy(img, imager, np.random.default_rng(5))
+    assert sa.any() and a.dtype == np.float32
+    assert a.tobytes() == b.tobytes()
+    np.testing.assert_array_equal(sa, sb)

@@ -148,6 +148,7 @@ __all__ = [
     "gaussian_profile",
     "sog_weights",
     "stretch_map",
+    "TextureDiffusion",
 ]
 
 DEFAULT_VARIANCES_MM2 = np.geomspace(2.5e-4, 40.0, 10)
@@ -578,54 +579,96 @@ def stretch_map(mesh: TriMesh, size: int) -> tuple[np.ndarray, np.ndarray]:
 # ----------------------------------------------------------------------------
 # texture-space diffusion
 # ----------------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _blur_rows_kernel(src, sigma, truncate, out):
-    """1-D Gaussian blur along axis 1 with a per-output-texel width (texels).
+@numba.njit(cache=True, nogil=True)
+def _tap_constants(sigma, truncate, radius, q, step):
+    """Per texel of one pass: the kernel radius ``ceil(truncate sigma)`` and the constants of the weights' recurrence.
 
-    ``out[i, j] = sum_d g_d src[i, j + d] / sum_d g_d`` with
-    ``g_d = exp(-d^2 / (2 sigma[i, j]^2))``, ``|d| <= ceil(truncate sigma)``,
-    taps outside the image dropped (the normalisation by blurred coverage
-    makes the border handling irrelevant).  The weights come from the
-    recurrence ``g_{d+1} = g_d q_d``, ``q_{d+1} = q_d exp(-1/sigma^2)``.
+    ``g_d = exp(-d^2 / (2 sigma^2))`` comes from ``g_{d+1} = g_d q_d``,
+    ``q_{d+1} = q_d step`` with ``q_0 = exp(-1 / (2 sigma^2))`` and
+    ``step = exp(-1 / sigma^2)``.
     """
-    h, w, n_ch = src.shape
-    for i in numba.prange(h):
-        acc = np.empty(n_ch)
+    h, w = sigma.shape
+    for i in range(h):
         for j in range(w):
             s = sigma[i, j]
-            radius = int(math.ceil(truncate * s)) if s > 0.0 else 0
-            for c in range(n_ch):
-                acc[c] = src[i, j, c]
-            total = 1.0
-            if radius > 0:
+            r = int(math.ceil(truncate * s)) if s > 0.0 else 0
+            radius[i, j] = r
+            if r > 0:
                 inv2s2 = 0.5 / (s * s)
+                q[i, j] = math.exp(-inv2s2)
+                step[i, j] = math.exp(-2.0 * inv2s2)
+            else:
+                q[i, j] = 0.0
+                step[i, j] = 0.0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _blur_rows_t_kernel(src, radius, q_tab, step_tab, out_t, weights_k, acc):
+    """1-D Gaussian blur along axis 1 of 4-channel rows with a per-output-texel width, written transposed.
+
+    ``out_t[j, i, c] = sum_d g_d src[i, j + d, c] / sum_d g_d`` with the
+    weights of :func:`_tap_constants` (``|d| <= radius[i, j]``), taps outside
+    the row dropped from the sum but kept in the normalisation (the
+    normalisation by blurred coverage makes the border handling
+    irrelevant); per distance the left tap is added before the right one.
+    With ``weights_k`` non-empty (the pass that completes a Gaussian) the
+    normalised convolution is accumulated as well, in the transposed
+    (original) layout: ``acc[j, i, c] += w_k[j, i, c] out[c] / out[3]`` where
+    the blurred coverage ``out[3] > 1e-300``.
+    """
+    h, w, _ = src.shape
+    do_acc = weights_k.shape[0] > 0
+    for i in numba.prange(h):
+        for j in range(w):
+            r = radius[i, j]
+            a0 = src[i, j, 0]
+            a1 = src[i, j, 1]
+            a2 = src[i, j, 2]
+            a3 = src[i, j, 3]
+            total = 1.0
+            if r > 0:
                 g = 1.0
-                q = math.exp(-inv2s2)  # g_1 / g_0
-                step = math.exp(-2.0 * inv2s2)
-                for d in range(1, radius + 1):
+                q = q_tab[i, j]
+                step = step_tab[i, j]
+                both = min(r, j, w - 1 - j)
+                for d in range(1, both + 1):
+                    g *= q
+                    q *= step
+                    a0 += g * src[i, j - d, 0]
+                    a1 += g * src[i, j - d, 1]
+                    a2 += g * src[i, j - d, 2]
+                    a3 += g * src[i, j - d, 3]
+                    a0 += g * src[i, j + d, 0]
+                    a1 += g * src[i, j + d, 1]
+                    a2 += g * src[i, j + d, 2]
+                    a3 += g * src[i, j + d, 3]
+                    total += 2.0 * g
+                for d in range(both + 1, r + 1):
                     g *= q
                     q *= step
                     if j - d >= 0:
-                        for c in range(n_ch):
-                            acc[c] += g * src[i, j - d, c]
+                        a0 += g * src[i, j - d, 0]
+                        a1 += g * src[i, j - d, 1]
+                        a2 += g * src[i, j - d, 2]
+                        a3 += g * src[i, j - d, 3]
                     if j + d < w:
-                        for c in range(n_ch):
-                            acc[c] += g * src[i, j + d, c]
+                        a0 += g * src[i, j + d, 0]
+                        a1 += g * src[i, j + d, 1]
+                        a2 += g * src[i, j + d, 2]
+                        a3 += g * src[i, j + d, 3]
                     total += 2.0 * g
-            for c in range(n_ch):
-                out[i, j, c] = acc[c] / total
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _accumulate_kernel(blurred, weights_k, acc):
-    """``acc[..., c] += w_k[..., c] (G * E c)[..., c] / (G * c)`` (normalised convolution)."""
-    h, w, n_ch = acc.shape
-    for i in numba.prange(h):
-        for j in range(w):
-            cov = blurred[i, j, n_ch]
-            if cov > 1e-300:
-                for c in range(n_ch):
-                    acc[i, j, c] += weights_k[i, j, c] * blurred[i, j, c] / cov
+            o0 = a0 / total
+            o1 = a1 / total
+            o2 = a2 / total
+            o3 = a3 / total
+            out_t[j, i, 0] = o0
+            out_t[j, i, 1] = o1
+            out_t[j, i, 2] = o2
+            out_t[j, i, 3] = o3
+            if do_acc and o3 > 1e-300:
+                acc[j, i, 0] += weights_k[j, i, 0] * o0 / o3
+                acc[j, i, 1] += weights_k[j, i, 1] * o1 / o3
+                acc[j, i, 2] += weights_k[j, i, 2] * o2 / o3
 
 
 def _fill_uncovered(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
@@ -697,11 +740,19 @@ def diffuse_texture(
     e = _as_float_array(irradiance_tex, "irradiance_tex")
     if e.ndim != 3 or e.shape[2] != 3:
         raise InputError(f"irradiance_tex must have shape (H, W, 3), got {e.shape}")
-    h, w_px = e.shape[:2]
-    if not np.all(np.isfinite(e)) or np.any(e < 0.0):
-        raise InputError("irradiance_tex must be finite and >= 0")
+    return TextureDiffusion(weights_tex, mm_per_texel, coverage, variances_mm2=variances_mm2, truncate=truncate,
+                            _shape=e.shape[:2])(e)
+
+
+def _checked_inputs(weights_tex, mm_per_texel, coverage, variances_mm2, truncate, shape=None):
+    """The checks of :func:`diffuse_texture` on everything but the irradiance; ``(wt, mpt filled, cov, v, trunc)``."""
     v = _check_variances(variances_mm2)
     wt = _as_float_array(weights_tex, "weights_tex")
+    if shape is None:
+        if wt.ndim != 4:
+            raise InputError(f"weights_tex must have shape (H, W, 3, {v.size}), got {wt.shape}")
+        shape = wt.shape[:2]
+    h, w_px = shape
     if wt.shape != (h, w_px, 3, v.size):
         raise InputError(
             f"weights_tex must have shape ({h}, {w_px}, 3, {v.size}) (one weight per variance), got {wt.shape}"
@@ -729,33 +780,77 @@ def diffuse_texture(
         raise InputError(f"truncate must be a real number, got {truncate!r}") from None
     if not math.isfinite(trunc) or trunc <= 0.0:
         raise InputError(f"truncate must be finite and > 0, got {truncate!r}")
-    mpt = _fill_uncovered(mpt, covered)
-    return _diffuse(e, wt, mpt, cov, v, trunc)
+    return wt, _fill_uncovered(mpt, covered), cov, v, trunc
 
 
-def _diffuse(e, wt, mpt, cov, v, trunc) -> np.ndarray:
-    h, w_px = e.shape[:2]
-    state = np.empty((h, w_px, 4))  # E c (RGB) and c, blurred incrementally
-    state[..., :3] = e * cov[..., None]
-    state[..., 3] = cov
-    tmp = np.empty_like(state)
-    acc = np.zeros((h, w_px, 3))
-    inv_u = 1.0 / mpt[..., 0]  # texels per mm along u (columns)
-    inv_v_t = np.ascontiguousarray((1.0 / mpt[..., 1]).T)  # along v (rows), transposed
-    prev = 0.0
-    for k in range(v.size):
-        dv = v[k] - prev
-        prev = v[k]
-        sd = math.sqrt(dv)
-        _blur_rows_kernel(state, sd * inv_u, trunc, tmp)  # along u
-        tmp_t = np.ascontiguousarray(tmp.transpose(1, 0, 2))
-        state_t = np.empty_like(tmp_t)
-        _blur_rows_kernel(tmp_t, sd * inv_v_t, trunc, state_t)  # along v
-        state = np.ascontiguousarray(state_t.transpose(1, 0, 2))
-        _accumulate_kernel(state, np.ascontiguousarray(wt[..., k]), acc)
-    acc /= np.pi
-    acc[cov <= 0.0] = 0.0
-    return acc
+class TextureDiffusion:
+    """:func:`diffuse_texture` with everything but the irradiance fixed: prepared once, applied per light.
+
+    The checks, the fill of uncovered texels' widths, the per-pass kernel
+    radii and recurrence constants and the per-variance weight planes are
+    computed once; each call blurs one irradiance texture. The result equals
+    :func:`diffuse_texture`'s bit for bit (the same kernels do the work).
+
+    Parameters
+    ----------
+    weights_tex, mm_per_texel, coverage : as in :func:`diffuse_texture`
+    variances_mm2, truncate : keyword-only, as in :func:`diffuse_texture`
+
+    Examples
+    --------
+    >>> w = np.broadcast_to(fit_sum_of_gaussians(0.4, 1.0).weights, (32, 32, 3, 10))
+    >>> td = TextureDiffusion(w, np.full((32, 32), 0.5), np.ones((32, 32)))
+    >>> bool(np.allclose(td(np.ones((32, 32, 3))), 0.4 / np.pi))
+    True
+    """
+
+    def __init__(self, weights_tex, mm_per_texel, coverage, *, variances_mm2=DEFAULT_VARIANCES_MM2,
+                 truncate: float = _DEFAULT_TRUNCATE, _shape=None):
+        wt, mpt, cov, v, trunc = _checked_inputs(weights_tex, mm_per_texel, coverage, variances_mm2, truncate,
+                                                 _shape)
+        h, w_px = cov.shape
+        self.shape = (h, w_px)
+        self.coverage = cov
+        self.uncovered = cov <= 0.0
+        self.weights = np.ascontiguousarray(np.moveaxis(wt, 3, 0))  # (K, H, W, 3): one plane per Gaussian
+        inv_u = 1.0 / mpt[..., 0]  # texels per mm along u (columns)
+        inv_v_t = np.ascontiguousarray((1.0 / mpt[..., 1]).T)  # along v (rows), transposed
+        self.passes = []  # per variance: (radius, q, step) along u, then along v (transposed)
+        prev = 0.0
+        for k in range(v.size):
+            dv = v[k] - prev
+            prev = v[k]
+            sd = math.sqrt(dv)
+            taps = []
+            for inv in (inv_u, inv_v_t):
+                sigma = sd * inv
+                radius = np.empty(sigma.shape, dtype=np.int64)
+                q = np.empty(sigma.shape)
+                step = np.empty(sigma.shape)
+                _tap_constants(sigma, trunc, radius, q, step)
+                taps.append((radius, q, step))
+            self.passes.append(tuple(taps))
+
+    def __call__(self, irradiance_tex) -> np.ndarray:
+        """``M_tex`` (H, W, 3) float64 of one irradiance texture (see :func:`diffuse_texture`)."""
+        e = _as_float_array(irradiance_tex, "irradiance_tex")
+        h, w_px = self.shape
+        if e.shape != (h, w_px, 3):
+            raise InputError(f"irradiance_tex must have shape ({h}, {w_px}, 3), got {e.shape}")
+        if not np.all(np.isfinite(e)) or np.any(e < 0.0):
+            raise InputError("irradiance_tex must be finite and >= 0")
+        state = np.empty((h, w_px, 4))  # E c (RGB) and c, blurred incrementally
+        state[..., :3] = e * self.coverage[..., None]
+        state[..., 3] = self.coverage
+        tmp_t = np.empty((w_px, h, 4))
+        acc = np.zeros((h, w_px, 3))
+        none = np.empty((0, 0, 0))
+        for k, ((ru, qu, su), (rv, qv, sv)) in enumerate(self.passes):
+            _blur_rows_t_kernel(state, ru, qu, su, tmp_t, none, acc)  # along u, transposed out
+            _blur_rows_t_kernel(tmp_t, rv, qv, sv, state, self.weights[k], acc)  # along v, back; accumulate
+        acc /= np.pi
+        acc[self.uncovered] = 0.0
+        return acc
 
 
 def diffuse_texture_from_maps(

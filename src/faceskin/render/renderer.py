@@ -828,11 +828,12 @@ class Renderer:
             coverage[rows, cols] = 1.0
             table = diffusion.default_sog_table(self.eta)
             weights = diffusion.sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
-            self._tex_state = (weights, stretch, coverage, table.variances_mm2)
-        weights, stretch, coverage, variances = self._tex_state
+            # checks, kernel widths and recurrence constants prepared once for all lights
+            self._tex_state = diffusion.TextureDiffusion(weights, stretch, coverage,
+                                                         variances_mm2=table.variances_mm2)
         e_tex = np.zeros((size, size, 3))
         e_tex[rows, cols] = e_t
-        return diffusion.diffuse_texture(e_tex, weights, stretch, coverage, variances_mm2=variances)
+        return self._tex_state(e_tex)
 
     # .......................................................... shading ...
     def shade(self, view: View, lights) -> RenderResult:

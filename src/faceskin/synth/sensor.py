@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from faceskin.errors import InputError
@@ -64,32 +65,125 @@ class ImagerModel:
         return self.full_well_e / (self.electrons_per_unit * min(self.exposures))
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _electrons_mean_kernel(radiance, scale, lam, small):
+    """``lam = max(L, 0) * scale`` (float32, flat), ``small[i]`` where ``0 < lam < POISSON_EXACT_BELOW``.
+
+    Returns the number of small pixels. The product is numpy's
+    ``(np.clip(L, 0, None) * scale).astype(np.float32)``: in float32 for
+    float32 ``L`` (``scale`` float32), in float64 then rounded for float64.
+    """
+    n = radiance.size
+    n_small = 0
+    for i in numba.prange(n):
+        v = radiance[i]
+        if not v > 0.0:
+            v = 0.0
+        lv = np.float32(v * scale)  # float32 data: the float32 product (exact in float64, then rounded)
+        lam[i] = lv
+        s = lv > np.float32(0.0) and lv < np.float32(POISSON_EXACT_BELOW)
+        small[i] = s
+        n_small += 1 if s else 0
+    return n_small
+
+
+@numba.njit(cache=True, nogil=True)
+def _small_indices(small, n_small, lam):
+    """Flat indices of the small pixels in order, and their ``lam``."""
+    idx = np.empty(n_small, dtype=np.int64)
+    vals = np.empty(n_small, dtype=np.float32)
+    k = 0
+    for i in range(small.size):
+        if small[i]:
+            idx[k] = i
+            vals[k] = lam[i]
+            k += 1
+    return idx, vals
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _counts_kernel(lam, z, read_var, idx, poisson, z_small, read_noise, full_well, gain, sat_level, counts, sat):
+    """Electrons -> clipped well -> ADC counts (float32 steps of :func:`expose`, numpy's order)."""
+    n = lam.size
+    for i in numba.prange(n):
+        lv = lam[i]
+        e = lv + z[i] * np.sqrt(lv + read_var)
+        lam[i] = e  # lam now holds the electrons
+    for k in range(idx.size):
+        lam[idx[k]] = np.float32(poisson[k]) + z_small[k] * read_noise
+    for i in numba.prange(n):
+        e = lam[i]
+        e = e if e > np.float32(0.0) else np.float32(0.0)
+        e = e if e < full_well else full_well
+        c = np.uint16(np.floor(e / gain + np.float32(0.5)))
+        counts[i] = c
+        sat[i] = c >= sat_level
+
+
 def expose(radiance: np.ndarray, exposure: float, imager: ImagerModel, rng: np.random.Generator):
-    """One exposure: counts (uint16 array like ``radiance``) and a saturation mask."""
-    lam = (np.clip(radiance, 0.0, None) * (exposure * imager.electrons_per_unit)).astype(np.float32)
-    # shot noise N(lam, lam) and read noise in one Gaussian draw; exact Poisson where lam is small
-    z = rng.standard_normal(size=lam.shape, dtype=np.float32)
-    electrons = lam + z * np.sqrt(lam + np.float32(imager.read_noise_e ** 2))
-    small = np.nonzero((lam > 0) & (lam < POISSON_EXACT_BELOW))
-    if small[0].size:
-        electrons[small] = (rng.poisson(lam[small]).astype(np.float32)
-                            + rng.standard_normal(small[0].size, dtype=np.float32) * np.float32(imager.read_noise_e))
-    electrons = np.clip(electrons, 0.0, imager.full_well_e)
-    counts = np.floor(electrons / imager.gain + 0.5).astype(np.uint16)
-    return counts, counts >= (2 ** imager.bits - 1) - 1
+    """One exposure: counts (uint16 array like ``radiance``) and a saturation mask.
+
+    The random draws, in order: one float32 standard normal per value (shot
+    noise ``N(lam, lam)`` and read noise in one Gaussian), then where ``0 < lam
+    < POISSON_EXACT_BELOW`` an exact Poisson draw and a float32 standard
+    normal (read noise) per such value; the arithmetic is float32.
+    """
+    r = np.asarray(radiance)
+    single = r.dtype == np.float32
+    r = np.ascontiguousarray(r, dtype=np.float32 if single else np.float64)
+    shape = r.shape
+    r = r.reshape(-1)
+    lam = np.empty(r.size, dtype=np.float32)
+    small = np.empty(r.size, dtype=np.bool_)
+    scale = exposure * imager.electrons_per_unit
+    n_small = _electrons_mean_kernel(r, np.float32(scale) if single else np.float64(scale), lam, small)
+    z = rng.standard_normal(size=shape, dtype=np.float32).reshape(-1)
+    idx, lam_small = _small_indices(small, n_small, lam)
+    if n_small:
+        pois = rng.poisson(lam_small)
+        z_small = rng.standard_normal(n_small, dtype=np.float32)
+    else:
+        pois, z_small = np.empty(0, dtype=np.int64), np.empty(0, dtype=np.float32)
+    counts = np.empty(r.size, dtype=np.uint16)
+    sat = np.empty(r.size, dtype=np.bool_)
+    _counts_kernel(lam, z, np.float32(imager.read_noise_e ** 2), idx, pois, z_small, np.float32(imager.read_noise_e),
+                   np.float32(imager.full_well_e), np.float32(imager.gain), np.uint16((2 ** imager.bits - 1) - 1),
+                   counts, sat)
+    return counts.reshape(shape), sat.reshape(shape)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _merge_kernel(counts, saturated, exposures, gain, electrons_per_unit, saturation_radiance, merged, all_sat):
+    """float64 weighted merge of :func:`merge_hdr` (same steps and order), float32 out."""
+    n = counts.shape[1]
+    for i in numba.prange(n):
+        num = 0.0
+        den = 0.0
+        for k in range(counts.shape[0]):
+            t = exposures[k]
+            w = 0.0 if saturated[k, i] else t
+            num += w * (np.float64(counts[k, i]) * gain / (t * electrons_per_unit))
+            den += w
+        a = den <= 0.0
+        all_sat[i] = a
+        merged[i] = np.float32(saturation_radiance if a else num / den)
 
 
 def merge_hdr(counts: list[np.ndarray], saturated: list[np.ndarray], imager: ImagerModel):
-    """Merge bracketed exposures into linear radiance; returns ``(radiance float32, all_saturated bool)``."""
-    num = np.zeros(counts[0].shape, dtype=np.float64)
-    den = np.zeros_like(num)
-    for c, s, t in zip(counts, saturated, imager.exposures):
-        w = np.where(s, 0.0, t)
-        num += w * (c.astype(np.float64) * imager.gain / (t * imager.electrons_per_unit))
-        den += w
-    all_sat = den <= 0.0
-    merged = np.where(all_sat, imager.saturation_radiance, num / np.where(all_sat, 1.0, den))
-    return merged.astype(np.float32), all_sat
+    """Merge bracketed exposures into linear radiance; returns ``(radiance float32, all_saturated bool)``.
+
+    ``L = sum_k w_k c_k gain / (t_k e_per_unit) / sum_k w_k`` with ``w_k = t_k``
+    (0 where exposure ``k`` saturated), in float64; pixels saturated in every
+    exposure get ``imager.saturation_radiance``.
+    """
+    shape = np.shape(counts[0])
+    c = np.stack([np.asarray(x).reshape(-1) for x in counts]).astype(np.uint16, copy=False)
+    s = np.stack([np.asarray(x, dtype=bool).reshape(-1) for x in saturated])
+    merged = np.empty(c.shape[1], dtype=np.float32)
+    all_sat = np.empty(c.shape[1], dtype=np.bool_)
+    _merge_kernel(c, s, np.asarray(imager.exposures[:len(counts)], dtype=np.float64), float(imager.gain),
+                  float(imager.electrons_per_unit), float(imager.saturation_radiance), merged, all_sat)
+    return merged.reshape(shape), all_sat.reshape(shape)
 
 
 def photograph(radiance: np.ndarray, imager: ImagerModel, rng: np.random.Generator):
