@@ -141,3 +141,19 @@ def test_shadow_of_a_blocker_on_a_plane():
     assert (value[clear] > 0).all()
     expected_clear = fresnel_transmittance(view.wo[clear, 2], 1.3) * fresnel_transmittance(1.0, 1.3) * 0.5 / np.pi
     np.testing.assert_allclose(value[clear], expected_clear, rtol=1e-5)
+
+
+@pytest.mark.parametrize("mode,spp", [("texture", 1), ("texture", 4), ("hierarchical", 1), ("brdf", 1)])
+def test_shade_radiance_equals_shade_views(face_model, mode, spp):
+    """The dome's radiance-only path (fused subsurface lookup and splat) changes no byte of the radiance."""
+    model, lm = face_model
+    cam, key, target = _scene(lm, size=64)
+    cam2 = _camera(target + np.array([-120.0, 10.0, 480.0]), target, 64, 30)
+    ren = Renderer(model, RenderOptions(subsurface=mode, spp=spp, interpolation="trilinear"))
+    views = [ren.view(cam), ren.view(cam2)]
+    ref = [r.radiance for r in ren.shade_views(views, [key])]
+    got = ren.shade_radiance(views, [key])
+    for a, b in zip(got, ref):
+        assert a.dtype == np.float32 and a.shape == (64, 64, 3)
+        assert a.tobytes() == b.tobytes()
+    assert ref[0].max() > 0

@@ -427,7 +427,7 @@ def _view_kernel(samples, face, width, m, sxs, sys_, center, mat, hit_consts, fa
                      ft_o[lo:hi], rd[lo:hi], weights[lo:hi], frame[lo:hi], wo_local[lo:hi], ok[lo:hi])
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _light_terms_kernel(position, normal, gnormal, light, is_point, fns, scene, shift, wi, dist, cos_i):
     """:func:`_light_range` over chunks of points."""
     n = position.shape[0]
@@ -437,7 +437,7 @@ def _light_terms_kernel(position, normal, gnormal, light, is_point, fns, scene, 
                      wi[lo:hi], dist[lo:hi], cos_i[lo:hi])
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _direct_view_kernel(position, normal, gnormal, frame, wo_local, weights, where, value, is_point, fns, scene,
                         shift, tables, cube, interp, eta, fresnel_surface, do_surface, surface, brdf):
     """Surface and BRDF-approximation terms of every light sample at a View's samples, chunk by chunk."""
@@ -617,6 +617,57 @@ def _splat_kernel(pixel, values, out):
         p = pixel[i]
         for k in range(values.shape[1]):
             out[p, k] += values[i, k]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _radiance_kernel(pixel, weight, surface, ft_o, uv, m_tex, m_samples, from_texture, out):
+    """``radiance = surface + Ft(wo) M`` splatted into ``out`` (npx, 3) float32, as :meth:`Renderer.to_images` does it.
+
+    ``pixel`` is sorted (a View's samples are ordered by pixel): each run of
+    one pixel's samples is summed in sample order in float64 from 0, scaled
+    by ``weight`` and rounded to float32, per component, and the two float32
+    images are added -- the arithmetic of ``to_images(view, surface, Ft M,
+    brdf).radiance``. ``M`` is the bilinear lookup of ``m_tex`` at ``uv``
+    (``from_texture``, as :func:`~faceskin.model.texture.sample_bilinear`) or
+    ``m_samples`` (N, 3). Pixels without samples are left as they are.
+    """
+    n = pixel.shape[0]
+    n_chunks = (n + _CHUNK - 1) // _CHUNK
+    h, w = m_tex.shape[0], m_tex.shape[1]
+    for c in numba.prange(n_chunks):
+        lo = c * _CHUNK
+        hi = min(n, lo + _CHUNK)
+        while lo < hi and lo > 0 and pixel[lo] == pixel[lo - 1]:  # a run belongs to the chunk where it starts
+            lo += 1
+        while hi < n and pixel[hi] == pixel[hi - 1]:
+            hi += 1
+        i = lo
+        while i < hi:
+            p = pixel[i]
+            s0 = s1 = s2 = 0.0
+            t0 = t1 = t2 = 0.0
+            while i < hi and pixel[i] == p:
+                s0 += surface[i, 0]
+                s1 += surface[i, 1]
+                s2 += surface[i, 2]
+                f = ft_o[i]
+                if from_texture:
+                    if not (np.isfinite(uv[i, 0] * w - 0.5) and np.isfinite(uv[i, 1] * h - 0.5)):
+                        m0 = m1 = m2 = np.nan
+                    else:
+                        x0, x1, y0, y1, fx, fy = bilinear_weights(h, w, uv[i, 0], uv[i, 1])
+                        m0 = bilinear_channel(m_tex, x0, x1, y0, y1, fx, fy, 0)
+                        m1 = bilinear_channel(m_tex, x0, x1, y0, y1, fx, fy, 1)
+                        m2 = bilinear_channel(m_tex, x0, x1, y0, y1, fx, fy, 2)
+                else:
+                    m0, m1, m2 = m_samples[i, 0], m_samples[i, 1], m_samples[i, 2]
+                t0 += f * m0
+                t1 += f * m1
+                t2 += f * m2
+                i += 1
+            out[p, 0] = np.float32(s0 * weight) + np.float32(t0 * weight)
+            out[p, 1] = np.float32(s1 * weight) + np.float32(t1 * weight)
+            out[p, 2] = np.float32(s2 * weight) + np.float32(t2 * weight)
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -861,13 +912,46 @@ class Renderer:
             out.append(self.to_images(view, surface, sss, brdf))
         return out
 
+    def shade_radiance(self, views: list[View], lights) -> list[np.ndarray]:
+        """The radiance images alone, (H, W, 3) float32 per view: ``shade_views(views, lights)[k].radiance``.
+
+        Equal to it bit for bit; in the ``"texture"`` mode the subsurface
+        lookup, the ``Ft(wo)`` factor and the splat are one kernel and no
+        component images are made (the virtual dome's path).
+        """
+        mode = self.options.subsurface
+        if mode not in ("hierarchical", "texture"):
+            return [r.radiance for r in self.shade_views(views, lights)]
+        emitters = emitter_samples(lights, self.options)
+        if mode == "texture":
+            m_tex = np.ascontiguousarray(self._texture_diffusion(self.transmitted_irradiance(emitters)))
+            m_list = [None] * len(views)
+        else:
+            m_tex = np.zeros((1, 1, 3))
+            m_list = self.subsurface_exitance(views, emitters)
+        out = []
+        for view, m in zip(views, m_list):
+            surface, _ = self._direct(view, emitters, brdf_factor=False)
+            cam = view.camera
+            img = np.zeros((cam.height * cam.width, 3), dtype=np.float32)
+            _radiance_kernel(np.ascontiguousarray(view.pixel, dtype=np.int64), float(view.weight), surface,
+                             np.ascontiguousarray(view.ft_o, dtype=np.float64),
+                             np.ascontiguousarray(view.uv, dtype=np.float64), m_tex,
+                             np.zeros((0, 3)) if m is None else np.ascontiguousarray(m, dtype=np.float64),
+                             m is None, img)
+            out.append(img.reshape(cam.height, cam.width, 3))
+        return out
+
     def _shading_args(self):
         opts = self.options
         return (self._tables.tables, self._tables.space == "cube-root", opts.interpolation == "trilinear", self.eta,
                 bool(opts.surface_fresnel), bool(opts.surface))
 
-    def _direct(self, view: View, emitters):
-        """Surface term and BRDF-approximation term at the view's samples, (N, 3) each."""
+    def _direct(self, view: View, emitters, *, brdf_factor: bool = True):
+        """Surface term and BRDF-approximation term at the view's samples, (N, 3) each.
+
+        Without ``brdf_factor`` the second is the irradiance sum ``sum Ft(wi) E / pi``, not yet times ``Ft(wo) Rd``.
+        """
         n = view.n
         surface = np.zeros((n, 3))
         brdf = np.zeros((n, 3))
@@ -877,7 +961,8 @@ class Renderer:
                             np.ascontiguousarray(view.weights, dtype=np.float32), where, value, is_point,
                             *self._embree_args(), tables, cube, interp, eta, fresnel_surface, do_surface, surface,
                             brdf)
-        brdf *= view.ft_o[:, None] * view.rd
+        if brdf_factor:
+            brdf *= view.ft_o[:, None] * view.rd
         return surface, brdf
 
     def to_images(self, view: View, surface, subsurface, brdf) -> RenderResult:

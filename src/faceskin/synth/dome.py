@@ -10,11 +10,17 @@ profiles at the forehead, a cheek and below the chin. The result is a
 Lights are the outer loop: the subsurface term (irradiance at the texture
 surfels and its diffusion) is computed once per light and looked up by all
 cameras; each camera's primary rays are traced once for the whole capture.
+Only the radiance images are made (:meth:`Renderer.shade_radiance`). The
+imager and the EXR writing of one light's images run on one writer thread
+while the next light renders (numba kernels and the OpenEXR write release the
+GIL); the thread takes the images in order, so the noise draws, and hence the
+bytes, are those of a serial capture with the same seed.
 """
 
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -125,11 +131,24 @@ def virtual_capture(
         with Progress(TextColumn("[bold]capture[/]"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                       disable=not progress, transient=False) as bar:
             task = bar.add_task("lights", total=len(rig.lights))
-            for li, light in enumerate(rig.lights):
-                results = renderer.shade_views(views, [light])
-                for ci, res in enumerate(results):
-                    hdr, sat = photograph(res.radiance, imager, rng)
-                    n_sat += int(sat.sum())
+
+            def develop(li, images):
+                """Photograph and store one light's images (the writer thread; in light order)."""
+                n = 0
+                for ci, radiance in enumerate(images):
+                    hdr, sat = photograph(radiance, imager, rng)
+                    n += int(sat.sum())
                     writer.add_image(ci, li, hdr)
+                return n
+
+            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="capture-writer") as pool:
+                pending = None
+                for li, light in enumerate(rig.lights):
+                    images = renderer.shade_radiance(views, [light])
+                    if pending is not None:  # at most one light waits: bounded memory
+                        n_sat += pending.result()
+                        bar.advance(task)
+                    pending = pool.submit(develop, li, images)
+                n_sat += pending.result()
                 bar.advance(task)
     return CaptureReport(Path(out), len(rig.cameras) * len(rig.lights), n_sat, time.perf_counter() - t0)

@@ -65,7 +65,7 @@ class ImagerModel:
         return self.full_well_e / (self.electrons_per_unit * min(self.exposures))
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _electrons_mean_kernel(radiance, scale, lam, small):
     """``lam = max(L, 0) * scale`` (float32, flat), ``small[i]`` where ``0 < lam < POISSON_EXACT_BELOW``.
 
@@ -75,7 +75,7 @@ def _electrons_mean_kernel(radiance, scale, lam, small):
     """
     n = radiance.size
     n_small = 0
-    for i in numba.prange(n):
+    for i in range(n):
         v = radiance[i]
         if not v > 0.0:
             v = 0.0
@@ -101,17 +101,17 @@ def _small_indices(small, n_small, lam):
     return idx, vals
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _counts_kernel(lam, z, read_var, idx, poisson, z_small, read_noise, full_well, gain, sat_level, counts, sat):
     """Electrons -> clipped well -> ADC counts (float32 steps of :func:`expose`, numpy's order)."""
     n = lam.size
-    for i in numba.prange(n):
+    for i in range(n):
         lv = lam[i]
         e = lv + z[i] * np.sqrt(lv + read_var)
         lam[i] = e  # lam now holds the electrons
     for k in range(idx.size):
         lam[idx[k]] = np.float32(poisson[k]) + z_small[k] * read_noise
-    for i in numba.prange(n):
+    for i in range(n):
         e = lam[i]
         e = e if e > np.float32(0.0) else np.float32(0.0)
         e = e if e < full_well else full_well
@@ -152,11 +152,11 @@ def expose(radiance: np.ndarray, exposure: float, imager: ImagerModel, rng: np.r
     return counts.reshape(shape), sat.reshape(shape)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _merge_kernel(counts, saturated, exposures, gain, electrons_per_unit, saturation_radiance, merged, all_sat):
     """float64 weighted merge of :func:`merge_hdr` (same steps and order), float32 out."""
     n = counts.shape[1]
-    for i in numba.prange(n):
+    for i in range(n):
         num = 0.0
         den = 0.0
         for k in range(counts.shape[0]):
