@@ -62,8 +62,8 @@ def test_dask_and_single_process_results_equal(capture, basis, pool, small_tiles
     for name in ("coeffs", "albedo", "normal", "translucency"):
         a, b = getattr(local.model, name), getattr(dask.model, name)
         assert a.shape == b.shape and np.array_equal(a, b), name
-    assert np.array_equal(local.full_model.coeffs, dask.full_model.coeffs)
-    assert np.array_equal(local.full_model.albedo, dask.full_model.albedo)
+    assert np.array_equal(local.sample, dask.sample)
+    assert np.array_equal(local.sample_coeffs, dask.sample_coeffs, equal_nan=True)  # the full-basis NNLS
     np.testing.assert_array_equal(local.model.basis.tables, dask.model.basis.tables)
     assert local.residual_full == dask.residual_full and local.residual_nmf == dask.residual_nmf
     assert local.counts == dask.counts

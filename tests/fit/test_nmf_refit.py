@@ -13,9 +13,8 @@ import pytest
 
 from faceskin.errors import InputError
 from faceskin.fit.basis import nmf, refit_basis_in_data_space
-from faceskin.fit.diffuse import albedo_from_tile
-from faceskin.fit.pipeline import FitOptions, _fit_tile_system, _gram_tile
-from faceskin.fit.specular import batched_nnls
+from faceskin.fit.diffuse import albedo_from_tile, interface_reflection
+from faceskin.fit.specular import batched_nnls, fit_lumitexels, fit_lumitexels_csr
 from faceskin.model.brdf import disk_filter
 
 P, N, K, k = 400, 60, 12, 3
@@ -115,8 +114,9 @@ def test_bad_input_is_a_typed_error(problem):
         refit_basis_in_data_space(G, b, H, extrapolate=-1.0)
 
 
-def test_pipeline_gram_data_is_the_fit_system(make_tile, small_basis):
-    """The Gram data of ``_gram_tile`` give the full-basis fit's own residual, lumitexel by lumitexel."""
+def test_gram_data_are_the_fit_system(make_tile, small_basis):
+    """The normal equations ``fit_lumitexels_csr(gram=True)`` returns give the fit's own residual, lumitexel by
+    lumitexel, and the CSR fit is the padded-layout fit bit for bit."""
     rng = np.random.default_rng(3)
     n = rng.normal(size=(40, 3)) * [0.2, 0.2, 1.0] + [0.0, 0.0, 2.0]
 
@@ -130,14 +130,16 @@ def test_pipeline_gram_data_is_the_fit_system(make_tile, small_basis):
     tile = make_tile(n, fr_cos_fn=fr_cos, n_lights=60, n_cameras=6)
     albedo = albedo_from_tile(tile, eta=1.3)
     fit_basis = disk_filter(small_basis.to_space("cube-root"), 0.002)
-    opts = FitOptions(size=16)
-    _, fit = _fit_tile_system(tile, albedo, fit_basis, opts, 1.3)
+    ir = interface_reflection(tile, albedo)
+    fit, (G, b, yy) = fit_lumitexels_csr(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, fit_basis, valid=ir.valid,
+                                         cosine_in_data=True, chunk_size=7, gram=True)
     rows = np.flatnonzero(fit.n_samples >= 20)[[0, 3, 4, 17, -1]]
-    G, b, yy = _gram_tile(tile, albedo, rows, fit_basis, opts, 1.3)
     x = fit.coeffs[rows]
-    r2 = np.einsum("pa,pab,pb->p", x, G, x) - 2 * np.einsum("pa,pa->p", x, b) + yy
+    r2 = np.einsum("pa,pab,pb->p", x, G[rows], x) - 2 * np.einsum("pa,pa->p", x, b[rows]) + yy[rows]
     np.testing.assert_allclose(np.sqrt(np.maximum(r2, 0.0)), fit.residual[rows], rtol=1e-6,
                                atol=1e-9 * np.sqrt(yy).max())
-    assert np.all(yy > 0) and np.allclose(G, G.transpose(0, 2, 1))
-    G0, b0, y0 = _gram_tile(tile, albedo, rows[:0], fit_basis, opts, 1.3)
-    assert G0.shape == (0, small_basis.n_basis, small_basis.n_basis) and b0.shape == (0, small_basis.n_basis)
+    assert np.all(yy[rows] > 0) and np.allclose(G, G.transpose(0, 2, 1))
+    pad = ir.padded()
+    padded = fit_lumitexels(pad["wi_local"], pad["wo_local"], pad["reflectance"], pad["valid"], fit_basis,
+                            cosine_in_data=True)
+    assert np.array_equal(fit.coeffs, padded.coeffs) and np.array_equal(fit.residual, padded.residual)

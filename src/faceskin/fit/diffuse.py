@@ -91,6 +91,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
 from faceskin.fit.lumitexels import LumitexelStore, LumitexelTile
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
@@ -381,30 +382,48 @@ def interface_reflection(
         sl = slice(tile.start, tile.stop)
     else:
         raise InputError(f"albedo has {n_all} surfels; the tile covers {tile.start}:{tile.stop}")
-    rd, nrm = albedo.rd[sl], albedo.normal[sl]
+    rd = np.ascontiguousarray(albedo.rd[sl], dtype=np.float64)
+    t, s, n = (np.ascontiguousarray(v) for v in local_frame(albedo.normal[sl]))
+    m = tile.n_total
+    wi_l, wo_l, r_rgb = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    r, valid = np.empty(m), np.empty(m, dtype=np.bool_)
+    if m:
+        parallel_for(_interface_kernel, tile.n_surfels,
+                     (np.ascontiguousarray(tile.offsets, dtype=np.int64), np.ascontiguousarray(tile.wi),
+                      np.ascontiguousarray(tile.wo), t, s, n, np.ascontiguousarray(tile.fr_cos), rd,
+                      float(albedo.eta), _REDUCE.index(reduce), wi_l, wo_l, r_rgb, r, valid), None, min_items=256)
+    ci = wi_l[:, 2]
     js = tile.sample_surfel
-    t, s, n = local_frame(nrm)
-    t, s, n = t[js], s[js], n[js]
-    wi, wo = tile.wi, tile.wo
-
-    def local(d):
-        return np.stack([np.einsum("ij,ij->i", d, t), np.einsum("ij,ij->i", d, s), np.einsum("ij,ij->i", d, n)], 1)
-
-    wi_l, wo_l = local(wi), local(wo)
-    ci, co = wi_l[:, 2], wo_l[:, 2]
-    ft = fresnel_transmittance(ci, albedo.eta) * fresnel_transmittance(co, albedo.eta)
-    rd_s = rd[js]
-    # R_i = fr_i - (Rd / pi) Ft Ft, in fr_cos units (times cos_i)  (PAPER.md §4)
-    r_rgb = np.asarray(tile.fr_cos, dtype=np.float64) - rd_s / np.pi * (ft * np.clip(ci, 0.0, None))[:, None]
-    valid = (ci > 0) & (co > 0) & np.isfinite(rd_s).all(axis=1)
-    if reduce == "mean":
-        r = r_rgb.mean(axis=1)
-    elif reduce == "min":
-        r = r_rgb.min(axis=1)
-    else:
-        r = r_rgb[:, ("red", "green", "blue").index(reduce)].copy()
     return InterfaceReflection(r_cos=r, r_cos_rgb=r_rgb, wi_local=wi_l, wo_local=wo_l, cos_i=ci, valid=valid,
                                sample_surfel=js, offsets=np.asarray(tile.offsets, np.int64), reduce=reduce)
+
+
+@numba.njit(cache=True, nogil=True)
+def _interface_kernel(offsets, wi, wo, t, s, n, fr_cos, rd, eta, reduce, wi_l, wo_l, r_rgb, r, valid, start, stop):  # pragma: no cover
+    """Local directions, ``R_cos = fr_cos - (Rd / pi) Ft Ft cos_i`` and its reduction, surfels ``start:stop``.
+
+    ``reduce``: index into ``_REDUCE`` ("mean", "min", "red", "green", "blue").
+    """
+    for j in range(start, stop):
+        has_rd = np.isfinite(rd[j, 0]) and np.isfinite(rd[j, 1]) and np.isfinite(rd[j, 2])
+        for q in range(offsets[j], offsets[j + 1]):
+            for d, out in ((wi, wi_l), (wo, wo_l)):
+                x, y, z = d[q, 0], d[q, 1], d[q, 2]
+                out[q, 0] = x * t[j, 0] + y * t[j, 1] + z * t[j, 2]
+                out[q, 1] = x * s[j, 0] + y * s[j, 1] + z * s[j, 2]
+                out[q, 2] = x * n[j, 0] + y * n[j, 1] + z * n[j, 2]
+            ci, co = wi_l[q, 2], wo_l[q, 2]
+            ft = (1.0 - fr_dielectric_scalar(ci, eta)) * (1.0 - fr_dielectric_scalar(co, eta))
+            w = ft * max(ci, 0.0)
+            for k in range(3):
+                r_rgb[q, k] = fr_cos[q, k] - rd[j, k] / np.pi * w
+            valid[q] = ci > 0.0 and co > 0.0 and has_rd
+            if reduce == 0:
+                r[q] = (r_rgb[q, 0] + r_rgb[q, 1] + r_rgb[q, 2]) / 3.0
+            elif reduce == 1:
+                r[q] = min(r_rgb[q, 0], min(r_rgb[q, 1], r_rgb[q, 2]))
+            else:
+                r[q] = r_rgb[q, reduce - 2]
 
 
 def refine_albedo(

@@ -186,21 +186,18 @@ class TilePool:
     def map(self, func: Callable, tiles: Iterable, *shared, extra: Callable | None = None,
             progress: bool = False, label: str = "tiles", total: int | None = None) -> Iterator[tuple]:
         """``(tile, func(tile, *extra(tile), *shared))`` for every tile, in tile order (see :func:`map_tiles`)."""
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from faceskin._progress import progress as progress_bar
 
         if total is None and hasattr(tiles, "__len__"):
             total = len(tiles)
-        bar = Progress(TextColumn(f"[bold]{label}[/]"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                       disable=not progress, transient=False)
-        with bar:
-            task = bar.add_task(label, total=total)
+        with progress_bar(label, total, progress) as bar:
             if self.client is None:
                 for tile in tiles:
                     out = func(tile, *(extra(tile) if extra is not None else ()), *shared)
-                    bar.advance(task)
+                    bar.advance()
                     yield tile, out
                 return
-            yield from self._map_dask(func, tiles, shared, extra, lambda: bar.advance(task))
+            yield from self._map_dask(func, tiles, shared, extra, bar.advance)
 
     def _map_dask(self, func, tiles, shared, extra, advance) -> Iterator[tuple]:
         client = self.client

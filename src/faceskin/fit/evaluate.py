@@ -139,7 +139,7 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     ``albedo_median_rel`` (3,), ``sigma_tr_rel`` {site: (3,)},
     ``residual_full``, ``residual_nmf``, and with ``holdout``:
     ``relight_lights``, ``relight_camera``, ``relight_lights_full``,
-    ``relight_camera_full``, ``relight_lights_truth``, ``relight_camera_truth``.
+    ``relight_camera_full`` (a fit with a full-basis model only), ``relight_lights_truth``, ``relight_camera_truth``.
     """
     from faceskin.geometry.surfels import surfels_from_texture
 
@@ -161,7 +161,8 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
            "normal_texels": int(seen.sum()),
            "albedo_median_rel": np.median(np.abs(a_fit - a_gt) / a_gt, axis=0),
            "albedo_texels": int(good.sum()),
-           "residual_full": result.residual_full, "residual_nmf": result.residual_nmf}
+           "residual_full": result.residual_full, "residual_nmf": result.residual_nmf,
+           "k": int(model.basis.n_basis)}
     gs, gtx = surfels_from_texture(ground_truth.mesh, ground_truth.translucency.shape[0])
     gt_tr = ground_truth.translucency[gtx[:, 0], gtx[:, 1]].astype(np.float64)
     out["sigma_tr_rel"] = {}
@@ -171,7 +172,8 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     if holdout is not None and relight:
         for key, pairs in (("lights", holdout.light_pairs), ("camera", holdout.camera_pairs)):
             out[f"relight_{key}"] = relighting_error(model, capture, pairs)["rmse_rel"]
-            out[f"relight_{key}_full"] = relighting_error(result.full_model, capture, pairs)["rmse_rel"]
+            if result.full_model is not None:  # a fit with FitOptions.full_basis="everywhere"
+                out[f"relight_{key}_full"] = relighting_error(result.full_model, capture, pairs)["rmse_rel"]
             out[f"relight_{key}_truth"] = relighting_error(ground_truth, capture, pairs)["rmse_rel"]
     return out
 
@@ -188,13 +190,15 @@ def recovery_rows(rec: dict) -> list[tuple[str, str, str]]:
     for loc, v in rec["sigma_tr_rel"].items():
         rows.append((f"sigma_tr at the {loc} sensor site (R / G / B)", pct(v), "within 5 %"))
     if "relight_lights" in rec:
-        rows += [("relighting, held-out lights (4-basis NMF model)", pct(rec["relight_lights"]), "<= 5 %"),
-                 ("relighting, held-out camera (4-basis NMF model)", pct(rec["relight_camera"]), "<= 5 %"),
-                 ("relighting, held-out lights / camera (full-basis model)",
-                  f"{pct(rec['relight_lights_full'])} / {pct(rec['relight_camera_full'])}", ""),
-                 ("relighting, ground truth itself (sensor noise floor)",
-                  f"{pct(rec['relight_lights_truth'])} / {pct(rec['relight_camera_truth'])}", "")]
+        k = rec.get("k", 4)
+        rows += [(f"relighting, held-out lights ({k}-basis NMF model)", pct(rec["relight_lights"]), "<= 5 %"),
+                 (f"relighting, held-out camera ({k}-basis NMF model)", pct(rec["relight_camera"]), "<= 5 %")]
+        if "relight_lights_full" in rec:
+            rows.append(("relighting, held-out lights / camera (full-basis model)",
+                         f"{pct(rec['relight_lights_full'])} / {pct(rec['relight_camera_full'])}", ""))
+        rows.append(("relighting, ground truth itself (sensor noise floor)",
+                     f"{pct(rec['relight_lights_truth'])} / {pct(rec['relight_camera_truth'])}", ""))
     ratio = rec["residual_nmf"] / rec["residual_full"]
-    rows.append(("NMF fit residual / full-basis fit residual (median relative)",
+    rows.append(("NMF fit residual / full-basis fit residual (median relative, NMF sample)",
                  f"{rec['residual_nmf']:.4f} / {rec['residual_full']:.4f} = {ratio:.3f}", "<= 1.10"))
     return rows

@@ -110,6 +110,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from faceskin._parallel import parallel_for
+from faceskin._progress import progress as progress_bar
 from faceskin.errors import FileFormatError, GeometryError, InputError, MissingFileError
 from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster
 from faceskin.geometry.subdivision import subdivide_to
@@ -348,12 +350,15 @@ class LumitexelTile:
 
     @cached_property
     def _geometry(self):
-        p = self.position[self.sample_surfel]
-        to_light = self.light_position[self.light.astype(np.int64)] - p
-        dist = np.linalg.norm(to_light, axis=1)
-        wi = to_light / dist[:, None]
-        to_cam = self.camera_center[self.camera.astype(np.int64)] - p
-        wo = to_cam / np.linalg.norm(to_cam, axis=1, keepdims=True)
+        m = self.n_total
+        wi, wo, dist = np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
+        if m:
+            parallel_for(_directions_kernel, self.n_surfels,
+                         (np.ascontiguousarray(self.offsets, dtype=np.int64), np.ascontiguousarray(self.position, dtype=np.float64),
+                          np.ascontiguousarray(self.light), np.ascontiguousarray(self.camera),
+                          np.ascontiguousarray(self.light_position, dtype=np.float64),
+                          np.ascontiguousarray(self.camera_center, dtype=np.float64), wi, wo, dist),
+                          None, min_items=256)
         return wi, wo, dist
 
     @property
@@ -393,12 +398,50 @@ class LumitexelTile:
     def cos_o(self) -> np.ndarray:
         return self.wo_local[:, 2]
 
+    def part(self, j0: int, j1: int) -> LumitexelTile:
+        """Local surfels ``j0:j1`` as a tile of their own (global ``start + j0 : start + j1``; views, no copies).
+
+        The per-sample arrays a stage derives (directions, frames, gathers)
+        then exist for one part at a time: a tile's stages run part by part to
+        bound their memory (:mod:`faceskin.fit.pipeline`).
+        """
+        j0, j1 = int(j0), int(j1)
+        if not 0 <= j0 <= j1 <= self.n_surfels:
+            raise InputError(f"part {j0}:{j1} outside the tile's {self.n_surfels} surfels")
+        lo, hi = int(self.offsets[j0]), int(self.offsets[j1])
+        return LumitexelTile(start=self.start + j0, stop=self.start + j1, offsets=np.asarray(self.offsets[j0:j1 + 1]) - lo,
+                             camera=self.camera[lo:hi], light=self.light[lo:hi], fr_cos=self.fr_cos[lo:hi],
+                             position=self.position[j0:j1], normal=self.normal[j0:j1],
+                             light_position=self.light_position, camera_center=self.camera_center)
+
+    def parts(self, n: int) -> Iterator[LumitexelTile]:
+        """The tile in consecutive parts of at most ``n`` surfels (:meth:`part`)."""
+        n = max(1, int(n))
+        for j0 in range(0, self.n_surfels, n):
+            yield self.part(j0, min(j0 + n, self.n_surfels))
+
     def lumitexel(self, j: int) -> dict[str, np.ndarray]:
         """The samples of local surfel ``j`` as a dict (``camera``, ``light``, ``fr_cos``, ``wi``, ``wo``, ...)."""
         s = slice(int(self.offsets[j]), int(self.offsets[j + 1]))
         return {"camera": self.camera[s], "light": self.light[s], "fr_cos": self.fr_cos[s], "wi": self.wi[s],
                 "wo": self.wo[s], "wi_local": self.wi_local[s], "wo_local": self.wo_local[s],
                 "cos_i": self.cos_i[s], "cos_o": self.cos_o[s]}
+
+
+@numba.njit(cache=True, nogil=True)
+def _directions_kernel(offsets, position, light, camera, light_pos, cam_center, wi, wo, dist, start, stop):  # pragma: no cover
+    """Unit directions to the light and the camera, and the light distance, of surfels ``start:stop``'s samples."""
+    for j in range(start, stop):
+        px, py, pz = position[j, 0], position[j, 1], position[j, 2]
+        for q in range(offsets[j], offsets[j + 1]):
+            li, ci = light[q], camera[q]
+            ax, ay, az = light_pos[li, 0] - px, light_pos[li, 1] - py, light_pos[li, 2] - pz
+            d = np.sqrt(ax * ax + ay * ay + az * az)
+            wi[q, 0], wi[q, 1], wi[q, 2] = ax / d, ay / d, az / d
+            dist[q] = d
+            bx, by, bz = cam_center[ci, 0] - px, cam_center[ci, 1] - py, cam_center[ci, 2] - pz
+            e = np.sqrt(bx * bx + by * by + bz * bz)
+            wo[q, 0], wo[q, 1], wo[q, 2] = bx / e, by / e, bz / e
 
 
 @dataclass(eq=False)
@@ -738,8 +781,6 @@ def _write_store_meta(root: Path, store: LumitexelStore) -> None:
 
 def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, workers, progress, tile_size,
              intensity) -> LumitexelStore:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     rig = capture.rig
     s = sset.surfels
     n = len(s)
@@ -770,10 +811,8 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
     cams_with_samples = np.zeros(n, np.int64)
     n_tiles = (n + tile_size - 1) // tile_size
 
-    with Progress(TextColumn("[bold]lumitexels[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeRemainingColumn(), disable=not progress, transient=False) as bar:
-        # -- pass 1: light visibility of every surfel (view independent, once per light)
-        task = bar.add_task("lights", total=n_light)
+    # -- pass 1: light visibility of every surfel (view independent, once per light)
+    with progress_bar("lumitexels: light visibility", n_light, progress) as bar:
         light_facing = np.zeros((n, n_light), dtype=bool)
         lit = np.zeros((n, n_light), dtype=bool)
         for li in range(n_light):
@@ -783,9 +822,9 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
             idx = np.flatnonzero(facing)
             if idx.size:
                 lit[idx, li] = caster.visible(pos[idx], hn[idx], light_pos[li], epsilon_mm=eps)
-            bar.advance(task)
-        # -- pass 2: camera by camera, light by light
-        task = bar.add_task("images", total=int(present.sum()))
+            bar.advance()
+    # -- pass 2: camera by camera, light by light
+    with progress_bar("lumitexels: images", int(present.sum()), progress) as bar:
         for ci, cam in enumerate(rig.cameras):
             pl = present[ci]
             if not pl.any():
@@ -827,15 +866,15 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
                     if n_buf >= _FLUSH_SAMPLES:
                         _flush(sink, buffered, tile_size)
                         buffered, n_buf = [], 0
-                bar.advance(task)
+                bar.advance()
             _flush(sink, buffered, tile_size)
             cams_with_samples += got_sample
-        tiles = []
-        for k in range(n_tiles):
-            start = k * tile_size
-            tiles.append(sink.finish(k, start, min(start + tile_size, n)))
-        if hasattr(sink, "close"):
-            sink.close()
+    tiles = []
+    for k in range(n_tiles):
+        start = k * tile_size
+        tiles.append(sink.finish(k, start, min(start + tile_size, n)))
+    if hasattr(sink, "close"):
+        sink.close()
 
     cnt = LumitexelCounts(**counts, n_cameras=cams_with_samples)
     msgs, input_counts = _input_report(rig, root, present, cam_ok, cam_in_frame, light_read, light_sat, image_nan,

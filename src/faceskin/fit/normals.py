@@ -80,6 +80,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
 from faceskin.fit.lumitexels import LumitexelStore, LumitexelTile
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
@@ -463,38 +464,73 @@ def refine_normals(tile: LumitexelTile, normal, surface_cos, *, eta: float = ETA
 
 
 def _refine_normals_kernel(tile, nrm0, s_cos, eta, min_cos, max_surface, max_turn_deg, iterations):
-    from faceskin.model.fresnel import fresnel_transmittance
+    out = np.empty_like(nrm0)
+    if tile.n_surfels:
+        d = np.asarray(tile.fr_cos, dtype=np.float64).mean(axis=1) - s_cos  # the diffuse part, fr_cos units
+        parallel_for(_refine_normals_range, tile.n_surfels,
+                     (np.ascontiguousarray(tile.offsets, dtype=np.int64), np.ascontiguousarray(tile.wi),
+                      np.ascontiguousarray(tile.wo), np.ascontiguousarray(nrm0), s_cos, d, eta, min_cos, max_surface,
+                      np.cos(np.radians(max_turn_deg)), iterations, out), None, min_items=256)
+    return out
 
-    js = tile.sample_surfel
-    n = tile.n_surfels
-    wi, wo = tile.wi, tile.wo
-    d = np.asarray(tile.fr_cos, dtype=np.float64).mean(axis=1) - s_cos  # the diffuse part, fr_cos units
-    ci0 = np.einsum("ij,ij->i", wi, nrm0[js])
-    co0 = np.einsum("ij,ij->i", wo, nrm0[js])
-    # the samples are chosen once, at the current normal (the surface term was evaluated there)
-    use = (ci0 > min_cos) & (co0 > min_cos) & (s_cos <= max_surface * np.maximum(d, 0.0)) & (d > 0)
-    nrm = nrm0.copy()
-    ok = np.zeros(n, bool)
-    for _ in range(iterations):
-        ci = np.einsum("ij,ij->i", wi, nrm[js])
-        co = np.einsum("ij,ij->i", wo, nrm[js])
-        ft = fresnel_transmittance(np.clip(ci, 0, 1), eta) * fresnel_transmittance(np.clip(co, 0, 1), eta)
-        # d_q = Ft_q (b . wi_q), b = (mean Rd / pi) n: rows a_q = Ft_q wi_q (PAPER.md §3)
-        a = np.where(use[:, None], ft[:, None] * wi, 0.0)
-        M = np.empty((n, 3, 3))
-        for r in range(3):
-            for c in range(r, 3):
-                M[:, r, c] = M[:, c, r] = np.bincount(js, weights=a[:, r] * a[:, c], minlength=n)
-        rhs = np.stack([np.bincount(js, weights=a[:, r] * np.where(use, d, 0.0), minlength=n) for r in range(3)], 1)
-        tr = np.trace(M, axis1=1, axis2=2)
-        det = np.linalg.det(M)
-        good = (tr > 0) & (det > 1e-3 * (tr / 3.0) ** 3)
-        b = np.zeros((n, 3))
-        b[good] = np.linalg.solve(M[good], rhs[good][..., None])[..., 0]
-        length = np.linalg.norm(b, axis=1)
-        good &= length > 0
-        cand = np.where(good[:, None], b / np.where(length > 0, length, 1.0)[:, None], nrm0)
-        turn = np.einsum("ij,ij->i", cand, nrm0)
-        ok = good & (turn >= np.cos(np.radians(max_turn_deg)))
-        nrm = np.where(ok[:, None], cand, nrm0)
-    return nrm
+
+@numba.njit(cache=True, nogil=True)
+def _refine_normals_range(offsets, wi, wo, nrm0, s_cos, d, eta, min_cos, max_surface, cos_turn, iterations, out,
+                          start, stop):  # pragma: no cover - numba kernel
+    """Per surfel: photometric stereo on ``d = mean(fr_cos) - s_cos``, Fresnel re-weighted (module docstring).
+
+    The samples are chosen once, at the current normal (where the surface
+    term was evaluated): both cosines above ``min_cos``, ``d > 0`` and the
+    surface term at most ``max_surface d``. With ``d_q = Ft_q (b . wi_q)``,
+    ``b = (mean Rd / pi) n``, rows ``a_q = Ft_q wi_q`` (PAPER.md §3): ``b``
+    solves the 3 x 3 normal equations; it is trusted when they are well
+    conditioned (``det > 1e-3 (tr / 3)^3``) and it turns less than the limit.
+    """
+    for j in range(start, stop):
+        lo, hi = offsets[j], offsets[j + 1]
+        n0x, n0y, n0z = nrm0[j, 0], nrm0[j, 1], nrm0[j, 2]
+        cx, cy, cz = n0x, n0y, n0z
+        for _ in range(iterations):
+            m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+            r0 = r1 = r2 = 0.0
+            for q in range(lo, hi):
+                ci0 = wi[q, 0] * n0x + wi[q, 1] * n0y + wi[q, 2] * n0z
+                co0 = wo[q, 0] * n0x + wo[q, 1] * n0y + wo[q, 2] * n0z
+                dq = d[q]
+                if not (ci0 > min_cos and co0 > min_cos and dq > 0.0 and s_cos[q] <= max_surface * dq):
+                    continue
+                ci = wi[q, 0] * cx + wi[q, 1] * cy + wi[q, 2] * cz
+                co = wo[q, 0] * cx + wo[q, 1] * cy + wo[q, 2] * cz
+                ft = (1.0 - fr_dielectric_scalar(ci, eta)) * (1.0 - fr_dielectric_scalar(co, eta))
+                a0, a1, a2 = ft * wi[q, 0], ft * wi[q, 1], ft * wi[q, 2]
+                m00 += a0 * a0
+                m01 += a0 * a1
+                m02 += a0 * a2
+                m11 += a1 * a1
+                m12 += a1 * a2
+                m22 += a2 * a2
+                r0 += a0 * dq
+                r1 += a1 * dq
+                r2 += a2 * dq
+            tr = m00 + m11 + m22
+            c00 = m11 * m22 - m12 * m12
+            c01 = m02 * m12 - m01 * m22
+            c02 = m01 * m12 - m02 * m11
+            det = m00 * c00 + m01 * c01 + m02 * c02
+            ok = False
+            if tr > 0.0 and det > 1e-3 * (tr / 3.0) ** 3:
+                c11 = m00 * m22 - m02 * m02
+                c12 = m01 * m02 - m00 * m12
+                c22 = m00 * m11 - m01 * m01
+                bx = (c00 * r0 + c01 * r1 + c02 * r2) / det  # the adjugate (symmetric M) over the determinant
+                by = (c01 * r0 + c11 * r1 + c12 * r2) / det
+                bz = (c02 * r0 + c12 * r1 + c22 * r2) / det
+                length = np.sqrt(bx * bx + by * by + bz * bz)
+                if length > 0.0:
+                    bx, by, bz = bx / length, by / length, bz / length
+                    ok = bx * n0x + by * n0y + bz * n0z >= cos_turn
+            if ok:
+                cx, cy, cz = bx, by, bz
+            else:
+                cx, cy, cz = n0x, n0y, n0z
+        out[j, 0], out[j, 1], out[j, 2] = cx, cy, cz

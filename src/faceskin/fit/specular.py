@@ -133,6 +133,10 @@ __all__ = [
     "STATUS",
     "batched_nnls",
     "fit_lumitexels",
+    "LumitexelSystems",
+    "fit_lumitexels_csr",
+    "gram_systems",
+    "lumitexel_systems",
     "iter_fit_lumitexels",
 ]
 
@@ -1376,3 +1380,219 @@ def fit_lumitexels(wi_local, wo_local, reflectance, valid, basis: BRDFBasis, *, 
         if progress is not None:
             progress(sum(q.coeffs.shape[0] for q in parts), P)
     return LumitexelFit.concatenate(parts)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _gram_kernel(T, sc, y, off, G, b, yy):  # pragma: no cover - numba kernel
+    """Per lumitexel p: ``G_p = A^T A``, ``b_p = A^T y`` and ``||y||^2``, ``A = sc[:, None] T`` on rows off[p]:off[p+1].
+
+    The Gram matrix of ``[A, y]^T`` (``K + 1`` rows, padded to a multiple of
+    4), loaded and formed by the NNLS's own kernels (:func:`_load_transposed`,
+    :func:`_gram`: 4 x 4 register blocks, dot products over the samples);
+    sequential sums, the same bits wherever it runs.
+    """
+    K = T.shape[1]
+    kp = (K + 1 + 3) // 4 * 4
+    n_max = 0
+    for p in range(off.size - 1):
+        n_max = max(n_max, off[p + 1] - off[p])
+    At = np.zeros((kp, n_max))
+    S = np.empty((kp, kp))
+    every_row = np.empty(0, dtype=np.int64)  # sample q is row q of T
+    for p in range(off.size - 1):
+        n = off[p + 1] - off[p]
+        _load_transposed(T, every_row, sc, y, off[p], n, K, At[:, :n])
+        _gram(At[:, :n], S)
+        for j in range(K):
+            for m in range(j, K):
+                G[p, j, m] = S[j, m]
+                G[p, m, j] = S[j, m]
+            b[p, j] = S[j, K]
+        yy[p] = S[K, K]
+
+
+def gram_systems(T, s, y, offsets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``G_p = A_p^T A_p``, ``b_p = A_p^T y_p``, ``||y_p||^2`` of systems ``A_p = diag(s) T`` on CSR rows.
+
+    The normal equations of the lumitexel systems that
+    :func:`fit_lumitexels_csr` solves (``gram=True`` returns them), the data
+    of the data-space NMF refit (:func:`faceskin.fit.basis.refit_basis_in_data_space`).
+    ``T`` (M, K) float32 or float64 gathered basis rows, ``s``, ``y`` (M,),
+    ``offsets`` (P + 1,). Returns ``G`` (P, K, K), ``b`` (P, K), ``yy`` (P,).
+    """
+    T = np.ascontiguousarray(T)
+    off = np.ascontiguousarray(offsets, dtype=np.int64)
+    P, K = off.size - 1, T.shape[1]
+    G = np.zeros((P, K, K))
+    b = np.zeros((P, K))
+    yy = np.zeros(P)
+    if P:
+        _gram_kernel(T, np.ascontiguousarray(s, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64), off,
+                     G, b, yy)
+    return G, b, yy
+
+
+def _check_csr(wi, wo, refl, offsets, valid):
+    """Validated CSR sample arrays of :func:`fit_lumitexels_csr`."""
+    wi = _as_real(wi, "wi_local")
+    wo = _as_real(wo, "wo_local")
+    refl = _as_real(refl, "reflectance")
+    off = np.asarray(offsets)
+    if off.ndim != 1 or off.size < 2 or not np.issubdtype(off.dtype, np.integer):
+        raise InputError(f"offsets must be a 1-D integer array of P + 1 >= 2 entries, got {off.dtype} {off.shape}")
+    off = off.astype(np.int64)
+    M = int(off[-1])
+    if off[0] != 0 or (np.diff(off) < 0).any():
+        raise InputError("offsets must start at 0 and never decrease")
+    if refl.shape != (M,) or wi.shape != (M, 3) or wo.shape != (M, 3):
+        raise InputError(f"reflectance, wi_local, wo_local must have shapes {(M,)}, {(M, 3)}, {(M, 3)} "
+                         f"(offsets[-1] = {M}), got {refl.shape}, {wi.shape}, {wo.shape}")
+    use = np.ones(M, dtype=bool) if valid is None else np.asarray(valid)
+    if use.shape != (M,) or use.dtype != np.bool_:
+        raise InputError(f"valid must be a boolean array of shape {(M,)}, got {use.dtype} {use.shape}")
+    return wi, wo, refl, off, use & (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
+
+
+@dataclass
+class LumitexelSystems:
+    """The fit systems of a batch of lumitexels, gathered once: solve them for any subset of the basis columns.
+
+    Row ``q`` of lumitexel ``p`` (``offsets[p] <= q < offsets[p + 1]``) is
+    ``A_q = s_q T_q`` with right-hand side ``y_q`` (module docstring); it is
+    sample ``rows[q]`` of the caller's arrays. Gathering (the half/difference
+    coordinates and the eight table rows of a trilinear lookup) is the costly
+    part of building a system, so several bases are gathered as the columns of
+    one table and solved column group by column group
+    (:func:`faceskin.fit.pipeline.fit_capture` fits every k of Figure 7 this way).
+
+    Attributes
+    ----------
+    T : (M, K) float32 gathered basis values (fit space)
+    s, y : (M,) float64 row scales and right-hand sides
+    offsets : (P + 1,) int64
+    rows : (M,) int64 sample index in the caller's arrays
+    problem : (M,) int64 lumitexel of each row
+    space : str
+    names : tuple of str, the basis's names (one per column of ``T``)
+    """
+
+    T: np.ndarray
+    s: np.ndarray
+    y: np.ndarray
+    offsets: np.ndarray
+    rows: np.ndarray
+    problem: np.ndarray
+    space: str
+    names: tuple
+
+    @property
+    def n_problems(self) -> int:
+        return int(self.offsets.size - 1)
+
+    def _columns(self, columns):
+        if columns is None:
+            return self.T, self.names
+        c0, c1 = columns
+        return np.ascontiguousarray(self.T[:, c0:c1]), self.names[c0:c1]
+
+    def solve(self, columns: tuple[int, int] | None = None, *, tol: float = 1e-10, max_iter: int | None = None,
+              workers=None) -> LumitexelFit:
+        """Batched NNLS of every system over columns ``c0:c1`` of ``T`` (None: all)."""
+        T, names = self._columns(columns)
+        K = T.shape[1]
+        tol, max_iter = _check_tol(tol, max_iter, K)
+        res = _run_solver(T, np.empty(0, dtype=np.int64), self.s, self.y, self.offsets, K, tol, max_iter,
+                          resolve_workers(workers), what="the gathered basis values")
+        y_norm = np.sqrt(np.bincount(self.problem, weights=self.y * self.y, minlength=self.n_problems))
+        rel = np.divide(res.rnorm, y_norm, out=np.zeros_like(y_norm), where=y_norm > 0)
+        return LumitexelFit(res.x, res.rnorm, rel, res.condition, res.n_samples, res.n_active, res.status,
+                            self.space, names)
+
+    def gram(self, columns: tuple[int, int] | None = None):
+        """The systems' normal equations over columns ``c0:c1`` (:func:`gram_systems`)."""
+        return gram_systems(self._columns(columns)[0], self.s, self.y, self.offsets)
+
+    def surface(self, coeffs, columns: tuple[int, int] | None = None) -> np.ndarray:
+        """(M,) ``fs`` of each row's lumitexel: ``sum_k c_k t_k`` (linear) or its cube (cube-root), 1/sr.
+
+        ``coeffs`` (P, k) over the columns ``c0:c1``; NaN counts as 0. The
+        same BRDF as :meth:`faceskin.model.brdf.BRDFBasis.evaluate` from the
+        gathered (float32) values.
+        """
+        T, _ = self._columns(columns)
+        c = np.nan_to_num(np.asarray(coeffs, dtype=np.float64), nan=0.0)
+        if c.shape != (self.n_problems, T.shape[1]):
+            raise InputError(f"coeffs must have shape {(self.n_problems, T.shape[1])}, got {c.shape}")
+        v = np.einsum("ij,ij->i", T, c[self.problem].astype(np.float32), dtype=np.float64)
+        return v * v * v if self.space == "cube-root" else v
+
+
+def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis, *, valid=None,
+                      space: str = "cube-root", interpolation: str = "trilinear", eta: float | None = 1.3,
+                      cosine_in_data: bool = False, workers=None, where: str = "") -> LumitexelSystems:
+    """The fit systems of lumitexels whose samples are in CSR order (lumitexel ``p``: ``offsets[p]:offsets[p+1]``).
+
+    The layout of a lumitexel tile (:class:`faceskin.fit.lumitexels.LumitexelTile`,
+    :class:`faceskin.fit.diffuse.InterfaceReflection`), without padding.
+    Arguments as :func:`fit_lumitexels` (``wi_local``, ``wo_local`` (M, 3),
+    ``reflectance`` (M,), ``valid`` (M,) bool). Samples with ``valid``
+    False or a direction at or below the horizon are left out.
+    """
+    workers = resolve_workers(workers)
+    basis, eta = _check_fit_options(basis, space, interpolation, eta)
+    wi, wo, refl, off, use = _check_csr(wi_local, wo_local, reflectance, offsets, valid)
+    rows = np.flatnonzero(use)
+    P = off.size - 1
+    problem = np.searchsorted(off, rows, side="right") - 1
+    off_c = np.zeros(P + 1, dtype=np.int64)
+    np.cumsum(np.bincount(problem, minlength=P), out=off_c[1:])
+    wi_v, wo_v, r_v = wi[rows], wo[rows], refl[rows]
+    if not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all()):
+        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
+    if not np.isfinite(r_v).all():
+        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
+    for name, d in (("wi_local", wi_v), ("wo_local", wo_v)):
+        nrm = np.einsum("ij,ij->i", d, d)
+        if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
+            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+    T = basis.gather(wi_v, wo_v, interpolation=interpolation, workers=workers)
+    s = np.empty(rows.size)
+    y = np.empty(rows.size)
+    _sample_system(np.ascontiguousarray(wi_v[:, 2]), np.ascontiguousarray(r_v), np.ones(rows.size),
+                   1.0 if eta is None else eta, eta is not None, space == "cube-root", bool(cosine_in_data), s, y)
+    return LumitexelSystems(T=T, s=s, y=y, offsets=off_c, rows=rows, problem=problem, space=space, names=basis.names)
+
+
+def fit_lumitexels_csr(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis, *, valid=None,
+                       space: str = "cube-root", interpolation: str = "trilinear", eta: float | None = 1.3,
+                       cosine_in_data: bool = False, chunk_size: int = 2048, tol: float = 1e-10,
+                       max_iter: int | None = None, workers=None, gram: bool = False):
+    """:func:`fit_lumitexels` on samples in CSR order (:func:`lumitexel_systems`), ``chunk_size`` lumitexels at a time.
+
+    Memory is ``~ M (K * 4 + 100)`` bytes for the ``M`` samples of one chunk.
+    Same systems, same solver, same results bit for bit as
+    :func:`fit_lumitexels` on the padded layout. ``gram=True`` also returns
+    the systems' normal equations ``(G, b, yy)`` (:func:`gram_systems`).
+    """
+    chunk_size = positive_int(chunk_size, "chunk_size")
+    _check_tol(tol, max_iter, getattr(basis, "n_basis", 1))
+    off = np.asarray(offsets)
+    if off.ndim != 1 or off.size < 2:
+        raise InputError(f"offsets must be a 1-D integer array of P + 1 >= 2 entries, got shape {off.shape}")
+    P = off.size - 1
+    parts, grams = [], []
+    for p0 in range(0, P, chunk_size):
+        p1 = min(P, p0 + chunk_size)
+        lo, hi = int(off[p0]), int(off[p1])
+        sys_ = lumitexel_systems(np.asarray(wi_local)[lo:hi], np.asarray(wo_local)[lo:hi],
+                                 np.asarray(reflectance)[lo:hi], np.asarray(off[p0:p1 + 1]) - lo, basis,
+                                 valid=None if valid is None else np.asarray(valid)[lo:hi], space=space,
+                                 interpolation=interpolation, eta=eta, cosine_in_data=cosine_in_data,
+                                 workers=workers, where=f" (lumitexels {p0}:{p1})")
+        parts.append(sys_.solve(tol=tol, max_iter=max_iter, workers=workers))
+        if gram:
+            grams.append(sys_.gram())
+    fit = LumitexelFit.concatenate(parts)
+    if not gram:
+        return fit
+    return fit, tuple(np.concatenate([g[i] for g in grams]) for i in range(3))

@@ -55,14 +55,20 @@ def _halfdiff_one(ix, iy, iz, ox, oy, oz):
         hz = 1.0
     theta_h = math.acos(min(1.0, max(-1.0, hz)))
     phi_h = math.atan2(hy, hx)
-    # d = R_y(-theta_h) R_z(-phi_h) wi
-    cp = math.cos(phi_h)
-    sp = math.sin(phi_h)
+    # d = R_y(-theta_h) R_z(-phi_h) wi, the rotations' sines and cosines from h itself (no trigonometry):
+    # cos phi_h = hx / r, sin phi_h = hy / r, cos theta_h = hz, sin theta_h = r, r = sqrt(hx^2 + hy^2)
+    r = math.sqrt(hx * hx + hy * hy)
+    if r > 0.0:
+        cp = hx / r
+        sp = hy / r
+    else:  # h along the normal: phi_h = atan2(0, 0) = 0
+        cp = 1.0
+        sp = 0.0
     tx = ix * cp + iy * sp
     ty = iy * cp - ix * sp
     tz = iz
-    ct = math.cos(theta_h)
-    st = math.sin(theta_h)
+    ct = hz
+    st = r
     dx = tx * ct - tz * st
     dy = ty
     dz = tz * ct + tx * st
