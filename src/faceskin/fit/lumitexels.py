@@ -687,13 +687,18 @@ def extract_lumitexels(
 
 
 class _MemorySink:
-    """Chunks of samples per tile, kept in memory."""
+    """Chunks of samples per tile, kept in memory.
+
+    A chunk holds one camera's samples of one tile: the surfels' local index
+    in the tile (uint16 while tiles have at most 65,536 surfels), the light
+    (int16) and ``fr_cos`` (3 x float32): 16 bytes a sample, the camera once.
+    """
 
     def __init__(self):
         self.chunks: dict[int, list] = {}
 
-    def add(self, tile: int, surfel, camera, light, fr_cos) -> None:
-        self.chunks.setdefault(tile, []).append((surfel, camera, light, fr_cos))
+    def add(self, tile: int, local, camera: int, light, fr_cos) -> None:
+        self.chunks.setdefault(tile, []).append((local, camera, light, fr_cos))
 
     def _load(self, tile: int) -> list:
         return self.chunks.pop(tile, [])
@@ -704,23 +709,27 @@ class _MemorySink:
     def finish(self, tile: int, start: int, stop: int):
         parts = self._load(tile)
         if parts:
-            surfel = np.concatenate([p[0] for p in parts])
-            camera = np.concatenate([p[1] for p in parts])
+            local = np.concatenate([p[0] for p in parts]).astype(np.int64)
+            camera = np.concatenate([np.full(p[0].size, p[1], np.int16) for p in parts])
             light = np.concatenate([p[2] for p in parts])
             fr_cos = np.concatenate([p[3] for p in parts])
         else:
-            surfel = np.zeros(0, np.int64)
+            local = np.zeros(0, np.int64)
             camera = light = np.zeros(0, np.int16)
             fr_cos = np.zeros((0, 3), np.float32)
-        order = np.argsort(surfel, kind="stable")  # chunks arrive camera-major, light-minor: keep that order
-        counts = np.bincount(surfel - start, minlength=stop - start)
+        order = np.argsort(local, kind="stable")  # chunks arrive camera-major, light-minor: keep that order
+        counts = np.bincount(local, minlength=stop - start)
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         arrays = {"offsets": offsets, "camera": camera[order], "light": light[order], "fr_cos": fr_cos[order]}
         return self._save(tile, arrays)
 
 
 class _DiskSink(_MemorySink):
-    """Chunks of samples per tile as ``.npz`` files, tiles as ``.npy`` files (memory-mappable)."""
+    """Chunks of samples per tile as ``.npz`` files, tiles as ``.npy`` files (memory-mappable).
+
+    A tile's chunks are removed as it is finished, so the disk holds about
+    one copy of the samples at any time (16 bytes each).
+    """
 
     def __init__(self, root: Path):
         super().__init__()
@@ -730,9 +739,9 @@ class _DiskSink(_MemorySink):
         (root / "tiles").mkdir()
         self.n_chunks: dict[int, int] = {}
 
-    def add(self, tile, surfel, camera, light, fr_cos):
+    def add(self, tile, local, camera, light, fr_cos):
         k = self.n_chunks.get(tile, 0)
-        np.savez(self.chunk_dir / f"t{tile:05d}_{k:06d}.npz", surfel=surfel, camera=camera, light=light,
+        np.savez(self.chunk_dir / f"t{tile:05d}_{k:06d}.npz", local=local, camera=np.int16(camera), light=light,
                  fr_cos=fr_cos)
         self.n_chunks[tile] = k + 1
 
@@ -741,7 +750,7 @@ class _DiskSink(_MemorySink):
         for k in range(self.n_chunks.get(tile, 0)):
             f = self.chunk_dir / f"t{tile:05d}_{k:06d}.npz"
             with np.load(f) as z:
-                parts.append((z["surfel"], z["camera"], z["light"], z["fr_cos"]))
+                parts.append((z["local"], int(z["camera"]), z["light"], z["fr_cos"]))
             f.unlink()
         return parts
 
@@ -964,19 +973,20 @@ def _input_report(rig, root, present, cam_ok, cam_in_frame, light_read, light_sa
 
 
 def _flush(sink, buffered: list, tile_size: int) -> None:
-    """Split buffered (surfels, cam, light, fr_cos) batches by tile and hand them to the sink."""
+    """Split one camera's buffered (surfels, cam, light, fr_cos) batches by tile and hand them to the sink."""
     if not buffered:
         return
+    camera = buffered[0][1]
     surfel = np.concatenate([b[0] for b in buffered]).astype(np.int64)
-    camera = np.concatenate([np.full(b[0].size, b[1], np.int16) for b in buffered])
     light = np.concatenate([np.full(b[0].size, b[2], np.int16) for b in buffered])
     fr_cos = np.concatenate([b[3] for b in buffered])
     tile = surfel // tile_size
     order = np.argsort(tile, kind="stable")
     bounds = np.searchsorted(tile[order], np.arange(tile.max() + 2))
+    local_type = np.uint16 if tile_size <= 1 << 16 else np.int32
     for k in np.unique(tile):
         idx = order[bounds[k]:bounds[k + 1]]
-        sink.add(int(k), surfel[idx], camera[idx], light[idx], fr_cos[idx])
+        sink.add(int(k), (surfel[idx] - k * tile_size).astype(local_type), camera, light[idx], fr_cos[idx])
 
 
 def _camera_status(cam, caster: RayCaster, pos, nrm, hn, area, *, filter: str, depth_tol: float):
