@@ -135,11 +135,12 @@ def stage_capture(tmp: Path, n_lights: int, out_name: str = "capture") -> dict:
 def compare_captures(tmp: Path, new: str, old: str, n_lights: int, n_noise: int = 6) -> dict:
     """Image difference of two captures (same rig, subject, seed) against the imager's own noise.
 
-    Over every image: the largest absolute difference and the relative RMSE
-    ``||new - old|| / ||old||`` on lit pixels (noise-free radiance above 1e-3
-    of the image's largest, every channel). The imager's noise on the same
-    pixels: the relative RMSE of ``n_noise`` stored images against their
-    noise-free radiance (rendered again here by the current code).
+    Over every image: bit-identical or not, the largest absolute difference.
+    Over the images of ``n_noise // 2`` lights (all cameras): the relative
+    RMSE ``||new - old|| / ||old||`` on lit pixels (noise-free radiance above
+    1e-3 of the image's largest, every channel) and the imager's own noise
+    there, ``||old - clean|| / ||clean||`` with the noise-free radiance
+    rendered again by the current code.
     """
     import numpy as np
 
@@ -163,17 +164,14 @@ def compare_captures(tmp: Path, new: str, old: str, n_lights: int, n_noise: int 
             n_img += 1
             n_equal += int(np.array_equal(a, b))
             max_abs = max(max_abs, float(np.abs(a - b).max()))
-            if clean is None and ci % 4:
+            if clean is None:
                 continue
-            r = clean[ci] if clean is not None else None
-            if r is None:
-                r = ren.shade_radiance([views[ci]], [rig.lights[li]])[0]
+            r = clean[ci].astype(np.float64)
             lit = (r > 1e-3 * r.max()).all(axis=-1)
             diff2 += float(((a - b)[lit] ** 2).sum())
             ref2 += float((b[lit] ** 2).sum())
-            if clean is not None and ci % 8 == 0:
-                noise2 += float(((b - r)[lit] ** 2).sum())
-                clean2 += float((r[lit].astype(np.float64) ** 2).sum())
+            noise2 += float(((b - r)[lit] ** 2).sum())
+            clean2 += float((r[lit] ** 2).sum())
     return {"images_compared": n_img, "bit_identical_images": n_equal, "max_abs_diff": max_abs,
             "rel_rmse_new_vs_old_lit": (diff2 / ref2) ** 0.5 if ref2 else 0.0,
             "rel_rmse_imager_noise_lit": (noise2 / clean2) ** 0.5 if clean2 else float("nan")}

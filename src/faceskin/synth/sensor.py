@@ -15,7 +15,10 @@ the weights of an unbiased radiance estimate: a sample's weight is its
 exposure time, i.e. its electron count's inverse relative variance under shot
 noise, and saturated samples get weight 0). Pixels saturated in every
 exposure are flagged; their merged value is the saturation level of the
-shortest exposure (a lower bound), so a fitter must drop them.
+shortest exposure (a lower bound), so a fitter must drop them. The
+arithmetic runs in serial numba kernels (the virtual dome calls them on its
+writer thread beside the renderer's parallel kernels); the random draws are
+numpy's, in a fixed order, so a seed gives the same bytes.
 
 Contact sensor
 --------------
