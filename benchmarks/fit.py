@@ -16,6 +16,12 @@ Four parts, in one run:
     from memory, and the solver's float32 Gram kernel on cached data (its
     GFLOP/s printed), each on 1 and ``--workers`` threads, with the largest
     speed-up the two leave; then the whole solver on one cached problem.
+(e) ``--paper-order``: the same paper-scale stream fitted in the paper's order,
+    as ``fit_capture`` does by default: the 59-BRDF basis on the first
+    5,000 lumitexels (the NMF sample; the stream is in random order), their
+    NMF (k = 4) refitted in the data space on their systems' normal
+    equations, then the 4 NMF BRDFs on every lumitexel: wall time per stage,
+    peak RSS.
 (b) ``fit_lumitexels`` at paper scale: ``--surfels`` lumitexels (default
     500,000) with ~900 samples each (up to 1,200, padded to 1,200 slots with
     a ``valid`` mask), streamed in chunks; wall time, peak RSS, the stage split
@@ -40,6 +46,7 @@ Usage::
     python benchmarks/fit.py                                # (a) 10^4 problems, (b) 500k surfels
     python benchmarks/fit.py --problems 2000 --surfels 20000  # quick
     python benchmarks/fit.py --skip-scipy --surfels 500000    # (b) only
+    python benchmarks/fit.py --problems 0 --paper-order       # (e) only
 """
 
 from __future__ import annotations
@@ -54,7 +61,8 @@ import time
 import numba
 import numpy as np
 
-from faceskin.fit.specular import _gram, _run_solver, batched_nnls, iter_fit_lumitexels
+from faceskin.fit.basis import nmf, nmf_basis, refit_basis_in_data_space
+from faceskin.fit.specular import _gram, _run_solver, batched_nnls, fit_lumitexels_csr, iter_fit_lumitexels
 from faceskin.model.fresnel import fresnel_reflectance
 from faceskin.model.library import default_basis
 from faceskin.rig.dome import make_dome
@@ -470,6 +478,83 @@ def part_b(basis, gen: DomeLumitexels, surfels: int, pool: int, chunk: int, work
     print()
 
 
+def _stream(gen, surfels: int, pool: int, chunk: int, seed: int = 123):
+    """Part (b)'s stream: chunks ``(wi, wo, R, valid)`` of lumitexels drawn from a synthesised pool."""
+    pool = min(pool, surfels)
+    wi_pool, wo_pool, valid_pool = gen.directions(pool, 750, 1200)
+    R_pool, _ = gen.reflectance(wi_pool, wo_pool, valid_pool)
+    rng = np.random.default_rng(seed)
+    for c0 in range(0, surfels, chunk):
+        P = min(chunk, surfels - c0)
+        idx = (np.arange(c0, c0 + P) % pool)
+        ang = rng.uniform(0, 2 * np.pi, P)
+        yield (_rotate_z(wi_pool[idx], ang), _rotate_z(wo_pool[idx], ang),
+               R_pool[idx] * (1 + 0.02 * rng.standard_normal((P, N_SLOTS))), valid_pool[idx])
+
+
+def _csr(wi, wo, R, valid):
+    """A padded chunk as CSR samples (the lumitexel store's layout)."""
+    counts = valid.sum(axis=1)
+    off = np.zeros(counts.size + 1, np.int64)
+    np.cumsum(counts, out=off[1:])
+    keep = valid.ravel()
+    return wi.reshape(-1, 3)[keep], wo.reshape(-1, 3)[keep], R.ravel()[keep], off
+
+
+def part_e(basis, gen: DomeLumitexels, surfels: int, pool: int, chunk: int, workers: int, k: int = 4,
+           nmf_points: int = 5000, data_points: int = 4000, data_iters: int = 50):
+    print(f"(e) paper scale in the paper's order: {surfels:,} surfels (~900 samples each), the "
+          f"{basis.n_basis}-BRDF basis on {nmf_points:,} of them, NMF k = {k}, then k = {k} everywhere")
+    t0 = time.perf_counter()
+    stages = {}
+    nmf_points = min(nmf_points, surfels)
+    # 1. the full basis on the NMF sample: the stream's first nmf_points lumitexels (random by construction)
+    coeffs, grams, n_samp = [], [], 0
+    for wi, wo, R, valid in _stream(gen, nmf_points, pool, chunk, seed=7):
+        fit, g = fit_lumitexels_csr(*_csr(wi, wo, R, valid), basis, chunk_size=chunk, workers=workers, gram=True)
+        coeffs.append(np.where(fit.badly_conditioned()[:, None], np.nan, fit.coeffs))
+        grams.append(g)
+        n_samp += int(valid.sum())
+    X = np.concatenate(coeffs)
+    G, b, yy = (np.concatenate([g[i] for g in grams]) for i in range(3))
+    stages["full basis on the NMF sample (incl. synthesising it)"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    ok = np.isfinite(X).all(axis=1)
+    f = nmf(X[ok], k, seed=0, max_points=nmf_points)
+    pts = np.flatnonzero(ok)[:data_points]
+    H = refit_basis_in_data_space(G[pts], b[pts], f.H, y_sq=yy[pts], n_iter=data_iters).H
+    nb = nmf_basis(H, basis)
+    stages[f"NMF k = {k} + data-space refit ({data_iters} alternations, {pts.size} points)"] = time.perf_counter() - t1
+    del G, b, yy
+    # 2. k NMF BRDFs everywhere
+    t2 = time.perf_counter()
+    t_synth = 0.0
+    n_done, n_all = 0, 0
+    last = t2
+    s0 = time.perf_counter()
+    for wi, wo, R, valid in _stream(gen, surfels, pool, chunk):
+        t_synth += time.perf_counter() - s0
+        fit = fit_lumitexels_csr(*_csr(wi, wo, R, valid), nb, chunk_size=chunk, workers=workers)
+        n_done += fit.coeffs.shape[0]
+        n_all += int(valid.sum())
+        now = time.perf_counter()
+        if now - last > 60 or n_done == surfels:
+            print(f"    {n_done:>9,} / {surfels:,} surfels, {now - t2:7.1f} s, peak RSS {_rss_gib():.2f} GiB", flush=True)
+            last = now
+        s0 = time.perf_counter()
+    stages[f"k = {k} everywhere ({n_all / max(n_done, 1):.0f} samples a lumitexel; of which {t_synth:.0f} s "
+           "synthesising the stream)"] = time.perf_counter() - t2
+    wall = time.perf_counter() - t0
+    print()
+    print("| stage | wall |")
+    print("|---|---:|")
+    for name, sec in stages.items():
+        print(f"| {name} | {sec:.1f} s |")
+    print(f"| **total** | **{wall:.1f} s ({wall / 60:.2f} min)**, fit alone {wall - t_synth:.1f} s |")
+    print(f"| peak RSS (whole process, incl. the 344 MB basis) | {_rss_gib():.2f} GiB |")
+    print()
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=10_000, help="problems in part (a) (default 10^4)")
@@ -479,6 +564,8 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--skip-scipy", action="store_true", help="part (a) without the scipy loop")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--paper-order", action="store_true",
+                    help="part (e) instead of (b): full basis on 5,000 lumitexels, NMF k = 4, k = 4 everywhere")
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -493,7 +580,9 @@ def main(argv=None) -> None:
         t_scipy, t_ours, (A1, b1) = part_a(basis, gen, args.problems, args.chunk, args.workers, args.skip_scipy)
         part_gram()
         part_floor(args.workers, t_scipy, t_ours, A1, b1)
-    if args.surfels > 0:
+    if args.surfels > 0 and args.paper_order:
+        part_e(basis, gen, args.surfels, args.pool, args.chunk, args.workers)
+    elif args.surfels > 0:
         part_b(basis, gen, args.surfels, args.pool, args.chunk, args.workers)
     print(f"load average at the end {os.getloadavg()[0]:.1f}; peak RSS {_rss_gib():.2f} GiB")
 

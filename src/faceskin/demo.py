@@ -411,9 +411,11 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     report.add("Fit of the virtual capture (held-out lights and camera)",
                f"<p>Fitted from {len(hold.train_cameras)} cameras x {len(hold.train_lights)} lights; held out: "
                f"lights {list(hold.lights)} and camera {hold.camera}. Model bundle <code>fit/</code>, "
-               f"{res.model.basis.n_basis} NMF basis BRDFs. Stages: {html.escape(timing)}. "
+               f"{res.model.basis.n_basis} NMF basis BRDFs, in the paper's order: the full {basis.n_basis}-BRDF "
+               f"basis fitted on {res.counts['nmf_sample']} random lumitexels (the NMF sample), its NMF, then the "
+               f"{res.model.basis.n_basis} NMF BRDFs fitted everywhere. Stages: {html.escape(timing)}. "
                f"Of {res.texels.shape[0]} lumitexels, {res.counts['badly_conditioned']} were badly conditioned "
-               f"(too few samples, condition, or a full-basis surface term over the energy bound) and "
+               f"(too few samples or an ill-conditioned system) and "
                f"{res.counts['unphysical_nmf']} NMF surface terms broke the energy bound: all filled by "
                "push-pull from their neighbours (in the normal map: the scan's own normal).</p>"
                + (f"<p>Warnings:</p><ul>{warn}</ul>" if warn else "")

@@ -1,4 +1,4 @@
-"""``faceskin fit CAPTURE OUT``: fit a SkinModel to a capture bundle (work in progress: see the README)."""
+"""``faceskin fit CAPTURE OUT``: fit a SkinModel to a capture bundle (PAPER.md §2-5, :mod:`faceskin.fit.pipeline`)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,16 @@ def fit(
     space: str = typer.Option("cube-root", "--space", help="cube-root (the paper) | linear"),
     basis: Path | None = typer.Option(None, "--basis", help="Directory of MERL .binary files instead of the default basis."),
     curve_png: Path | None = typer.Option(None, "--curve", help="Write the NMF error-vs-k curve (Figure 15) here."),
+    full_basis: str = typer.Option(
+        "sample", "--full-basis",
+        help="sample: the 59-BRDF basis on the NMF sample only, the k NMF BRDFs everywhere (the paper's order); "
+             "everywhere: the full basis on every lumitexel too (slower)."),
+    nmf_points: int = typer.Option(5000, "--nmf-points", help="Lumitexels of the NMF sample (the paper: 5,000)."),
+    memory_gb: float = typer.Option(
+        2.0, "--memory", metavar="GB",
+        help="A lumitexel store estimated larger than this is kept on disk (next to OUT, or in --work-dir)."),
+    work_dir: Path | None = typer.Option(None, "--work-dir", help="Folder for an on-disk lumitexel store "
+                                                                   "(default: OUT's folder); removed afterwards."),
     scheduler: str | None = typer.Option(
         None, "--scheduler", metavar="ADDRESS",
         help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "
@@ -35,15 +45,22 @@ def fit(
     from faceskin.io.model_bundle import write_model
     from faceskin.model.library import default_basis
 
+    from faceskin.errors import InputError
+
+    if not memory_gb > 0:
+        raise InputError(f"--memory must be > 0 GB, got {memory_gb}")
+    opts = FitOptions(size=size, n_nmf=k or None, space=space, full_basis=full_basis, nmf_points=nmf_points,
+                      memory_limit_bytes=int(memory_gb * 1e9))
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
         b = load_basis(basis) if basis is not None else default_basis()
-        res = fit_capture(cap, b, FitOptions(size=size, n_nmf=k or None, space=space), scheduler=pool)
+        res = fit_capture(cap, b, opts, scheduler=pool,
+                          work_dir=work_dir if work_dir is not None else Path(out).resolve().parent)
     for line in res.warnings:
         typer.echo(f"warning: {line}", err=True)
     write_model(out, res.model)
     if curve_png is not None and res.curve is not None:
         plot_error_curve(res.curve, curve_png, chosen_k=res.model.basis.n_basis)
     Console().print(f"wrote {out}: k={res.model.basis.n_basis}, median relative residual "
-                    f"{res.residual_full:.3f} (full basis) / {res.residual_nmf:.3f} (NMF); "
+                    f"{res.residual_full:.3f} (full basis) / {res.residual_nmf:.3f} (NMF) on the NMF sample; "
                     f"{res.counts.get('badly_conditioned', 0)} badly conditioned lumitexels filled")

@@ -483,8 +483,13 @@ def _data_refit_kernel(G, b, H, yy, n_iter, extrapolate):
         """``argmin_W f(W, H)`` and ``f`` there (from the k x k Grams, one pass over G)."""
         live = H.sum(axis=1) > 0
         W = np.zeros((G.shape[0], H.shape[0]))
+        if not live.any():  # every row vanished (an extrapolated step can do that): W = 0
+            return W, float(yy.sum())
         Hl = H[live]
-        Q = Hl @ (G @ Hl.T)  # (P, k, k): H G_p H^T
+        P, kl = G.shape[0], Hl.shape[0]
+        GH = (G.reshape(P * K, K) @ Hl.T).reshape(P, K, kl)  # G_p H^T as one matrix product
+        Q = (GH.transpose(0, 2, 1).reshape(P * kl, K) @ Hl.T).reshape(P, kl, kl)  # (P, k, k): H G_p H^T
+        Q = 0.5 * (Q + Q.transpose(0, 2, 1))
         r = b @ Hl.T
         w = _gram_nnls(Q, r)
         W[:, live] = w

@@ -467,7 +467,7 @@ def _extract_store(capture, opts, progress, work_dir):
     estimate = len(sset) * n_images * STORE_BYTES_PER_SAMPLE * VISIBLE_FRACTION
     if estimate <= opts.memory_limit_bytes:
         return extract_lumitexels(capture, surfels=sset, progress=progress, workers=None), None
-    root = Path(tempfile.mkdtemp(prefix="faceskin-lumitexels-", dir=None if work_dir is None else str(work_dir)))
+    root = Path(tempfile.mkdtemp(prefix=".faceskin-lumitexels-", dir=None if work_dir is None else str(work_dir)))
     if progress:
         print(f"  lumitexels: ~{estimate / 1e9:.1f} GB estimated, stored on disk in {root}", flush=True)
     try:

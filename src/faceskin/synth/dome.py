@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from faceskin._progress import progress as progress_bar
 from faceskin.errors import GeometryError, InputError
 from faceskin.io.capture_bundle import CaptureWriter, SensorProfile
 from faceskin.model.calibration import Rig
@@ -106,7 +107,6 @@ def virtual_capture(
     """
     import time
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     t0 = time.perf_counter()
     options = options or RenderOptions(subsurface="texture", interpolation="trilinear", spp=1)
@@ -128,9 +128,7 @@ def virtual_capture(
     imager_meta["exposures"] = list(imager.exposures)
     meta = {"seed": int(seed), "subsurface": options.subsurface, "imager": imager_meta}
     with CaptureWriter(out, rig, model.mesh, sensor=profiles, ground_truth=model, metadata=meta, half=half) as writer:
-        with Progress(TextColumn("[bold]capture[/]"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                      disable=not progress, transient=False) as bar:
-            task = bar.add_task("lights", total=len(rig.lights))
+        with progress_bar("capture: lights", len(rig.lights), progress) as bar:
 
             def develop(li, images):
                 """Photograph and store one light's images (the writer thread; in light order)."""
@@ -147,8 +145,8 @@ def virtual_capture(
                     images = renderer.shade_radiance(views, [light])
                     if pending is not None:  # at most one light waits: bounded memory
                         n_sat += pending.result()
-                        bar.advance(task)
+                        bar.advance()
                     pending = pool.submit(develop, li, images)
                 n_sat += pending.result()
-                bar.advance(task)
+                bar.advance()
     return CaptureReport(Path(out), len(rig.cameras) * len(rig.lights), n_sat, time.perf_counter() - t0)
