@@ -822,15 +822,15 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
 
     # -- pass 1: light visibility of every surfel (view independent, once per light)
     with progress_bar("lumitexels: light visibility", n_light, progress) as bar:
-        light_facing = np.zeros((n, n_light), dtype=bool)
-        lit = np.zeros((n, n_light), dtype=bool)
+        light_facing = np.zeros((n_light, n), dtype=bool)  # light-major: one light's surfels contiguous
+        lit = np.zeros((n_light, n), dtype=bool)
         for li in range(n_light):
             to_l = light_pos[li][None] - pos
             facing = (np.einsum("ij,ij->i", nrm, to_l) > 0) & (np.einsum("ij,ij->i", hn, to_l) > 0)
-            light_facing[:, li] = facing
+            light_facing[li] = facing
             idx = np.flatnonzero(facing)
             if idx.size:
-                lit[idx, li] = caster.visible(pos[idx], hn[idx], light_pos[li], epsilon_mm=eps)
+                lit[li, idx] = caster.visible(pos[idx], hn[idx], light_pos[li], epsilon_mm=eps)
             bar.advance()
     # -- pass 2: camera by camera, light by light
     with progress_bar("lumitexels: images", int(present.sum()), progress) as bar:
@@ -842,8 +842,8 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
             status, xy, width = _camera_status(cam, caster, pos, nrm, hn, s.area, filter=filter, depth_tol=depth_tol)
             cam_ok[ci] = int(np.count_nonzero(status == _OK))
             cam_in_frame[ci] = int(np.count_nonzero(status >= _OCCLUDED))
-            n_lf = light_facing[:, pl].sum(axis=1)
-            n_lit = lit[:, pl].sum(axis=1)
+            n_lf = light_facing[pl].sum(axis=0)
+            n_lit = lit[pl].sum(axis=0)
             counts["n_out_of_frame"] += np.where(status == _OUT_OF_FRAME, n_lf, 0)
             counts["n_occluded"] += np.where(status == _OCCLUDED, n_lf, 0)
             counts["n_occluded"] += np.where(status >= _EDGE, n_lf - n_lit, 0)
@@ -853,28 +853,47 @@ def _extract(capture, sset: SurfelSet, *, sink, filter, depth_tol, eps, flags, w
             buffered: list = []
             n_buf = 0
             for li in np.flatnonzero(pl):
-                sel = ok[lit[ok, li]]
-                if sel.size:
-                    img = np.asarray(capture.images[(ci, int(li))])
-                    bad = _bad_pixels(img, sat_level, flags.get((ci, int(li))), cam, (ci, int(li)))
-                    values, st = _sample(img, bad, xy[sel], width[sel], filter)
-                    counts["n_nan"][sel[st == 1]] += 1
-                    counts["n_saturated"][sel[st == 2]] += 1
-                    light_read[li] += sel.size
-                    light_sat[li] += int(np.count_nonzero(st == 2))
-                    if (st == 1).any():
-                        image_nan[(ci, int(li))] = int(np.count_nonzero(st == 1))
-                    good = st == 0
-                    g = sel[good]
-                    counts["n_samples"][g] += 1
-                    got_sample[g] = True
-                    d2 = np.sum((light_pos[li][None] - pos[g]) ** 2, axis=1)
-                    fr_cos = (values[good] * d2[:, None] / intensity[li][None]).astype(np.float32)
-                    buffered.append((g, ci, int(li), fr_cos))
-                    n_buf += g.size
-                    if n_buf >= _FLUSH_SAMPLES:
-                        _flush(sink, buffered, tile_size)
-                        buffered, n_buf = [], 0
+                if filter == "bilinear":
+                    n_sel = int(np.count_nonzero(lit[li, ok]))
+                    if n_sel:
+                        img = np.asarray(capture.images[(ci, int(li))])
+                        bad = _bad_pixels(img, sat_level, flags.get((ci, int(li))), cam, (ci, int(li)))
+                        g = np.empty(n_sel, np.int64)
+                        fr_cos = np.empty((n_sel, 3), np.float32)
+                        m, n_bad_nan, n_bad_sat = _bilinear_samples(
+                            np.ascontiguousarray(img, dtype=np.float32), bad, ok, lit[li], xy, pos, light_pos[li],
+                            intensity[li], counts["n_nan"], counts["n_saturated"], counts["n_samples"], got_sample,
+                            g, fr_cos)
+                        g, fr_cos = g[:m], fr_cos[:m]
+                        light_read[li] += n_sel
+                        light_sat[li] += n_bad_sat
+                        if n_bad_nan:
+                            image_nan[(ci, int(li))] = n_bad_nan
+                        buffered.append((g, ci, int(li), fr_cos))
+                        n_buf += m
+                else:
+                    sel = ok[lit[li, ok]]
+                    if sel.size:
+                        img = np.asarray(capture.images[(ci, int(li))])
+                        bad = _bad_pixels(img, sat_level, flags.get((ci, int(li))), cam, (ci, int(li)))
+                        values, st = _sample(img, bad, xy[sel], width[sel], filter)
+                        counts["n_nan"][sel[st == 1]] += 1
+                        counts["n_saturated"][sel[st == 2]] += 1
+                        light_read[li] += sel.size
+                        light_sat[li] += int(np.count_nonzero(st == 2))
+                        if (st == 1).any():
+                            image_nan[(ci, int(li))] = int(np.count_nonzero(st == 1))
+                        good = st == 0
+                        g = sel[good]
+                        counts["n_samples"][g] += 1
+                        got_sample[g] = True
+                        d2 = np.sum((light_pos[li][None] - pos[g]) ** 2, axis=1)
+                        fr_cos = (values[good] * d2[:, None] / intensity[li][None]).astype(np.float32)
+                        buffered.append((g, ci, int(li), fr_cos))
+                        n_buf += g.size
+                if n_buf >= _FLUSH_SAMPLES:
+                    _flush(sink, buffered, tile_size)
+                    buffered, n_buf = [], 0
                 bar.advance()
             _flush(sink, buffered, tile_size)
             cams_with_samples += got_sample
@@ -1118,6 +1137,54 @@ def _sample(img, bad, xy, width, filter):
         sat[1:, 1:] = sat_img.cumsum(0).cumsum(1)
         _box_kernel(sat, xy, np.ascontiguousarray(width), out, status)
     return out, status
+
+
+@numba.njit(cache=True)
+def _bilinear_samples(img, bad, ok, lit, xy, pos, lp, intensity, n_nan, n_sat, n_samples, got, out_surfel,
+                      out_fr):  # pragma: no cover - numba kernel
+    """One image's samples of the surfels ``ok`` that light ``lit`` reaches: bilinear, counted, ``fr_cos``.
+
+    The fused form of :func:`_sample` (bilinear) and the sample arithmetic
+    of :func:`_extract`: per surfel, a NaN / Inf or saturated tap is counted
+    (``n_nan``, ``n_sat``) and left out; otherwise ``fr_cos = L d^2 / I``
+    (float64, then float32) goes to ``out_surfel`` / ``out_fr``. Returns the
+    number of samples written and of NaN and saturated taps.
+    """
+    h, w = bad.shape
+    m = 0
+    c_nan = 0
+    c_sat = 0
+    for i in range(ok.size):
+        j = ok[i]
+        if not lit[j]:
+            continue
+        x = xy[j, 0] - 0.5
+        y = xy[j, 1] - 0.5
+        c0 = min(max(int(np.floor(x)), 0), w - 1)
+        r0 = min(max(int(np.floor(y)), 0), h - 1)
+        c1, r1 = min(c0 + 1, w - 1), min(r0 + 1, h - 1)
+        fx = min(max(x - c0, 0.0), 1.0)
+        fy = min(max(y - r0, 0.0), 1.0)
+        f = bad[r0, c0] | bad[r0, c1] | bad[r1, c0] | bad[r1, c1]
+        if f & 1:
+            n_nan[j] += 1
+            c_nan += 1
+            continue
+        if f & 2:
+            n_sat[j] += 1
+            c_sat += 1
+            continue
+        n_samples[j] += 1
+        got[j] = True
+        dx, dy, dz = lp[0] - pos[j, 0], lp[1] - pos[j, 1], lp[2] - pos[j, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        for k in range(3):
+            v = ((1.0 - fy) * ((1.0 - fx) * img[r0, c0, k] + fx * img[r0, c1, k])
+                 + fy * ((1.0 - fx) * img[r1, c0, k] + fx * img[r1, c1, k]))
+            out_fr[m, k] = np.float32(v * d2 / intensity[k])
+        out_surfel[m] = j
+        m += 1
+    return m, c_nan, c_sat
 
 
 @numba.njit(cache=True)
