@@ -1150,27 +1150,20 @@ def _bilinear_samples(img, bad, ok, lit, xy, pos, lp, intensity, n_nan, n_sat, n
     (float64, then float32) goes to ``out_surfel`` / ``out_fr``. Returns the
     number of samples written and of NaN and saturated taps.
     """
-    h, w = bad.shape
     m = 0
     c_nan = 0
     c_sat = 0
+    v = np.empty(3)
     for i in range(ok.size):
         j = ok[i]
         if not lit[j]:
             continue
-        x = xy[j, 0] - 0.5
-        y = xy[j, 1] - 0.5
-        c0 = min(max(int(np.floor(x)), 0), w - 1)
-        r0 = min(max(int(np.floor(y)), 0), h - 1)
-        c1, r1 = min(c0 + 1, w - 1), min(r0 + 1, h - 1)
-        fx = min(max(x - c0, 0.0), 1.0)
-        fy = min(max(y - r0, 0.0), 1.0)
-        f = bad[r0, c0] | bad[r0, c1] | bad[r1, c0] | bad[r1, c1]
-        if f & 1:
+        st = _bilinear_at(img, bad, xy[j, 0], xy[j, 1], v)
+        if st == 1:
             n_nan[j] += 1
             c_nan += 1
             continue
-        if f & 2:
+        if st == 2:
             n_sat[j] += 1
             c_sat += 1
             continue
@@ -1179,36 +1172,47 @@ def _bilinear_samples(img, bad, ok, lit, xy, pos, lp, intensity, n_nan, n_sat, n
         dx, dy, dz = lp[0] - pos[j, 0], lp[1] - pos[j, 1], lp[2] - pos[j, 2]
         d2 = dx * dx + dy * dy + dz * dz
         for k in range(3):
-            v = ((1.0 - fy) * ((1.0 - fx) * img[r0, c0, k] + fx * img[r0, c1, k])
-                 + fy * ((1.0 - fx) * img[r1, c0, k] + fx * img[r1, c1, k]))
-            out_fr[m, k] = np.float32(v * d2 / intensity[k])
+            out_fr[m, k] = np.float32(v[k] * d2 / intensity[k])
         out_surfel[m] = j
         m += 1
     return m, c_nan, c_sat
 
 
+@numba.njit(cache=True, inline="always")
+def _bilinear_at(img, bad, px, py, v):  # pragma: no cover - numba kernel
+    """Bilinear interpolation at pixel coordinates ``(px, py)`` (centres at integer + 0.5) into ``v`` (3,).
+
+    Returns 0 (good), 1 (a NaN / Inf tap) or 2 (a saturated or flagged tap);
+    the caller keeps the point in ``[0.5, W - 0.5] x [0.5, H - 0.5]``.
+    """
+    h, w = bad.shape
+    x = px - 0.5
+    y = py - 0.5
+    c0 = min(max(int(np.floor(x)), 0), w - 1)
+    r0 = min(max(int(np.floor(y)), 0), h - 1)
+    c1, r1 = min(c0 + 1, w - 1), min(r0 + 1, h - 1)
+    fx = min(max(x - c0, 0.0), 1.0)
+    fy = min(max(y - r0, 0.0), 1.0)
+    f = bad[r0, c0] | bad[r0, c1] | bad[r1, c0] | bad[r1, c1]
+    if f & 1:
+        return 1
+    if f & 2:
+        return 2
+    for k in range(3):
+        v[k] = ((1.0 - fy) * ((1.0 - fx) * img[r0, c0, k] + fx * img[r0, c1, k])
+                + fy * ((1.0 - fx) * img[r1, c0, k] + fx * img[r1, c1, k]))
+    return 0
+
+
 @numba.njit(cache=True)
 def _bilinear_kernel(img, bad, xy, out, status):  # pragma: no cover - numba kernel
-    """Bilinear interpolation between pixel centres (at integer + 0.5); caller keeps xy in [0.5, W - 0.5]."""
-    h, w = bad.shape
+    """:func:`_bilinear_at` at every point of ``xy``."""
+    v = np.empty(3)
     for m in range(xy.shape[0]):
-        x = xy[m, 0] - 0.5
-        y = xy[m, 1] - 0.5
-        c0 = min(max(int(np.floor(x)), 0), w - 1)
-        r0 = min(max(int(np.floor(y)), 0), h - 1)
-        c1, r1 = min(c0 + 1, w - 1), min(r0 + 1, h - 1)
-        fx = min(max(x - c0, 0.0), 1.0)
-        fy = min(max(y - r0, 0.0), 1.0)
-        f = bad[r0, c0] | bad[r0, c1] | bad[r1, c0] | bad[r1, c1]
-        if f & 1:
-            status[m] = 1
-            continue
-        if f & 2:
-            status[m] = 2
-            continue
-        for k in range(3):
-            out[m, k] = ((1.0 - fy) * ((1.0 - fx) * img[r0, c0, k] + fx * img[r0, c1, k])
-                         + fy * ((1.0 - fx) * img[r1, c0, k] + fx * img[r1, c1, k]))
+        st = _bilinear_at(img, bad, xy[m, 0], xy[m, 1], v)
+        status[m] = st
+        if st == 0:
+            out[m, 0], out[m, 1], out[m, 2] = v[0], v[1], v[2]
 
 
 @numba.njit(cache=True)

@@ -253,29 +253,6 @@ def _fit_basis(basis: BRDFBasis, space: str, solid_angle: float) -> BRDFBasis:
     return out
 
 
-def _light_solid_angle(capture: CaptureBundle) -> float:
-    """Mean solid angle (sr) of the LEDs' disks seen from the head centre."""
-    rig = capture.rig
-    sa = [np.pi * l.radius ** 2 / float(np.sum((l.position - rig.head_center) ** 2)) for l in rig.lights if l.radius > 0]
-    return float(np.mean(sa)) if sa else 0.0
-
-
-_FILTERED: dict = {}
-
-
-def _fit_basis(basis: BRDFBasis, space: str, solid_angle: float) -> BRDFBasis:
-    """The basis in the fit space, disk-filtered (PAPER.md §4); the last few are kept (a demo fits two captures)."""
-    key = (id(basis.tables), basis.names, space, round(float(solid_angle), 12))
-    hit = _FILTERED.get(key)
-    if hit is not None and hit[0] is basis.tables:
-        return hit[1]
-    out = basis.to_space(space)
-    if solid_angle > 0:
-        out = disk_filter(out, solid_angle)
-    if len(_FILTERED) >= 2:
-        _FILTERED.pop(next(iter(_FILTERED)))
-    _FILTERED[key] = (basis.tables, out)
-    return out
 
 
 # ------------------------------------------------------------------ per tile ---

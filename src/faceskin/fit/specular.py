@@ -1205,6 +1205,18 @@ def _check_fit_options(basis, space, interpolation, eta):
     return basis.to_space(space), eta
 
 
+def _check_samples(wi_v, wo_v, r_v, where: str) -> None:
+    """The used samples' directions are finite unit vectors and their reflectance finite (InputError otherwise)."""
+    if not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all()):
+        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
+    if not np.isfinite(r_v).all():
+        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
+    for name, d in (("wi_local", wi_v), ("wo_local", wo_v)):
+        nrm = np.einsum("ij,ij->i", d, d)
+        if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
+            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+
+
 def _lumitexel_chunk(wi, wo, refl, valid, weights, where: str):
     """Validated chunk arrays and the flat list of the samples to use."""
     wi = _as_real(wi, f"wi_local{where}")
@@ -1231,14 +1243,7 @@ def _lumitexel_chunk(wi, wo, refl, valid, weights, where: str):
     wi_v = wi.reshape(-1, 3)[rows]
     wo_v = wo.reshape(-1, 3)[rows]
     r_v = refl.ravel()[rows]
-    if not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all()):
-        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
-    if not np.isfinite(r_v).all():
-        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
-    for name, d in (("wi_local", wi_v), ("wo_local", wo_v)):
-        nrm = np.einsum("ij,ij->i", d, d)
-        if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
-            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+    _check_samples(wi_v, wo_v, r_v, where)
     sqrt_w = np.sqrt(sw.ravel()[rows]) if sw is not None else np.ones(rows.size)
     counts = use.sum(axis=1)
     off = np.zeros(P + 1, dtype=np.int64)
@@ -1547,14 +1552,7 @@ def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis
     off_c = np.zeros(P + 1, dtype=np.int64)
     np.cumsum(np.bincount(problem, minlength=P), out=off_c[1:])
     wi_v, wo_v, r_v = wi[rows], wo[rows], refl[rows]
-    if not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all()):
-        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
-    if not np.isfinite(r_v).all():
-        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
-    for name, d in (("wi_local", wi_v), ("wo_local", wo_v)):
-        nrm = np.einsum("ij,ij->i", d, d)
-        if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
-            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+    _check_samples(wi_v, wo_v, r_v, where)
     T = basis.gather(wi_v, wo_v, interpolation=interpolation, workers=workers)
     s = np.empty(rows.size)
     y = np.empty(rows.size)
