@@ -82,7 +82,7 @@ def part_a(work: Path, modes) -> None:
     rows, times = {}, {}
     for mode in modes:
         opts = FitOptions(size=truth.albedo.shape[0], n_nmf=cfg.n_nmf, extra_ks=cfg.figure7_ks, seed=cfg.seed,
-                          nmf_ks=cfg.nmf_ks, full_basis=mode)
+                          nmf_ks=cfg.nmf_ks, full_basis=mode, extra_data_iters=cfg.figure7_data_iters)
         print(f"(a) fit of the demo capture, full_basis={mode!r}", flush=True)
         t0 = time.perf_counter()
         res = fit_capture(train, basis, opts, progress=True)

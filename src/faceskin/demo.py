@@ -50,6 +50,7 @@ class DemoConfig:
     seed: int = 0
     n_nmf: int = 4
     figure7_ks: tuple = (1, 2, 4, 24)
+    figure7_data_iters: int = 10  # data-space refit alternations of Figure 7's other bases (the main model: 50)
     nmf_ks: tuple = (1, 2, 3, 4, 6, 8, 12, 16, 24)  # Figure 15
     head_lights: int = 150    # the head-scan capture (smaller images: it is the second subject)
     head_cameras: int = 16
@@ -285,7 +286,8 @@ def _print_recovery(console: Console, title: str, rows) -> None:
 
 
 def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, extra_ks=(), progress: bool = True,
-                     seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24)):
+                     seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24),
+                     extra_data_iters: int | None = None):
     """Fit a virtual capture with held-out lights and camera; returns (FitResult, recovery dict, HoldOut, capture, truth)."""
     from faceskin.fit.evaluate import holdout_split, recovery
     from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
@@ -298,7 +300,7 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
     size = truth.albedo.shape[0]
     opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed,
-                      nmf_ks=tuple(nmf_ks) if curve else ())
+                      nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters)
     res = fit_capture(train, basis, opts, progress=progress)
     write_model(out_dir, res.model)
     rec = recovery(res, cap, truth, hold)
@@ -387,7 +389,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
 
     with _stage(report, console, "fit"):
         res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
-                                                      extra_ks=cfg.figure7_ks, seed=cfg.seed, nmf_ks=cfg.nmf_ks)
+                                                      extra_ks=cfg.figure7_ks, seed=cfg.seed, nmf_ks=cfg.nmf_ks,
+                                                      extra_data_iters=cfg.figure7_data_iters)
         rows = recovery_rows(rec)
         _print_recovery(console, "recovery: synthetic subject", rows)
         plot_error_curve(res.curve, out / "nmf_curve.png", chosen_k=cfg.n_nmf)

@@ -123,6 +123,8 @@ class FitOptions:
     nmf_data_iters : alternations of the data-space refit of the NMF basis
         (:func:`faceskin.fit.basis.refit_basis_in_data_space`; beyond the
         paper; 0: the paper's NMF basis)
+    extra_data_iters : the same for the bases of ``extra_ks`` (None: ``nmf_data_iters``;
+        a k = 24 basis costs ~30x a k = 4 one per alternation)
     nmf_data_points : lumitexels whose systems that refit uses (None: all of
         the NMF sample's trusted ones; each holds a K x K Gram matrix, 28 kB
         for the default 59 BRDFs)
@@ -152,6 +154,7 @@ class FitOptions:
     extra_ks: tuple = ()
     max_albedo: float = 1.5
     nmf_data_iters: int = 50
+    extra_data_iters: int | None = None
     nmf_data_points: int | None = 4000
     refine_normals: bool = True
     normal_fill: str = "scan"
@@ -556,8 +559,11 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
             else:
                 G, b, yy = (a[pts] for a in systems_all)
         for kk in all_k:
+            iters = opts.nmf_data_iters if kk == k or opts.extra_data_iters is None else opts.extra_data_iters
+            if iters <= 0:
+                continue
             with log.stage(f"NMF basis: data refit (k={kk})"):
-                ref = nmf_mod.refit_basis_in_data_space(G, b, factors[kk].H, y_sq=yy, n_iter=opts.nmf_data_iters)
+                ref = nmf_mod.refit_basis_in_data_space(G, b, factors[kk].H, y_sq=yy, n_iter=iters)
             factors[kk] = replace(factors[kk], H=ref.H)
             data_refit = ref if kk == k else data_refit
         del G, b, yy
