@@ -61,7 +61,7 @@ from faceskin.fit.diffuse import estimate_albedo, interface_reflection, refine_a
 from faceskin.fit.distributed import map_tiles
 from faceskin.fit.lumitexels import LumitexelTile, extract_lumitexels, texture_surfels
 from faceskin.fit.normals import estimate_normals, refine_normals
-from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, gram_systems, lumitexel_systems
+from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_systems
 from faceskin.fit.translucency import estimate_translucency
 from faceskin.io.capture_bundle import CaptureBundle
 from faceskin.model.brdf import BRDFBasis, disk_filter
@@ -338,25 +338,12 @@ def _sample_tile(tile, albedo, rows, fit_basis, opts, eta, solve=True):
             fit, g = _fit_system(ir, fit_basis, opts, eta, gram=True)
             fits.append(fit)
         else:
-            g = _gram_only(ir, fit_basis, opts, eta)
+            g = lumitexel_systems(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, fit_basis, valid=ir.valid,
+                                  space=opts.space, interpolation=opts.interpolation, eta=eta,
+                                  cosine_in_data=True).gram()
         grams.append(g)
     gram = tuple(np.concatenate([g[i] for g in grams]) for i in range(3))
     return (_fit_summary(LumitexelFit.concatenate(fits)) if solve else None), gram
-
-
-def _gram_only(ir, fit_basis, opts, eta):
-    """The normal equations of ``ir``'s systems without solving them (:func:`gram_systems`)."""
-    use = ir.valid & (ir.wi_local[:, 2] > 0) & (ir.wo_local[:, 2] > 0)
-    off = np.zeros(ir.offsets.size, np.int64)
-    np.cumsum(np.bincount(ir.sample_surfel[use], minlength=ir.offsets.size - 1), out=off[1:])
-    wi, wo = ir.wi_local[use], ir.wo_local[use]
-    T = fit_basis.to_space(opts.space).gather(wi, wo, interpolation=opts.interpolation, workers=1)
-    ci = wi[:, 2]
-    sc = ci * fresnel_reflectance(ci, eta)
-    yq = ir.r_cos[use]
-    if opts.space == "cube-root":
-        sc, yq = np.cbrt(sc), np.cbrt(yq)
-    return gram_systems(T, sc, yq, off)
 
 
 def _nmf_tile(tile, albedo, nmf_set, opts, eta, refine=False):
