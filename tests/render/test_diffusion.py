@@ -375,12 +375,43 @@ def test_diffusion_kernels_equal_the_plain_loops_bit_for_bit():
     e = rng.uniform(0.0, 2.0, (h, w, 3))
     v = df.DEFAULT_VARIANCES_MM2
     ref = _diffuse_reference(e, wt, mpt, cov, v)
-    td = df.TextureDiffusion(wt, mpt, cov)
+    td = df.TextureDiffusion(wt, mpt, cov, coarse_sigma_texels=None)  # every blur on the texture
     got = td(e)
     assert got.tobytes() == ref.tobytes()
     np.testing.assert_allclose(td(2.0 * e), 2.0 * got, rtol=1e-13)  # the prepared object serves many calls
-    assert df.diffuse_texture(e, wt, mpt, cov).tobytes() == got.tobytes()
+    assert df.diffuse_texture(e, wt, mpt, cov, coarse_sigma_texels=None).tobytes() == got.tobytes()
+    assert df.diffuse_texture(e, wt, mpt, cov).tobytes() == df.TextureDiffusion(wt, mpt, cov)(e).tobytes()
     with pytest.raises(InputError):
         td(np.ones((h, w + 1, 3)))
     with pytest.raises(InputError):
         td(-np.ones((h, w, 3)))
+
+
+def test_coarse_grids_agree_with_the_full_resolution_blurs():
+    """The wide Gaussians on 2x / 4x coarser grids (the default) against every blur on the texture.
+
+    A face-like texture (256^2 at 0.25-0.31 mm per texel, varying smoothly,
+    a disk chart) lit by a noisy irradiance with a hard shadow edge.
+    Measured: the default puts the last two of the ten blurs on levels 1 and
+    2; relative RMS 2.1e-6, relative error (texels above 1 % of the peak)
+    1.2e-4 at the 99th percentile, 5.5e-4 at most; energy 1.9e-7.
+    """
+    rng = np.random.default_rng(7)
+    size = 256
+    j, i = np.meshgrid(np.arange(size), np.arange(size))
+    cov = (((i - 128.0) ** 2 + (j - 124.0) ** 2) < 120.0 ** 2).astype(float)
+    mpt = np.stack([0.25 + 0.06 * j / size, 0.31 - 0.05 * i / size], axis=-1)
+    rd = np.broadcast_to([0.6, 0.45, 0.3], (size, size, 3))
+    tr = np.broadcast_to([3.0, 1.2, 0.6], (size, size, 3))  # a translucent red: wide blurs matter
+    wt = df.sog_weights(rd, tr)
+    e = rng.uniform(0.5, 1.5, (size, size, 3)) * (j < 150)[..., None]  # a hard shadow edge
+    fast = df.TextureDiffusion(wt, mpt, cov)
+    exact = df.TextureDiffusion(wt, mpt, cov, coarse_sigma_texels=None)
+    assert fast.levels[-2:] == [1, 2] and max(fast.levels[:-2]) == 0 and max(exact.levels) == 0
+    m, ref = fast(e)[cov > 0], exact(e)[cov > 0]
+    big = ref > 0.01 * ref.max(axis=0)
+    rel = np.abs(m - ref)[big] / ref[big]
+    assert np.linalg.norm(m - ref) / np.linalg.norm(ref) < 5e-6
+    assert np.percentile(rel, 99) < 2.5e-4
+    assert rel.max() < 1.2e-3
+    np.testing.assert_allclose(m.sum(0), ref.sum(0), rtol=5e-7)  # energy

@@ -192,6 +192,28 @@ def _check_k(k, X: np.ndarray) -> int:
 
 # ------------------------------------------------------------------- NMF ---
 
+def _one_blas_thread(func):
+    """Run ``func`` with BLAS on one thread: the same bits wherever it runs.
+
+    BLAS splits its reductions by thread count (a Dask worker runs with
+    ``OMP_NUM_THREADS=1``, this process with one thread a core), and the NMF
+    and its refit are iterations that carry the last bits on: a factor fitted
+    on a worker differed from the same fit here by ~1e-12 (measured). The
+    products here are small (k x K blocks); one thread costs little.
+    """
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
+@_one_blas_thread
 def _nmf_kernel(X: np.ndarray, k: int, seed: int, max_iter: int, tol: float):
     from sklearn.decomposition import NMF
     from sklearn.exceptions import ConvergenceWarning
@@ -476,6 +498,7 @@ def refit_basis_in_data_space(gram, rhs, H, *, y_sq=None, n_iter: int = 8, extra
     return _data_refit_kernel(G, b, H, yy, int(n_iter), extrapolate)
 
 
+@_one_blas_thread
 def _data_refit_kernel(G, b, H, yy, n_iter, extrapolate):
     K = G.shape[1]
 

@@ -137,6 +137,7 @@ from faceskin.model.fresnel import ETA_SKIN, A
 from faceskin.model.mesh import TriMesh
 
 __all__ = [
+    "COARSE_SIGMA_TEXELS",
     "DEFAULT_VARIANCES_MM2",
     "GaussianFit",
     "SoGTable",
@@ -155,6 +156,8 @@ DEFAULT_VARIANCES_MM2 = np.geomspace(2.5e-4, 40.0, 10)
 """The fixed Gaussian variances (mm^2) of the sum-of-Gaussians fit (module docstring)."""
 
 _DEFAULT_TRUNCATE = 4.0  # kernel radius in standard deviations
+COARSE_SIGMA_TEXELS = 2.0
+"""A blur whose input is already this smooth (standard deviations, in texels of a grid 2x coarser) runs on that grid."""
 
 
 # ----------------------------------------------------------------------------
@@ -671,6 +674,123 @@ def _blur_rows_t_kernel(src, radius, q_tab, step_tab, out_t, weights_k, acc):
                 acc[j, i, 2] += weights_k[j, i, 2] * o2 / o3
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _downsample_kernel(src, out):
+    """2x2 box average of ``(h, w, c)`` into ``(ceil(h/2), ceil(w/2), c)``; the last row / column repeated if odd.
+
+    Coarse texel ``I`` covers fine texels ``2I, 2I + 1``: its centre lies at
+    fine index ``2I + 0.5``, and the average adds a variance of 1/4 fine
+    texel^2 along each axis (two taps at +-1/2).
+    """
+    h, w, nc = src.shape
+    ho, wo, _ = out.shape
+    for i in numba.prange(ho):
+        i0 = 2 * i
+        i1 = min(2 * i + 1, h - 1)
+        for j in range(wo):
+            j0 = 2 * j
+            j1 = min(2 * j + 1, w - 1)
+            for c in range(nc):
+                out[i, j, c] = 0.25 * (src[i0, j0, c] + src[i0, j1, c] + src[i1, j0, c] + src[i1, j1, c])
+
+
+@numba.njit(cache=True, nogil=True)
+def _catmull_rom(t, w):
+    """The four Catmull-Rom weights of taps -1, 0, 1, 2 at fraction ``t`` in [0, 1) (they sum to 1)."""
+    t2 = t * t
+    t3 = t2 * t
+    w[0] = 0.5 * (-t3 + 2.0 * t2 - t)
+    w[1] = 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0)
+    w[2] = 0.5 * (-3.0 * t3 + 4.0 * t2 + t)
+    w[3] = 0.5 * (t3 - t2)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _upsample_accumulate_kernel(state, factor, weights_k, acc):
+    """``acc += w_k * up(state[..., :3] / state[..., 3])``: a coarse level's normalised blur at every texel.
+
+    ``state`` is a level ``factor = 2^L`` times coarser than ``acc``; fine
+    texel ``i`` sits at coarse coordinate ``(i + 0.5) / factor - 0.5``
+    (indices clamped to the grid). ``up`` is Catmull-Rom, clamped at 0
+    (cubic: on a noisy irradiance with a hard shadow edge its 99th
+    percentile error is 1.2e-4 where bilinear's is 6e-3). The ratio is 0
+    where the blurred coverage is ``<= 1e-300`` (as at the finest level).
+    At ``factor = 1`` this adds the ratio itself.
+    """
+    hc, wc, _ = state.shape
+    h, w, _ = acc.shape
+    ratio = np.zeros((hc, wc, 3))
+    for i in numba.prange(hc):
+        for j in range(wc):
+            c3 = state[i, j, 3]
+            if c3 > 1e-300:
+                for c in range(3):
+                    ratio[i, j, c] = state[i, j, c] / c3
+    if factor == 1.0:
+        for i in numba.prange(h):
+            for j in range(w):
+                for c in range(3):
+                    acc[i, j, c] += weights_k[i, j, c] * ratio[i, j, c]
+        return
+    inv = 1.0 / factor
+    xs = np.empty((w, 4), dtype=np.int64)  # per fine column: its four coarse columns and weights
+    wx = np.empty((w, 4))
+    for j in range(w):
+        x = (j + 0.5) * inv - 0.5
+        x0 = int(math.floor(x))
+        _catmull_rom(x - x0, wx[j])
+        for a in range(4):
+            xs[j, a] = min(max(x0 - 1 + a, 0), wc - 1)
+    for i in numba.prange(h):
+        y = (i + 0.5) * inv - 0.5
+        y0 = int(math.floor(y))
+        wy = np.empty(4)
+        _catmull_rom(y - y0, wy)
+        ys = np.empty(4, dtype=np.int64)
+        for a in range(4):
+            ys[a] = min(max(y0 - 1 + a, 0), hc - 1)
+        for j in range(w):
+            for c in range(3):
+                v = 0.0
+                for a in range(4):
+                    row = 0.0
+                    for b in range(4):
+                        row += wx[j, b] * ratio[ys[a], xs[j, b], c]
+                    v += wy[a] * row
+                acc[i, j, c] += weights_k[i, j, c] * max(v, 0.0)
+
+
+def _pyramid_levels(variances, mpt, covered, coarse_sigma_texels, min_size: int = 16) -> list[int]:
+    """The grid level of each incremental blur: 0 (the texture) or ``L`` (``2^L`` times coarser).
+
+    Blur ``k`` acts on a state already blurred by ``v_{k-1}``; it runs at the
+    coarsest level ``L`` where that blur's standard deviation is still
+    ``>= coarse_sigma_texels`` of the level's texels (at the 90th percentile
+    of the covered texels' size, the larger axis), so that the 2x2 averages
+    down and the bilinear lookup back lose little of a signal that smooth.
+    ``None`` keeps every blur on the texture. Levels never go below
+    ``min_size`` texels a side.
+    """
+    if coarse_sigma_texels is None:
+        return [0] * len(variances)
+    t = float(coarse_sigma_texels)
+    if not math.isfinite(t) or t <= 0.0:
+        raise InputError(f"coarse_sigma_texels must be finite and > 0 (or None), got {coarse_sigma_texels!r}")
+    ref = float(np.percentile(np.max(mpt[covered], axis=1), 90))
+    max_level = 0
+    while min(mpt.shape[:2]) / 2 ** (max_level + 1) >= min_size:
+        max_level += 1
+    levels, prev = [], 0.0
+    for v in variances:
+        smooth_texels = math.sqrt(prev) / ref
+        lv = 0
+        while lv < max_level and smooth_texels / 2 ** (lv + 1) >= t:
+            lv += 1
+        levels.append(lv)
+        prev = float(v)
+    return levels
+
+
 def _fill_uncovered(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
     """Copy each uncovered texel's value from its nearest covered texel (EDT)."""
     if np.all(covered):
@@ -687,6 +807,7 @@ def diffuse_texture(
     *,
     variances_mm2=DEFAULT_VARIANCES_MM2,
     truncate: float = _DEFAULT_TRUNCATE,
+    coarse_sigma_texels: float | None = COARSE_SIGMA_TEXELS,
 ) -> np.ndarray:
     """Texture-space diffusion: ``M_tex = (1/pi) sum_k w_k (G_k * E)`` (d'Eon & Luebke 2007 §14.5).
 
@@ -741,7 +862,7 @@ def diffuse_texture(
     if e.ndim != 3 or e.shape[2] != 3:
         raise InputError(f"irradiance_tex must have shape (H, W, 3), got {e.shape}")
     return TextureDiffusion(weights_tex, mm_per_texel, coverage, variances_mm2=variances_mm2, truncate=truncate,
-                            _shape=e.shape[:2])(e)
+                            coarse_sigma_texels=coarse_sigma_texels, _shape=e.shape[:2])(e)
 
 
 def _checked_inputs(weights_tex, mm_per_texel, coverage, variances_mm2, truncate, shape=None):
@@ -805,7 +926,8 @@ class TextureDiffusion:
     """
 
     def __init__(self, weights_tex, mm_per_texel, coverage, *, variances_mm2=DEFAULT_VARIANCES_MM2,
-                 truncate: float = _DEFAULT_TRUNCATE, _shape=None):
+                 truncate: float = _DEFAULT_TRUNCATE, coarse_sigma_texels: float | None = COARSE_SIGMA_TEXELS,
+                 _shape=None):
         wt, mpt, cov, v, trunc = _checked_inputs(weights_tex, mm_per_texel, coverage, variances_mm2, truncate,
                                                  _shape)
         h, w_px = cov.shape
@@ -813,23 +935,38 @@ class TextureDiffusion:
         self.coverage = cov
         self.uncovered = cov <= 0.0
         self.weights = np.ascontiguousarray(np.moveaxis(wt, 3, 0))  # (K, H, W, 3): one plane per Gaussian
-        inv_u = 1.0 / mpt[..., 0]  # texels per mm along u (columns)
-        inv_v_t = np.ascontiguousarray((1.0 / mpt[..., 1]).T)  # along v (rows), transposed
-        self.passes = []  # per variance: (radius, q, step) along u, then along v (transposed)
+        self.levels = _pyramid_levels(v, mpt, cov > 0.0, coarse_sigma_texels)
+        mpt_level = {0: mpt}
+        for lv in range(1, max(self.levels) + 1):  # mm per texel of the coarser grids (2x the finer average)
+            finer = mpt_level[lv - 1]
+            coarse = np.empty(((finer.shape[0] + 1) // 2, (finer.shape[1] + 1) // 2, 2))
+            _downsample_kernel(finer, coarse)
+            mpt_level[lv] = 2.0 * coarse
+        self.passes = []  # per variance: (radius, q, step) along u, then along v (transposed), at its level
         prev = 0.0
+        prev_level = 0
         for k in range(v.size):
             dv = v[k] - prev
             prev = v[k]
             sd = math.sqrt(dv)
+            lv = self.levels[k]
+            # the box averages down to this level already blurred by 1/4 texel^2 of each finer level
+            box = sum(0.25 * 4.0 ** (m - lv) for m in range(prev_level, lv))
+            prev_level = lv
+            m_l = mpt_level[lv]
+            inv_u = 1.0 / m_l[..., 0]  # texels per mm along u (columns)
+            inv_v_t = np.ascontiguousarray((1.0 / m_l[..., 1]).T)  # along v (rows), transposed
             taps = []
             for inv in (inv_u, inv_v_t):
-                sigma = sd * inv
+                sigma = sd * inv if box == 0.0 else np.sqrt(np.maximum(dv * inv * inv - box, 0.0))
                 radius = np.empty(sigma.shape, dtype=np.int64)
                 q = np.empty(sigma.shape)
                 step = np.empty(sigma.shape)
                 _tap_constants(sigma, trunc, radius, q, step)
                 taps.append((radius, q, step))
-            self.passes.append(tuple(taps))
+            # a blur whose nearest tap weighs < 2^-60 of the centre's changes no float64 texel: skipped
+            identity = coarse_sigma_texels is not None and all(float(t[1].max()) < 2.0 ** -60 for t in taps)
+            self.passes.append(None if identity else tuple(taps))
 
     def __call__(self, irradiance_tex) -> np.ndarray:
         """``M_tex`` (H, W, 3) float64 of one irradiance texture (see :func:`diffuse_texture`)."""
@@ -845,9 +982,24 @@ class TextureDiffusion:
         tmp_t = np.empty((w_px, h, 4))
         acc = np.zeros((h, w_px, 3))
         none = np.empty((0, 0, 0))
-        for k, ((ru, qu, su), (rv, qv, sv)) in enumerate(self.passes):
+        level = 0
+        for k, taps in enumerate(self.passes):
+            if taps is None:  # an identity blur: accumulate the state as it is
+                _upsample_accumulate_kernel(state, float(2 ** level), self.weights[k], acc)
+                continue
+            (ru, qu, su), (rv, qv, sv) = taps
+            while level < self.levels[k]:  # the state is smooth enough for a grid twice as coarse
+                coarse = np.empty(((state.shape[0] + 1) // 2, (state.shape[1] + 1) // 2, 4))
+                _downsample_kernel(state, coarse)
+                state = coarse
+                tmp_t = np.empty((state.shape[1], state.shape[0], 4))
+                level += 1
             _blur_rows_t_kernel(state, ru, qu, su, tmp_t, none, acc)  # along u, transposed out
-            _blur_rows_t_kernel(tmp_t, rv, qv, sv, state, self.weights[k], acc)  # along v, back; accumulate
+            if level == 0:
+                _blur_rows_t_kernel(tmp_t, rv, qv, sv, state, self.weights[k], acc)  # along v, back; accumulate
+            else:
+                _blur_rows_t_kernel(tmp_t, rv, qv, sv, state, none, acc)
+                _upsample_accumulate_kernel(state, float(2 ** level), self.weights[k], acc)
         acc /= np.pi
         acc[self.uncovered] = 0.0
         return acc

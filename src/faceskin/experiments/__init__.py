@@ -1,0 +1,1 @@
+"""Chains over the whole system: the demo, recovery against ground truth, population builds."""

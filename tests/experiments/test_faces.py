@@ -1,0 +1,52 @@
+"""Faces through the real path (subject -> dome -> fit), one task a face, here and on a LocalCluster."""
+
+from __future__ import annotations
+
+import filecmp
+
+import pytest
+
+from faceskin.errors import InputError
+from faceskin.experiments.faces import FaceBuildOptions, FaceSpec, build_faces
+from faceskin.io.model_bundle import read_model
+from faceskin.synth.traits import Traits
+
+# small enough for CI: a 1.5 mm procedural face, 64^2 maps, 6 cameras x 20 lights at 96^2
+SMALL = FaceBuildOptions(subject_size=64, face_resolution_mm=1.5, image_size=96, n_cameras=6, n_lights=20,
+                         fit_size=64, n_nmf=2, nmf_points=400)
+SPECS = [FaceSpec("f0", Traits(31, "male", "caucasian"), seed=11), FaceSpec("f1", Traits(50, "female", "asian"), seed=12)]
+
+
+def _files(root):
+    return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
+
+
+def test_faces_are_byte_identical_here_and_on_a_local_cluster(tmp_path):
+    here = build_faces(SPECS, tmp_path / "here", SMALL, progress=False)
+    there = build_faces(SPECS, tmp_path / "there", SMALL, scheduler="processes:2", progress=False)
+    assert [r.face_id for r in here] == [r.face_id for r in there] == ["f0", "f1"]
+    for r in here:
+        a, b = tmp_path / "here" / "faces" / r.face_id, tmp_path / "there" / "faces" / r.face_id
+        names = _files(a)
+        assert names == _files(b) and "model.json" in {str(n) for n in names}
+        assert all(filecmp.cmp(a / n, b / n, shallow=False) for n in names), r.face_id
+        assert set(r.timings) == {"subject", "capture", "fit"}
+        m = read_model(a)
+        assert m.basis.n_basis == 2 and m.albedo.shape == (64, 64, 3)
+    # two seeds, two faces; no capture or work folder is left behind
+    assert not filecmp.cmp(tmp_path / "here/faces/f0/albedo.exr", tmp_path / "here/faces/f1/albedo.exr", shallow=False)
+    assert sorted(p.name for p in (tmp_path / "here").iterdir()) == ["faces"]
+
+
+def test_a_build_resumes_and_rejects_bad_specs(tmp_path):
+    first = build_faces(SPECS[:1], tmp_path, SMALL, progress=False)
+    stamp = (tmp_path / "faces/f0/model.json").stat().st_mtime_ns
+    again = build_faces(SPECS[:1], tmp_path, SMALL, progress=False)
+    assert not first[0].resumed and again[0].resumed and again[0].timings == {}
+    assert (tmp_path / "faces/f0/model.json").stat().st_mtime_ns == stamp
+    with pytest.raises(InputError, match="appears twice"):
+        build_faces([SPECS[0], SPECS[0]], tmp_path, SMALL)
+    with pytest.raises(InputError, match="face id"):
+        FaceSpec("../escape")
+    with pytest.raises(InputError, match="n_lights"):
+        FaceBuildOptions(n_lights=0)
