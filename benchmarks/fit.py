@@ -62,7 +62,8 @@ import numba
 import numpy as np
 
 from faceskin.fit.basis import nmf, nmf_basis, refit_basis_in_data_space
-from faceskin.fit.specular import _gram, _run_solver, batched_nnls, fit_lumitexels_csr, iter_fit_lumitexels
+from faceskin.fit.nnls import batched_nnls, gram, solve_rows
+from faceskin.fit.specular import fit_lumitexels_csr, iter_fit_lumitexels
 from faceskin.model.fresnel import fresnel_reflectance
 from faceskin.model.library import default_basis
 from faceskin.rig.dome import make_dome
@@ -167,7 +168,7 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
     n_f64 = 0
     done = 0
     batched_nnls(np.ones((1, 4, 2)), np.ones((1, 4)))  # load the compiled kernels (both input types)
-    _run_solver(np.ones((4, 2), dtype=np.float32), np.empty(0, dtype=np.int64), np.ones(4), np.ones(4),
+    solve_rows(np.ones((4, 2), dtype=np.float32), np.empty(0, dtype=np.int64), np.ones(4), np.ones(4),
                 np.array([0, 4], dtype=np.int64), 2, 1e-10, 6, 1)
     while done < n_problems:
         P = min(chunk, n_problems - done)
@@ -196,7 +197,7 @@ def part_a(basis, gen: DomeLumitexels, n_problems: int, chunk: int, workers: int
             t_ours[w] += time.perf_counter() - t0
             cpu_ours[w] += time.process_time() - c0
             c0, t0 = time.process_time(), time.perf_counter()
-            res_form = _run_solver(T32, np.empty(0, dtype=np.int64), s_f, y_f, off, K, 1e-10, 3 * K, w)
+            res_form = solve_rows(T32, np.empty(0, dtype=np.int64), s_f, y_f, off, K, 1e-10, 3 * K, w)
             t_form[w] += time.perf_counter() - t0
             cpu_form[w] += time.process_time() - c0
         status += np.bincount(res.status, minlength=6)
@@ -267,7 +268,7 @@ def _read_pass(A, start, stop, out, slot):
 def _gram_loop(At32, G32, reps):
     """The solver's float32 Gram kernel ``reps`` times on one L2-resident problem (its FMA floor)."""
     for _ in range(reps):
-        _gram(At32, G32)
+        gram(At32, G32)
 
 
 def _threads(target, args_per_thread) -> float:
@@ -312,14 +313,14 @@ def part_floor(workers: int, t_scipy: float | None, t_ours: float | None, A_hot=
     hot_rows = np.tile(np.arange(n, dtype=np.int64), n_hot)
     hot_y = np.tile(b_hot, n_hot)
     hot_off = np.arange(0, n_hot * n + 1, n, dtype=np.int64)
-    _run_solver(T1, hot_rows[:n], np.empty(0), hot_y[:n], hot_off[:2], K, 1e-10, 3 * K, 1)
+    solve_rows(T1, hot_rows[:n], np.empty(0), hot_y[:n], hot_off[:2], K, 1e-10, 3 * K, 1)
     rows = {}
     for w in sorted({1, workers}):
         bounds = np.linspace(0, n_problems, w + 1).astype(int)
         t_read = min(_threads(_read_pass, [(A, bounds[i], bounds[i + 1], out, i) for i in range(w)])
                      for _ in range(repeats))
         t_gram = min(_threads(_gram_loop, [(At32[i], G32[i], reps // w) for i in range(w)]) for _ in range(repeats))
-        t_hot = min(_threads(lambda: _run_solver(T1, hot_rows, np.empty(0), hot_y, hot_off, K, 1e-10, 3 * K, w), [()])
+        t_hot = min(_threads(lambda: solve_rows(T1, hot_rows, np.empty(0), hot_y, hot_off, K, 1e-10, 3 * K, w), [()])
                     for _ in range(repeats))
         rows[w] = (t_read / n_problems * 1e6, t_gram / (reps // w * w) * 1e6, t_hot / n_hot * 1e6)
     print(f"(d) floors on this machine: per problem, wall time of the {workers}-thread throughput (best of {repeats})")
@@ -352,7 +353,7 @@ def part_gram(n_problems: int = 200):
     import threadpoolctl
     from scipy.linalg import blas
 
-    from faceskin.fit.specular import _gram
+    from faceskin.fit.nnls import gram
 
     rng = np.random.default_rng(1)
     n, K = 900, 59
@@ -360,18 +361,18 @@ def part_gram(n_problems: int = 200):
     At = np.zeros((n_problems, kp, n))
     At[:, :K] = rng.random((n_problems, K, n))
     G = np.empty((kp, kp))
-    _gram(At[0], G)
+    gram(At[0], G)
     rows = []
     c0 = time.process_time()
     for p in range(n_problems):
-        _gram(At[p], G)
+        gram(At[p], G)
     rows.append(("faceskin _gram float64 (augmented, K + 1 = 60 rows)", time.process_time() - c0))
     At32 = At.astype(np.float32)
     G32 = np.empty((kp, kp), dtype=np.float32)
-    _gram(At32[0], G32)
+    gram(At32[0], G32)
     c0 = time.process_time()
     for p in range(n_problems):
-        _gram(At32[p], G32)
+        gram(At32[p], G32)
     rows.append(("faceskin _gram float32 (the mixed-precision solver's)", time.process_time() - c0))
     Af = [np.asfortranarray(At[p, :K].T) for p in range(n_problems)]
     with threadpoolctl.threadpool_limits(1):

@@ -41,7 +41,7 @@ def _peak_gib() -> float:
 
 
 def _demo_capture(work: Path) -> Path:
-    from faceskin.demo import DemoConfig
+    from faceskin.experiments.demo import DemoConfig
     from faceskin.io.model_bundle import write_model
     from faceskin.model.library import default_basis
     from faceskin.rig.dome import make_dome
@@ -65,8 +65,8 @@ def _demo_capture(work: Path) -> Path:
 
 def part_a(work: Path, modes) -> None:
     """The demo capture's fit in each mode, one after the other in this process."""
-    from faceskin.demo import DemoConfig
-    from faceskin.fit.evaluate import holdout_split, recovery, recovery_rows
+    from faceskin.experiments.demo import DemoConfig
+    from faceskin.experiments.recovery import holdout_split, recovery, recovery_rows
     from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.model_bundle import read_model

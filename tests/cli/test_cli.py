@@ -115,7 +115,7 @@ def test_an_unwritable_output_folder_is_one_line_error(tmp_path, capsys):
 
 def test_demo_timing_list_nests_the_basis_refit():
     """The demo's stage list shows the nested "NMF basis: ..." times inside the stage that holds them (no double count)."""
-    from faceskin.demo import _timing_text
+    from faceskin.experiments.demo import _timing_text
 
     text = _timing_text({"lumitexels": 24.0, "NMF basis: data gather": 5.0, "NMF basis: data refit (k=4)": 3.0,
                          "NMF (k=4) + refit": 106.0, "bake": 6.0})

@@ -14,7 +14,8 @@ import pytest
 from faceskin.errors import InputError
 from faceskin.fit.basis import nmf, refit_basis_in_data_space
 from faceskin.fit.diffuse import albedo_from_tile, interface_reflection
-from faceskin.fit.specular import batched_nnls, fit_lumitexels, fit_lumitexels_csr
+from faceskin.fit.nnls import batched_nnls
+from faceskin.fit.specular import fit_lumitexels, fit_lumitexels_csr
 from faceskin.model.brdf import disk_filter
 
 P, N, K, k = 400, 60, 12, 3

@@ -19,7 +19,7 @@ printed by ``faceskin demo`` (3.9 % / 4.1 % there, 5.3 % / 5.8 % before).
 import numpy as np
 import pytest
 
-from faceskin.fit.evaluate import holdout_split, recovery, relighting_error
+from faceskin.experiments.recovery import holdout_split, recovery, relighting_error
 from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
 
 

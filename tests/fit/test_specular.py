@@ -5,7 +5,8 @@ import pytest
 from scipy.optimize import nnls
 
 from faceskin.errors import InputError
-from faceskin.fit.specular import batched_nnls, fit_lumitexels, iter_fit_lumitexels
+from faceskin.fit.nnls import batched_nnls
+from faceskin.fit.specular import fit_lumitexels, iter_fit_lumitexels
 from faceskin.model.fresnel import fresnel_reflectance
 from faceskin.model.library import default_basis
 
@@ -166,7 +167,7 @@ def test_mixed_precision_path_and_float64_fallback():
       fails; elsewhere the mixed-precision answer has the float64 solver's objective;
     * entries ~1e20 (finite, but their squares overflow float32): the float64 path, still scipy's optimum.
     """
-    from faceskin.fit.specular import _dense_problems, _run_solver
+    from faceskin.fit.nnls import _dense_problems, solve_rows
 
     rng = np.random.default_rng(14)
     P, n, K = 40, 90, 14
@@ -175,7 +176,7 @@ def test_mixed_precision_path_and_float64_fallback():
     mixed = batched_nnls(A, b)
     assert not mixed.float64_gram.any()
     T, rows, s, y, off, K_ = _dense_problems(A, b, None, None)
-    pure = _run_solver(T, rows, s, y, off, K_, 1e-10, 3 * K, 1, mixed=False)
+    pure = solve_rows(T, rows, s, y, off, K_, 1e-10, 3 * K, 1, mixed=False)
     assert pure.float64_gram.all()
     np.testing.assert_allclose(mixed.rnorm**2, pure.rnorm**2, rtol=1e-12)
     np.testing.assert_allclose(mixed.x, pure.x, atol=1e-10)
@@ -183,7 +184,7 @@ def test_mixed_precision_path_and_float64_fallback():
     A9 = _conditioned(rng, 20, 80, 15, 1e9)
     b9 = rng.standard_normal((20, 80))
     res9 = batched_nnls(A9, b9)
-    pure9 = _run_solver(*_dense_problems(A9, b9, None, None), 1e-10, 45, 1, mixed=False)
+    pure9 = solve_rows(*_dense_problems(A9, b9, None, None), 1e-10, 45, 1, mixed=False)
     f64 = res9.float64_gram
     assert 0 < f64.sum() < 20  # some, not all (measured 3 of 20)
     np.testing.assert_array_equal(res9.x[f64], pure9.x[f64])  # the fallback is the float64 solver, bit for bit
@@ -201,7 +202,7 @@ def test_float64_stage_repairs_a_wrong_float32_active_set():
     Warm starts: the optimum's passive set with half its columns removed and three wrong ones added
     (positive values), and an all-positive start; the float64 stage must add, drop and verify.
     """
-    from faceskin.fit.specular import _kkt_violation, _lh_exact
+    from faceskin.fit.nnls import _kkt_violation, _lh_exact
 
     rng = np.random.default_rng(15)
     P, n, K = 30, 120, 12

@@ -1,4 +1,4 @@
-"""SkinModel bundles (faceskin.io.model_bundle) and the atomic writes under them (faceskin.io._atomic)."""
+"""SkinModel bundles (faceskin.io.model_bundle) and the atomic writes under them (faceskin.io.atomic)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import faceskin.io._atomic as atomic
+import faceskin.io.atomic as atomic
 import faceskin.io.model_bundle as mb
 from faceskin.errors import FileFormatError, MapError, MissingFileError, SchemaVersionError
 from faceskin.io.exr import read_exr, write_channels
@@ -337,7 +337,7 @@ def test_failed_write_keeps_the_previous_bundle(tmp_path, model, monkeypatch):
 
 _CHILD = r"""
 import os, sys, types
-import faceskin.io._atomic as at
+import faceskin.io.atomic as at
 import faceskin.io.model_bundle as mb
 src, dst, mode = sys.argv[1:4]
 model = mb.read_model(src)

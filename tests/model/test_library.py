@@ -153,7 +153,7 @@ def test_tabulated_albedo_matches_the_analytic_lobes(basis):
     for k, spec in enumerate(SPECS):
         ref = []
         for t in theta:
-            wo, w = brdf._halfvector_quadrature(float(t), 48, 96)
+            wo, w = brdf.halfvector_quadrature(float(t), 48, 96)
             wi = np.broadcast_to([math.sin(t), 0.0, math.cos(t)], wo.shape)
             ref.append(w @ lib.evaluate_lobe(spec, wi, wo))
         np.testing.assert_allclose(table[:, k], ref, atol=0.01, rtol=0.03, err_msg=spec.name)

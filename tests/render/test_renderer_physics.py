@@ -84,7 +84,7 @@ def test_pinhole_spot_on_a_slab_gives_the_dipole_profile():
     ren = Renderer(model, RenderOptions(subsurface="hierarchical", surface=False, irradiance_size=1024, eps=0.05))
     beam = DirectionalSamples(np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 1.0, 1.0]]))
     e_t = ren.transmitted_irradiance([beam])
-    s = ren._irradiance_points()["surfels"]
+    s = ren.irradiance_points()["surfels"]
     on_slab = s.position[:, 2] < 1.0
     w = e_t[on_slab, 0] * s.area[on_slab]
     power = (e_t[on_slab] * s.area[on_slab, None]).sum(axis=0)

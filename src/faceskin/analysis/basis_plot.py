@@ -19,9 +19,9 @@ import os
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.io._atomic import atomic_file
+from faceskin.io.atomic import atomic_file
 from faceskin.model.brdf import BRDFBasis
-from faceskin.model.skin import _to_local, local_frame
+from faceskin.model.skin import to_local, local_frame
 
 __all__ = ["DEFAULT_LIGHT_DIRS", "plot_basis_sheet", "render_spheres"]
 
@@ -70,10 +70,10 @@ def render_spheres(basis: BRDFBasis, *, light_dirs=DEFAULT_LIGHT_DIRS, size: int
     inside = r2 < 1.0
     n = np.stack([x[inside], y[inside], np.sqrt(1.0 - r2[inside])], axis=1)
     t, s, n = local_frame(n)
-    wo = _to_local(np.broadcast_to([0.0, 0.0, 1.0], n.shape), t, s, n)
+    wo = to_local(np.broadcast_to([0.0, 0.0, 1.0], n.shape), t, s, n)
     out = np.zeros((basis.n_basis, lights.shape[0], size, size), dtype=np.float32)
     for li, light in enumerate(lights):
-        wi = _to_local(np.broadcast_to(light, n.shape), t, s, n)
+        wi = to_local(np.broadcast_to(light, n.shape), t, s, n)
         lit = wi[:, 2] > 0.0
         vals = basis.gather(wi[lit], wo[lit], interpolation=interpolation).astype(np.float64)
         if basis.space == "cube-root":

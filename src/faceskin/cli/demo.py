@@ -12,6 +12,6 @@ def demo(
     quick: bool = typer.Option(False, "--quick", help="A smaller capture."),
 ) -> None:
     """Synthetic subject -> virtual dome capture -> fit -> renders, edits, report (what exists so far)."""
-    from faceskin.demo import run_demo
+    from faceskin.experiments.demo import run_demo
 
     run_demo(out, quick=quick)

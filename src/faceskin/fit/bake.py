@@ -165,10 +165,10 @@ def surface_albedo(coeffs, basis, *, eta: float | None = 1.3, theta_deg=(0.0, 60
     c = np.asarray(coeffs, dtype=np.float64)
     if c.ndim != 2 or c.shape[1] != basis.n_basis:
         raise InputError(f"coeffs must have shape (P, {basis.n_basis}), got {c.shape}")
-    from faceskin.model.brdf import _halfvector_quadrature
+    from faceskin.model.brdf import halfvector_quadrature
 
     th = np.radians(np.asarray(theta_deg, dtype=np.float64))
-    nodes = [_halfvector_quadrature(float(t), int(n_polar), 2 * int(n_polar)) for t in th]
+    nodes = [halfvector_quadrature(float(t), int(n_polar), 2 * int(n_polar)) for t in th]
     D, A = nodes[0][0].shape[0], th.size
     wo_all = np.concatenate([wo for wo, _ in nodes])
     quad_w = np.concatenate([w for _, w in nodes])  # includes cos(theta_o) dω_o

@@ -374,7 +374,7 @@ def plot_error_curve(curve: NMFCurve, out_png, *, chosen_k: int | None = None, t
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from faceskin.io._atomic import atomic_file
+    from faceskin.io.atomic import atomic_file
 
     fig = Figure(figsize=(5.0, 3.6), dpi=120, facecolor="white")
     FigureCanvasAgg(fig)
@@ -424,7 +424,7 @@ _BETA_MAX = 4.0  # largest extrapolation step of the data-space refit
 
 def _gram_nnls(Q, b):
     """``argmin_{w >= 0} w^T Q w - 2 b^T w`` of every problem: Q (P, k, k) PSD, b (P, k)."""
-    from faceskin.fit.specular import batched_nnls
+    from faceskin.fit.nnls import batched_nnls
 
     k = Q.shape[1]
     ridge = 1e-12 * np.maximum(np.trace(Q, axis1=1, axis2=2), 1e-300) / k

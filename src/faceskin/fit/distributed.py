@@ -3,7 +3,7 @@
 The fit's per-tile stages (the NNLS of every lumitexel against the full basis
 and its refit against the NMF basis, :mod:`faceskin.fit.pipeline`) are
 independent tile by tile: each lumitexel's NNLS problem is solved on its own
-(:mod:`faceskin.fit.specular`), so where a tile is solved does not change a
+(:mod:`faceskin.fit.nnls`), so where a tile is solved does not change a
 bit of its result. :func:`map_tiles` runs ``func(tile, *extra(tile), *shared)``
 for every tile and yields ``(tile, result)`` in tile order, wherever the
 ``scheduler`` says:

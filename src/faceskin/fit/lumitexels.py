@@ -117,7 +117,8 @@ from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster
 from faceskin.geometry.subdivision import subdivide_to
 from faceskin.geometry.surfels import Surfels, surfels_from_mesh, surfels_from_texture
 from faceskin.geometry.topology import smooth_vertex_normals
-from faceskin.io._atomic import atomic_dir, read_json, write_json
+from faceskin.io.atomic import atomic_dir
+from faceskin.io.manifest import read_json, write_json
 from faceskin.io.capture_bundle import CaptureBundle, image_relpath
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import local_frame

@@ -265,7 +265,7 @@ class RayCaster:
         self._robust = bool(robust)
         self._scene = None  # built on first use (camera_faces needs none)
         self._tri = np.ascontiguousarray(mesh.vertices[mesh.faces])  # (F, 3, 3) float64 for refinement
-        self._face_normals = face_normals
+        self.face_normals = face_normals  # (F, 3) unit geometric normals
 
     @property
     def scene(self) -> embree.EmbreeScene:
@@ -316,7 +316,7 @@ class RayCaster:
         normal /= np.sqrt(np.einsum("ij,ij->i", normal, normal))[:, None]
         gn = np.full_like(position, np.nan)
         ok = face >= 0
-        gn[ok] = self._face_normals[face[ok]]
+        gn[ok] = self.face_normals[face[ok]]
         uv = None if self.mesh.uvs is None else self.interpolate(face, bary, self.mesh.uvs)
         return RayHits(t=t, face=face, bary=bary, position=position, normal=normal, geometric_normal=gn, uv=uv)
 

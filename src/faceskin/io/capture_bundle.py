@@ -48,7 +48,8 @@ from pathlib import Path
 import numpy as np
 
 from faceskin.errors import CalibrationError, FileFormatError, InputError, MissingFileError
-from faceskin.io._atomic import ManifestFields, atomic_dir, check_schema, is_temp_name, read_json, recover, write_json
+from faceskin.io.atomic import atomic_dir, is_temp_name, recover
+from faceskin.io.manifest import ManifestFields, check_schema, read_json, write_json
 from faceskin.io.exr import read_exr_info, read_rgb, write_rgb
 from faceskin.io.mesh import read_mesh, write_mesh
 from faceskin.io.model_bundle import MODEL_MANIFEST, write_model

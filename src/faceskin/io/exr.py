@@ -29,7 +29,7 @@ import numpy as np
 import OpenEXR
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
-from faceskin.io._atomic import atomic_file
+from faceskin.io.atomic import atomic_file
 
 __all__ = [
     "read_exr",

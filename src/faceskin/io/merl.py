@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
-from faceskin.io._atomic import atomic_file
+from faceskin.io.atomic import atomic_file
 from faceskin.model.brdf import SPACES, BRDFBasis
 
 __all__ = ["LUMINANCE_WEIGHTS", "MERL_DIMS", "MERL_FILE_SIZE", "MERL_SCALES", "load_basis", "read_merl",

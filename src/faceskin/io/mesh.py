@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
-from faceskin.io._atomic import atomic_file
+from faceskin.io.atomic import atomic_file
 from faceskin.model.mesh import TriMesh
 
 __all__ = ["read_mesh", "write_mesh", "MESH_FORMATS"]

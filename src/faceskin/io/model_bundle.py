@@ -36,7 +36,7 @@ size disagreeing with the coefficient channels, wrong table shape or dtype,
 NaN/Inf or negative table values, names not unique or disagreeing with
 model.json (FileFormatError).
 
-Writes are atomic (:func:`faceskin.io._atomic.atomic_dir`): a killed writer
+Writes are atomic (:func:`faceskin.io.atomic.atomic_dir`): a killed writer
 leaves the previous bundle intact, and its temporary directory is never read.
 """
 
@@ -53,17 +53,8 @@ import numpy as np
 
 import faceskin
 from faceskin.errors import FileFormatError, InputError, MapError, MissingFileError
-from faceskin.io._atomic import (
-    ManifestFields,
-    atomic_dir,
-    atomic_file,
-    check_schema,
-    dumps_json,
-    is_temp_name,
-    read_json,
-    recover,
-    write_json,
-)
+from faceskin.io.atomic import atomic_dir, atomic_file, is_temp_name, recover
+from faceskin.io.manifest import ManifestFields, check_schema, dumps_json, read_json, write_json
 from faceskin.io.exr import read_channels, read_exr_info, write_channels
 from faceskin.io.mesh import read_mesh, write_mesh
 from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis
@@ -205,7 +196,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         Maps of any float dtype are stored as float32 (and checked after the
         conversion); the basis tables must be float32 ``[1458000, K]``.
     durable : bool
-        Also ``fsync`` before the commit (see :mod:`faceskin.io._atomic`).
+        Also ``fsync`` before the commit (see :mod:`faceskin.io.atomic`).
 
     Raises
     ------

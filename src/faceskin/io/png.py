@@ -19,7 +19,7 @@ import imageio.v3 as iio
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.io._atomic import atomic_file
+from faceskin.io.atomic import atomic_file
 
 __all__ = ["srgb_encode", "srgb_decode", "write_png"]
 

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from faceskin.errors import CalibrationError
-from faceskin.io._atomic import ManifestFields, check_schema, dumps_json, read_json, write_json
+from faceskin.io.manifest import ManifestFields, check_schema, dumps_json, read_json, write_json
 from faceskin.model.calibration import Camera, Light, Rig
 
 __all__ = ["RIG_SCHEMA_VERSION", "read_rig", "write_rig", "rig_to_dict", "rig_from_dict", "validate_rig"]

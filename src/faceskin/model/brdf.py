@@ -77,8 +77,10 @@ __all__ = [
     "INTERPOLATIONS",
     "N_SAMPLES",
     "SPACES",
+    "as_directions",
     "directional_albedo",
     "disk_filter",
+    "halfvector_quadrature",
     "hemisphere_quadrature",
 ]
 
@@ -358,7 +360,7 @@ def _as_tables(tables, what="tables") -> np.ndarray:
     return np.ascontiguousarray(t, dtype=np.float32)
 
 
-def _as_directions(wi, wo):
+def as_directions(wi, wo):
     """Validated (N, 3) float64 C-contiguous direction arrays."""
     try:
         wi = np.asarray(wi, dtype=np.float64)
@@ -513,7 +515,7 @@ class BRDFBasis:
             Values in the basis's ``space`` (``b_k`` or ``b_k^(1/3)``).
         """
         _check_interpolation(interpolation)
-        wi, wo = _as_directions(wi, wo)
+        wi, wo = as_directions(wi, wo)
         out = np.empty((wi.shape[0], self.n_basis), dtype=np.float32)
         kernel = _gather_nearest_kernel if interpolation == "nearest" else _gather_trilinear_kernel
         _parallel_for(kernel, wi.shape[0], (self.tables, wi, wo, out), workers)
@@ -544,7 +546,7 @@ class BRDFBasis:
             Bad shapes, NaN / Inf or negative coefficients.
         """
         _check_interpolation(interpolation)
-        wi, wo = _as_directions(wi, wo)
+        wi, wo = as_directions(wi, wo)
         c = _as_coeffs(coeffs, self.n_basis, wi.shape[0])
         per_point = c.shape[0] > 1
         out = np.empty(wi.shape[0], dtype=np.float64)
@@ -692,7 +694,7 @@ def hemisphere_quadrature(n_theta: int = 64, n_phi: int | None = None):
     return np.ascontiguousarray(d), np.ascontiguousarray(weights)
 
 
-def _halfvector_quadrature(theta_i: float, n_theta: int, n_phi: int):
+def halfvector_quadrature(theta_i: float, n_theta: int, n_phi: int):
     """Nodes ``wo`` and cosine-weighted weights for ``∫ g(wo) cos(theta_o) dω_o`` at fixed ``wi``.
 
     Change of variables to the half vector ``h``: ``wo = 2 (wi.h) h - wi``,
@@ -741,7 +743,7 @@ def directional_albedo(basis_or_table, theta_i, *, n: int = 64, quadrature: str 
     quadrature : "halfvector" or "direction", keyword-only
         ``"halfvector"`` (default): nodes in the half vector, dense near
         ``h = n`` and bounded by the horizon of ``wo`` (resolves narrow specular
-        lobes at every ``theta_i``; :func:`_halfvector_quadrature`);
+        lobes at every ``theta_i``; :func:`halfvector_quadrature`);
         ``"direction"``: nodes in ``wo`` (Gauss-Legendre in ``cos(theta_o)``,
         :func:`hemisphere_quadrature`), for smooth BRDFs.
     interpolation : "nearest" or "trilinear", keyword-only
@@ -769,7 +771,7 @@ def directional_albedo(basis_or_table, theta_i, *, n: int = 64, quadrature: str 
         if quadrature == "direction":
             wo, weights = wo_dir, w_dir
         else:
-            wo, weights = _halfvector_quadrature(float(t), int(n), 2 * int(n))
+            wo, weights = halfvector_quadrature(float(t), int(n), 2 * int(n))
         wi = np.broadcast_to(np.array([[math.sin(t), 0.0, math.cos(t)]]), wo.shape)
         vals = basis.gather(wi, wo, interpolation=interpolation, workers=workers).astype(np.float64)
         if basis.space == "cube-root":

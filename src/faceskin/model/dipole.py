@@ -39,7 +39,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from faceskin.errors import InputError
-from faceskin.model.fresnel import ETA_SKIN, A, _check_eta
+from faceskin.model.fresnel import ETA_SKIN, A, check_eta
 
 __all__ = [
     "ProfileFit",
@@ -283,7 +283,7 @@ def reduced_albedo_from_rd(rd, eta=ETA_SKIN) -> np.ndarray:
     0.5
     """
     r = _as_real(rd, "rd")
-    e = _check_eta(eta)
+    e = check_eta(eta)
     if np.any(np.isnan(r)):
         raise InputError("rd contains NaN; the attainable range of Rd is [0, Rd(1)] = [0, 1]")
     if np.any(r < 0.0) or np.any(r > 1.0):
@@ -644,7 +644,7 @@ def fit_profile(
         raise InputError(
             f"values must have shape (n,) or (n, C) with n = {r.shape[0]} samples, got {v.shape}"
         )
-    e = _check_eta(eta)
+    e = check_eta(eta)
     if e.ndim != 0:
         raise InputError("fit_profile takes a scalar eta")
     if weights is None:

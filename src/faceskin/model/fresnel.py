@@ -41,6 +41,8 @@ from faceskin.errors import InputError
 
 __all__ = [
     "A",
+    "ETA_SKIN",
+    "check_eta",
     "diffuse_fresnel_reflectance",
     "diffuse_fresnel_reflectance_exact",
     "fr_dielectric_scalar",
@@ -58,9 +60,12 @@ _GAUSS_LEGENDRE_ORDER = 96
 # ----------------------------------------------------------------------------
 # validation
 # ----------------------------------------------------------------------------
-def _check_eta(eta) -> np.ndarray:
-    """``eta`` as a float64 array; finite and > 0, else InputError."""
-    e = np.asarray(eta, dtype=np.float64)
+def check_eta(eta) -> np.ndarray:
+    """``eta`` as a float64 array; a real number (or array), finite and > 0, else InputError."""
+    try:
+        e = np.asarray(eta, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"eta must be a real number, got {eta!r}") from None
     if not np.all(np.isfinite(e)) or np.any(e <= 0.0):
         raise InputError(f"eta must be finite and > 0 (relative index of refraction), got {eta!r}")
     return e
@@ -160,7 +165,7 @@ def fresnel_reflectance(cos_theta, eta=ETA_SKIN, *, inside: bool = False) -> np.
     >>> float(fresnel_reflectance(0.1, 1.3, inside=True))  # beyond the critical angle
     1.0
     """
-    e = _check_eta(eta)
+    e = check_eta(eta)
     c = np.clip(_as_cos(cos_theta), 0.0, 1.0)
     eta_rel = 1.0 / e if inside else e
     return _fr_dielectric(c, eta_rel)
@@ -231,7 +236,7 @@ def diffuse_fresnel_reflectance(eta=ETA_SKIN) -> np.ndarray:
     >>> round(float(diffuse_fresnel_reflectance(1.3)), 6)
     0.444763
     """
-    e = _check_eta(eta)
+    e = check_eta(eta)
     return -1.440 / (e * e) + 0.710 / e + 0.668 + 0.0636 * e
 
 
@@ -266,7 +271,7 @@ def diffuse_fresnel_reflectance_exact(eta=ETA_SKIN, *, inside: bool = True) -> n
     ``F_dr,in = mu_c^2 + F_dr,out / eta^2 = 1 - (1 - F_dr,out) / eta^2``,
     again a smooth integral.  For ``eta < 1`` the roles swap.
     """
-    e = _check_eta(eta)
+    e = check_eta(eta)
     x, w = np.polynomial.legendre.leggauss(_GAUSS_LEGENDRE_ORDER)
     mu = 0.5 * (x + 1.0)  # nodes on [0, 1]
     w = 0.5 * w

@@ -193,7 +193,8 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis, _parallel_for, hemisphere_quadrature
+from faceskin._parallel import parallel_for
+from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis, hemisphere_quadrature
 from faceskin.model.fresnel import fr_dielectric_scalar
 from faceskin.model.halfdiff import merl_bin_directions
 
@@ -519,10 +520,10 @@ def evaluate_lobe(lobe, wi, wo, *, scaled: bool = True) -> np.ndarray:
     -------
     (N,) float64 ndarray, 1/sr
     """
-    from faceskin.model.brdf import _as_directions
+    from faceskin.model.brdf import as_directions
 
     spec = _spec_of(lobe)
-    wi, wo = _as_directions(wi, wo)
+    wi, wo = as_directions(wi, wo)
     out = np.empty(wi.shape[0])
     _pairs_kernel(_FAMILIES[spec.family], *_params3(spec), wi, wo, out, 0, wi.shape[0])
     if scaled:
@@ -557,7 +558,7 @@ def _generate(specs, workers) -> np.ndarray:
     scales = np.array([_lobe_scale(s)[0] for s in specs], dtype=np.float64)
     wi, wo = merl_bin_directions(0.0)
     out = np.empty((N_SAMPLES, len(specs)), dtype=np.float32)
-    _parallel_for(_tabulate_kernel, N_SAMPLES, (families, params, scales, wi, wo, out), workers)
+    parallel_for(_tabulate_kernel, N_SAMPLES, (families, params, scales, wi, wo, out), workers, min_items=1 << 15)
     return out
 
 

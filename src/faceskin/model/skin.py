@@ -32,7 +32,7 @@ from faceskin.model.texture import sample_bilinear
 
 SCHEMA_VERSION = 1
 
-__all__ = ["MapSamples", "Parameter", "SCHEMA_VERSION", "SkinModel", "local_frame"]
+__all__ = ["MapSamples", "Parameter", "SCHEMA_VERSION", "SkinModel", "local_frame", "to_local"]
 
 
 @dataclass(frozen=True)
@@ -117,7 +117,8 @@ def local_frame(normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, s, n
 
 
-def _to_local(d: np.ndarray, t: np.ndarray, s: np.ndarray, n: np.ndarray) -> np.ndarray:
+def to_local(d: np.ndarray, t: np.ndarray, s: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Directions ``d`` (N, 3) in the frames ``(t, s, n)`` (each (N, 3), :func:`local_frame`): ``(d.t, d.s, d.n)``."""
     return np.ascontiguousarray(np.stack([np.einsum("ij,ij->i", d, t), np.einsum("ij,ij->i", d, s),
                                           np.einsum("ij,ij->i", d, n)], axis=1))
 
@@ -316,8 +317,8 @@ class SkinModel:
         wi = _unit_directions(wi, "wi", n_pts)
         wo = _unit_directions(wo, "wo", n_pts)
         t, s, n = local_frame(self._normals(uv, normal))
-        wi_l = _to_local(wi, t, s, n)
-        wo_l = _to_local(wo, t, s, n)
+        wi_l = to_local(wi, t, s, n)
+        wo_l = to_local(wo, t, s, n)
         coeffs = sample_bilinear(self.coeffs, uv, dtype=np.float32)
         fs = self.basis.evaluate(coeffs, wi_l, wo_l, interpolation=interpolation, workers=workers)
         fr = fresnel_reflectance(wi_l[:, 2], self.eta)

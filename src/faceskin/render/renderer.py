@@ -731,7 +731,7 @@ class Renderer:
         self._mesh_arrays = (np.ascontiguousarray(mesh.faces, dtype=np.int64),
                              np.ascontiguousarray(self.caster.vertex_normals, dtype=np.float64),
                              np.ascontiguousarray(mesh.uvs, dtype=np.float64),
-                             np.ascontiguousarray(self.caster._face_normals, dtype=np.float64))
+                             np.ascontiguousarray(self.caster.face_normals, dtype=np.float64))
         self._map_arrays = (_texture(model.normal), _texture(model.albedo), _texture(self._weights))
 
     # ............................................................ views ...
@@ -789,7 +789,7 @@ class Renderer:
         return n
 
     # ....................................................... irradiance ...
-    def _irradiance_points(self):
+    def irradiance_points(self):
         if self._irr is None:
             size = self.options.irradiance_size or min(self.model.size, 1024)
             surfels, texels = surfels_from_texture(self.model.mesh, int(size))
@@ -836,7 +836,7 @@ class Renderer:
 
     def transmitted_irradiance(self, emitters) -> np.ndarray:
         """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed."""
-        irr = self._irradiance_points()
+        irr = self.irradiance_points()
         s = irr["surfels"]
         e_t = np.zeros((len(s), 3))
         for sample in self._samples(emitters):
@@ -851,7 +851,7 @@ class Renderer:
         if mode in ("brdf", "none"):
             raise InputError("subsurface_exitance needs the 'hierarchical' or 'texture' mode")
         e_t = self.transmitted_irradiance(emitters)
-        irr = self._irradiance_points()
+        irr = self.irradiance_points()
         if mode == "hierarchical":
             from faceskin.render import subsurface as hs
 
@@ -865,7 +865,7 @@ class Renderer:
         """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
         from faceskin.render import diffusion
 
-        irr = self._irradiance_points()
+        irr = self.irradiance_points()
         size = irr["size"]
         rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
         if self._tex_state is None:

@@ -135,7 +135,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.model.fresnel import ETA_SKIN, A
+from faceskin.model.fresnel import ETA_SKIN, A, check_eta
 from faceskin.model.dipole import check_coefficients
 from faceskin.render._dipole_kernels import (
     I_ALPHA,
@@ -221,13 +221,11 @@ def _check_irradiance(irradiance, n: int) -> np.ndarray:
 
 
 def _check_eta(eta) -> float:
-    try:
-        e = float(eta)
-    except (TypeError, ValueError):
-        raise InputError(f"eta must be a real number, got {eta!r}") from None
-    if not math.isfinite(e) or e <= 0.0:
-        raise InputError(f"eta must be finite and > 0 (relative index of refraction), got {eta!r}")
-    return e
+    """A scalar ``eta`` (:func:`faceskin.model.fresnel.check_eta`)."""
+    e = check_eta(eta)
+    if e.ndim:
+        raise InputError(f"eta must be a single real number, got {eta!r}")
+    return float(e)
 
 
 def dipole_constants(sigma_s_prime, sigma_a, *, eta=ETA_SKIN) -> np.ndarray:

@@ -50,7 +50,7 @@ class CaptureReport:
 
 def _site_params(renderer: Renderer, position: np.ndarray, radius_mm: float = 2.0):
     """Albedo averaged over the sensor's footprint and the translucency at the site's texel."""
-    irr = renderer._irradiance_points()
+    irr = renderer.irradiance_points()
     s = irr["surfels"]
     d = np.linalg.norm(s.position - position[None], axis=1)
     k = int(np.argmin(d))

@@ -11,7 +11,7 @@ Stages (each shows progress and is timed in the report):
    real head scan of ``../shared/refdata/heads/leeperrysmith`` with a
    different subject's traits;
 6. the fit of the capture with 10 lights and one camera held out
-   (:func:`faceskin.fit.evaluate.holdout_split`): the recovery table against
+   (:func:`faceskin.experiments.recovery.holdout_split`): the recovery table against
    the ground truth (printed and in the report), Figure 11 (photographs beside
    renders of the fitted model), Figure 12 (its components), Figure 7 (1, 2, 4
    and 24 NMF bases), Figure 15 (NMF error against k), the fitted maps;
@@ -289,7 +289,7 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
                      seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24),
                      extra_data_iters: int | None = None):
     """Fit a virtual capture with held-out lights and camera; returns (FitResult, recovery dict, HoldOut, capture, truth)."""
-    from faceskin.fit.evaluate import holdout_split, recovery
+    from faceskin.experiments.recovery import holdout_split, recovery
     from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.model_bundle import read_model, write_model
@@ -310,7 +310,7 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
     """Run the demo into ``out``; returns the report's path."""
     from faceskin.analysis.basis_plot import plot_basis_sheet
-    from faceskin.cli.render import default_camera, parse_light
+    from faceskin.render.cameras import default_camera, light_from_text
     from faceskin.io.merl import write_basis_merl
     from faceskin.io.mesh import read_mesh
     from faceskin.io.model_bundle import write_model
@@ -359,7 +359,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
 
     with _stage(report, console, "renders"):
         cam = default_camera(subject, cfg.render_size)
-        key = parse_light("250,200,650")
+        key = light_from_text("250,200,650")
         ren = Renderer(subject, RenderOptions(subsurface="hierarchical"))
         res = ren.render(cam, [key])
         figs = []
@@ -385,7 +385,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
 
     from faceskin.fit.basis import plot_error_curve
-    from faceskin.fit.evaluate import recovery_rows, relighting_error
+    from faceskin.experiments.recovery import recovery_rows, relighting_error
 
     with _stage(report, console, "fit"):
         res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,

@@ -3,7 +3,7 @@
 import pytest
 
 from faceskin.errors import InputError
-from faceskin.fit.evaluate import holdout_split
+from faceskin.experiments.recovery import holdout_split
 from faceskin.rig.dome import make_dome
 
 

@@ -1,8 +1,7 @@
 """Recovery figures of a fitted model: held-out relighting and errors against a virtual capture's ground truth.
 
-Kept apart from the fit: it renders (``render`` is not a dependency of ``fit``
-in ARCHITECTURE.md, so this module is imported by the demo and tests only),
-and it reads ``ground_truth/``, which ``fit`` never does.
+An experiment over the whole chain, not part of the fit: it renders, and it
+reads ``ground_truth/``, which ``fit`` never does.
 
 Protocol (:func:`holdout_split`): every ``light_stride``-th light starting at
 ``light_offset`` and one camera (by default the middle index, next to the
@@ -23,6 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from faceskin.errors import InputError
+from faceskin.geometry.surfels import surfels_from_texture
+from faceskin.model.texture import sample_bilinear
+from faceskin.render.renderer import Renderer, RenderOptions
 
 __all__ = ["HoldOut", "holdout_split", "recovery", "relighting_error"]
 
@@ -81,7 +83,6 @@ def relighting_error(model, capture, pairs, *, subsurface: str = "texture") -> d
     Only fully covered, unsaturated, lit face pixels count ("skin pixels").
     Returns ``{"per_pair": [...], "rmse_rel": float}`` (the pooled figure).
     """
-    from faceskin.render.renderer import Renderer, RenderOptions
 
     ren = Renderer(model, RenderOptions(subsurface=subsurface))
     sat = capture.rig.full_well if np.isfinite(capture.rig.full_well) else np.inf
@@ -105,7 +106,6 @@ def relighting_error(model, capture, pairs, *, subsurface: str = "texture") -> d
 
 def _texel_values(model, texels: np.ndarray, size: int, name: str) -> np.ndarray:
     """A model map at the fit's texels (resampled at the texel centres when the resolutions differ)."""
-    from faceskin.model.texture import sample_bilinear
 
     tex = getattr(model, name)
     if tex.shape[0] == size and tex.shape[1] == size:
@@ -141,7 +141,6 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     ``relight_lights``, ``relight_camera``, ``relight_lights_full``,
     ``relight_camera_full`` (a fit with a full-basis model only), ``relight_lights_truth``, ``relight_camera_truth``.
     """
-    from faceskin.geometry.surfels import surfels_from_texture
 
     if result.texels is None:
         raise InputError("recovery needs a fit on texture surfels (FitResult.texels is None)")

@@ -1,0 +1,63 @@
+"""A render's default camera and lights given as text: what ``faceskin render`` and the demo frame a face with.
+
+:func:`default_camera` places an OpenCV pinhole camera (ARCHITECTURE.md
+conventions) in front of the face; :func:`light_from_text` reads the
+command line's ``x,y,z[:I]`` / ``x,y,z:r,g,b`` point lights (mm).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from faceskin.errors import InputError
+from faceskin.model.calibration import Camera, Light
+from faceskin.rig.dome import look_at
+
+__all__ = ["default_camera", "light_from_text", "vector_from_text"]
+
+
+def vector_from_text(text: str, what: str, n: int = 3) -> np.ndarray:
+    """``"x,y,z"`` -> a float array of ``n`` entries; an :class:`InputError` naming ``what`` otherwise."""
+    try:
+        v = np.array([float(x) for x in text.split(",")])
+    except ValueError:
+        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
+    if v.shape != (n,):
+        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}")
+    return v
+
+
+def light_from_text(text: str) -> Light:
+    """``x,y,z`` (mm) or ``x,y,z:I`` or ``x,y,z:r,g,b`` -> a point Light.
+
+    Without an intensity the light gives an irradiance of ~1 at the head
+    centre (the origin): ``I = |p|^2``.
+
+    >>> light_from_text("0,0,500:2").intensity.tolist()
+    [2.0, 2.0, 2.0]
+    """
+    pos_text, _, inten_text = text.partition(":")
+    pos = vector_from_text(pos_text, "--light position")
+    dist2 = float(pos @ pos)
+    if inten_text:
+        parts = inten_text.split(",")
+        inten = (np.full(3, float(vector_from_text(parts[0], "--light intensity", 1)[0])) if len(parts) == 1
+                 else vector_from_text(inten_text, "--light intensity"))
+    else:
+        inten = np.full(3, dist2)  # irradiance ~1 at the head centre
+    return Light(position=pos, intensity=inten)
+
+
+def default_camera(model, size: int, *, eye=None, face_mm: float = 260.0) -> Camera:
+    """A camera 700 mm in front of the face (or at ``eye``) framing a ``face_mm`` tall region.
+
+    It looks at a point 60 mm behind the frontmost vertex (the nose tip on a
+    face looking towards +z), so busts and whole heads are framed on the face.
+    """
+    v = model.mesh.vertices
+    tip = v[np.argmax(v[:, 2])]
+    target = tip - np.array([0.0, 0.0, 60.0])
+    eye = target + np.array([0.0, 0.0, 700.0]) if eye is None else np.asarray(eye, float)
+    r, t = look_at(eye, target)
+    f = size * np.linalg.norm(eye - target) / face_mm
+    return Camera(K=[[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], R=r, t=t, width=size, height=size, name="render")
