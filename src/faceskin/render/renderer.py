@@ -60,6 +60,7 @@ from faceskin.model.dipole import coefficients_from_rd_translucency
 from faceskin.model.fresnel import fr_dielectric_scalar, fresnel_transmittance
 from faceskin.model.skin import SkinModel, local_frame
 from faceskin.model.texture import bilinear_channel, bilinear_weights, sample_bilinear
+from faceskin.render.diffusion import COARSE_SIGMA_TEXELS
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
@@ -94,6 +95,9 @@ class RenderOptions:
     surface_fresnel : multiply the surface BRDF by ``Fr(eta, n . wi)`` as the skin
         model defines (default). ``False`` renders the tabulated BRDF itself
         (raw materials, comparisons with other renderers).
+    diffusion_coarse_sigma : the "texture" mode's coarse grids
+        (:data:`faceskin.render.diffusion.COARSE_SIGMA_TEXELS`, the default);
+        None blurs every Gaussian on the full texture (2x slower at 1024^2).
     """
 
     subsurface: str = "hierarchical"
@@ -106,6 +110,7 @@ class RenderOptions:
     env_samples: int = 64
     workers: int | None = None
     surface_fresnel: bool = True
+    diffusion_coarse_sigma: float | None = COARSE_SIGMA_TEXELS
 
     def __post_init__(self):
         if self.subsurface not in SUBSURFACE_MODES:
@@ -881,7 +886,8 @@ class Renderer:
             weights = diffusion.sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
             # checks, kernel widths and recurrence constants prepared once for all lights
             self._tex_state = diffusion.TextureDiffusion(weights, stretch, coverage,
-                                                         variances_mm2=table.variances_mm2)
+                                                         variances_mm2=table.variances_mm2,
+                                                         coarse_sigma_texels=self.options.diffusion_coarse_sigma)
         e_tex = np.zeros((size, size, 3))
         e_tex[rows, cols] = e_t
         return self._tex_state(e_tex)
