@@ -69,10 +69,10 @@ __all__ = [
 _FAST = {"reassoc", "contract"}  # numba fastmath flags of the sums (no NaN / Inf assumptions)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _sample_system(cos_i, refl, sqrt_w, eta, use_fresnel, cube, cosine_in_data, s, y):
     """Per-sample row scale ``s`` and right-hand side ``y`` of the fit system (module docstring)."""
-    for q in range(cos_i.size):
+    for q in numba.prange(cos_i.size):
         c = cos_i[q]
         sc = c * fr_dielectric_scalar(c, eta) if use_fresnel else c
         yq = refl[q] if cosine_in_data else c * refl[q]
@@ -169,6 +169,59 @@ def _check_samples(wi_v, wo_v, r_v, where: str) -> None:
         nrm = np.einsum("ij,ij->i", d, d)
         if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
             raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_used_kernel(use, off, n_use):  # pragma: no cover - numba kernel
+    """Samples to use of each CSR lumitexel."""
+    for p in range(off.size - 1):
+        c = 0
+        for q in range(off[p], off[p + 1]):
+            if use[q]:
+                c += 1
+        n_use[p] = c
+
+
+@numba.njit(cache=True, nogil=True)
+def _select_used_kernel(use, off, off_c, wi, wo, refl, rows, problem, wi_v, wo_v, r_v, flags):  # pragma: no cover
+    """The used samples of CSR lumitexels, compacted in order, with the checks of :func:`_check_samples` in one pass.
+
+    ``rows`` / ``problem``: each kept sample's index and lumitexel; ``flags``:
+    [any non-finite direction, any non-finite reflectance, the largest
+    ``| |d|^2 - 1 |``].
+    """
+    worst = 0.0
+    for p in range(off.size - 1):
+        k = off_c[p]
+        for q in range(off[p], off[p + 1]):
+            if not use[q]:
+                continue
+            rows[k] = q
+            problem[k] = p
+            for d, src, dst in ((0, wi, wi_v), (1, wo, wo_v)):
+                a0, a1, a2 = src[q, 0], src[q, 1], src[q, 2]
+                dst[k, 0], dst[k, 1], dst[k, 2] = a0, a1, a2
+                nrm = a0 * a0 + a1 * a1 + a2 * a2
+                if not np.isfinite(nrm):
+                    flags[0] = 1.0
+                elif abs(nrm - 1.0) > worst:
+                    worst = abs(nrm - 1.0)
+            r = refl[q]
+            r_v[k] = r
+            if not np.isfinite(r):
+                flags[1] = 1.0
+            k += 1
+    flags[2] = worst
+
+
+def _raise_for_samples(flags, where: str) -> None:
+    """The InputErrors of :func:`_check_samples` from :func:`_select_used_kernel`'s flags."""
+    if flags[0]:
+        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
+    if flags[1]:
+        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
+    if flags[2] > 2e-3:
+        raise InputError(f"wi_local / wo_local{where} must hold unit vectors (|d|^2 off by {flags[2]:.3g})")
 
 
 def _lumitexel_chunk(wi, wo, refl, valid, weights, where: str):
@@ -500,13 +553,16 @@ def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis
     workers = resolve_workers(workers)
     basis, eta = _check_fit_options(basis, space, interpolation, eta)
     wi, wo, refl, off, use = _check_csr(wi_local, wo_local, reflectance, offsets, valid)
-    rows = np.flatnonzero(use)
-    P = off.size - 1
-    problem = np.searchsorted(off, rows, side="right") - 1
-    off_c = np.zeros(P + 1, dtype=np.int64)
-    np.cumsum(np.bincount(problem, minlength=P), out=off_c[1:])
-    wi_v, wo_v, r_v = wi[rows], wo[rows], refl[rows]
-    _check_samples(wi_v, wo_v, r_v, where)
+    n_use = np.zeros(off.size - 1, dtype=np.int64)
+    _count_used_kernel(use, off, n_use)
+    off_c = np.zeros(off.size, dtype=np.int64)
+    np.cumsum(n_use, out=off_c[1:])
+    m = int(off_c[-1])
+    rows, problem = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    wi_v, wo_v, r_v = np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
+    flags = np.zeros(3)  # non-finite direction, non-finite reflectance, largest | |d|^2 - 1 |
+    _select_used_kernel(use, off, off_c, wi, wo, refl, rows, problem, wi_v, wo_v, r_v, flags)
+    _raise_for_samples(flags, where)
     T = basis.gather(wi_v, wo_v, interpolation=interpolation, workers=workers)
     s = np.empty(rows.size)
     y = np.empty(rows.size)
