@@ -1,19 +1,15 @@
 """The whole fit on the small virtual capture: a valid model, recovery against the ground truth, NMF vs full basis.
 
 The capture is small (40 lights, 8 cameras, 128^2): held out by
-``holdout_split`` are lights 7, 22, 37 and camera 4. Measured here
-(2026-12-15, with the data-space NMF basis and the refined normals):
-normals median 1.01°, p95 5.3°; albedo median (0.47, 0.61, 0.73) %;
-sigma_tr within 0.13 %; NMF / full residual 0.1977 / 0.1975; relighting
-(NMF-3 model) held-out lights 22.1 %, held-out camera 5.5 % (full basis
-23.0 % / 8.3 %, ground truth 1.5 % / 1.6 %; with the paper's push-pull fill
-of untrusted normals instead of the scan's normal 22.9 % / 6.6 %; before
-the data-space basis and the normal refinement 28.9 % / 7.3 %, normals
-1.23° / 6.4°); 5 of 11957 lumitexels flagged by the energy
-bound (2453 before). With 37 lights the
-held-out side lights (rim-lit, grazing highlights) are far from any training
-light; the issue's targets are for the demo's 16 x 150 capture and are
-printed by ``faceskin demo`` (3.9 % / 4.1 % there, 5.3 % / 5.8 % before).
+``holdout_split`` are lights 7, 22, 37 and camera 4. Measured figures
+(``pytest -s`` prints them): normals median 1.02°, p95 5.5°; albedo median
+(0.48, 0.62, 0.73) %; sigma_tr within 0.13 %; NMF / full residual 1.004;
+relighting (NMF-3 model) held-out lights 22.1 %, held-out camera 5.5 %
+(ground truth 1.5 % / 1.6 %); 56 of 11,957 lumitexels flagged by the energy
+bound. The bounds are about twice these. With 37 lights the held-out side
+lights (rim-lit, grazing highlights) are far from any training light; the
+issue's targets are for the demo's 16 x 150 capture (``faceskin demo``).
+Earlier figures: docs/experiments.md.
 """
 
 import numpy as np
@@ -48,13 +44,13 @@ def test_albedo_recovery_on_measured_texels(fitted, ground_truth):
     rel = np.abs(res.model.albedo - gt)[measured] / gt[measured]
     med = np.median(rel, axis=0)
     print("albedo median relative error per channel:", med)
-    assert np.all(med < 0.05)
+    assert np.all(med < [0.010, 0.013, 0.015])  # measured (0.48, 0.62, 0.73) %
 
 
 def test_nmf_refit_close_to_the_full_basis(fitted):
     res, _, _ = fitted
     print("median relative residual: full", res.residual_full, "NMF", res.residual_nmf)
-    assert res.residual_nmf <= 1.10 * res.residual_full
+    assert res.residual_nmf <= 1.008 * res.residual_full  # measured 1.0036
 
 
 def test_subset_capture_maps_indices(capture):
@@ -68,14 +64,13 @@ def test_recovery_figures(fitted):
     """Measured: see the printed dict (pytest -s)."""
     res, hold, rec = fitted
     assert rec["normal_median_deg"] <= 1.5 and rec["normal_p95_deg"] <= 7.0
-    assert (rec["albedo_median_rel"] <= 0.03).all()
+    assert (rec["albedo_median_rel"] <= [0.010, 0.013, 0.015]).all()
     for loc, err in rec["sigma_tr_rel"].items():
-        assert (err <= 0.05).all(), loc
+        assert (err <= 0.003).all(), loc  # measured <= 0.13 %
     # the ground truth relights at the sensor-noise floor; the fit within the bounds measured on this capture
     assert rec["relight_lights_truth"] < 0.03 and rec["relight_camera_truth"] < 0.03
     assert rec["relight_lights"] < 0.27 and rec["relight_camera"] < 0.08
-    # lumitexels whose NMF surface term breaks the energy bound are flagged and filled: measured 5 of 11,957
-    # here with the data-space basis (2,453 with the coefficient NMF's, whose lobes extrapolated)
+    # lumitexels whose NMF surface term breaks the energy bound are flagged and filled: measured 56 of 11,957
     assert res.counts["unphysical_nmf"] < 0.01 * res.texels.shape[0]
 
 

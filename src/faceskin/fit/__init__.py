@@ -1,1 +1,30 @@
-"""faceskin.fit."""
+"""faceskin.fit: capture -> model (PAPER.md §2-5): lumitexels, normals, albedo, batched NNLS, the surface BRDF fit, NMF, translucency, baking, Dask scale-out.
+
+Modules with public names (imported on first use):
+
+* :mod:`~faceskin.fit.bake`
+* :mod:`~faceskin.fit.basis`
+* :mod:`~faceskin.fit.diffuse`
+* :mod:`~faceskin.fit.distributed`
+* :mod:`~faceskin.fit.lumitexels`
+* :mod:`~faceskin.fit.nnls`
+* :mod:`~faceskin.fit.normals`
+* :mod:`~faceskin.fit.pipeline`
+* :mod:`~faceskin.fit.specular`
+* :mod:`~faceskin.fit.translucency`
+"""
+
+from faceskin._lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    'bake': ('BakeResult', 'COVERAGE_EMPTY', 'COVERAGE_FILLED', 'COVERAGE_MEASURED', 'FLAG_FEW_CAMERAS', 'FLAG_FEW_SAMPLES', 'FLAG_ILL_CONDITIONED', 'FLAG_NO_ESTIMATE', 'LumitexelFlags', 'bake_maps', 'flag_lumitexels', 'lumitexel_conditioning', 'surface_albedo'),
+    'basis': ('DataRefit', 'NMFCurve', 'NMFFactors', 'choose_k', 'nmf', 'nmf_basis', 'nmf_error_curve', 'plot_error_curve', 'refit', 'refit_basis_in_data_space'),
+    'diffuse': ('AlbedoResult', 'DISCARD', 'InterfaceReflection', 'MIN_COS', 'albedo_from_tile', 'estimate_albedo', 'interface_reflection', 'refine_albedo'),
+    'distributed': ('CONNECT_TIMEOUT_S', 'IN_FLIGHT_PER_SLOT', 'TilePool', 'WORKER_TIMEOUT_S', 'map_tiles'),
+    'lumitexels': ('COUNT_FIELDS', 'EDGE_FACTOR', 'FILTERS', 'INPUT_COUNT_FIELDS', 'LumitexelCounts', 'LumitexelStore', 'LumitexelTile', 'NAN_WARN_FRACTION', 'SATURATED_LIGHT_FRACTION', 'SurfelSet', 'extract_lumitexels', 'subdivided_surfels', 'texture_surfels'),
+    'nnls': ('NNLSResult', 'STATUS', 'as_real', 'batched_nnls', 'check_tolerance', 'gram', 'load_transposed', 'solve_rows'),
+    'normals': ('METHODS', 'NormalResult', 'OUTLIER_DEG', 'angular_error_deg', 'estimate_normals', 'normals_from_tile', 'refine_normals'),
+    'pipeline': ('FULL_BASIS', 'FitOptions', 'FitResult', 'NORMAL_FILLS', 'bake_normals', 'fit_capture', 'subset_capture'),
+    'specular': ('LumitexelFit', 'LumitexelSystems', 'fit_lumitexels', 'fit_lumitexels_csr', 'gram_systems', 'iter_fit_lumitexels', 'lumitexel_systems'),
+    'translucency': ('FLOOR_RELATIVE', 'SiteFit', 'TranslucencyResult', 'estimate_translucency', 'fit_site', 'interpolate_translucency'),
+})

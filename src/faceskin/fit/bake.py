@@ -30,6 +30,8 @@ import numpy as np
 from faceskin.errors import InputError
 from faceskin.fit.lumitexels import LumitexelStore, SurfelSet
 from faceskin.geometry.pushpull import push_pull, splat
+from faceskin.model.brdf import halfvector_quadrature
+from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance
 
 __all__ = [
     "surface_albedo",
@@ -131,7 +133,7 @@ def _scatter_kernel(offsets, wi, out):  # pragma: no cover - numba kernel
                     out[j, r, s] += wi[q, r] * wi[q, s]
 
 
-def surface_albedo(coeffs, basis, *, eta: float | None = 1.3, theta_deg=(0.0, 60.0, 80.0), n_polar: int = 6,
+def surface_albedo(coeffs, basis, *, eta: float | None = ETA_SKIN, theta_deg=(0.0, 60.0, 80.0), n_polar: int = 6,
                    chunk: int = 8192) -> np.ndarray:
     """Largest directional albedo of each fitted surface term, ``max_theta ∫ Fr fs cos dω_o`` (PAPER.md §1).
 
@@ -160,12 +162,9 @@ def surface_albedo(coeffs, basis, *, eta: float | None = 1.3, theta_deg=(0.0, 60
     -------
     (P,) float64 ndarray
     """
-    from faceskin.model.fresnel import fresnel_reflectance
-
     c = np.asarray(coeffs, dtype=np.float64)
     if c.ndim != 2 or c.shape[1] != basis.n_basis:
         raise InputError(f"coeffs must have shape (P, {basis.n_basis}), got {c.shape}")
-    from faceskin.model.brdf import halfvector_quadrature
 
     th = np.radians(np.asarray(theta_deg, dtype=np.float64))
     nodes = [halfvector_quadrature(float(t), int(n_polar), 2 * int(n_polar)) for t in th]

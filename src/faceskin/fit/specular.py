@@ -54,7 +54,7 @@ from faceskin._parallel import positive_int, resolve_workers
 from faceskin.errors import InputError
 from faceskin.fit.nnls import as_real, check_tolerance, gram, load_transposed, solve_rows
 from faceskin.model.brdf import INTERPOLATIONS, SPACES, BRDFBasis
-from faceskin.model.fresnel import fr_dielectric_scalar
+from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
 
 __all__ = [
     "LumitexelFit",
@@ -276,7 +276,7 @@ def _fit_chunk(basis, wi, wo, refl, valid, weights, *, space, interpolation, eta
 
 
 def iter_fit_lumitexels(chunks, basis: BRDFBasis, *, space: str = "cube-root", interpolation: str = "trilinear",
-                        eta: float | None = 1.3, cosine_in_data: bool = False, tol: float = 1e-10,
+                        eta: float | None = ETA_SKIN, cosine_in_data: bool = False, tol: float = 1e-10,
                         max_iter: int | None = None, workers=None) -> Iterator[LumitexelFit]:
     """Fit streamed batches of lumitexels; yields one :class:`LumitexelFit` per chunk.
 
@@ -309,7 +309,7 @@ def iter_fit_lumitexels(chunks, basis: BRDFBasis, *, space: str = "cube-root", i
 
 
 def fit_lumitexels(wi_local, wo_local, reflectance, valid, basis: BRDFBasis, *, space: str = "cube-root",
-                   interpolation: str = "trilinear", eta: float | None = 1.3, cosine_in_data: bool = False,
+                   interpolation: str = "trilinear", eta: float | None = ETA_SKIN, cosine_in_data: bool = False,
                    weights=None, chunk_size: int = 1024, tol: float = 1e-10, max_iter: int | None = None,
                    workers=None, progress=None) -> LumitexelFit:
     """Fit every lumitexel's interface reflection as a non-negative combination of basis BRDFs (PAPER.md §4).
@@ -540,7 +540,7 @@ class LumitexelSystems:
 
 
 def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis, *, valid=None,
-                      space: str = "cube-root", interpolation: str = "trilinear", eta: float | None = 1.3,
+                      space: str = "cube-root", interpolation: str = "trilinear", eta: float | None = ETA_SKIN,
                       cosine_in_data: bool = False, workers=None, where: str = "") -> LumitexelSystems:
     """The fit systems of lumitexels whose samples are in CSR order (lumitexel ``p``: ``offsets[p]:offsets[p+1]``).
 
@@ -572,7 +572,7 @@ def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis
 
 
 def fit_lumitexels_csr(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis, *, valid=None,
-                       space: str = "cube-root", interpolation: str = "trilinear", eta: float | None = 1.3,
+                       space: str = "cube-root", interpolation: str = "trilinear", eta: float | None = ETA_SKIN,
                        cosine_in_data: bool = False, chunk_size: int = 2048, tol: float = 1e-10,
                        max_iter: int | None = None, workers=None, gram: bool = False):
     """:func:`fit_lumitexels` on samples in CSR order (:func:`lumitexel_systems`), ``chunk_size`` lumitexels at a time.

@@ -1,1 +1,28 @@
-"""faceskin.io."""
+"""faceskin.io: every on-disk format, validated, with errors that name the file: MERL, OpenEXR, PNG, meshes, rig.json, the model and capture bundles, atomic writes and JSON manifests.
+
+Modules with public names (imported on first use):
+
+* :mod:`~faceskin.io.atomic`
+* :mod:`~faceskin.io.capture_bundle`
+* :mod:`~faceskin.io.exr`
+* :mod:`~faceskin.io.manifest`
+* :mod:`~faceskin.io.merl`
+* :mod:`~faceskin.io.mesh`
+* :mod:`~faceskin.io.model_bundle`
+* :mod:`~faceskin.io.png`
+* :mod:`~faceskin.io.rig_json`
+"""
+
+from faceskin._lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    'atomic': ('atomic_dir', 'atomic_file', 'is_temp_name', 'recover'),
+    'capture_bundle': ('CaptureBundle', 'CaptureWriter', 'ImageStore', 'SENSOR_LOCATIONS', 'SensorProfile', 'image_relpath', 'read_capture', 'read_sensor', 'write_capture', 'write_sensor'),
+    'exr': ('natural_sorted', 'read_channels', 'read_exr', 'read_exr_info', 'read_rgb', 'write_channels', 'write_exr', 'write_rgb'),
+    'manifest': ('ManifestFields', 'check_schema', 'dumps_json', 'read_json', 'write_json'),
+    'merl': ('LUMINANCE_WEIGHTS', 'MERL_DIMS', 'MERL_FILE_SIZE', 'MERL_SCALES', 'load_basis', 'read_merl', 'write_basis_merl', 'write_merl'),
+    'mesh': ('MESH_FORMATS', 'read_mesh', 'write_mesh'),
+    'model_bundle': ('MODEL_MANIFEST', 'MissingMapError', 'read_model', 'write_model'),
+    'png': ('srgb_decode', 'srgb_encode', 'write_png'),
+    'rig_json': ('RIG_SCHEMA_VERSION', 'read_rig', 'rig_from_dict', 'rig_to_dict', 'validate_rig', 'write_rig'),
+})

@@ -24,11 +24,12 @@ import numpy as np
 from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.io.atomic import atomic_file
 from faceskin.model.brdf import SPACES, BRDFBasis
+from faceskin.model.color import REC709_LUMINANCE
 
 __all__ = ["LUMINANCE_WEIGHTS", "MERL_DIMS", "MERL_FILE_SIZE", "MERL_SCALES", "load_basis", "read_merl",
            "write_basis_merl", "write_merl"]
 
-LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
+LUMINANCE_WEIGHTS = REC709_LUMINANCE
 """Rec. 709 luminance: the default monochrome value of an RGB MERL file."""
 
 MERL_DIMS = (90, 90, 180)

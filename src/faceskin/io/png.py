@@ -2,12 +2,8 @@
 
 ARCHITECTURE.md: data lives in OpenEXR (linear float); PNG (sRGB, 8-bit) is
 only for looking at. :func:`write_png` scales by an exposure, clips to
-[0, 1], applies the sRGB opto-electronic transfer function (IEC 61966-2-1)
-
-    V = 12.92 L                      for L <= 0.0031308
-    V = 1.055 L^(1/2.4) - 0.055      otherwise
-
-and rounds ``255 V`` to the nearest integer.
+[0, 1], applies the sRGB opto-electronic transfer function
+(:func:`faceskin.model.color.srgb_encode`, IEC 61966-2-1) and rounds ``255 V`` to the nearest integer.
 """
 
 from __future__ import annotations
@@ -20,35 +16,9 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.io.atomic import atomic_file
+from faceskin.model.color import srgb_decode, srgb_encode
 
-__all__ = ["srgb_encode", "srgb_decode", "write_png"]
-
-_LINEAR_KNEE = 0.0031308  # IEC 61966-2-1: linear value where the two pieces meet
-_ENCODED_KNEE = 0.04045  # 12.92 * 0.0031308, rounded as in the standard
-
-
-def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """sRGB OETF: linear [0, 1] -> encoded [0, 1] (values clipped to [0, 1] first).
-
-    Parameters
-    ----------
-    linear : array_like, any shape
-        Linear-light values.
-
-    Returns
-    -------
-    ndarray, float64, same shape
-        Non-linear sRGB values in [0, 1].
-    """
-    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
-    return np.where(x <= _LINEAR_KNEE, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
-
-
-def srgb_decode(encoded: np.ndarray) -> np.ndarray:
-    """Inverse sRGB OETF: encoded [0, 1] -> linear [0, 1] (float64)."""
-    v = np.clip(np.asarray(encoded, dtype=np.float64), 0.0, 1.0)
-    return np.where(v <= _ENCODED_KNEE, v / 12.92, np.power((v + 0.055) / 1.055, 2.4))
-
+__all__ = ["srgb_encode", "srgb_decode", "write_png"]  # the transfer functions are faceskin.model.color's
 
 def write_png(path: str | os.PathLike, linear_rgb: np.ndarray, *, exposure: float = 1.0) -> None:
     """Tone-map a linear image to 8-bit sRGB and write it as PNG, atomically.

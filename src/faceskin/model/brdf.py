@@ -63,9 +63,9 @@ from faceskin.model.halfdiff import (
     N_PHI_D,
     N_THETA_D,
     N_THETA_H,
-    _continuous_bins_one,
-    _halfdiff_one,
-    _index_one,
+    continuous_bins_one,
+    halfdiff_one,
+    index_one,
 )
 
 N_SAMPLES = 1458000
@@ -149,9 +149,9 @@ _FAST = {"reassoc", "contract"}
 @numba.njit(cache=True, nogil=True)
 def _index_xyz(ix, iy, iz, ox, oy, oz):
     """Flat MERL index of one pair, strict floating point (bit-identical to ``merl_index``)."""
-    th, _, td, pd = _halfdiff_one(ix, iy, iz, ox, oy, oz)
-    ch, cd, cp = _continuous_bins_one(th, td, pd)
-    return _index_one(ch, cd, cp)
+    th, _, td, pd = halfdiff_one(ix, iy, iz, ox, oy, oz)
+    ch, cd, cp = continuous_bins_one(th, td, pd)
+    return index_one(ch, cd, cp)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -161,8 +161,8 @@ def _nearest_row(wi, wo, n):
 
 @numba.njit(cache=True, nogil=True)
 def _corners_xyz(ix, iy, iz, ox, oy, oz, idx, wgt):
-    th, _, td, pd = _halfdiff_one(ix, iy, iz, ox, oy, oz)
-    ch, cd, cp = _continuous_bins_one(th, td, pd)
+    th, _, td, pd = halfdiff_one(ix, iy, iz, ox, oy, oz)
+    ch, cd, cp = continuous_bins_one(th, td, pd)
     _trilinear_corners(ch, cd, cp, idx, wgt)
 
 

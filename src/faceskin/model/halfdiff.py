@@ -38,8 +38,16 @@ HALF_PI = 0.5 * math.pi
 
 # ---------------------------------------------------------------- kernels ---
 
+__all__ = [
+    "N_PHI_D", "N_THETA_D", "N_THETA_H", "bins_from_merl_index", "continuous_bins_one", "directions_from_halfdiff",
+    "halfdiff_from_directions", "halfdiff_from_merl_bins", "halfdiff_one", "index_one", "merl_bin_centers",
+    "merl_bin_directions", "merl_bins_from_halfdiff", "merl_index", "merl_index_from_bins",
+]
+"""``*_one``: scalar kernels for other numba kernels (no validation); the rest take and return arrays."""
+
+
 @numba.njit(cache=True, inline="always")
-def _halfdiff_one(ix, iy, iz, ox, oy, oz):
+def halfdiff_one(ix, iy, iz, ox, oy, oz):
     """(theta_h, phi_h, theta_d, phi_d) of one direction pair (Rusinkiewicz 1998)."""
     hx = ix + ox
     hy = iy + oy
@@ -78,7 +86,7 @@ def _halfdiff_one(ix, iy, iz, ox, oy, oz):
 
 
 @numba.njit(cache=True, inline="always")
-def _continuous_bins_one(theta_h, theta_d, phi_d):
+def continuous_bins_one(theta_h, theta_d, phi_d):
     """Continuous MERL bin coordinates (bin i spans [i, i+1), centre at i + 0.5).
 
     ``phi_d`` is folded into [0, pi) by reciprocity. Values are not clamped.
@@ -95,7 +103,7 @@ def _continuous_bins_one(theta_h, theta_d, phi_d):
 
 
 @numba.njit(cache=True, inline="always")
-def _index_one(ch, cd, cp):
+def index_one(ch, cd, cp):
     """Flat MERL index from continuous bin coordinates (floor, then clamp as BRDFRead.cpp)."""
     i = min(max(int(ch), 0), N_THETA_H - 1)
     j = min(max(int(cd), 0), N_THETA_D - 1)
@@ -106,15 +114,15 @@ def _index_one(ch, cd, cp):
 @numba.njit(cache=True)
 def _merl_index_kernel(wi, wo, out):
     for n in range(wi.shape[0]):
-        th, _, td, pd = _halfdiff_one(wi[n, 0], wi[n, 1], wi[n, 2], wo[n, 0], wo[n, 1], wo[n, 2])
-        ch, cd, cp = _continuous_bins_one(th, td, pd)
-        out[n] = _index_one(ch, cd, cp)
+        th, _, td, pd = halfdiff_one(wi[n, 0], wi[n, 1], wi[n, 2], wo[n, 0], wo[n, 1], wo[n, 2])
+        ch, cd, cp = continuous_bins_one(th, td, pd)
+        out[n] = index_one(ch, cd, cp)
 
 
 @numba.njit(cache=True)
 def _halfdiff_kernel(wi, wo, out):
     for n in range(wi.shape[0]):
-        th, ph, td, pd = _halfdiff_one(wi[n, 0], wi[n, 1], wi[n, 2], wo[n, 0], wo[n, 1], wo[n, 2])
+        th, ph, td, pd = halfdiff_one(wi[n, 0], wi[n, 1], wi[n, 2], wo[n, 0], wo[n, 1], wo[n, 2])
         out[n, 0] = th
         out[n, 1] = ph
         out[n, 2] = td

@@ -197,6 +197,7 @@ from faceskin._parallel import parallel_for
 from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis, hemisphere_quadrature
 from faceskin.model.fresnel import fr_dielectric_scalar
 from faceskin.model.halfdiff import merl_bin_directions
+from faceskin.model.color import REC709_LUMINANCE
 
 __all__ = [
     "ALBEDO_TARGET",
@@ -218,7 +219,7 @@ FLUSH_BELOW = 1e-30
 """Tabulated values below this (1/sr; far tails of narrow lobes) are stored as 0 (no float32 subnormals)."""
 
 #: Rec. 709 luminance weights used to make MERL RGB monochrome.
-LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
+LUMINANCE_WEIGHTS = REC709_LUMINANCE
 
 _FAMILIES = {
     "ggx": 0, "beckmann": 1, "hg": 2, "retro": 3, "charlie": 4, "velvet": 5,

@@ -29,6 +29,7 @@ from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.mesh import TriMesh
 from faceskin.model.texture import sample_bilinear
+from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance, fresnel_transmittance
 
 SCHEMA_VERSION = 1
 
@@ -164,7 +165,7 @@ class SkinModel:
     normal: np.ndarray
     coeffs: np.ndarray
     basis: BRDFBasis
-    eta: float = 1.3
+    eta: float = ETA_SKIN
     provenance: dict = field(default_factory=dict)
 
     @property
@@ -310,7 +311,6 @@ class SkinModel:
             Monochrome; 0 where ``n.wi <= 0`` or ``n.wo <= 0``. Multiply by
             the irradiance ``E`` for the radiance.
         """
-        from faceskin.model.fresnel import fresnel_reflectance
 
         uv = _as_uv(uv)
         n_pts = uv.shape[0]
@@ -341,7 +341,6 @@ class SkinModel:
         (N, 3) float64 ndarray, 1/sr, RGB
             0 where ``n.wi <= 0`` or ``n.wo <= 0`` (``Ft = 0`` at grazing).
         """
-        from faceskin.model.fresnel import fresnel_transmittance
 
         uv = _as_uv(uv)
         n_pts = uv.shape[0]

@@ -30,6 +30,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.calibration import Light
+from faceskin.model.color import REC709_LUMINANCE
 
 
 @dataclass(eq=False)
@@ -123,7 +124,7 @@ def environment_samples(envmap: np.ndarray, n: int = 64) -> DirectionalSamples:
     h, w, _ = env.shape
     dirs, d_omega = envmap_directions(h, w)
     power = env * d_omega[..., None]  # L dω per texel, RGB
-    lum = power @ np.array([0.2126, 0.7152, 0.0722])
+    lum = power @ np.array(REC709_LUMINANCE)
     regions = [(0, h, 0, w)]
     while len(regions) < n:
         # split the region of largest power first (ties: larger area)

@@ -22,6 +22,7 @@ import numpy as np
 from faceskin.errors import FaceskinError, InputError
 from faceskin.model.calibration import Camera, Light
 from faceskin.model.mesh import TriMesh
+from faceskin.model.fresnel import ETA_SKIN
 
 
 class MitsubaUnavailable(FaceskinError):
@@ -248,7 +249,7 @@ def slab_scene_dict(
     sigma_s_prime,
     sigma_a,
     *,
-    eta: float = 1.3,
+    eta: float = ETA_SKIN,
     theta_o_deg: float = 0.0,
     ring_radii_mm=None,
     plate_height_mm: float = PLATE_HEIGHT_MM,

@@ -62,13 +62,14 @@ from faceskin.model.skin import SkinModel, local_frame
 from faceskin.model.texture import bilinear_channel, bilinear_weights, sample_bilinear
 from faceskin.render.diffusion import COARSE_SIGMA_TEXELS
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
+from faceskin.model.color import REC709_LUMINANCE
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
 SHADOW_OFFSET_MM = 0.02
 SHADOW_EPSILON_MM = 1e-4
 """A shadow ray starts ``SHADOW_OFFSET_MM`` along the triangle's normal plus ``SHADOW_EPSILON_MM``
 along its direction, and stops ``SHADOW_EPSILON_MM`` short of the light's distance."""
-_LUMA = np.array([0.2126, 0.7152, 0.0722])
+_LUMA = np.array(REC709_LUMINANCE)
 _FAR = 1e37  # Embree's "infinite" tfar
 _SAFE_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no nnan / ninf: NaN tests stay exact
 _CHUNK = 2048  # samples per parallel task of the per-sample kernels

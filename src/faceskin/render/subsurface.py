@@ -148,6 +148,7 @@ from faceskin.render._dipole_kernels import (
     profile_r2,
     profile_r2_derivatives,
 )
+from faceskin.model.color import REC709_LUMINANCE
 
 __all__ = [
     "DEFAULT_EPS",
@@ -170,7 +171,7 @@ NEAR_RADIUS_FACTOR = 4.0
 NEAR_INNER_FRACTION = 0.3
 """``rho1 / rho2``: the partition of unity is 1 inside ``rho1``."""
 
-_LUMINANCE = (0.2126, 0.7152, 0.0722)  # Rec. 709 weights of linear RGB
+_LUMINANCE = REC709_LUMINANCE
 _MORTON_BITS = 21  # per axis: 63-bit codes
 _STACK_SIZE = 256  # > 8 children x 22 levels
 _N_GAUSS = 8

@@ -86,6 +86,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.dipole import total_diffuse_reflectance
+from faceskin.model.fresnel import ETA_SKIN
 
 __all__ = [
     "HAEMOGLOBIN_MAX",
@@ -172,7 +173,7 @@ class ChromophoreParams:
     eumelanin_ratio: float = 0.7
     oxygenation: float = 0.75
     epidermis_mm: float = 0.10
-    eta: float = 1.3
+    eta: float = ETA_SKIN
     illuminant: str = "D65"
 
     def __post_init__(self):

@@ -56,6 +56,7 @@ from faceskin.geometry.pushpull import fill_holes
 from faceskin.geometry.surfels import surfels_from_texture
 from faceskin.geometry.topology import check_mesh
 from faceskin.model.brdf import BRDFBasis
+from faceskin.model.color import srgb_decode
 from faceskin.model.mesh import TriMesh
 from faceskin.synth.chromophores import (
     HAEMOGLOBIN_MAX,
@@ -672,8 +673,7 @@ def srgb_to_linear(image) -> np.ndarray:
     x = x.astype(np.float64) / 255.0 if x.dtype == np.uint8 else np.asarray(x, dtype=np.float64)
     if not np.isfinite(x).all():
         raise InputError("colour map has NaN or infinite values")
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+    return srgb_decode(x)
 
 
 def _color_map_modulation(color_map, mesh: TriMesh, uv: np.ndarray, params: ChromophoreParams,

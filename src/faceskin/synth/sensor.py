@@ -40,6 +40,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.dipole import coefficients_from_rd_translucency, radial_profile
+from faceskin.model.fresnel import ETA_SKIN
 
 N_FIBRES = 28
 FIBRE_PITCH_MM = 0.26
@@ -200,7 +201,7 @@ def photograph(radiance: np.ndarray, imager: ImagerModel, rng: np.random.Generat
     return hdr, all_sat.any(axis=-1) if all_sat.ndim == 3 else all_sat
 
 
-def contact_profile(rd: np.ndarray, translucency_mm: np.ndarray, *, eta: float = 1.3,
+def contact_profile(rd: np.ndarray, translucency_mm: np.ndarray, *, eta: float = ETA_SKIN,
                     distances_mm: np.ndarray = FIBRE_DISTANCES_MM, noise: float = 0.01,
                     floor: float = 1e-6, rng: np.random.Generator | None = None) -> np.ndarray:
     """Simulated contact-sensor reading (N_FIBRES, 3) of skin with albedo ``rd`` and translucency (RGB).

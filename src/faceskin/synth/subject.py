@@ -30,7 +30,7 @@ from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.geometry.parameterize import parameterize
 from faceskin.geometry.topology import check_mesh
 from faceskin.model.brdf import BRDFBasis
-from faceskin.model.fresnel import diffuse_fresnel_reflectance_exact
+from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import FaceLandmarks, find_landmarks, procedural_face
@@ -56,7 +56,7 @@ def make_subject(
     color_map=None,
     resolution_mm: float = 1.0,
     shape_params: dict | None = None,
-    eta: float = 1.3,
+    eta: float = ETA_SKIN,
 ) -> SkinModel:
     """A synthetic subject: mesh, ground-truth maps and basis as a SkinModel.
 
