@@ -24,3 +24,11 @@ def test_holdout_split_bad_input():
         holdout_split(rig, camera=9)
     with pytest.raises(InputError, match="every light"):
         holdout_split(rig, light_stride=1, light_offset=0)
+
+
+def test_the_demo_finds_the_head_scan_of_refdata(refdata):
+    """The demo's path to ../shared/refdata is the one the tests use (it moved with the module once)."""
+    from faceskin.experiments.demo import HEAD_DIR
+
+    assert HEAD_DIR.resolve() == refdata / "heads" / "leeperrysmith"
+    assert (HEAD_DIR / "LeePerrySmith_converted.obj").is_file()

@@ -36,7 +36,7 @@ from rich.console import Console
 
 from faceskin.errors import MissingFileError
 
-HEAD_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "refdata" / "heads" / "leeperrysmith"
+HEAD_DIR = Path(__file__).resolve().parents[3] / ".." / "shared" / "refdata" / "heads" / "leeperrysmith"
 HEAD_SCALE_MM = 53.0  # the scan's units are about 53 mm (chin to crown ~4.3 units)
 
 
