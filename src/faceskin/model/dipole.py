@@ -32,6 +32,8 @@ References
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numba
@@ -46,6 +48,7 @@ __all__ = [
     "coefficients_from_rd_translucency",
     "fit_profile",
     "radial_profile",
+    "rd_profile_r2",
     "rd_profile_scalar",
     "rd_translucency_from_coefficients",
     "reduced_albedo",
@@ -377,37 +380,54 @@ def rd_translucency_from_coefficients(sigma_s_prime, sigma_a, eta=ETA_SKIN) -> t
 # the radial profile Rd(r)
 # ----------------------------------------------------------------------------
 def _profile(r: np.ndarray, s: np.ndarray, a: np.ndarray, a_coef: np.ndarray) -> np.ndarray:
-    """Dipole Rd(r) kernel, numpy (Jensen et al. 2001 Eq. 4 with §2.4's dipole)."""
-    sigma_t_prime = a + s
-    alpha_prime = s / sigma_t_prime
-    s_tr = np.sqrt(3.0 * a * sigma_t_prime)
-    zr = 1.0 / sigma_t_prime  # real source one mean free path below the surface
-    zv = zr * (1.0 + (4.0 / 3.0) * a_coef)  # virtual source at zr + 4 A D above, D = 1/(3 sigma_t')
-    d_r = np.sqrt(r * r + zr * zr)
-    d_v = np.sqrt(r * r + zv * zv)
-    real = zr * (1.0 + s_tr * d_r) * np.exp(-s_tr * d_r) / (d_r * d_r * d_r)
-    virtual = zv * (1.0 + s_tr * d_v) * np.exp(-s_tr * d_v) / (d_v * d_v * d_v)
-    return alpha_prime / (4.0 * np.pi) * (real + virtual)
+    """Dipole Rd(r) of broadcast arrays: :func:`rd_profile_scalar` element by element."""
+    r, s, a, a_coef = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (r, s, a, a_coef)))
+    out = np.empty(r.shape)
+    _profile_kernel(np.ascontiguousarray(r).ravel(), np.ascontiguousarray(s).ravel(), np.ascontiguousarray(a).ravel(),
+                    np.ascontiguousarray(a_coef).ravel(), out.reshape(-1))
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _profile_kernel(r, s, a, a_coef, out):  # pragma: no cover - numba kernel
+    for i in range(r.size):
+        out[i] = rd_profile_scalar(r[i], s[i], a[i], a_coef[i])
+
+
+_INV_4PI = 1.0 / (4.0 * math.pi)
+
+
+@numba.njit(cache=True, nogil=True)
+def rd_profile_r2(r2: float, alpha_prime: float, sigma_tr: float, zr: float, zv: float) -> float:
+    """Dipole ``Rd(r)`` in mm^-2 from the squared distance ``r2 = r^2`` (mm^2) and the dipole's constants.
+
+    Jensen et al. 2001 Eq. 4 -- the one copy of the profile, called by every
+    other form here and by the renderer's integrators:
+    ``Rd(r) = alpha'/(4 pi) [zr (1 + sigma_tr d_r) e^{-sigma_tr d_r} / d_r^3
+    + zv (1 + sigma_tr d_v) e^{-sigma_tr d_v} / d_v^3]``,
+    ``d_r = sqrt(r^2 + zr^2)``, ``d_v = sqrt(r^2 + zv^2)``, ``zr = 1/sigma_t'``,
+    ``zv = zr (1 + 4A/3)``. Finite at ``r = 0`` (``d_r = zr > 0``). No validation.
+    """
+    d_r = math.sqrt(r2 + zr * zr)
+    d_v = math.sqrt(r2 + zv * zv)
+    real = zr * (1.0 + sigma_tr * d_r) * math.exp(-sigma_tr * d_r) / (d_r * d_r * d_r)
+    virtual = zv * (1.0 + sigma_tr * d_v) * math.exp(-sigma_tr * d_v) / (d_v * d_v * d_v)
+    return alpha_prime * _INV_4PI * (real + virtual)
 
 
 @numba.njit(cache=True, nogil=True)
 def rd_profile_scalar(r: float, sigma_s_prime: float, sigma_a: float, a_coef: float) -> float:
     """Scalar dipole ``Rd(r)`` (mm^-2) for use inside other numba kernels.
 
-    Same mathematics as :func:`radial_profile`; ``a_coef`` is ``A(eta)``
-    (:func:`faceskin.model.fresnel.A`), precomputed by the caller.  No
-    validation: the caller guarantees non-negative coefficients, not both 0.
+    Same mathematics as :func:`radial_profile` (through :func:`rd_profile_r2`);
+    ``a_coef`` is ``A(eta)`` (:func:`faceskin.model.fresnel.A`), precomputed
+    by the caller. No validation: the caller guarantees non-negative
+    coefficients, not both 0.
     """
     sigma_t_prime = sigma_a + sigma_s_prime
-    alpha_prime = sigma_s_prime / sigma_t_prime
-    s_tr = np.sqrt(3.0 * sigma_a * sigma_t_prime)
     zr = 1.0 / sigma_t_prime
-    zv = zr * (1.0 + (4.0 / 3.0) * a_coef)
-    d_r = np.sqrt(r * r + zr * zr)
-    d_v = np.sqrt(r * r + zv * zv)
-    real = zr * (1.0 + s_tr * d_r) * np.exp(-s_tr * d_r) / (d_r * d_r * d_r)
-    virtual = zv * (1.0 + s_tr * d_v) * np.exp(-s_tr * d_v) / (d_v * d_v * d_v)
-    return alpha_prime / (4.0 * np.pi) * (real + virtual)
+    return rd_profile_r2(r * r, sigma_s_prime / sigma_t_prime, math.sqrt(3.0 * sigma_a * sigma_t_prime), zr,
+                         zr * (1.0 + (4.0 / 3.0) * a_coef))
 
 
 def radial_profile(r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:

@@ -12,9 +12,9 @@ with ``sigma_t' = sigma_s' + sigma_a``, ``alpha' = sigma_s' / sigma_t'``,
 real source) and ``zv = zr (1 + 4 A / 3)`` (height of the virtual source;
 Jensen et al. 2001 §2.4), and then call the scalar kernels here:
 
-* :func:`profile_r2` -- ``Rd(r)`` (mm^-2) from the **squared** distance
-  (Jensen et al. 2001 Eq. 4; the same formula as
-  :func:`faceskin.model.dipole.radial_profile`, which the tests prove to 1e-12);
+* ``profile_r2`` -- ``Rd(r)`` (mm^-2) from the **squared** distance: the
+  model's own :func:`faceskin.model.dipole.rd_profile_r2` (Jensen et al. 2001
+  Eq. 4), imported here for the integrators;
 * :func:`disk_integral` -- ``∫_0^R Rd(r) 2 pi r dr``, the fraction of the
   incident power that leaves within distance ``R`` of the point of incidence,
   in closed form (derivation in its docstring).  ``R -> inf`` gives the total
@@ -35,6 +35,8 @@ import math
 
 import numba
 import numpy as np
+
+from faceskin.model.dipole import rd_profile_r2 as profile_r2
 
 __all__ = [
     "I_ALPHA",
@@ -84,23 +86,6 @@ def constants_from_coefficients(sigma_s_prime: np.ndarray, sigma_a: np.ndarray, 
     out[..., I_ZR] = 1.0 / sigma_t_prime  # real source one reduced mean free path deep
     out[..., I_ZV] = out[..., I_ZR] * (1.0 + (4.0 / 3.0) * a_coef)  # virtual source, zr + 4 A D
     return out
-
-
-@numba.njit(cache=True, nogil=True)
-def profile_r2(r2: float, alpha_prime: float, sigma_tr: float, zr: float, zv: float) -> float:
-    """Dipole ``Rd(r)`` in mm^-2 from the squared distance ``r2 = r^2`` (mm^2).
-
-    Jensen et al. 2001 Eq. 4:
-    ``Rd(r) = alpha'/(4 pi) [zr (1 + sigma_tr d_r) e^{-sigma_tr d_r} / d_r^3
-    + zv (1 + sigma_tr d_v) e^{-sigma_tr d_v} / d_v^3]``,
-    ``d_r = sqrt(r^2 + zr^2)``, ``d_v = sqrt(r^2 + zv^2)``.
-    Finite at ``r = 0`` (``d_r = zr > 0``).
-    """
-    d_r = math.sqrt(r2 + zr * zr)
-    d_v = math.sqrt(r2 + zv * zv)
-    real = zr * (1.0 + sigma_tr * d_r) * math.exp(-sigma_tr * d_r) / (d_r * d_r * d_r)
-    virtual = zv * (1.0 + sigma_tr * d_v) * math.exp(-sigma_tr * d_v) / (d_v * d_v * d_v)
-    return alpha_prime * _INV_4PI * (real + virtual)
 
 
 @numba.njit(cache=True, nogil=True)
