@@ -161,14 +161,13 @@ def _check_fit_options(basis, space, interpolation, eta):
 
 def _check_samples(wi_v, wo_v, r_v, where: str) -> None:
     """The used samples' directions are finite unit vectors and their reflectance finite (InputError otherwise)."""
-    if not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all()):
-        raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
-    if not np.isfinite(r_v).all():
-        raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
-    for name, d in (("wi_local", wi_v), ("wo_local", wo_v)):
-        nrm = np.einsum("ij,ij->i", d, d)
-        if d.shape[0] and np.abs(nrm - 1.0).max() > 2e-3:
-            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {np.abs(nrm - 1.0).max():.3g})")
+    flags = np.zeros(4)
+    flags[0] = not (np.isfinite(wi_v).all() and np.isfinite(wo_v).all())
+    flags[1] = not np.isfinite(r_v).all()
+    for k, d in enumerate((wi_v, wo_v)):
+        if d.shape[0] and not flags[0]:
+            flags[2 + k] = np.abs(np.einsum("ij,ij->i", d, d) - 1.0).max()
+    _raise_for_samples(flags, where)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -188,9 +187,8 @@ def _select_used_kernel(use, off, off_c, wi, wo, refl, rows, problem, wi_v, wo_v
 
     ``rows`` / ``problem``: each kept sample's index and lumitexel; ``flags``:
     [any non-finite direction, any non-finite reflectance, the largest
-    ``| |d|^2 - 1 |``].
+    ``| |d|^2 - 1 |`` of ``wi``, of ``wo``].
     """
-    worst = 0.0
     for p in range(off.size - 1):
         k = off_c[p]
         for q in range(off[p], off[p + 1]):
@@ -204,24 +202,24 @@ def _select_used_kernel(use, off, off_c, wi, wo, refl, rows, problem, wi_v, wo_v
                 nrm = a0 * a0 + a1 * a1 + a2 * a2
                 if not np.isfinite(nrm):
                     flags[0] = 1.0
-                elif abs(nrm - 1.0) > worst:
-                    worst = abs(nrm - 1.0)
+                elif abs(nrm - 1.0) > flags[2 + d]:
+                    flags[2 + d] = abs(nrm - 1.0)
             r = refl[q]
             r_v[k] = r
             if not np.isfinite(r):
                 flags[1] = 1.0
             k += 1
-    flags[2] = worst
 
 
 def _raise_for_samples(flags, where: str) -> None:
-    """The InputErrors of :func:`_check_samples` from :func:`_select_used_kernel`'s flags."""
+    """The InputErrors of the used samples' checks, from ``flags`` (see :func:`_select_used_kernel`)."""
     if flags[0]:
         raise InputError(f"wi_local / wo_local{where} contain NaN or Inf in valid samples")
     if flags[1]:
         raise InputError(f"reflectance{where} contains NaN or Inf in valid samples")
-    if flags[2] > 2e-3:
-        raise InputError(f"wi_local / wo_local{where} must hold unit vectors (|d|^2 off by {flags[2]:.3g})")
+    for k, name in enumerate(("wi_local", "wo_local")):
+        if flags[2 + k] > 2e-3:
+            raise InputError(f"{name}{where} must hold unit vectors (|d|^2 off by {flags[2 + k]:.3g})")
 
 
 def _lumitexel_chunk(wi, wo, refl, valid, weights, where: str):
@@ -560,7 +558,7 @@ def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis
     m = int(off_c[-1])
     rows, problem = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
     wi_v, wo_v, r_v = np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
-    flags = np.zeros(3)  # non-finite direction, non-finite reflectance, largest | |d|^2 - 1 |
+    flags = np.zeros(4)  # non-finite direction, non-finite reflectance, largest | |d|^2 - 1 | of wi, of wo
     _select_used_kernel(use, off, off_c, wi, wo, refl, rows, problem, wi_v, wo_v, r_v, flags)
     _raise_for_samples(flags, where)
     T = basis.gather(wi_v, wo_v, interpolation=interpolation, workers=workers)
