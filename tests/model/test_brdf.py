@@ -278,7 +278,8 @@ def test_gather_rows_kernel_matches_evaluate(basis):
     wi, wo = _hemisphere(rng, 300), _hemisphere(rng, 300)
     m = min(len(wi), len(wo))
     c = np.array([0.3, 1.2, 0.5])
+    idx, wgt = np.empty(8, dtype=np.int64), np.empty(8)
     for trilinear, interp in ((False, "nearest"), (True, "trilinear")):
         want = basis.evaluate(c, wi[:m], wo[:m], interpolation=interp)
-        got = [brdf.gather_rows(basis.tables, c, *wi[p], *wo[p], trilinear) for p in range(m)]
+        got = [brdf.gather_rows(basis.tables, c, *wi[p], *wo[p], trilinear, idx, wgt) for p in range(m)]
         np.testing.assert_allclose(got, want, rtol=1e-12)

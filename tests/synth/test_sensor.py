@@ -57,31 +57,40 @@ def test_contact_profile_bad_input():
 
 
 def _photograph_numpy(radiance, imager, rng):
-    """The imager as plain numpy (the reference the kernels reproduce bit for bit)."""
-    from faceskin.synth.sensor import POISSON_EXACT_BELOW
+    """The imager as plain numpy (the reference the kernels reproduce bit for bit; draws in the documented order)."""
+    from faceskin.synth.sensor import POISSON_EXACT_BELOW, dark_sum_cdf
 
-    counts, sats = [], []
-    for t in imager.exposures:
-        lam = (np.clip(radiance, 0.0, None) * (t * imager.electrons_per_unit)).astype(np.float32)
-        z = rng.standard_normal(size=lam.shape, dtype=np.float32)
-        electrons = lam + z * np.sqrt(lam + np.float32(imager.read_noise_e ** 2))
-        small = np.nonzero((lam > 0) & (lam < POISSON_EXACT_BELOW))
-        if small[0].size:
-            electrons[small] = (rng.poisson(lam[small]).astype(np.float32)
-                                + rng.standard_normal(small[0].size, dtype=np.float32) * np.float32(imager.read_noise_e))
-        electrons = np.clip(electrons, 0.0, imager.full_well_e)
-        c = np.floor(electrons / imager.gain + 0.5).astype(np.uint16)
-        counts.append(c)
-        sats.append(c >= (2 ** imager.bits - 1) - 1)
-    num = np.zeros(counts[0].shape)
-    den = np.zeros_like(num)
-    for c, s, t in zip(counts, sats, imager.exposures):
-        w = np.where(s, 0.0, t)
+    flat = radiance.reshape(-1)
+    lit = np.nonzero(flat > 0)[0]
+    lams = [(flat[lit] * np.asarray(t * imager.electrons_per_unit, dtype=flat.dtype)).astype(np.float32)
+            for t in imager.exposures]
+    z = rng.standard_normal(size=(len(lams), lit.size), dtype=np.float32)
+    electrons = [lam + zk * np.sqrt(lam + np.float32(imager.read_noise_e ** 2)) for lam, zk in zip(lams, z)]
+    small = [np.nonzero((lam > 0) & (lam < POISSON_EXACT_BELOW))[0] for lam in lams]
+    n_small = sum(s.size for s in small)
+    pois = rng.poisson(np.concatenate([lam[s] for lam, s in zip(lams, small)]))
+    z_small = rng.standard_normal(n_small, dtype=np.float32)
+    at = 0
+    for e, s in zip(electrons, small):
+        e[s] = pois[at:at + s.size].astype(np.float32) + z_small[at:at + s.size] * np.float32(imager.read_noise_e)
+        at += s.size
+    num = np.zeros(lit.size)
+    den = np.zeros(lit.size)
+    for e, t in zip(electrons, imager.exposures):
+        c = np.floor(np.clip(e, 0.0, imager.full_well_e) / np.float32(imager.gain) + np.float32(0.5))
+        w = np.where(c >= (2 ** imager.bits - 1) - 1, 0.0, t)
         num += w * (c.astype(np.float64) * imager.gain / (t * imager.electrons_per_unit))
         den += w
     all_sat = den <= 0.0
-    merged = np.where(all_sat, imager.saturation_radiance, num / np.where(all_sat, 1.0, den))
-    return merged.astype(np.float32), all_sat.any(axis=-1)
+    merged = np.empty(flat.size, dtype=np.float32)
+    merged[lit] = np.where(all_sat, imager.saturation_radiance, num / np.where(all_sat, 1.0, den))
+    dark = np.setdiff1d(np.arange(flat.size), lit)
+    u = rng.random(dark.size)
+    sums = np.searchsorted(dark_sum_cdf(imager)[:-1], u, side="right")
+    merged[dark] = sums * (imager.gain / (imager.electrons_per_unit * sum(imager.exposures)))
+    sat = np.zeros(flat.size, dtype=bool)
+    sat[lit] = all_sat
+    return merged.reshape(radiance.shape), sat.reshape(radiance.shape).any(axis=-1)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -99,3 +108,28 @@ def test_photograph_equals_the_numpy_imager_bit_for_bit(dtype):
     assert sa.any() and a.dtype == np.float32
     assert a.tobytes() == b.tobytes()
     np.testing.assert_array_equal(sa, sb)
+
+
+def test_dark_values_read_the_read_noise_of_every_exposure():
+    """The direct draw of a dark value's count sum has the distribution of exposing it: chi-square against
+    exposures of zero radiance simulated draw by draw (read noise only, clipped at 0, quantised)."""
+    from scipy import stats
+
+    from faceskin.synth.sensor import dark_sum_cdf
+
+    imager = ImagerModel()
+    n = 400_000
+    gen = np.random.default_rng(21)
+    counts = sum(np.floor(np.clip(imager.read_noise_e * gen.standard_normal(n), 0.0, None) / imager.gain + 0.5)
+                 for _ in imager.exposures).astype(np.int64)
+    hdr, sat = photograph(np.zeros((n // 4, 4, 1)), imager, np.random.default_rng(22))
+    assert not sat.any()
+    direct = np.rint(hdr.reshape(-1) * imager.electrons_per_unit * sum(imager.exposures) / imager.gain).astype(int)
+    top = 6  # sums >= 6 pooled (expected ~ 0.3 % of values)
+    table = np.array([np.bincount(np.minimum(x, top), minlength=top + 1) for x in (counts, direct)])
+    chi2, p, _, _ = stats.chi2_contingency(table)
+    assert p > 1e-3, (table, chi2)
+    cdf = dark_sum_cdf(imager)
+    assert cdf[-1] == 1.0 and np.all(np.diff(cdf) >= 0)
+    np.testing.assert_allclose(np.bincount(direct, minlength=cdf.size)[:top] / direct.size,
+                               np.diff(np.concatenate([[0.0], cdf]))[:top], atol=4e-3)

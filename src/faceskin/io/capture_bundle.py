@@ -50,7 +50,7 @@ import numpy as np
 from faceskin.errors import CalibrationError, FileFormatError, InputError, MissingFileError
 from faceskin.io.atomic import atomic_dir, is_temp_name, recover
 from faceskin.io.manifest import ManifestFields, check_schema, read_json, write_json
-from faceskin.io.exr import read_exr_info, read_rgb, write_rgb
+from faceskin.io.exr import EXR_COMPRESSIONS, read_exr_info, read_rgb, write_rgb
 from faceskin.io.mesh import read_mesh, write_mesh
 from faceskin.io.model_bundle import MODEL_MANIFEST, write_model
 from faceskin.io.rig_json import rig_from_dict, rig_json_text, validate_rig
@@ -422,6 +422,9 @@ class CaptureWriter:
         The capture's metadata (stored in rig.json under ``capture``).
     half : bool, keyword-only
         Store images as HALF floats (values beyond 65504 are refused).
+    compression : str, keyword-only
+        The images' lossless EXR compression (:data:`faceskin.io.exr.EXR_COMPRESSIONS`);
+        default PIZ (wavelet + Huffman), on noisy photographs smaller and faster than ZIP.
     durable : bool, keyword-only
         ``fsync`` before the commit.
 
@@ -442,9 +445,13 @@ class CaptureWriter:
         ground_truth: SkinModel | str | os.PathLike | None = None,
         metadata: dict | None = None,
         half: bool = False,
+        compression: str = "piz",
         durable: bool = False,
     ):
         self.path = Path(path)
+        if compression not in EXR_COMPRESSIONS:
+            raise InputError(f"{self.path}: compression must be one of {sorted(EXR_COMPRESSIONS)}, got {compression!r}")
+        self.compression = compression
         validate_rig(rig, path=self.path / CAPTURE_MANIFEST)
         if not isinstance(mesh, TriMesh):
             raise InputError(f"{self.path / MESH_FILE}: need a TriMesh, got {type(mesh).__name__}")
@@ -527,7 +534,7 @@ class CaptureWriter:
         problem = _image_problem(img, self.rig.cameras[cam_i])
         if problem:
             raise InputError(f"{file}: {problem}")
-        write_rgb(self._tmp / image_relpath(cam_i, light_i), img, half=self.half)
+        write_rgb(self._tmp / image_relpath(cam_i, light_i), img, half=self.half, compression=self.compression)
         self._written.add((cam_i, light_i))
 
     def __exit__(self, exc_type, exc, tb):

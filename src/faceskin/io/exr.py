@@ -40,10 +40,11 @@ __all__ = [
     "write_channels",
     "read_exr_info",
     "natural_sorted",
+    "EXR_COMPRESSIONS",
 ]
 
 _CRC_ATTR = "faceskin_crc32"
-_COMPRESSION = {
+EXR_COMPRESSIONS = {
     "none": OpenEXR.NO_COMPRESSION,
     "rle": OpenEXR.RLE_COMPRESSION,
     "zips": OpenEXR.ZIPS_COMPRESSION,
@@ -237,8 +238,8 @@ def _as_channel(path: Path, name: str, arr, *, half: bool) -> np.ndarray:
     if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
         raise InputError(f"{path}: channel {name!r} must be real numbers, got dtype {a.dtype}")
     if half:
-        finite = np.isfinite(a)
-        if np.any(np.abs(a[finite]) > _HALF_MAX):
+        big = np.abs(a) > _HALF_MAX  # Inf too, NaN not: only finite ones refused below
+        if big.any() and np.isfinite(a[big]).any():
             raise InputError(f"{path}: channel {name!r} has finite values beyond the half-float range ({_HALF_MAX})")
         return np.ascontiguousarray(a, dtype=np.float16)
     return np.ascontiguousarray(a, dtype=np.float32)
@@ -273,8 +274,8 @@ def write_exr(
         non-numeric data, unknown compression.
     """
     path = Path(path)
-    if compression not in _COMPRESSION:
-        raise InputError(f"{path}: compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
+    if compression not in EXR_COMPRESSIONS:
+        raise InputError(f"{path}: compression must be one of {sorted(EXR_COMPRESSIONS)}, got {compression!r}")
     if not isinstance(channels, Mapping) or not channels:
         raise InputError(f"{path}: need a non-empty mapping of channel name to (H, W) array")
     arrays = {name: _as_channel(path, name, arr, half=half) for name, arr in channels.items()}
@@ -283,7 +284,7 @@ def write_exr(
         raise InputError(f"{path}: channels have different shapes: { {n: a.shape for n, a in arrays.items()} }")
     crcs = {name: zlib.crc32(a) for name, a in arrays.items()}
     header = {
-        "compression": _COMPRESSION[compression],
+        "compression": EXR_COMPRESSIONS[compression],
         "type": OpenEXR.scanlineimage,
         _CRC_ATTR: json.dumps(crcs, sort_keys=True),
     }

@@ -226,11 +226,13 @@ def _evaluate_trilinear_kernel(tables, coeffs, per_point, cube, wi, wo, out, sta
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def gather_rows(tables, coeffs_row, ix, iy, iz, ox, oy, oz, trilinear):
+def gather_rows(tables, coeffs_row, ix, iy, iz, ox, oy, oz, trilinear, idx, wgt):
     """``sum_k c_k t_k(wi, wo)`` for one direction pair: a kernel for other numba code (the renderer).
 
     No validation and no cube: the caller applies its space. ``coeffs_row`` may
     hold any real numbers (e.g. a change of basis of non-negative coefficients).
+    ``idx`` (int64) and ``wgt`` (float64), eight entries each, are the
+    caller's scratch for the trilinear corners (allocated once, not per call).
     """
     n_basis = tables.shape[1]
     s = 0.0
@@ -239,8 +241,6 @@ def gather_rows(tables, coeffs_row, ix, iy, iz, ox, oy, oz, trilinear):
         for k in range(n_basis):
             s += coeffs_row[k] * tables[row, k]
         return s
-    idx = np.empty(8, dtype=np.int64)
-    wgt = np.empty(8, dtype=np.float64)
     _corners_xyz(ix, iy, iz, ox, oy, oz, idx, wgt)
     for m in range(8):
         acc = 0.0

@@ -379,6 +379,8 @@ def _shade_range(wi, cos_i, dist, e_perp, falloff_point, frame, wo_local, weight
     the cube-root space), times ``Fr(eta, cos_i)`` unless ``fresnel_surface``
     is False.
     """
+    idx = np.empty(8, dtype=np.int64)
+    wgt = np.empty(8, dtype=np.float64)
     for i in range(cos_i.shape[0]):
         c = cos_i[i]
         if not c > 0.0:
@@ -389,7 +391,7 @@ def _shade_range(wi, cos_i, dist, e_perp, falloff_point, frame, wo_local, weight
             wl1 = frame[i, 1, 0] * wi[i, 0] + frame[i, 1, 1] * wi[i, 1] + frame[i, 1, 2] * wi[i, 2]
             wl2 = c
             fs = gather_rows(tables, weights[i], wl0, wl1, wl2, wo_local[i, 0], wo_local[i, 1], wo_local[i, 2],
-                             interp)
+                             interp, idx, wgt)
             if fs < 0.0:
                 fs = 0.0
             if cube:

@@ -11,10 +11,14 @@ Lights are the outer loop: the subsurface term (irradiance at the texture
 surfels and its diffusion) is computed once per light and looked up by all
 cameras; each camera's primary rays are traced once for the whole capture.
 Only the radiance images are made (:meth:`Renderer.shade_radiance`). The
-imager and the EXR writing of one light's images run on one writer thread
-while the next light renders (numba kernels and the OpenEXR write release the
-GIL); the thread takes the images in order, so the noise draws, and hence the
-bytes, are those of a serial capture with the same seed.
+imager and the EXR writing of one light's images run on a pool of writer
+threads while the next light renders (numba kernels, numpy's generators and
+the OpenEXR write release the GIL). Each image draws its noise from its own
+stream (:func:`image_rng`: numpy's ``SeedSequence(seed, spawn_key=(light,
+camera))``), so the bytes depend on the seed only, not on which thread
+photographs which image or in what order; the contact sensor draws from
+``default_rng(seed)``. Images are stored PIZ-compressed (wavelet + Huffman,
+lossless; on these noisy images both smaller and faster than ZIP).
 """
 
 from __future__ import annotations
@@ -74,6 +78,15 @@ def contact_sensor_profiles(renderer: Renderer, sites: dict, *, rng: np.random.G
     return out
 
 
+def image_rng(seed: int, cam: int, light: int) -> np.random.Generator:
+    """The imager's noise stream of image (``cam``, ``light``) of a capture seeded ``seed``.
+
+    An independent child of ``SeedSequence(seed)`` (spawn key ``(light,
+    cam)``), so that images can be photographed in any order, on any thread.
+    """
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(light), int(cam))))
+
+
 def virtual_capture(
     model: SkinModel,
     rig: Rig,
@@ -103,7 +116,7 @@ def virtual_capture(
         Default: texture-space subsurface (the fast path), trilinear BRDF lookups, 1 spp.
     imager : ImagerModel, optional
     seed : int
-        Seeds the sensor noise: same seed, same bytes.
+        Seeds the imager's and the contact sensor's noise (:func:`image_rng`): same seed, same bytes.
     """
     import time
 
@@ -127,26 +140,25 @@ def virtual_capture(
     imager_meta = {f: getattr(imager, f) for f in imager.__dataclass_fields__}
     imager_meta["exposures"] = list(imager.exposures)
     meta = {"seed": int(seed), "subsurface": options.subsurface, "imager": imager_meta}
+    n_workers = max(1, min(4, os.cpu_count() or 1))
     with CaptureWriter(out, rig, model.mesh, sensor=profiles, ground_truth=model, metadata=meta, half=half) as writer:
         with progress_bar("capture: lights", len(rig.lights), progress) as bar:
 
-            def develop(li, images):
-                """Photograph and store one light's images (the writer thread; in light order)."""
-                n = 0
-                for ci, radiance in enumerate(images):
-                    hdr, sat = photograph(radiance, imager, rng)
-                    n += int(sat.sum())
-                    writer.add_image(ci, li, hdr)
-                return n
+            def develop(ci, li, radiance):
+                """Photograph and store one image (a writer thread); returns its saturated pixel count."""
+                hdr, sat = photograph(radiance, imager, image_rng(seed, ci, li))
+                writer.add_image(ci, li, hdr)
+                return int(sat.sum())
 
-            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="capture-writer") as pool:
-                pending = None
+            with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="capture-writer") as pool:
+                pending: list = []
                 for li, light in enumerate(rig.lights):
                     images = renderer.shade_radiance(views, [light])
-                    if pending is not None:  # at most one light waits: bounded memory
-                        n_sat += pending.result()
+                    n_sat += sum(f.result() for f in pending)  # at most one light waits: bounded memory
+                    if pending:
                         bar.advance()
-                    pending = pool.submit(develop, li, images)
-                n_sat += pending.result()
+                    pending = [pool.submit(develop, ci, li, img) for ci, img in enumerate(images)]
+                    del images
+                n_sat += sum(f.result() for f in pending)
                 bar.advance()
     return CaptureReport(Path(out), len(rig.cameras) * len(rig.lights), n_sat, time.perf_counter() - t0)

@@ -7,18 +7,29 @@ Radiance ``L`` (linear, the renderer's units) becomes electrons
 ``e = L * exposure * electrons_per_unit``; shot noise is Poisson (drawn
 exactly below ``POISSON_EXACT_BELOW`` expected electrons, by its Gaussian
 limit ``N(lambda, lambda)`` above, where the two differ by less than the
-quantisation step), read noise Gaussian (``read_noise_e`` electrons RMS), the well clips at ``full_well_e``,
-and a ``bits``-bit ADC quantises ``e / gain`` with ``gain = full_well_e /
-(2^bits - 1)`` electrons per count. Each (camera, light) image is taken at
-every exposure of ``exposures`` and merged (Debevec & Malik 1997 style, with
-the weights of an unbiased radiance estimate: a sample's weight is its
-exposure time, i.e. its electron count's inverse relative variance under shot
-noise, and saturated samples get weight 0). Pixels saturated in every
-exposure are flagged; their merged value is the saturation level of the
-shortest exposure (a lower bound), so a fitter must drop them. The
-arithmetic runs in serial numba kernels (the virtual dome calls them on its
-writer thread beside the renderer's parallel kernels); the random draws are
-numpy's, in a fixed order, so a seed gives the same bytes.
+quantisation step), read noise Gaussian (``read_noise_e`` electrons RMS), the
+well clips at ``full_well_e``, and a ``bits``-bit ADC quantises ``e / gain``
+with ``gain = full_well_e / (2^bits - 1)`` electrons per count. Each (camera,
+light) image is taken at every exposure of ``exposures`` and merged (Debevec
+& Malik 1997 style, with the weights of an unbiased radiance estimate: a
+sample's weight is its exposure time, i.e. its electron count's inverse
+relative variance under shot noise, and saturated samples get weight 0).
+Pixels saturated in every exposure are flagged; their merged value is the
+saturation level of the shortest exposure (a lower bound), so a fitter must
+drop them.
+
+Values that see no light (``L <= 0``: the background, shadowed texels) read
+read noise alone, the same distribution in every exposure; with the weights
+above their merged value is ``gain * S / (electrons_per_unit * sum_k t_k)``,
+``S`` the sum of the exposures' counts. ``S`` is drawn directly, by inversion
+of its distribution (the exposures' count distribution ``P(c = k) =
+Phi((k + 1/2) gain / sigma) - Phi((k - 1/2) gain / sigma)``, convolved
+``len(exposures)`` times; :func:`dark_sum_cdf`): the same distribution as
+exposing them, one uniform draw instead of one normal per exposure. The
+arithmetic runs in serial numba kernels (the virtual dome calls them from
+its writer threads beside the renderer's parallel kernels); the random draws
+are numpy's, in the order :func:`photograph` states, so a seed gives the same
+bytes.
 
 Contact sensor
 --------------
@@ -33,10 +44,12 @@ exposures in the paper, hence a small relative error) and an additive floor.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy import special
 
 from faceskin.errors import InputError
 from faceskin.model.dipole import coefficients_from_rd_translucency, radial_profile
@@ -70,135 +83,174 @@ class ImagerModel:
 
 
 @numba.njit(cache=True, nogil=True)
-def _electrons_mean_kernel(radiance, scale, lam, small):
-    """``lam = max(L, 0) * scale`` (float32, flat), ``small[i]`` where ``0 < lam < POISSON_EXACT_BELOW``.
+def _lit_values_kernel(radiance, scales, small_below):
+    """The lit values of an image and their expected electrons per exposure.
 
-    Returns the number of small pixels. The product is numpy's
-    ``(np.clip(L, 0, None) * scale).astype(np.float32)``: in float32 for
-    float32 ``L`` (``scale`` float32), in float64 then rounded for float64.
+    Returns ``lit`` (flat indices of ``radiance > 0``, in order), ``lam``
+    (float32 ``(K, n_lit)``, ``radiance * scales[k]`` in the input's
+    precision, then rounded), ``small`` (flat indices into ``lam`` of the
+    values with ``0 < lam < small_below``, exposure-major) and their ``lam``.
     """
     n = radiance.size
-    n_small = 0
+    n_exp = scales.size
+    n_lit = 0
+    for i in range(n):
+        if radiance[i] > 0.0:
+            n_lit += 1
+    lit = np.empty(n_lit, dtype=np.int64)
+    lam = np.empty((n_exp, n_lit), dtype=np.float32)
+    j = 0
     for i in range(n):
         v = radiance[i]
-        if not v > 0.0:
-            v = 0.0
-        lv = np.float32(v * scale)  # float32 data: the float32 product (exact in float64, then rounded)
-        lam[i] = lv
-        s = lv > np.float32(0.0) and lv < np.float32(POISSON_EXACT_BELOW)
-        small[i] = s
-        n_small += 1 if s else 0
-    return n_small
+        if v > 0.0:
+            lit[j] = i
+            for k in range(n_exp):
+                lam[k, j] = np.float32(v * scales[k])
+            j += 1
+    n_small = 0
+    for k in range(n_exp):
+        for j in range(n_lit):
+            lv = lam[k, j]
+            if lv > np.float32(0.0) and lv < small_below:
+                n_small += 1
+    small = np.empty(n_small, dtype=np.int64)
+    small_lam = np.empty(n_small, dtype=np.float32)
+    m = 0
+    for k in range(n_exp):
+        for j in range(n_lit):
+            lv = lam[k, j]
+            if lv > np.float32(0.0) and lv < small_below:
+                small[m] = k * n_lit + j
+                small_lam[m] = lv
+                m += 1
+    return lit, lam, small, small_lam
 
 
 @numba.njit(cache=True, nogil=True)
-def _small_indices(small, n_small, lam):
-    """Flat indices of the small pixels in order, and their ``lam``."""
-    idx = np.empty(n_small, dtype=np.int64)
-    vals = np.empty(n_small, dtype=np.float32)
-    k = 0
-    for i in range(small.size):
-        if small[i]:
-            idx[k] = i
-            vals[k] = lam[i]
-            k += 1
-    return idx, vals
+def _develop_kernel(lit, lam, z, small, poisson, z_small, dark_cdf, u, read_var, read_noise, full_well, gain,
+                    gain64, sat_level, exposures, electrons_per_unit, saturation_radiance, n_channels, merged,
+                    saturated):
+    """Electrons -> clipped well -> ADC counts of every exposure (float32), merged (float64), float32 out.
+
+    Lit values: ``e = lam + z sqrt(lam + read_var)`` (the small ones: their
+    Poisson draw plus ``z_small * read_noise``), clipped to ``[0, full_well]``,
+    counts ``floor(e / gain + 1/2)``; merged with weights ``t_k`` (0 where
+    saturated; ``gain64`` is ``gain`` in float64). Dark values: the count sum ``S`` is the number of entries of
+    ``dark_cdf`` at or below their uniform ``u``. ``saturated`` (one flag per
+    pixel of ``n_channels`` values, False on entry) is set where a value
+    saturated in every exposure.
+    """
+    n_exp, n_lit = lam.shape
+    flat = lam.reshape(-1)
+    zf = z.reshape(-1)
+    for i in range(flat.size):
+        lv = flat[i]
+        flat[i] = lv + zf[i] * np.sqrt(lv + read_var)
+    for m in range(small.size):
+        flat[small[m]] = np.float32(poisson[m]) + z_small[m] * read_noise
+    for j in range(n_lit):
+        num = 0.0
+        den = 0.0
+        for k in range(n_exp):
+            e = lam[k, j]
+            e = e if e > np.float32(0.0) else np.float32(0.0)
+            e = e if e < full_well else full_well
+            c = np.floor(e / gain + np.float32(0.5))
+            if c < sat_level:
+                t = exposures[k]
+                num += t * (np.float64(c) * gain64 / (t * electrons_per_unit))
+                den += t
+        a = den <= 0.0
+        if a:
+            saturated[lit[j] // n_channels] = True
+        merged[lit[j]] = np.float32(saturation_radiance if a else num / den)
+    dark_scale = gain64 / (electrons_per_unit * exposures.sum())
+    last = dark_cdf.size - 1
+    d = 0
+    j = 0
+    for i in range(merged.size):
+        if j < n_lit and lit[j] == i:
+            j += 1
+            continue
+        ud = u[d]
+        d += 1
+        s = 0
+        for q in range(last):  # branch-free: the table is a dozen entries
+            s += 1 if dark_cdf[q] <= ud else 0
+        merged[i] = np.float32(s * dark_scale)
 
 
-@numba.njit(cache=True, nogil=True)
-def _counts_kernel(lam, z, read_var, idx, poisson, z_small, read_noise, full_well, gain, sat_level, counts, sat):
-    """Electrons -> clipped well -> ADC counts (float32 steps of :func:`expose`, numpy's order)."""
-    n = lam.size
-    for i in range(n):
-        lv = lam[i]
-        e = lv + z[i] * np.sqrt(lv + read_var)
-        lam[i] = e  # lam now holds the electrons
-    for k in range(idx.size):
-        lam[idx[k]] = np.float32(poisson[k]) + z_small[k] * read_noise
-    for i in range(n):
-        e = lam[i]
-        e = e if e > np.float32(0.0) else np.float32(0.0)
-        e = e if e < full_well else full_well
-        c = np.uint16(np.floor(e / gain + np.float32(0.5)))
-        counts[i] = c
-        sat[i] = c >= sat_level
+def dark_sum_cdf(imager: ImagerModel) -> np.ndarray:
+    """CDF of the summed counts ``S`` of a value that sees no light, over all exposures (float64).
+
+    One exposure's count is ``c = floor(max(0, sigma z) / gain + 1/2)``: ``P(c
+    = 0) = Phi(gain / (2 sigma))``, ``P(c = k) = Phi((k + 1/2) gain / sigma) -
+    Phi((k - 1/2) gain / sigma)``, carried to where the tail is below 1e-18;
+    ``S`` is the sum of ``len(exposures)`` independent such counts. The last
+    entry is 1 exactly.
+    """
+    return _dark_sum_cdf(imager.read_noise_e, imager.gain, len(imager.exposures),
+                         (2 ** imager.bits - 1) - 1)
 
 
-def expose(radiance: np.ndarray, exposure: float, imager: ImagerModel, rng: np.random.Generator):
-    """One exposure: counts (uint16 array like ``radiance``) and a saturation mask.
+@functools.lru_cache(maxsize=8)
+def _dark_sum_cdf(sigma: float, gain: float, n_exposures: int, sat_level: int) -> np.ndarray:
+    if sigma <= 0:
+        pmf = np.array([1.0])
+    else:
+        k_max = int(np.ceil((9.0 * sigma) / gain)) + 1  # Phi(-9) ~ 1e-19
+        if k_max >= sat_level:
+            raise InputError(f"imager read noise {sigma} e- reaches the saturation level: dark pixels would clip")
+        edges = (np.arange(k_max + 1) + 0.5) * gain / sigma
+        upper = special.ndtr(edges)
+        pmf = np.diff(np.concatenate([[0.0], upper]))
+        pmf[-1] += special.ndtr(-edges[-1])  # the far tail onto the last count
+    total = np.array([1.0])
+    for _ in range(n_exposures):
+        total = np.convolve(total, pmf)
+    cdf = np.cumsum(total)
+    cdf /= cdf[-1]
+    cdf[-1] = 1.0
+    cdf.setflags(write=False)
+    return cdf
 
-    The random draws, in order: one float32 standard normal per value (shot
-    noise ``N(lam, lam)`` and read noise in one Gaussian), then where ``0 < lam
-    < POISSON_EXACT_BELOW`` an exact Poisson draw and a float32 standard
-    normal (read noise) per such value; the arithmetic is float32.
+
+def photograph(radiance: np.ndarray, imager: ImagerModel, rng: np.random.Generator):
+    """Bracketed exposures of one image, merged: ``(hdr (H, W, 3) float32, saturated (H, W) bool)``.
+
+    The random draws, in order: a float32 standard normal per lit value
+    (``radiance > 0``) and exposure, exposure-major (shot noise ``N(lam,
+    lam)`` and read noise in one Gaussian); where ``0 < lam <
+    POISSON_EXACT_BELOW``, exposure-major, an exact Poisson draw each, then a
+    float32 standard normal each (their read noise); then a float64 uniform
+    per dark value (its count sum, see the module docstring). The
+    arithmetic is float32 to the counts, float64 in the merge. NaN reads as
+    dark.
     """
     r = np.asarray(radiance)
     single = r.dtype == np.float32
     r = np.ascontiguousarray(r, dtype=np.float32 if single else np.float64)
     shape = r.shape
     r = r.reshape(-1)
-    lam = np.empty(r.size, dtype=np.float32)
-    small = np.empty(r.size, dtype=np.bool_)
-    scale = exposure * imager.electrons_per_unit
-    n_small = _electrons_mean_kernel(r, np.float32(scale) if single else np.float64(scale), lam, small)
-    z = rng.standard_normal(size=shape, dtype=np.float32).reshape(-1)
-    idx, lam_small = _small_indices(small, n_small, lam)
-    if n_small:
-        pois = rng.poisson(lam_small)
-        z_small = rng.standard_normal(n_small, dtype=np.float32)
+    exposures = np.asarray(imager.exposures, dtype=np.float64)
+    scales = exposures * imager.electrons_per_unit
+    lit, lam, small, small_lam = _lit_values_kernel(r, scales.astype(np.float32) if single else scales,
+                                                    np.float32(POISSON_EXACT_BELOW))
+    z = rng.standard_normal(size=lam.shape, dtype=np.float32)
+    if small.size:
+        pois = rng.poisson(small_lam)
+        z_small = rng.standard_normal(small.size, dtype=np.float32)
     else:
         pois, z_small = np.empty(0, dtype=np.int64), np.empty(0, dtype=np.float32)
-    counts = np.empty(r.size, dtype=np.uint16)
-    sat = np.empty(r.size, dtype=np.bool_)
-    _counts_kernel(lam, z, np.float32(imager.read_noise_e ** 2), idx, pois, z_small, np.float32(imager.read_noise_e),
-                   np.float32(imager.full_well_e), np.float32(imager.gain), np.uint16((2 ** imager.bits - 1) - 1),
-                   counts, sat)
-    return counts.reshape(shape), sat.reshape(shape)
-
-
-@numba.njit(cache=True, nogil=True)
-def _merge_kernel(counts, saturated, exposures, gain, electrons_per_unit, saturation_radiance, merged, all_sat):
-    """float64 weighted merge of :func:`merge_hdr` (same steps and order), float32 out."""
-    n = counts.shape[1]
-    for i in range(n):
-        num = 0.0
-        den = 0.0
-        for k in range(counts.shape[0]):
-            t = exposures[k]
-            w = 0.0 if saturated[k, i] else t
-            num += w * (np.float64(counts[k, i]) * gain / (t * electrons_per_unit))
-            den += w
-        a = den <= 0.0
-        all_sat[i] = a
-        merged[i] = np.float32(saturation_radiance if a else num / den)
-
-
-def merge_hdr(counts: list[np.ndarray], saturated: list[np.ndarray], imager: ImagerModel):
-    """Merge bracketed exposures into linear radiance; returns ``(radiance float32, all_saturated bool)``.
-
-    ``L = sum_k w_k c_k gain / (t_k e_per_unit) / sum_k w_k`` with ``w_k = t_k``
-    (0 where exposure ``k`` saturated), in float64; pixels saturated in every
-    exposure get ``imager.saturation_radiance``.
-    """
-    shape = np.shape(counts[0])
-    c = np.stack([np.asarray(x).reshape(-1) for x in counts]).astype(np.uint16, copy=False)
-    s = np.stack([np.asarray(x, dtype=bool).reshape(-1) for x in saturated])
-    merged = np.empty(c.shape[1], dtype=np.float32)
-    all_sat = np.empty(c.shape[1], dtype=np.bool_)
-    _merge_kernel(c, s, np.asarray(imager.exposures[:len(counts)], dtype=np.float64), float(imager.gain),
-                  float(imager.electrons_per_unit), float(imager.saturation_radiance), merged, all_sat)
-    return merged.reshape(shape), all_sat.reshape(shape)
-
-
-def photograph(radiance: np.ndarray, imager: ImagerModel, rng: np.random.Generator):
-    """Bracketed exposures of one image, merged: ``(hdr (H, W, 3) float32, saturated (H, W) bool)``."""
-    counts, sats = [], []
-    for t in imager.exposures:
-        c, s = expose(radiance, t, imager, rng)
-        counts.append(c)
-        sats.append(s)
-    hdr, all_sat = merge_hdr(counts, sats, imager)
-    return hdr, all_sat.any(axis=-1) if all_sat.ndim == 3 else all_sat
+    u = rng.random(r.size - lit.size)
+    merged = np.empty(r.size, dtype=np.float32)
+    n_channels = shape[-1] if len(shape) == 3 else 1
+    saturated = np.zeros(r.size // n_channels, dtype=np.bool_)
+    _develop_kernel(lit, lam, z, small, pois, z_small, dark_sum_cdf(imager), u, np.float32(imager.read_noise_e ** 2),
+                    np.float32(imager.read_noise_e), np.float32(imager.full_well_e), np.float32(imager.gain),
+                    float(imager.gain), np.float32((2 ** imager.bits - 1) - 1), exposures, float(imager.electrons_per_unit),
+                    float(imager.saturation_radiance), n_channels, merged, saturated)
+    return merged.reshape(shape), saturated.reshape(shape[:2] if len(shape) == 3 else shape)
 
 
 def contact_profile(rd: np.ndarray, translucency_mm: np.ndarray, *, eta: float = ETA_SKIN,
