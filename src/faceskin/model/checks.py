@@ -1,0 +1,66 @@
+"""Input checks shared by every package: real arrays, finite, signed and bounded values.
+
+Each raises :class:`faceskin.errors.InputError` naming the argument, so that a
+bad value from a user (or a file) becomes one clear line rather than a numpy
+traceback; callers add the file or the context to the message where they have it.
+
+>>> as_real([1, 2], "x").dtype
+dtype('float64')
+>>> positive([0.5, 0.0], "sigma")
+Traceback (most recent call last):
+    ...
+faceskin.errors.InputError: sigma must be > 0
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from faceskin.errors import InputError
+
+__all__ = ["as_real", "finite", "positive", "nonnegative", "open_unit"]
+
+
+def as_real(x, name: str, *, keep_float32: bool = False) -> np.ndarray:
+    """``x`` as a float64 array (float32 kept as it is with ``keep_float32``); InputError if not real numbers."""
+    try:
+        a = np.asarray(x)
+        if np.iscomplexobj(a):
+            raise TypeError("complex values")
+        if not (keep_float32 and a.dtype == np.float32):
+            a = a.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a real number or array: {exc}") from None
+    return a
+
+
+def finite(x, name: str) -> np.ndarray:
+    """:func:`as_real`, and no NaN or Inf."""
+    a = as_real(x, name)
+    if not np.isfinite(a).all():
+        raise InputError(f"{name} has NaN or infinite values")
+    return a
+
+
+def positive(x, name: str) -> np.ndarray:
+    """:func:`finite`, and every value > 0."""
+    a = finite(x, name)
+    if (a <= 0).any():
+        raise InputError(f"{name} must be > 0")
+    return a
+
+
+def nonnegative(x, name: str) -> np.ndarray:
+    """:func:`finite`, and every value >= 0."""
+    a = finite(x, name)
+    if (a < 0).any():
+        raise InputError(f"{name} must be >= 0")
+    return a
+
+
+def open_unit(x, name: str) -> np.ndarray:
+    """:func:`finite`, and every value in the open interval (0, 1) (an albedo, a probability)."""
+    a = finite(x, name)
+    if ((a <= 0) | (a >= 1)).any():
+        raise InputError(f"{name} must lie in (0, 1)")
+    return a
