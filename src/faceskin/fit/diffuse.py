@@ -26,28 +26,9 @@ discarding the smallest ones removes the downward outliers (sensor noise,
 samples next to a cast-shadow boundary whose neighbourhood is darker than the
 surfel).
 
-Defaults, measured (tests/fit/test_diffuse.py's capture: 40 lights, 8
-cameras, 128^2 images and maps, a surface BRDF with skin's specular albedo;
-chromatic photometric normals; relative error vs the ground-truth albedo per
-channel, on texels seen by >= 3 cameras)::
-
-    discard   min_cos   median error (R, G, B)      median |error|        95th pct |error|
-    0         0.3       -0.6  -0.3  -0.0 %          0.9  1.1  1.3 %       19.5 17.5 16.2 %
-    0         0.5       -0.4  -0.0  +0.3 %          0.8  1.0  1.3 %       12.2 11.2 10.4 %
-    2         0.5       +0.5  +0.9  +1.4 %          1.0  1.4  1.8 %        8.1  7.2  6.6 %
-    0.05      0.5       +0.3  +0.7  +1.1 %          0.9  1.2  1.6 %        8.6  7.8  7.3 %
-    0.1       0.5       +0.8  +1.3  +1.8 %          1.2  1.7  2.1 %        6.5  5.8  5.4 %
-    0.25      0.5       +1.7  +2.4  +3.0 %          1.9  2.5  3.1 %        4.2  4.8  5.7 %
-    0.5       0.5       +3.1  +4.2  +5.1 %          3.1  4.2  5.2 %        5.5  7.3  9.0 %
-
-The literal minimum is unbiased at the median but noisy (its tail is the
-per-sample noise and the darker-than-local subsurface term next to cast
-shadows); every quantile above it picks up the broad specular lobe (and the
-sheen at grazing angles), more in blue where the albedo is lowest. Any bias
-on ``Rd`` leaks into the interface reflection that the specular fit sees,
-where the specular signal is only a few percent of the diffuse one. The
-defaults ``discard=0.05`` (the lowest 5 % dropped) and ``min_cos=0.5`` keep
-the bias near 1 % with a 95th percentile under 9 %.
+The defaults ``discard=0.05`` (the lowest 5 % dropped) and ``min_cos=0.5``
+keep the bias near 1 % with a 95th percentile under 9 % (the measurements:
+``docs/experiments.md``, "The stable-minimum albedo's defaults").
 
 Least-squares refinement (beyond the paper)
 -------------------------------------------
@@ -62,8 +43,8 @@ term are left out: there a small error of the fitted lobe would dominate).
 :func:`faceskin.fit.pipeline.fit_capture` does this between the full-basis
 fit and the NMF refit (``FitOptions.refine_albedo``), with the normals
 refined in the same pass (:func:`faceskin.fit.normals.refine_normals`,
-``FitOptions.refine_normals``) as the albedo's normals; measured in
-``fit/pipeline.py``'s docstring.
+``FitOptions.refine_normals``) as the albedo's normals (measured:
+``docs/experiments.md``, "The fit").
 
 Interface reflection (PAPER.md §4)
 ----------------------------------

@@ -37,18 +37,9 @@ error or a shadow boundary); the result is the normalised mean of the
 inliers. Where fewer than ``min_cameras`` (2) cameras give an estimate the
 scan's smooth normal is kept and flagged (``fallback``).
 
-Measured on the test capture (tests/fit/test_normals.py: 40 lights, 8
-cameras, 128^2 images and maps, a surface BRDF with skin's specular albedo;
-angular error vs the ground-truth normal map on texels seen by >= 3
-cameras; median / 95th percentile):
-
-* ``photometric``, chromatic signal: 1.34 / 7.4 deg (outlier_deg 10: 1.34 / 7.3;
-  30: 1.35 / 7.9); on the texels where the normal map departs more than 5 deg
-  from the scan (wrinkles, pores) 6.4 deg against the scan's 7.6;
-* ``photometric`` on the RGB mean: 5.5 / 16 deg -- the specular lobe (and
-  the sheen at grazing angles) bends the Lambertian fit;
-* ``paper``: 6.4 / 22 deg (with 120 lights instead of 40: 3.8 / 12 deg);
-* the scan's smooth normal alone: 1.33 / 8.1 deg.
+The chromatic photometric estimate is the default: on the test capture it
+beats the paper's estimator and the RGB mean by 4-5x in median angular error
+(``docs/experiments.md``, "The normal estimators").
 
 Refinement against the fitted surface term (beyond the paper)
 -------------------------------------------------------------
@@ -62,7 +53,7 @@ with the Fresnel factors at the current normal, repeated; samples where
 either cosine is at or below ``min_cos`` or where the fitted surface term
 exceeds ``max_surface`` times the diffuse term are left out. A lumitexel
 keeps its normal when its 3 x 3 system is ill-conditioned or the new normal
-turns by more than ``max_turn_deg``. Measured in ``fit/pipeline.py``.
+turns by more than ``max_turn_deg`` (measured: ``docs/experiments.md``, "The fit").
 
 The paper's estimator needs a sharp, densely sampled highlight: with a broad
 lobe and lights ~30 deg apart its four brightest samples include the diffuse

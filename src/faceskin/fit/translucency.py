@@ -46,15 +46,9 @@ placed at its mirror image across the sagittal plane ``x = x_head`` of the
 rig's head centre: the paper measures one cheek, and a face is nearly
 symmetric.
 
-Measured on the test capture (tests/fit/test_translucency.py): the three site
-fits recover ``sigma_tr`` within 0.2 % per channel (1 % sensor noise, 28
-fibres); against the ground-truth map (which the simulator made with its own
-interpolation rule) the map's median relative error over the face is
-(5.3, 2.9, 0.3) % (R, G, B), 95th percentile (16, 10, 0.6) % -- without the
-mirrored sites (5.5, 3.1, 0.3) % and (27, 18, 0.9) %; with ``p = 3``
-(4.2, 2.5, 0.1) % and (13, 7, 0.5) %. The interpolation between three points
-is a model, not a measurement: the error grows with the contrast between the
-sites (here 0.50 vs 0.82 mm^-1 in red between forehead and cheek).
+The interpolation between three points is a model, not a measurement: its
+error grows with the contrast between the sites (measured:
+``docs/experiments.md``, "The translucency map").
 """
 
 from __future__ import annotations
