@@ -5,7 +5,8 @@ import pytest
 import trimesh
 
 from faceskin.errors import InputError
-from faceskin.geometry.raycast import RayCaster, fixed_origin_constants, sample_positions, sample_ray_matrix
+from faceskin.geometry.camera_rays import fixed_origin_constants, sample_positions, sample_ray_matrix
+from faceskin.geometry.raycast import RayCaster
 from faceskin.model.calibration import Camera
 from faceskin.model.mesh import TriMesh
 from faceskin.rig.dome import look_at
@@ -50,7 +51,7 @@ def test_rasterised_faces_equal_ray_casting(face, m):
     # differences are ties: the rasterised triangle is met by the same ray at Embree's hit point (an edge)
     diff = np.flatnonzero(~same)
     assert (got[diff] >= 0).all() and (ref[diff] >= 0).all()
-    consts = fixed_origin_constants(rc._tri, cam.center)
+    consts = fixed_origin_constants(rc.triangles, cam.center)
     for i, f in zip(diff, got[diff]):
         det = d[i] @ consts[f, :3]
         u, v = (d[i] @ consts[f, 3:6]) / det, (d[i] @ consts[f, 6:9]) / det
@@ -100,7 +101,7 @@ def test_fixed_origin_constants_give_moller_trumbore_hits(face):
     o, d = _sample_rays(cam, 1)
     t, f, bary = rc.intersect(o, d)
     hit = f >= 0
-    consts = fixed_origin_constants(rc._tri, cam.center)[f[hit]]
+    consts = fixed_origin_constants(rc.triangles, cam.center)[f[hit]]
     det = np.einsum("ij,ij->i", d[hit], consts[:, :3])
     np.testing.assert_allclose(consts[:, 9] / det, t[hit], rtol=1e-12)
     np.testing.assert_allclose(np.einsum("ij,ij->i", d[hit], consts[:, 3:6]) / det, bary[hit, 0], atol=1e-9)

@@ -1,6 +1,8 @@
 """faceskin.geometry: meshes, surfels, Loop subdivision, uv parameterisation, push-pull, ray casting.
 
 * :mod:`~faceskin.geometry.raycast` -- Embree ray casting (:class:`RayCaster`).
+* :mod:`~faceskin.geometry.rasterize` -- z-buffer rasterisation of a camera view (the face behind each sample).
+* :mod:`~faceskin.geometry.camera_rays` -- pixel-sample rays of a pinhole camera, float64 triangle hits.
 * :mod:`~faceskin.geometry.subdivision` -- Loop subdivision carrying uvs.
 * :mod:`~faceskin.geometry.surfels` -- per-vertex and per-texel surfels.
 * :mod:`~faceskin.geometry.parameterize` -- disk uv maps (SLIM, LSCM, Tutte).

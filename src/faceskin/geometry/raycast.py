@@ -21,10 +21,11 @@ pool (the kernels release the GIL).
 
 :meth:`RayCaster.camera_faces` answers the primary-visibility question of a
 pinhole camera (which triangle each pixel sample sees) by an exact z-buffer
-rasterisation instead (the ray through a pixel sample hits a triangle iff the
-sample lies in the triangle's projection), with the same samples, the same
-float64 geometry and a watertight edge rule; it falls back to ray casting when
-a triangle crosses the camera's plane.
+rasterisation instead (:mod:`faceskin.geometry.rasterize`: the ray through a
+pixel sample hits a triangle iff the sample lies in the triangle's
+projection), with the same samples (:mod:`faceskin.geometry.camera_rays`), the
+same float64 geometry and a watertight edge rule; it falls back to ray casting
+when a triangle crosses the camera's plane.
 
 Precision
 ---------
@@ -34,13 +35,14 @@ before the conversion, so float32 resolution is that of the mesh's own extent:
 for a 300 mm head about 2e-5 mm. Which triangle is hit is decided in float32
 (a ray passing within ~1e-5 mm of an edge may be given to the neighbouring
 triangle); the distance ``t`` and the barycentrics of that triangle are then
-recomputed in float64 (Moller-Trumbore on the hit triangle), so hit points lie
-on the hit triangle's plane to ~1e-9 mm.
+recomputed in float64 (Moller-Trumbore on the hit triangle,
+:func:`~faceskin.geometry.camera_rays.refine_hit`), so hit points lie on the
+hit triangle's plane to ~1e-9 mm.
 
 Epsilons
 --------
-Embree's ``tnear`` is fixed at 0 by embreex, so secondary rays that start on
-the surface are moved off it: :meth:`occluded` moves each origin
+Every query traces from ``tnear = 0``, so secondary rays that start on the
+surface are moved off it: :meth:`occluded` moves each origin
 ``epsilon_mm`` along its direction, :meth:`visible` moves each point
 ``epsilon_mm`` along its (eye-facing) normal. The default
 ``DEFAULT_EPSILON_MM = 1e-2`` mm (10 micrometres) is ~500 float32 ulps at the
@@ -60,56 +62,19 @@ import numpy as np
 
 from faceskin.errors import GeometryError, InputError
 from faceskin.geometry import embree
+from faceskin.geometry.camera_rays import refine_hit, sample_direction, sample_positions, sample_ray_matrix
+from faceskin.geometry.rasterize import CameraRaster, camera_raster, raster_faces
 from faceskin.geometry.topology import mesh_normals
 from faceskin.model.calibration import Camera
 from faceskin.model.mesh import TriMesh
 
-__all__ = ["DEFAULT_EPSILON_MM", "CameraRaster", "RayCaster", "RayHits", "fixed_origin_constants", "hit_from_constants",
-           "interpolate", "raster_band", "refine_hit", "sample_direction", "sample_positions", "sample_ray_matrix"]
+__all__ = ["DEFAULT_EPSILON_MM", "RayCaster", "RayHits", "interpolate"]
 
 DEFAULT_EPSILON_MM = 1e-2
 """Default offset (mm) of secondary-ray origins off the surface."""
 
 _CHUNK = 1 << 16  # rays per kernel call (one task of the thread pool)
 _FAR = 1e37  # Embree's "infinite" tfar (float32)
-BAND = 16  # pixel rows per rasterisation band (one task)
-_BAND = BAND
-
-
-@dataclass(eq=False)
-class CameraRaster:
-    """Set-up of the z-buffer rasterisation of one pinhole camera (:meth:`RayCaster.camera_raster`).
-
-    Attributes
-    ----------
-    proj : (V, 3) float64 ndarray
-        Vertices in homogeneous pixel coordinates ``K [R | t] p``.
-    faces : (F, 3) int64 ndarray
-    box : (F, 4) int64 ndarray
-        Sample-index bounding box ``x0, x1, y0, y1`` of each triangle (empty: ``x0 > x1``).
-    band_start : (n_bands + 1,) int64 ndarray
-    band_tris : int64 ndarray
-        Triangles overlapping band ``b``: ``band_tris[band_start[b]:band_start[b + 1]]``.
-    sxs, sys_ : float64 ndarray
-        Sample positions along x and y (:func:`sample_positions`).
-    band : int
-        Sample rows per band (``BAND * samples_per_side``).
-    n_bands : int
-    """
-
-    proj: np.ndarray
-    faces: np.ndarray
-    box: np.ndarray
-    band_start: np.ndarray
-    band_tris: np.ndarray
-    sxs: np.ndarray
-    sys_: np.ndarray
-    band: int
-    n_bands: int
-
-    def arrays(self) -> tuple:
-        """``proj, faces, box, band_start, band_tris, sxs, sys_``: the arrays :func:`raster_band` takes first."""
-        return self.proj, self.faces, self.box, self.band_start, self.band_tris, self.sxs, self.sys_
 
 
 @dataclass(eq=False)
@@ -275,6 +240,11 @@ class RayCaster:
         return self._scene
 
     @property
+    def triangles(self) -> np.ndarray:
+        """(F, 3, 3) float64 mm: the vertices of every triangle (``mesh.vertices[mesh.faces]``), for float64 hits."""
+        return self._tri
+
+    @property
     def shift(self) -> np.ndarray:
         """(3,) float64 mm: the centre subtracted from vertices and ray origins before the float32 scene."""
         return self._shift
@@ -411,16 +381,18 @@ class RayCaster:
 
         Sample ``(kx, ky)`` of pixel ``(col, row)`` lies at
         ``(col + (kx + 0.5) / m, row + (ky + 0.5) / m)`` (``m = samples_per_side``;
-        :func:`sample_positions`); its ray leaves the camera centre along
-        :func:`sample_direction`. The first triangle on each ray is found by
-        z-buffer rasterisation in float64: the ray hits a triangle exactly when
-        the sample lies in the triangle's projection, and the nearest one has
-        the largest ``1 / depth`` (perspective-correct interpolation). An edge
-        shared by two triangles is evaluated once in a canonical vertex order,
-        so a sample on it belongs to exactly one of them (watertight). Where a
-        triangle crosses the camera's plane the samples are ray cast instead.
-        The result equals per-sample ray casting up to ties (a sample within
-        ~1e-12 pixel of an edge, or two triangles at the same depth).
+        :func:`~faceskin.geometry.camera_rays.sample_positions`); its ray leaves
+        the camera centre along :func:`~faceskin.geometry.camera_rays.sample_direction`.
+        The first triangle on each ray is found by z-buffer rasterisation in
+        float64: the ray hits a triangle exactly when the sample lies in the
+        triangle's projection, and the nearest one has the largest
+        ``1 / depth`` (perspective-correct interpolation). An edge shared by two
+        triangles is evaluated once in a canonical vertex order, so a sample on
+        it belongs to exactly one of them (watertight;
+        :mod:`faceskin.geometry.rasterize`). Where a triangle crosses the
+        camera's plane the samples are ray cast instead. The result equals
+        per-sample ray casting up to ties (a sample within ~1e-12 pixel of an
+        edge, or two triangles at the same depth).
 
         Parameters
         ----------
@@ -442,9 +414,9 @@ class RayCaster:
         w, h = camera.width, camera.height
         if w < 1 or h < 1:
             raise InputError(f"camera '{camera.name}' has no pixels ({w} x {h})")
-        out = np.empty(w * h * m * m, dtype=np.int32)
         raster = self.camera_raster(camera, samples_per_side=m)
         if raster is None:  # a triangle crosses the camera plane: its projection is unbounded, cast rays
+            out = np.empty(w * h * m * m, dtype=np.int32)
             mat = sample_ray_matrix(camera)
             center = camera.center - self._shift
             fns, sc = self.scene.functions, self.scene.handle
@@ -452,43 +424,17 @@ class RayCaster:
             self._map(lambda s: _camera_cast_kernel(fns, sc, center, mat, sxs, sys_, w, m, out, s.start, s.stop),
                       out.shape[0])
             return out
-
-        def run(s: slice):
-            _raster_kernel(*raster.arrays(), w, h, m, raster.band, s.start, s.stop, out)
-
-        slices = [slice(i, i + 1) for i in range(raster.n_bands)]
-        if self.n_threads > 1 and raster.n_bands > 1:
-            with ThreadPoolExecutor(self.n_threads) as pool:
-                list(pool.map(run, slices))
-        else:
-            run(slice(0, raster.n_bands))
-        return out
+        return raster_faces(raster, n_threads=self.n_threads)
 
     def camera_raster(self, camera: Camera, *, samples_per_side: int = 1) -> CameraRaster | None:
-        """The set-up of :meth:`camera_faces`'s rasteriser (projected vertices, triangles binned by band).
+        """The set-up of :meth:`camera_faces`'s rasteriser (:func:`faceskin.geometry.rasterize.camera_raster`).
 
         Returns None where a triangle crosses the camera's plane (then the
         samples must be ray cast). A kernel rasterises band ``b`` (pixel rows
         ``b * BAND .. (b + 1) * BAND - 1``) into its own buffers with
-        :func:`raster_band`.
+        :func:`~faceskin.geometry.rasterize.raster_band`.
         """
-        m = int(samples_per_side)
-        w, h = camera.width, camera.height
-        proj_m = camera.K @ np.column_stack([camera.R, camera.t])  # (3, 4): world -> homogeneous pixel
-        proj = np.empty((self.mesh.n_vertices, 3))
-        _project_kernel(np.ascontiguousarray(self.mesh.vertices, dtype=np.float64), proj_m, proj)
-        box = np.empty((self.mesh.n_faces, 4), dtype=np.int64)
-        faces = np.ascontiguousarray(self.mesh.faces, dtype=np.int64)
-        if _setup_kernel(proj, faces, w, h, m, box):
-            return None
-        n_bands = -(-h // _BAND)
-        band = _BAND * m
-        spans = np.clip(box[:, 3] // band - box[:, 2] // band + 1, 0, None)[box[:, 0] <= box[:, 1]]
-        band_start = np.zeros(n_bands + 1, dtype=np.int64)
-        band_tris = np.empty(int(spans.sum()), dtype=np.int64)
-        _band_bins_kernel(box, band, n_bands, band_start, band_tris)
-        return CameraRaster(proj, faces, box, band_start, band_tris, sample_positions(w, m), sample_positions(h, m),
-                            band, n_bands)
+        return camera_raster(self.mesh.vertices, self.mesh.faces, camera, samples_per_side=samples_per_side)
 
     # ------------------------------------------------------------------ private
     def _rays(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
@@ -556,124 +502,6 @@ def _check_epsilon(eps) -> float:
     return eps
 
 
-def sample_positions(n_pixels: int, m: int) -> np.ndarray:
-    """(n_pixels * m,) pixel coordinates ``col + (k + 0.5) / m`` of ``m`` stratified samples per pixel, in order.
-
-    Along x, sample ``k`` of column ``col`` is entry ``col * m + k``; the same
-    table serves y. Every kernel takes its sample positions from here.
-    """
-    i = np.arange(int(n_pixels) * int(m))
-    return i // int(m) + (i % int(m) + 0.5) / int(m)
-
-
-def sample_ray_matrix(camera: Camera) -> np.ndarray:
-    """(3, 3) ``R^T K^-1``: maps a homogeneous pixel position ``(x, y, 1)`` to a world-space ray direction."""
-    return np.ascontiguousarray(camera.R.T @ np.linalg.inv(camera.K))
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def sample_direction(mat, px, py):
-    """Unit world direction through pixel position ``(px, py)`` (``mat`` from :func:`sample_ray_matrix`)."""
-    dx = mat[0, 0] * px + mat[0, 1] * py + mat[0, 2]
-    dy = mat[1, 0] * px + mat[1, 1] * py + mat[1, 2]
-    dz = mat[2, 0] * px + mat[2, 1] * py + mat[2, 2]
-    inv = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
-    return dx * inv, dy * inv, dz * inv
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def refine_hit(tri, f, ox, oy, oz, dx, dy, dz):
-    """Moller-Trumbore 1997 in float64 on triangle ``f`` of ``tri`` (F, 3, 3).
-
-    Returns ``(ok, t, u, v)``: ``ok`` False where the ray is parallel to the
-    triangle's plane or meets it at ``t <= 0``. A float32 edge decision can
-    put the hit a hair outside the triangle: ``(u, v)`` are clamped into it.
-    """
-    e1x = tri[f, 1, 0] - tri[f, 0, 0]
-    e1y = tri[f, 1, 1] - tri[f, 0, 1]
-    e1z = tri[f, 1, 2] - tri[f, 0, 2]
-    e2x = tri[f, 2, 0] - tri[f, 0, 0]
-    e2y = tri[f, 2, 1] - tri[f, 0, 1]
-    e2z = tri[f, 2, 2] - tri[f, 0, 2]
-    px = dy * e2z - dz * e2y
-    py = dz * e2x - dx * e2z
-    pz = dx * e2y - dy * e2x
-    det = e1x * px + e1y * py + e1z * pz
-    if det == 0.0:
-        return False, np.inf, np.nan, np.nan
-    inv = 1.0 / det
-    sx = ox - tri[f, 0, 0]
-    sy = oy - tri[f, 0, 1]
-    sz = oz - tri[f, 0, 2]
-    u = (sx * px + sy * py + sz * pz) * inv
-    qx = sy * e1z - sz * e1y
-    qy = sz * e1x - sx * e1z
-    qz = sx * e1y - sy * e1x
-    v = (dx * qx + dy * qy + dz * qz) * inv
-    tt = (e2x * qx + e2y * qy + e2z * qz) * inv
-    if not (np.isfinite(tt) and tt > 0.0):
-        return False, np.inf, np.nan, np.nan
-    u = min(max(u, 0.0), 1.0)
-    v = min(max(v, 0.0), 1.0 - u)
-    return True, tt, u, v
-
-
-def fixed_origin_constants(triangles: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Moller-Trumbore terms that depend only on the triangle and a ray origin shared by many rays.
-
-    With ``e1 = p1 - p0``, ``e2 = p2 - p0`` and ``s = o - p0``, Moller &
-    Trumbore's ``det = e1 . (d x e2)``, ``u det = s . (d x e2)``,
-    ``v det = d . (s x e1)``, ``t det = e2 . (s x e1)`` become, by the
-    triple-product identities, ``det = d . (e2 x e1)``, ``u det = d . (e2 x s)``,
-    ``v det = d . Q``, ``t det = e2 . Q`` with ``Q = s x e1``: per ray three dot
-    products and one division (:func:`hit_from_constants`).
-
-    Parameters
-    ----------
-    triangles : (F, 3, 3) float64 ndarray, mm
-    origin : (3,) array_like, mm
-
-    Returns
-    -------
-    (F, 10) float64 ndarray
-        ``e2 x e1``, ``e2 x s``, ``Q``, ``e2 . Q`` per triangle.
-    """
-    out = np.empty((triangles.shape[0], 10))
-    _fixed_origin_kernel(np.ascontiguousarray(triangles, dtype=np.float64), np.asarray(origin, dtype=np.float64),
-                         out)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _fixed_origin_kernel(tri, o, out):  # pragma: no cover - numba kernel
-    for f in range(tri.shape[0]):
-        e1x, e1y, e1z = tri[f, 1, 0] - tri[f, 0, 0], tri[f, 1, 1] - tri[f, 0, 1], tri[f, 1, 2] - tri[f, 0, 2]
-        e2x, e2y, e2z = tri[f, 2, 0] - tri[f, 0, 0], tri[f, 2, 1] - tri[f, 0, 1], tri[f, 2, 2] - tri[f, 0, 2]
-        sx, sy, sz = o[0] - tri[f, 0, 0], o[1] - tri[f, 0, 1], o[2] - tri[f, 0, 2]
-        out[f, 0], out[f, 1], out[f, 2] = e2y * e1z - e2z * e1y, e2z * e1x - e2x * e1z, e2x * e1y - e2y * e1x
-        out[f, 3], out[f, 4], out[f, 5] = e2y * sz - e2z * sy, e2z * sx - e2x * sz, e2x * sy - e2y * sx
-        qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
-        out[f, 6], out[f, 7], out[f, 8] = qx, qy, qz
-        out[f, 9] = e2x * qx + e2y * qy + e2z * qz
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def hit_from_constants(consts, f, dx, dy, dz):
-    """:func:`refine_hit` for a ray from the origin of :func:`fixed_origin_constants`: ``(ok, t, u, v)``."""
-    det = dx * consts[f, 0] + dy * consts[f, 1] + dz * consts[f, 2]
-    if det == 0.0:
-        return False, np.inf, np.nan, np.nan
-    inv = 1.0 / det
-    tt = consts[f, 9] * inv
-    if not (np.isfinite(tt) and tt > 0.0):
-        return False, np.inf, np.nan, np.nan
-    u = (dx * consts[f, 3] + dy * consts[f, 4] + dz * consts[f, 5]) * inv
-    v = (dx * consts[f, 6] + dy * consts[f, 7] + dz * consts[f, 8]) * inv
-    u = min(max(u, 0.0), 1.0)
-    v = min(max(v, 0.0), 1.0 - u)
-    return True, tt, u, v
-
-
 @numba.njit(cache=True, nogil=True)
 def _intersect_kernel(fns, scene, o, d, tmax, shift, tri, face, t, bary, start, stop):  # pragma: no cover
     """Embree first hit of rays ``start .. stop - 1`` (float32, centred), then the float64 refinement."""
@@ -723,183 +551,3 @@ def _camera_cast_kernel(fns, scene, center, mat, sxs, sys_, width, m, out, start
         prim, _, _, _ = embree.intersect1(fns, scene, f32, u32, addr, ox, oy, oz, np.float32(dx), np.float32(dy),
                                           np.float32(dz), np.float32(_FAR))
         out[i] = prim
-
-
-@numba.njit(cache=True, nogil=True)
-def _project_kernel(vertices, proj_m, proj):  # pragma: no cover - numba kernel
-    """Pixel position ``(x, y)`` and homogeneous depth ``w`` (> 0 in front) of every vertex."""
-    for i in range(vertices.shape[0]):
-        x, y, z = vertices[i, 0], vertices[i, 1], vertices[i, 2]
-        hx = proj_m[0, 0] * x + proj_m[0, 1] * y + proj_m[0, 2] * z + proj_m[0, 3]
-        hy = proj_m[1, 0] * x + proj_m[1, 1] * y + proj_m[1, 2] * z + proj_m[1, 3]
-        hw = proj_m[2, 0] * x + proj_m[2, 1] * y + proj_m[2, 2] * z + proj_m[2, 3]
-        inv = 1.0 / hw if hw != 0.0 else np.inf  # w <= 0: not in front, the triangle setup skips or casts it
-        proj[i, 0] = hx * inv
-        proj[i, 1] = hy * inv
-        proj[i, 2] = hw
-
-
-@numba.njit(cache=True, nogil=True)
-def _setup_kernel(proj, faces, width, height, m, box):  # pragma: no cover - numba kernel
-    """Sample-index bounding box ``(X0, X1, Y0, Y1)`` of each triangle (``X0 > X1``: nothing to draw).
-
-    Returns the number of triangles with vertices on both sides of the
-    camera's plane (``w > 0`` and ``w <= 0``) or unrepresentable projections.
-    """
-    n_cross = 0
-    xmax_s, ymax_s = width * m, height * m
-    for f in range(faces.shape[0]):
-        box[f, 0], box[f, 1], box[f, 2], box[f, 3] = 0, -1, 0, -1
-        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        n_front = (proj[i0, 2] > 0.0) + (proj[i1, 2] > 0.0) + (proj[i2, 2] > 0.0)
-        if n_front == 0:  # behind the camera: no ray (t > 0) reaches it
-            continue
-        if n_front < 3:
-            n_cross += 1
-            continue
-        x0, y0, x1, y1, x2, y2 = proj[i0, 0], proj[i0, 1], proj[i1, 0], proj[i1, 1], proj[i2, 0], proj[i2, 1]
-        area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
-        if not np.isfinite(area):
-            n_cross += 1
-            continue
-        if area == 0.0:  # seen edge-on
-            continue
-        lo_x = min(x0, x1, x2) * m - 0.5
-        hi_x = max(x0, x1, x2) * m - 0.5
-        lo_y = min(y0, y1, y2) * m - 0.5
-        hi_y = max(y0, y1, y2) * m - 0.5
-        bx0 = max(0, int(np.floor(max(lo_x, -1.0))))
-        bx1 = min(xmax_s - 1, int(np.ceil(min(hi_x, float(xmax_s)))))
-        by0 = max(0, int(np.floor(max(lo_y, -1.0))))
-        by1 = min(ymax_s - 1, int(np.ceil(min(hi_y, float(ymax_s)))))
-        if bx0 <= bx1 and by0 <= by1:
-            box[f, 0], box[f, 1], box[f, 2], box[f, 3] = bx0, bx1, by0, by1
-    return n_cross
-
-
-@numba.njit(cache=True, nogil=True)
-def _raster_kernel(proj, faces, box, band_start, band_tris, sxs, sys_, width, height, m, band, b0, b1,
-                   out):  # pragma: no cover - numba kernel
-    """Z-buffer bands ``b0 .. b1 - 1`` (``band`` sample rows each) and write the face of every sample.
-
-    Edge functions ``E(p) = (x_hi - x_lo)(p_y - y_lo) - (y_hi - y_lo)(p_x - x_lo)``
-    use the edge's vertices in index order (``lo < hi``), so both triangles of
-    a shared edge compute the same value; a sample with ``E = 0`` goes to the
-    triangle on the edge's positive side. Depth: ``1/w`` interpolated with the
-    screen barycentrics ``E_k / sum E`` (perspective-correct), larger is nearer.
-    Each row of a triangle is scanned only over the span its three edge
-    inequalities allow (solved for ``x``, one sample of margin each side); the
-    exact test above decides every sample of the span.
-    """
-    mw = width * m
-    spp = m * m
-    zbuf = np.empty(band * mw)
-    fbuf = np.empty(band * mw, dtype=np.int32)
-    for b in range(b0, b1):
-        ya = b * band
-        yb = raster_band(proj, faces, box, band_start, band_tris, sxs, sys_, width, height, m, band, b, zbuf, fbuf)
-        for y in range(ya, yb + 1):
-            row = y // m
-            ky = y - row * m
-            src = (y - ya) * mw
-            dst = row * width * spp + ky * m
-            for col in range(width):
-                for kx in range(m):
-                    out[dst + col * spp + kx] = fbuf[src + col * m + kx]
-
-
-@numba.njit(cache=True, nogil=True)
-def raster_band(proj, faces, box, band_start, band_tris, sxs, sys_, width, height, m, band, b, zbuf,
-                fbuf):  # pragma: no cover - numba kernel
-    """Z-buffer band ``b``: sample rows ``b * band .. `` (the return value, inclusive) into ``fbuf``.
-
-    ``fbuf[(y - b * band) * width * m + x]`` is the face seen by sample
-    column ``x`` of sample row ``y`` (-1: none); ``zbuf`` is scratch of the
-    same size. The rule of :func:`_raster_kernel`.
-    """
-    mw = width * m
-    ya = b * band
-    yb = min(ya + band, height * m) - 1
-    if ya > yb:
-        return yb
-    zbuf[:] = 0.0
-    fbuf[:] = -1
-    for k in range(band_start[b], band_start[b + 1]):
-        f = band_tris[k]
-        bx0, bx1, by0, by1 = box[f, 0], box[f, 1], box[f, 2], box[f, 3]
-        v0, v1, v2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        x0, y0, x1, y1, x2, y2 = proj[v0, 0], proj[v0, 1], proj[v1, 0], proj[v1, 1], proj[v2, 0], proj[v2, 1]
-        s_area = 1.0 if (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0) > 0.0 else -1.0
-        # edge k is opposite vertex k: (v1, v2), (v2, v0), (v0, v1), each taken in index order
-        ex0, ey0, xl0, yl0, sg0 = _canonical_edge(proj, v1, v2)
-        ex1, ey1, xl1, yl1, sg1 = _canonical_edge(proj, v2, v0)
-        ex2, ey2, xl2, yl2, sg2 = _canonical_edge(proj, v0, v1)
-        iw0, iw1, iw2 = 1.0 / proj[v0, 2], 1.0 / proj[v1, 2], 1.0 / proj[v2, 2]
-        s0, s1, s2 = s_area * sg0, s_area * sg1, s_area * sg2
-        for y in range(max(by0, ya), min(by1, yb) + 1):
-            py = sys_[y]
-            r0 = ex0 * (py - yl0)
-            r1 = ex1 * (py - yl1)
-            r2 = ex2 * (py - yl2)
-            base = (y - ya) * mw
-            lo, hi = float(bx0), float(bx1)
-            lo, hi = _edge_span(s0 * r0, s0 * ey0, xl0, m, lo, hi)
-            lo, hi = _edge_span(s1 * r1, s1 * ey1, xl1, m, lo, hi)
-            lo, hi = _edge_span(s2 * r2, s2 * ey2, xl2, m, lo, hi)
-            for x in range(int(lo), int(hi) + 1):
-                px = sxs[x]
-                c0 = r0 - ey0 * (px - xl0)
-                c1 = r1 - ey1 * (px - xl1)
-                c2 = r2 - ey2 * (px - xl2)
-                if ((s0 * c0 > 0.0) or (c0 == 0.0 and s0 > 0.0)) and ((s1 * c1 > 0.0) or (c1 == 0.0 and s1 > 0.0)) \
-                        and ((s2 * c2 > 0.0) or (c2 == 0.0 and s2 > 0.0)):
-                    e0, e1, e2 = sg0 * c0, sg1 * c1, sg2 * c2
-                    inv_w = (e0 * iw0 + e1 * iw1 + e2 * iw2) / (e0 + e1 + e2)
-                    j = base + x
-                    if inv_w > zbuf[j]:
-                        zbuf[j] = inv_w
-                        fbuf[j] = f
-    return yb
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _edge_span(sr, sey, xl, m, lo, hi):
-    """Narrow the sample range ``[lo, hi]`` of a row to where ``sr - sey (p_x - xl) >= 0`` (one sample of margin)."""
-    if sey > 0.0:  # p_x <= xl + sr / sey
-        bound = ((xl + sr / sey) * m - 0.5) + 1.0
-        if bound < hi:
-            hi = np.floor(bound)
-    elif sey < 0.0:  # p_x >= xl + sr / sey
-        bound = ((xl + sr / sey) * m - 0.5) - 1.0
-        if bound > lo:
-            lo = np.ceil(bound)
-    elif sr < 0.0:
-        hi = lo - 1.0
-    return lo, hi
-
-
-@numba.njit(cache=True, nogil=True)
-def _band_bins_kernel(box, band, n_bands, band_start, band_tris):  # pragma: no cover - numba kernel
-    """Triangles of each band of ``band`` sample rows (``band_start``: (n_bands + 1,), zeros in; CSR out)."""
-    for f in range(box.shape[0]):
-        if box[f, 0] <= box[f, 1]:
-            for b in range(box[f, 2] // band, box[f, 3] // band + 1):
-                band_start[b + 1] += 1
-    for b in range(n_bands):
-        band_start[b + 1] += band_start[b]
-    cursor = band_start[:-1].copy()
-    for f in range(box.shape[0]):
-        if box[f, 0] <= box[f, 1]:
-            for b in range(box[f, 2] // band, box[f, 3] // band + 1):
-                band_tris[cursor[b]] = f
-                cursor[b] += 1
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _canonical_edge(proj, a, c):
-    """Edge ``(a, c)`` taken from its lower to its higher vertex index: ``(dx, dy, x_lo, y_lo, +-1)``."""
-    if a < c:
-        return proj[c, 0] - proj[a, 0], proj[c, 1] - proj[a, 1], proj[a, 0], proj[a, 1], 1.0
-    return proj[a, 0] - proj[c, 0], proj[a, 1] - proj[c, 1], proj[c, 0], proj[c, 1], -1.0
-
-
