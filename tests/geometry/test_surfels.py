@@ -6,8 +6,9 @@ import trimesh
 
 from faceskin.errors import GeometryError, InputError
 from faceskin.geometry.parameterize import parameterize
-from faceskin.geometry.surfels import rasterize_uv, surfels_from_mesh, surfels_from_texture
+from faceskin.geometry.surfels import surfels_from_mesh, surfels_from_texture
 from faceskin.geometry.topology import submesh
+from faceskin.geometry.uv_raster import rasterize_uv
 from faceskin.model.mesh import TriMesh
 
 MM_PER_UNIT = 53.0  # refdata/README.md

@@ -1,4 +1,4 @@
-"""Tests of texture-space diffusion (sum-of-Gaussians fit, stretch map, blur).
+"""Tests of texture-space diffusion (stretch map, blur; the fit: test_sum_of_gaussians.py).
 
 References: faceskin.model.dipole (profile, total Rd), scipy quadrature,
 analytic Gaussian moments and conformal factors, and the hierarchical
@@ -10,11 +10,14 @@ import pytest
 from scipy import integrate as sint
 
 from faceskin.errors import GeometryError, InputError
+from faceskin.geometry.surfels import surfels_from_texture
+from faceskin.geometry.uv_raster import rasterize_uv
 from faceskin.model import dipole
 from faceskin.model.fresnel import fresnel_transmittance
 from faceskin.model.mesh import TriMesh
 from faceskin.render import diffusion as df
 from faceskin.render import subsurface as ss
+from faceskin.render import sum_of_gaussians as sog
 
 RD_SKIN = np.array([0.55, 0.35, 0.25])
 TR_SKIN = 1.0 / np.array([0.5572, 0.9751, 1.5494])  # Weyrich et al. 2006 Table 2, cheek
@@ -90,65 +93,6 @@ def irradiance(pos, nrm, light, vis, intensity=1e4):
 
 
 # ----------------------------------------------------------------------------
-# sum-of-Gaussians fit
-# ----------------------------------------------------------------------------
-def test_fit_energy_exact_and_profile_error_in_skin_range():
-    rd = np.array([0.05, 0.2, 0.4, 0.6, 0.8])[:, None]
-    tr = np.array([0.5, 1.0, 2.0, 3.0])[None, :]
-    fit = df.fit_sum_of_gaussians(rd, tr)
-    assert fit.weights.shape == (5, 4, df.DEFAULT_VARIANCES_MM2.size)
-    assert np.all(fit.weights >= 0.0)
-    np.testing.assert_allclose(fit.weights.sum(-1), np.broadcast_to(rd, (5, 4)), rtol=1e-14)
-    # reported bounds in the skin range: L2 max 1.85 %, misplaced energy max 4.5 %
-    assert fit.rel_l2.max() < 0.0186 and fit.misplaced_energy.max() < 0.046
-    assert np.all(np.abs(fit.energy_rescale - 1.0) < 0.01)
-
-
-def test_fit_error_figure_agrees_with_quadrature():
-    """The reported rel_l2 recomputed independently with scipy quad."""
-    rd, tr = 0.4, 1.2
-    fit = df.fit_sum_of_gaussians(rd, tr)
-    s, a = dipole.coefficients_from_rd_translucency(rd, tr)
-
-    def sq_err(r):
-        g = df.gaussian_profile([r], fit.weights, fit.variances_mm2)[0]
-        return (g - float(dipole.radial_profile(r, s, a))) ** 2 * r
-
-    def sq_ref(r):
-        return float(dipole.radial_profile(r, s, a)) ** 2 * r
-
-    brk = [0.01, 0.05, 0.2, 1.0, 5.0]
-    num = sum(sint.quad(sq_err, lo, hi, limit=200)[0] for lo, hi in zip([0.0] + brk, brk + [80.0]))
-    den = sum(sint.quad(sq_ref, lo, hi, limit=200)[0] for lo, hi in zip([0.0] + brk, brk + [80.0]))
-    assert np.sqrt(num / den) == pytest.approx(float(fit.rel_l2), rel=0.05)
-    # and the total of the Gaussians over the plane is Rd_total
-    assert float(np.sum(fit.weights)) == pytest.approx(rd, rel=1e-14)
-
-
-def test_table_interpolation():
-    tab = df.default_sog_table()
-    # at the nodes: the fits themselves
-    i, j = 20, 11
-    w = df.sog_weights(tab.rd[i], np.exp(tab.log_translucency[j]), table=tab)
-    np.testing.assert_allclose(w, tab.fractions[i, j] * tab.rd[i], rtol=1e-12, atol=1e-15)
-    # between the nodes (skin range): total exact, profile within the reported bound
-    rng = np.random.default_rng(4)
-    rd = rng.uniform(0.05, 0.8, 12)
-    tr = np.exp(rng.uniform(np.log(0.5), np.log(3.0), 12))
-    w = df.sog_weights(rd, tr, table=tab)
-    np.testing.assert_allclose(w.sum(-1), rd, rtol=1e-13)
-    for k in range(12):
-        s, a = dipole.coefficients_from_rd_translucency(rd[k], tr[k])
-        r = np.geomspace(1e-4, 60.0, 3000)
-        q = r * r  # log-spaced: r dr = r^2 du
-        p = dipole.radial_profile(r, s, a)
-        g = df.gaussian_profile(r, w[k], tab.variances_mm2)
-        assert np.sqrt(np.sum(q * (g - p) ** 2) / np.sum(q * p * p)) < 0.02
-    # maps: (H, W, 3) -> (H, W, 3, K)
-    assert df.sog_weights(np.full((4, 5, 3), 0.3), np.ones((4, 5, 3)), table=tab).shape == (4, 5, 3, tab.n_gaussians)
-
-
-# ----------------------------------------------------------------------------
 # stretch map
 # ----------------------------------------------------------------------------
 def test_stretch_map_of_a_plane():
@@ -170,6 +114,25 @@ def test_stretch_map_of_a_stereographic_cap():
         np.testing.assert_allclose(stretch[inside, axis], mm_per_texel[inside], rtol=0.02)
 
 
+def test_stretch_map_uses_the_texel_surfels_triangles():
+    """One uv rasteriser: the stretch of a texel is that of the triangle its texel surfel lies on."""
+    size = 64
+    mesh = cap_mesh(96)
+    stretch, covered = df.stretch_map(mesh, size)
+    surfels, texels = surfels_from_texture(mesh, size)
+    expect = np.zeros((size, size), bool)
+    expect[texels[:, 0], texels[:, 1]] = True
+    np.testing.assert_array_equal(covered, expect)
+    face, _, _ = rasterize_uv(mesh, size)
+    np.testing.assert_array_equal(face[texels[:, 0], texels[:, 1]], surfels.face)
+    dp = mesh.vertices[mesh.faces[surfels.face]]
+    du = (mesh.uvs[mesh.faces[surfels.face]] * size)
+    e_p = np.stack([dp[:, 1] - dp[:, 0], dp[:, 2] - dp[:, 0]], -1)
+    e_t = np.stack([du[:, 1] - du[:, 0], du[:, 2] - du[:, 0]], -1)
+    jac = e_p @ np.linalg.inv(e_t)
+    np.testing.assert_allclose(stretch[texels[:, 0], texels[:, 1]], np.linalg.norm(jac, axis=1), rtol=1e-10)
+
+
 # ----------------------------------------------------------------------------
 # the blur
 # ----------------------------------------------------------------------------
@@ -181,7 +144,7 @@ def test_constant_irradiance_stays_constant_up_to_the_chart_edge():
     coverage[(r2 >= 17.0**2) & (r2 < 18.0**2)] = 0.5  # partially covered rim texels
     rng = np.random.default_rng(0)
     mm = rng.uniform(0.3, 0.6, (size, size, 2))  # spatially varying stretch
-    w = np.broadcast_to(df.fit_sum_of_gaussians(RD_SKIN, TR_SKIN).weights, (size, size, 3, 10))
+    w = np.broadcast_to(sog.fit_sum_of_gaussians(RD_SKIN, TR_SKIN).weights, (size, size, 3, 10))
     e = np.full((size, size, 3), 3.0)
     m = df.diffuse_texture(e, w, mm, coverage)
     on = coverage > 0
@@ -217,7 +180,7 @@ def test_energy_conservation_of_a_point_source():
     size = 200
     e = np.zeros((size, size, 3))
     e[100, 97] = [5.0, 4.0, 3.0]
-    w = np.broadcast_to(df.fit_sum_of_gaussians(RD_SKIN, TR_SKIN).weights, (size, size, 3, 10))
+    w = np.broadcast_to(sog.fit_sum_of_gaussians(RD_SKIN, TR_SKIN).weights, (size, size, 3, 10))
     m = df.diffuse_texture(e, w, np.full((size, size), 0.5), np.ones((size, size)))
     # sum M pi dA = sum_k w_k E dA = Rd E dA (100 mm image: 8 sigma of the widest Gaussian)
     np.testing.assert_allclose(m.sum((0, 1)) * np.pi, RD_SKIN * e[100, 97], rtol=1e-9)
@@ -304,16 +267,12 @@ def test_bad_input_raises_typed_errors():
     cov = np.ones((8, 8))
     with pytest.raises(InputError, match=r"weights_tex must have shape \(8, 8, 3, 10\)"):
         df.diffuse_texture(e, w[..., :3], 0.5 * cov, cov)
-    with pytest.raises(InputError, match="irradiance_tex must be finite and >= 0"):
+    with pytest.raises(InputError, match="irradiance_tex must be >= 0"):
         df.diffuse_texture(-e, w, 0.5 * cov, cov)
     with pytest.raises(InputError, match="coverage is zero"):
         df.diffuse_texture(e, w, 0.5 * cov, 0 * cov)
-    with pytest.raises(InputError, match="mm_per_texel must be finite and > 0"):
+    with pytest.raises(InputError, match="mm_per_texel on covered texels must be > 0"):
         df.diffuse_texture(e, w, 0 * cov, cov)
-    with pytest.raises(InputError, match="rd"):
-        df.fit_sum_of_gaussians(1.2, 1.0)
-    with pytest.raises(InputError, match="strictly increasing"):
-        df.fit_sum_of_gaussians(0.3, 1.0, variances_mm2=[1.0, 0.5])
 
 
 def _blur_rows_reference(src, sigma, truncate):
@@ -373,7 +332,7 @@ def test_diffusion_kernels_equal_the_plain_loops_bit_for_bit():
     mpt = rng.uniform(0.2, 0.7, (h, w, 2))
     wt = rng.uniform(0.0, 0.1, (h, w, 3, 10))
     e = rng.uniform(0.0, 2.0, (h, w, 3))
-    v = df.DEFAULT_VARIANCES_MM2
+    v = sog.DEFAULT_VARIANCES_MM2
     ref = _diffuse_reference(e, wt, mpt, cov, v)
     td = df.TextureDiffusion(wt, mpt, cov, coarse_sigma_texels=None)  # every blur on the texture
     got = td(e)
@@ -403,7 +362,7 @@ def test_coarse_grids_agree_with_the_full_resolution_blurs():
     mpt = np.stack([0.25 + 0.06 * j / size, 0.31 - 0.05 * i / size], axis=-1)
     rd = np.broadcast_to([0.6, 0.45, 0.3], (size, size, 3))
     tr = np.broadcast_to([3.0, 1.2, 0.6], (size, size, 3))  # a translucent red: wide blurs matter
-    wt = df.sog_weights(rd, tr)
+    wt = sog.sog_weights(rd, tr)
     e = rng.uniform(0.5, 1.5, (size, size, 3)) * (j < 150)[..., None]  # a hard shadow edge
     fast = df.TextureDiffusion(wt, mpt, cov)
     exact = df.TextureDiffusion(wt, mpt, cov, coarse_sigma_texels=None)

@@ -5,6 +5,7 @@
 * :mod:`~faceskin.geometry.camera_rays` -- pixel-sample rays of a pinhole camera, float64 triangle hits.
 * :mod:`~faceskin.geometry.subdivision` -- Loop subdivision carrying uvs.
 * :mod:`~faceskin.geometry.surfels` -- per-vertex and per-texel surfels.
+* :mod:`~faceskin.geometry.uv_raster` -- the triangle and barycentrics behind each texel of a uv map.
 * :mod:`~faceskin.geometry.parameterize` -- disk uv maps (SLIM, LSCM, Tutte).
 * :mod:`~faceskin.geometry.pushpull` -- splatting and pull-push hole filling.
 * :mod:`~faceskin.geometry.topology` -- welding seams, edges, components.
@@ -14,7 +15,7 @@ from faceskin.geometry.parameterize import ParamResult, check_disk, distortion, 
 from faceskin.geometry.pushpull import fill_holes, push_pull, splat
 from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster, RayHits, interpolate
 from faceskin.geometry.subdivision import loop_subdivide, subdivide_to
-from faceskin.geometry.surfels import Surfels, rasterize_uv, surfels_from_mesh, surfels_from_texture
+from faceskin.geometry.surfels import Surfels, surfels_from_mesh, surfels_from_texture
 from faceskin.geometry.topology import (
     connected_components,
     largest_component,
@@ -23,6 +24,7 @@ from faceskin.geometry.topology import (
     unique_edges,
     weld,
 )
+from faceskin.geometry.uv_raster import rasterize_uv
 
 __all__ = [
     "DEFAULT_EPSILON_MM",

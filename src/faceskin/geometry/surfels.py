@@ -7,8 +7,9 @@ coordinate. Two ways to make them:
 * :func:`surfels_from_mesh` -- one surfel per vertex (the paper's choice after
   Loop subdivision);
 * :func:`surfels_from_texture` -- one surfel per texel of a ``size x size`` uv
-  map that a triangle covers. The returned texel indices are the map between
-  surface samples and textures used by the renderer and the fitter
+  map that a triangle covers (:func:`faceskin.geometry.uv_raster.rasterize_uv`).
+  The returned texel indices are the map between surface samples and
+  textures used by the renderer and the fitter
   (``texture[row, col] = value_of_surfel``).
 
 Texel convention (ARCHITECTURE.md, glTF): texel ``(row, col)`` covers
@@ -21,15 +22,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import igl
-import numba
 import numpy as np
 
 from faceskin.errors import GeometryError, InputError
 from faceskin.geometry.raycast import interpolate
 from faceskin.geometry.topology import check_mesh, smooth_vertex_normals
+from faceskin.geometry.uv_raster import check_texture_size, rasterize_uv
 from faceskin.model.mesh import TriMesh
 
-__all__ = ["Surfels", "rasterize_uv", "surfels_from_mesh", "surfels_from_texture"]
+__all__ = ["Surfels", "surfels_from_mesh", "surfels_from_texture"]
 
 _AREA_RULES = ("barycentric", "voronoi")
 
@@ -122,38 +123,6 @@ def surfels_from_mesh(mesh: TriMesh, *, area: str = "barycentric", normals: np.n
     return Surfels(position=mesh.vertices.copy(), normal=normal, area=a, uv=uv, face=face, bary=bary)
 
 
-def rasterize_uv(mesh: TriMesh, size: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Rasterise the mesh's triangles into a ``size x size`` uv map.
-
-    A texel belongs to the triangle whose uv image contains the texel centre
-    (edges shared by two triangles go to exactly one of them: a top-left-like
-    tie rule). Where uv triangles overlap, the first in face order keeps the texel.
-
-    Parameters
-    ----------
-    mesh : TriMesh
-        With uvs (glTF convention); uvs outside [0, 1] are clipped away.
-    size : int
-        Texture resolution.
-
-    Returns
-    -------
-    face : (size, size) int64 ndarray
-        Triangle covering each texel, -1 where none.
-    bary : (size, size, 2) float64 ndarray
-        Embree barycentrics ``(u, v)`` of the texel centre in that triangle (NaN where none).
-    n_overlap : int
-        Texel centres claimed by more than one triangle (0 for a bijective uv map).
-    """
-    check_mesh(mesh, need_uvs=True, what="rasterize_uv")
-    size = _check_size(size)
-    face = np.full((size, size), -1, dtype=np.int64)
-    bary = np.full((size, size, 2), np.nan)
-    px = np.ascontiguousarray(mesh.uvs * size)  # (u, v) -> (x = col, y = row) in texel units
-    n_overlap = _rasterize_kernel(px, mesh.faces, face, bary)
-    return face, bary, int(n_overlap)
-
-
 def surfels_from_texture(
     mesh: TriMesh, size: int, *, normals: np.ndarray | None = None
 ) -> tuple[Surfels, np.ndarray]:
@@ -186,7 +155,7 @@ def surfels_from_texture(
     ``perimeter_uv / (area_uv * size)``). Raises GeometryError if no texel is covered.
     """
     check_mesh(mesh, need_uvs=True, what="surfels_from_texture")
-    size = _check_size(size)
+    size = check_texture_size(size)
     normal_v = _vertex_normals(mesh, normals)
     face_img, bary_img, _ = rasterize_uv(mesh, size)
     rows, cols = np.nonzero(face_img >= 0)
@@ -211,12 +180,6 @@ def surfels_from_texture(
     return surfels, np.stack([rows, cols], axis=1).astype(np.int64)
 
 
-def _check_size(size) -> int:
-    if isinstance(size, bool) or int(size) != size or int(size) < 1:
-        raise InputError(f"texture size must be a positive integer, got {size!r}")
-    return int(size)
-
-
 def _vertex_normals(mesh: TriMesh, normals) -> np.ndarray:
     if normals is None:
         return smooth_vertex_normals(mesh)
@@ -227,75 +190,3 @@ def _vertex_normals(mesh: TriMesh, normals) -> np.ndarray:
     if not (length > 0).all():
         raise InputError("normals must be non-zero")
     return n / length
-
-
-@numba.njit(cache=True)
-def _owns(w: float, ex: float, ey: float) -> bool:  # pragma: no cover - numba kernel
-    """Tie rule: a centre on an edge belongs to the triangle that traverses it with (ey > 0) or (ey == 0, ex > 0).
-
-    The neighbour traverses the shared edge in the opposite direction, so exactly one of the two owns it.
-    """
-    if w > 0.0:
-        return True
-    if w < 0.0:
-        return False
-    return ey > 0.0 or (ey == 0.0 and ex > 0.0)
-
-
-@numba.njit(cache=True)
-def _edge(xa: float, ya: float, xb: float, yb: float, x: float, y: float) -> float:  # pragma: no cover
-    """Edge function of a -> b at (x, y), evaluated from the lexicographically smaller endpoint.
-
-    A shared edge is traversed in opposite directions by its two triangles;
-    evaluating it the same way for both makes their values exact negatives, so
-    no texel centre is lost or claimed twice by rounding.
-    """
-    if xa > xb or (xa == xb and ya > yb):
-        return -((xa - xb) * (y - yb) - (ya - yb) * (x - xb))
-    return (xb - xa) * (y - ya) - (yb - ya) * (x - xa)
-
-
-@numba.njit(cache=True)
-def _rasterize_kernel(px, faces, face_img, bary_img):  # pragma: no cover - numba kernel
-    """Scan-convert uv triangles (texel units) with edge functions; first triangle wins a texel."""
-    size = face_img.shape[0]
-    n_overlap = 0
-    for f in range(faces.shape[0]):
-        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        x0, y0 = px[i0, 0], px[i0, 1]
-        x1, y1 = px[i1, 0], px[i1, 1]
-        x2, y2 = px[i2, 0], px[i2, 1]
-        area2 = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-        if area2 == 0.0:
-            continue
-        swap = area2 < 0.0
-        if swap:  # make the triangle positively oriented; remember to swap barycentrics back
-            x1, y1, x2, y2 = x2, y2, x1, y1
-            area2 = -area2
-        c_lo = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
-        c_hi = min(int(np.floor(max(x0, x1, x2) - 0.5)), size - 1)
-        r_lo = max(int(np.ceil(min(y0, y1, y2) - 0.5)), 0)
-        r_hi = min(int(np.floor(max(y0, y1, y2) - 0.5)), size - 1)
-        for r in range(r_lo, r_hi + 1):
-            py = r + 0.5
-            for c in range(c_lo, c_hi + 1):
-                qx = c + 0.5
-                # edge functions: w_k is twice the signed area opposite corner k
-                w0 = _edge(x1, y1, x2, y2, qx, py)
-                w1 = _edge(x2, y2, x0, y0, qx, py)
-                w2 = _edge(x0, y0, x1, y1, qx, py)
-                if not (_owns(w0, x2 - x1, y2 - y1) and _owns(w1, x0 - x2, y0 - y2) and _owns(w2, x1 - x0, y1 - y0)):
-                    continue
-                if face_img[r, c] >= 0:
-                    n_overlap += 1
-                    continue
-                l1 = w1 / area2
-                l2 = w2 / area2
-                face_img[r, c] = f
-                if swap:
-                    bary_img[r, c, 0] = l2
-                    bary_img[r, c, 1] = l1
-                else:
-                    bary_img[r, c, 0] = l1
-                    bary_img[r, c, 1] = l2
-    return n_overlap
