@@ -120,3 +120,18 @@ def test_demo_timing_list_nests_the_basis_refit():
     text = _timing_text({"lumitexels": 24.0, "NMF basis: data gather": 5.0, "NMF basis: data refit (k=4)": 3.0,
                          "NMF (k=4) + refit": 106.0, "bake": 6.0})
     assert text == "lumitexels 24 s, NMF (k=4) + refit 106 s (of which data gather 5 s, data refit (k=4) 3 s), bake 6 s"
+
+
+def test_info_on_a_model_bundle_lists_its_parameters(tmp_path, capsys):
+    """``faceskin info`` prints SkinModel.parameters(): every name, its range and the maps' channel means."""
+    from faceskin.io.model_bundle import write_model
+    from faceskin.synth.subject import make_subject
+    from faceskin.synth.traits import Traits
+
+    model = make_subject(Traits(), seed=0, size=16)
+    write_model(tmp_path / "m", model)
+    code, out, _ = _run(["info", str(tmp_path / "m")], capsys)
+    assert code == 0
+    for p in model.parameters():
+        assert p.name in out and p.interval in out
+    assert f"{model.albedo.reshape(-1, 3).mean(axis=0)[0]:.4g}" in out

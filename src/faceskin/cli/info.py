@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -25,13 +26,23 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
         table.add_column("value")
         table.add_row("mesh", f"{model.mesh.n_vertices} vertices, {model.mesh.n_faces} faces")
         table.add_row("maps", f"{model.albedo.shape[1]}x{model.albedo.shape[0]}")
-        table.add_row("eta", f"{model.eta}")
         table.add_row("fit space", model.fit_space)
         table.add_row("basis", f"{model.basis.n_basis} BRDFs: {', '.join(model.basis.names[:6])}{' ...' if model.basis.n_basis > 6 else ''}")
-        for name, arr in (("albedo Rd", model.albedo), ("translucency (mm)", model.translucency)):
-            med = [f"{v:.4g}" for v in arr.reshape(-1, 3).mean(axis=0)]
-            table.add_row(f"{name} mean RGB", ", ".join(med))
         console.print(table)
+        params = Table(title="parameters (SkinModel.parameters())")
+        for col in ("name", "units", "range", "fitted", "edited", "value (mean per channel)"):
+            params.add_column(col)
+        for p in model.parameters():
+            value = np.asarray(getattr(model, p.attribute), dtype=np.float64)
+            if p.kind == "scalar":
+                shown = f"{float(value):.4g}"
+            elif len(p.channels) <= 3:
+                shown = ", ".join(f"{v:.4g}" for v in value.reshape(-1, len(p.channels)).mean(axis=0))
+            else:
+                shown = f"{len(p.channels)} channels, sum {value.sum(axis=2).mean():.4g}"
+            params.add_row(p.name, p.units, p.interval, "yes" if p.fittable else "no", "yes" if p.editable else "no",
+                           shown)
+        console.print(params)
         return
     if path.is_dir() and (path / "rig.json").is_file():
         from faceskin.io.capture_bundle import read_capture
@@ -63,7 +74,7 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
         table.add_column("median (1/sr)")
         for c, name in enumerate("RGB"):
             v = rgb[valid[:, c], c]
-            table.add_row(name, f"{v.size}", f"{v.max():.4g}" if v.size else "-", f"{float(__import__('numpy').median(v)):.4g}" if v.size else "-")
+            table.add_row(name, f"{v.size}", f"{v.max():.4g}" if v.size else "-", f"{float(np.median(v)):.4g}" if v.size else "-")
         console.print(table)
         return
     raise FileFormatError(path, "not a model bundle (model.json), a capture bundle (rig.json) or a MERL file")

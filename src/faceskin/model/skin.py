@@ -53,13 +53,20 @@ class Parameter:
     units : str
         ``"1"`` for dimensionless.
     range : (float, float)
-        Valid closed / open interval (see ``description``).
+        Valid interval of every value (every component of a vector).
     fittable : bool
         Estimated by ``faceskin.fit`` from a capture.
     editable : bool
         Changed by ``faceskin.edit`` (traits, local features).
     description : str
         Meaning, with the paper section.
+    closed : (bool, bool)
+        Whether each end of ``range`` is allowed.
+    unit_vector : bool
+        Each texel is a unit vector (to ``UNIT_TOLERANCE``).
+
+    :meth:`SkinModel.validate` checks every value against this list and
+    ``faceskin info`` prints it.
     """
 
     name: str
@@ -71,6 +78,37 @@ class Parameter:
     fittable: bool
     editable: bool
     description: str
+    closed: tuple[bool, bool] = (True, True)
+    unit_vector: bool = False
+
+    @property
+    def interval(self) -> str:
+        """The range as text: ``[0, 1)``, ``> 0``, ``>= 1``, ..."""
+        lo, hi = self.range
+        if math.isinf(hi):
+            return f"{'>=' if self.closed[0] else '>'} {lo:g}"
+        return f"{'[' if self.closed[0] else '('}{lo:g}, {hi:g}{']' if self.closed[1] else ')'}"
+
+    def problem(self, value) -> str | None:
+        """What is wrong with finite ``value`` (a map or a scalar) for this parameter, or None."""
+        v = np.asarray(value, dtype=np.float64)
+        lo, hi = self.range
+        below = (v < lo) if self.closed[0] else (v <= lo)
+        above = (v > hi) if self.closed[1] else (v >= hi)
+        bad = below | above
+        if bad.any():
+            units = "" if self.units == "1" else f", {self.units}"
+            return (f"{self.name} ({self.description.split(',')[0]}{units}) must be {self.interval}: "
+                    f"{int(bad.sum())} value(s) outside, in [{v.min():.4g}, {v.max():.4g}]")
+        if self.unit_vector:
+            length = np.linalg.norm(v, axis=-1)
+            if np.abs(length - 1.0).max() > UNIT_TOLERANCE:
+                return f"{self.name} map is not unit length (|n| in [{length.min():.3g}, {length.max():.3g}])"
+        return None
+
+
+UNIT_TOLERANCE = 1e-2
+"""How far from 1 the length of a unit-vector parameter may be (maps are stored as float16 / float32)."""
 
 
 @dataclass(eq=False)
@@ -188,16 +226,17 @@ class SkinModel:
         inf = math.inf
         return [
             Parameter("albedo", "albedo", "map", ("r", "g", "b"), "1", (0.0, 1.0), True, True,
-                      "diffuse reflectance Rd of the dipole, per channel, in [0, 1) (PAPER.md §3)"),
+                      "diffuse reflectance Rd of the dipole, per channel (PAPER.md §3)", closed=(True, False)),
             Parameter("translucency", "translucency", "map", ("r", "g", "b"), "mm", (0.0, inf), True, True,
-                      "translucency 1/sigma_tr, per channel, > 0 (PAPER.md §5)"),
+                      "translucency 1/sigma_tr, per channel (PAPER.md §5)", closed=(False, False)),
             Parameter("normal", "normal", "map", ("x", "y", "z"), "1", (-1.0, 1.0), True, False,
-                      "fine-scale object-space unit normal (PAPER.md §3)"),
+                      "fine-scale object-space unit normal (PAPER.md §3)", unit_vector=True),
             Parameter("coeffs", "coeffs", "map", tuple(self.basis.names), "1", (0.0, inf), True, True,
                       f"non-negative coefficients of the surface BRDF over the basis, {self.fit_space} space "
-                      "(PAPER.md §4)"),
+                      "(PAPER.md §4)", closed=(True, False)),
             Parameter("eta", "eta", "scalar", (), "1", (1.0, inf), False, False,
-                      "relative index of refraction of the oil layer / skin, Fr and Ft (PAPER.md §1)"),
+                      "relative index of refraction of the oil layer / skin, Fr and Ft (PAPER.md §1)",
+                      closed=(True, False)),
         ]
 
     # --------------------------------------------------------- validation ---
@@ -205,11 +244,12 @@ class SkinModel:
     def validate(self) -> None:
         """Check shapes and values; raise :class:`~faceskin.errors.InputError` naming the problem.
 
-        Checks: the maps are ``(S, S, C)`` with one common square size, the
-        right channel counts (3, 3, 3, ``basis.n_basis``); no NaN / Inf; albedo
-        in ``[0, 1)``; translucency ``> 0``; unit normals (to 1e-2);
-        non-negative coefficients; ``eta >= 1``; the mesh has uvs; the basis
-        has valid tables.
+        Checks, reading :meth:`parameters`: the maps are ``(S, S, C)`` with one
+        common square size and the parameter's channel count; no NaN / Inf;
+        every value in its parameter's range (albedo in ``[0, 1)``,
+        translucency ``> 0``, unit normals to ``UNIT_TOLERANCE``, non-negative
+        coefficients, ``eta >= 1``); the mesh has uvs; the basis has valid
+        tables.
         """
         if not isinstance(self.basis, BRDFBasis):
             raise InputError(f"basis must be a BRDFBasis, got {type(self.basis).__name__}")
@@ -217,41 +257,41 @@ class SkinModel:
             raise InputError(f"mesh must be a TriMesh, got {type(self.mesh).__name__}")
         if self.mesh.uvs is None:
             raise InputError("mesh has no uvs: the maps cannot be placed on it")
-        expected = {"albedo": 3, "translucency": 3, "normal": 3, "coeffs": self.basis.n_basis}
+        params = self.parameters()
         size = None
-        for name, channels in expected.items():
-            m = getattr(self, name)
+        for p in params:
+            if p.kind != "map":
+                continue
+            m = getattr(self, p.attribute)
+            channels = len(p.channels)
             if not isinstance(m, np.ndarray) or m.ndim != 3:
-                raise InputError(f"{name} map must be an (H, W, {channels}) array, got {np.shape(m)}")
+                raise InputError(f"{p.name} map must be an (H, W, {channels}) array, got {np.shape(m)}")
             if m.shape[2] != channels:
-                raise InputError(f"{name} map has {m.shape[2]} channels, expected {channels}")
+                raise InputError(f"{p.name} map has {m.shape[2]} channels, expected {channels}")
             if m.shape[0] != m.shape[1]:
-                raise InputError(f"{name} map is {m.shape[0]}x{m.shape[1]}; textures are square")
+                raise InputError(f"{p.name} map is {m.shape[0]}x{m.shape[1]}; textures are square")
             if size is None:
                 size = m.shape[0]
             elif m.shape[0] != size:
-                raise InputError(f"{name} map is {m.shape[0]}^2 but albedo is {size}^2")
+                raise InputError(f"{p.name} map is {m.shape[0]}^2 but albedo is {size}^2")
             if not np.issubdtype(m.dtype, np.floating):
-                raise InputError(f"{name} map must be floating point, got {m.dtype}")
+                raise InputError(f"{p.name} map must be floating point, got {m.dtype}")
             if not np.isfinite(m).all():
-                raise InputError(f"{name} map contains NaN or Inf")
+                raise InputError(f"{p.name} map contains NaN or Inf")
         if size == 0:
             raise InputError("maps are empty")
-        if (self.albedo < 0).any() or (self.albedo >= 1).any():
-            raise InputError("albedo (Rd) must be in [0, 1)")
-        if (self.translucency <= 0).any():
-            raise InputError("translucency (1/sigma_tr, mm) must be > 0")
-        length = np.linalg.norm(self.normal, axis=2)
-        if np.abs(length - 1.0).max() > 1e-2:
-            raise InputError(f"normal map is not unit length (|n| in [{length.min():.3g}, {length.max():.3g}])")
-        if (self.coeffs < 0).any():
-            raise InputError("coeffs must be non-negative (PAPER.md §4)")
-        try:
-            eta = float(self.eta)
-        except (TypeError, ValueError):
-            raise InputError(f"eta must be a number, got {self.eta!r}") from None
-        if not math.isfinite(eta) or eta < 1.0:
-            raise InputError(f"eta must be finite and >= 1, got {self.eta!r}")
+        for p in params:
+            value = getattr(self, p.attribute)
+            if p.kind == "scalar":
+                try:
+                    value = float(value)
+                except (TypeError, ValueError):
+                    raise InputError(f"{p.name} must be a number, got {value!r}") from None
+                if not math.isfinite(value):
+                    raise InputError(f"{p.name} must be finite, got {value!r}")
+            problem = p.problem(value)
+            if problem:
+                raise InputError(problem)
         self.basis.validate()
 
     # ----------------------------------------------------------- sampling ---
