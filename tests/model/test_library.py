@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from faceskin.errors import FileFormatError, MissingFileError
+from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.io import merl as merl_io
 from faceskin.io.merl import read_merl, write_merl
 from faceskin.model import brdf
@@ -43,6 +43,38 @@ def test_names_families_and_docstring_table():
     assert n_micro == 32  # the bulk
     assert {s.family for s in SPECS} >= {"hg", "retro", "charlie", "velvet", "lambert", "oren_nayar", "disney"}
 
+
+
+def test_lobe_kinds_and_parameters_follow_the_family_tables():
+    assert set(lib.FAMILY_KINDS) == {s.family for s in SPECS}  # every family generated has a kind
+    assert {s.family for s in SPECS if s.kind == "microfacet"} == set(MICROFACET)  # vcavity included
+    assert {s.family for s in SPECS if s.kind == "sheen"} == {"charlie", "velvet"}
+    assert all(s.normalised == (s.kind != "microfacet") for s in SPECS)
+    by_name = {s.name: s for s in SPECS}
+    vc = by_name["vcavity_a0.200_eta1.30"]
+    assert (vc.kind, vc.roughness, vc.eta) == ("microfacet", 0.2, 1.3)
+    assert vc.f0 == pytest.approx(((1.3 - 1) / (1.3 + 1)) ** 2)
+    assert (by_name["velvet_s0.35_eta1.40"].roughness, by_name["velvet_s0.35_eta1.40"].eta) == (0.35, 1.4)
+    assert by_name["lambert_ft_eta1.50"].eta == 1.5 and by_name["hg_back_g0.40"].eta == 1.4
+    for name in ("lambert", "retro_n5", "charlie_a0.30", "oren_nayar_s0.30"):
+        assert math.isnan(by_name[name].eta), name
+    assert math.isnan(by_name["disney_r0.50"].roughness)
+    with pytest.raises(InputError, match="unknown family"):
+        lib.LobeSpec("x", "phong", (10.0,)).kind
+
+
+def test_lobe_specs_of_reads_records_then_names():
+    names = ("ggx_a0.030_eta1.30", "custom", "alum-bronze", "lambert")
+    records = [{"name": "custom", "family": "vcavity", "params": [0.15, 1.5]},
+               {"name": "lambert", "family": "not-a-family", "params": []}]
+    tables = np.zeros((N, len(names)), np.float32)
+    specs = lib.lobe_specs_of(brdf.BRDFBasis(tables, names, "linear", {"lobes": records}))
+    assert specs[0] == SPECS[0]  # by name
+    assert specs[1] == lib.LobeSpec("custom", "vcavity", (0.15, 1.5))  # by record
+    assert specs[2] is None  # a measured BRDF
+    assert specs[3] == SPECS[49]  # a record of an unknown family is passed over for the name
+    with pytest.raises(InputError, match="BRDFBasis"):
+        lib.lobe_specs_of(tables)
 
 def test_tables_finite_non_negative_and_equal_to_the_analytic_lobes(basis):
     assert basis.tables.shape == (N, 59) and basis.tables.dtype == np.float32

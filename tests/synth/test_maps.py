@@ -8,18 +8,14 @@ import pytest
 from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis, directional_albedo
 from faceskin.model.halfdiff import merl_bin_directions
-from faceskin.model.library import evaluate_lobe, library_specs
+from faceskin.model.library import evaluate_lobe, library_specs, lobe_specs_of
 from faceskin.synth import chromophores as chrom
 from faceskin.synth.face import procedural_face
-from faceskin.synth.maps import (
-    SIGMA_TR_TABLE2,
-    ground_truth_maps,
-    lobe_weights,
-    parse_lobes,
-    region_masks,
-    sample_sigma_tr,
-)
+from faceskin.synth.lobes import lobe_weights
+from faceskin.synth.maps import ground_truth_maps
+from faceskin.synth.regions import region_masks
 from faceskin.synth.traits import Traits, appearance_parameters
+from faceskin.synth.translucency import SIGMA_TR_TABLE2, sample_sigma_tr
 
 SIZE = 128
 
@@ -129,25 +125,35 @@ def test_traits_validation_and_groups():
 
 # ----------------------------------------------------------------------------- basis lobes
 def test_lobe_weights_reproduce_a_basis_lobe_and_interpolate(basis):
-    lobes = [lb for lb in parse_lobes(basis) if lb.kind == "microfacet"]
-    assert len(lobes) == sum(s.family == "ggx" for s in library_specs())
-    lb = max(lobes, key=lambda l: l.alpha)
-    c = lobe_weights(basis, lb.alpha, lb.f0, 2.0)
+    specs = lobe_specs_of(basis)
+    micro = [k for k, s in enumerate(specs) if s.kind == "microfacet"]
+    assert len(micro) == sum(s.family == "ggx" for s in library_specs())
+    k = max(micro, key=lambda k: specs[k].roughness)
+    c = lobe_weights(basis, specs[k].roughness, specs[k].f0, 2.0)
     expected = np.zeros(basis.n_basis)
-    expected[lb.index] = 2.0
+    expected[k] = 2.0
     np.testing.assert_allclose(c, expected, atol=1e-12)
     # between two lobes: weights split in log(alpha) and sum to the request (Fresnel corrected)
     c = lobe_weights(basis, np.array([0.1, 0.3]), 0.03, 1.5)
-    f0k = np.array([l.f0 for l in parse_lobes(basis)])
+    f0k = np.array([s.f0 for s in specs])
     for row in c:
         nz = np.flatnonzero(row)
         assert 1 <= nz.size <= 2
         assert np.sum(row[nz] * f0k[nz]) / 0.03 == pytest.approx(1.5)
     cube = BRDFBasis(basis.tables[:, :3], basis.names[:3], "cube-root", basis.metadata)
-    lb3 = parse_lobes(cube)[0]
-    np.testing.assert_allclose(lobe_weights(cube, lb3.alpha, lb3.f0, 8.0)[0], 2.0)  # 8^(1/3)
+    s3 = lobe_specs_of(cube)[0]
+    np.testing.assert_allclose(lobe_weights(cube, s3.roughness, s3.f0, 8.0)[0], 2.0)  # 8^(1/3)
     sheen = lobe_weights(basis, 0.3, 0.03, 1.0, sheen=0.01)
-    assert sheen[[l.index for l in parse_lobes(basis) if l.kind == "sheen"][0]] == pytest.approx(0.01)
+    assert sheen[[k for k, s in enumerate(specs) if s.kind == "sheen"][0]] == pytest.approx(0.01)
+
+
+def test_lobe_weights_read_a_basis_of_names_only_as_its_records(basis):
+    """A basis without metadata (tabulate_lobes) is read by the library's names: the same coefficients."""
+    bare = BRDFBasis(basis.tables, basis.names, "linear", {})
+    assert lobe_specs_of(bare) == lobe_specs_of(basis)
+    a = np.array([0.04, 0.2, 0.7])
+    np.testing.assert_array_equal(lobe_weights(bare, a, 0.03, 1.0, sheen=0.01, residual=0.1),
+                                  lobe_weights(basis, a, 0.03, 1.0, sheen=0.01, residual=0.1))
 
 
 def test_lobe_weights_need_microfacet_lobes(basis):

@@ -202,11 +202,13 @@ from faceskin.model.color import REC709_LUMINANCE
 __all__ = [
     "ALBEDO_TARGET",
     "COS_MIN",
+    "FAMILY_KINDS",
     "LIBRARY_VERSION",
     "LobeSpec",
     "default_basis",
     "evaluate_lobe",
     "library_specs",
+    "lobe_specs_of",
     "tabulate_lobes",
 ]
 
@@ -226,7 +228,21 @@ _FAMILIES = {
     "lambert": 6, "lambert_ft": 7, "oren_nayar": 8, "disney": 9, "minnaert": 10, "gtr1": 11,
     "ward": 12, "vcavity": 13,
 }
-_MICROFACET = ("ggx", "beckmann", "gtr1", "ward", "vcavity")
+FAMILY_KINDS = {
+    "ggx": "microfacet", "beckmann": "microfacet", "ward": "microfacet", "vcavity": "microfacet",
+    "gtr1": "microfacet",
+    "hg": "scattering", "retro": "scattering",
+    "charlie": "sheen", "velvet": "sheen",
+    "lambert": "diffuse", "lambert_ft": "diffuse", "oren_nayar": "diffuse", "disney": "diffuse",
+    "minnaert": "diffuse",
+}
+"""What each family models, the groups of the module docstring's tables: (a) ``"microfacet"``
+specular lobes, (b) ``"scattering"`` (single scattering under an interface, backscatter),
+(c) ``"sheen"`` (fine facial hair), (d) ``"diffuse"`` residuals."""
+assert set(FAMILY_KINDS) == set(_FAMILIES)
+_MICROFACET = tuple(f for f, kind in FAMILY_KINDS.items() if kind == "microfacet")
+_ETA_PARAM = {"ggx": 1, "beckmann": 1, "ward": 1, "vcavity": 1, "gtr1": 1, "hg": 1, "velvet": 1, "lambert_ft": 0}
+"""Position of the Fresnel term's eta in ``LobeSpec.params`` (families without a Fresnel term: absent)."""
 _ALBEDO_THETA_MAX_DEG = 89.9
 _ALBEDO_N_THETA_I = 46
 _ALBEDO_QUADRATURE = 96
@@ -243,6 +259,10 @@ class LobeSpec:
         A key of the family table in the module docstring.
     params : tuple of float
         Up to three family parameters (alpha / g / n / s / r / k, then eta, rho).
+
+    The properties :attr:`kind`, :attr:`roughness`, :attr:`eta` and
+    :attr:`f0` are read from the family and parameters: code that picks lobes
+    by what they are reads them, never the names.
     """
 
     name: str
@@ -250,9 +270,44 @@ class LobeSpec:
     params: tuple[float, ...]
 
     @property
+    def kind(self) -> str:
+        """``FAMILY_KINDS[family]``: "microfacet", "scattering", "sheen" or "diffuse".
+
+        >>> [s.kind for s in library_specs() if s.name in ("vcavity_a0.100_eta1.45", "charlie_a0.10")]
+        ['microfacet', 'sheen']
+        """
+        try:
+            return FAMILY_KINDS[self.family]
+        except KeyError:
+            raise InputError(f"lobe {self.name!r}: unknown family {self.family!r} "
+                             f"(known: {', '.join(FAMILY_KINDS)})") from None
+
+    @property
     def normalised(self) -> bool:
         """True when the lobe is scaled to ``ALBEDO_TARGET`` (every non-microfacet family)."""
         return self.family not in _MICROFACET
+
+    @property
+    def roughness(self) -> float:
+        """The roughness of a microfacet or sheen lobe: ``alpha`` (``s`` for velvet); NaN for other kinds."""
+        if self.kind in ("microfacet", "sheen") and self.params:
+            return float(self.params[0])
+        return math.nan
+
+    @property
+    def eta(self) -> float:
+        """Index of refraction of the lobe's Fresnel term (NaN for families without one)."""
+        k = _ETA_PARAM.get(self.family)
+        return float(self.params[k]) if k is not None and k < len(self.params) else math.nan
+
+    @property
+    def f0(self) -> float:
+        """Normal-incidence Fresnel reflectance ``((eta - 1) / (eta + 1))^2`` (NaN without eta).
+
+        >>> round(library_specs()[0].f0, 4)  # ggx_a0.030_eta1.30
+        0.017
+        """
+        return ((self.eta - 1.0) / (self.eta + 1.0)) ** 2
 
 
 def _build_specs() -> tuple[LobeSpec, ...]:
@@ -302,11 +357,43 @@ def _build_specs() -> tuple[LobeSpec, ...]:
 
 _SPECS = _build_specs()
 assert len(_SPECS) == 59 and len({s.name for s in _SPECS}) == 59
+_BY_NAME = {s.name: s for s in _SPECS}
 
 
 def library_specs() -> tuple[LobeSpec, ...]:
     """The 59 lobe specifications of the default basis, in basis order."""
     return _SPECS
+
+
+def lobe_specs_of(basis: BRDFBasis) -> tuple[LobeSpec | None, ...]:
+    """The specification of every BRDF of a basis, in basis order; None where it is not a library lobe.
+
+    Read from ``basis.metadata["lobes"]``, the records :func:`default_basis`
+    writes (``name``, ``family``, ``params``; a basis read back from a model
+    bundle keeps them), else found by name among :func:`library_specs` (a
+    :func:`tabulate_lobes` basis has names only; a record of a family not in
+    :data:`FAMILY_KINDS` is passed over for the name). A BRDF that is neither
+    (a MERL measurement) gives None.
+
+    >>> names = ("lambert_ft_eta1.50", "alum-bronze")  # a library lobe and a MERL measurement
+    >>> specs = lobe_specs_of(BRDFBasis(np.zeros((N_SAMPLES, 2), np.float32), names))
+    >>> [(s.family, s.kind, s.eta) for s in specs[:1]], specs[1]
+    ([('lambert_ft', 'diffuse', 1.5)], None)
+    """
+    if not isinstance(basis, BRDFBasis):
+        raise InputError(f"basis must be a BRDFBasis, got {type(basis).__name__}")
+    records = {}
+    meta = basis.metadata.get("lobes") if isinstance(basis.metadata, dict) else None
+    if isinstance(meta, list):
+        for rec in meta:
+            if isinstance(rec, dict) and "name" in rec and str(rec.get("family", "")) in FAMILY_KINDS:
+                try:
+                    params = tuple(float(p) for p in rec.get("params", []))
+                except (TypeError, ValueError):
+                    raise InputError(f"basis metadata: lobe {rec['name']!r} has params {rec.get('params')!r}, "
+                                     "not numbers") from None
+                records[rec["name"]] = LobeSpec(str(rec["name"]), str(rec["family"]), params)
+    return tuple(records.get(name, _BY_NAME.get(name)) for name in basis.names)
 
 
 # ----------------------------------------------------------------- kernels ---

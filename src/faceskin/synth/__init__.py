@@ -4,9 +4,13 @@ Modules with public names (imported on first use):
 
 * :mod:`~faceskin.synth.chromophores`
 * :mod:`~faceskin.synth.face`
+* :mod:`~faceskin.synth.lobes`
 * :mod:`~faceskin.synth.maps`
+* :mod:`~faceskin.synth.noise`
+* :mod:`~faceskin.synth.regions`
 * :mod:`~faceskin.synth.subject`
 * :mod:`~faceskin.synth.traits`
+* :mod:`~faceskin.synth.translucency`
 """
 
 from faceskin._lazy import lazy_exports
@@ -14,7 +18,11 @@ from faceskin._lazy import lazy_exports
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'chromophores': ('AlbedoLUT', 'ChromophoreParams', 'HAEMOGLOBIN_MAX', 'MELANIN_MAX', 'WAVELENGTHS_NM', 'absorption_dermis', 'absorption_epidermis', 'albedo_lut', 'albedo_rgb', 'albedo_rgb_exact', 'cie_xyz_cmf', 'fit_chromophores', 'illuminant_spd', 'reduced_scattering_skin', 'spectral_reflectance', 'spectrum_to_rgb'),
     'face': ('FaceLandmarks', 'LANDMARK_NAMES', 'SHAPE_PARAMS', 'find_landmarks', 'procedural_face', 'snap_landmarks'),
-    'maps': ('GroundTruthMaps', 'LobeInfo', 'REGIONS', 'SIGMA_TR_TABLE2', 'SurfaceParams', 'ground_truth_maps', 'lobe_weights', 'parse_lobes', 'region_masks', 'sample_sigma_tr', 'srgb_to_linear', 'value_noise'),
+    'lobes': ('lobe_weights',),
+    'maps': ('GroundTruthMaps', 'SurfaceParams', 'ground_truth_maps'),
+    'noise': ('sample_surface', 'splat_spots', 'value_noise'),
+    'regions': ('REGIONS', 'region_masks'),
     'subject': ('SENSOR_SITES', 'make_subject', 'read_color_map', 'sensor_sites'),
     'traits': ('AGE_RANGE', 'AppearanceParams', 'CONDITIONS', 'GENDERS', 'GROUPS', 'SKIN_TYPES', 'Traits', 'appearance_parameters'),
+    'translucency': ('SIGMA_TR_TABLE2', 'sample_sigma_tr', 'translucency_at'),
 })
