@@ -65,8 +65,8 @@ from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_sy
 from faceskin.fit.translucency import estimate_translucency
 from faceskin.io.capture_bundle import CaptureBundle
 from faceskin.model.brdf import BRDFBasis, disk_filter
-from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance
-from faceskin.model.skin import SkinModel
+from faceskin.model.fresnel import ETA_SKIN
+from faceskin.model.skin import SkinModel, surface_brdf
 
 __all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "subset_capture"]
 
@@ -372,7 +372,7 @@ def _nmf_tile(tile, albedo, nmf_set, opts, eta, refine=False):
             continue
         ci = np.clip(ir.cos_i[systems.rows], 0.0, 1.0)
         s_cos = np.zeros(ir.r_cos.size)
-        s_cos[systems.rows] = fresnel_reflectance(ci, eta) * systems.surface(fits[0].coeffs, groups[0]) * ci
+        s_cos[systems.rows] = surface_brdf(systems.surface(fits[0].coeffs, groups[0]), ci, eta) * ci
         if opts.refine_normals:
             nrm = refine_normals(part, alb.normal, s_cos, eta=eta)
             n_out[s_] = nrm

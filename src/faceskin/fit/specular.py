@@ -54,7 +54,8 @@ from faceskin._parallel import positive_int, resolve_workers
 from faceskin.errors import InputError
 from faceskin.fit.nnls import as_real, check_tolerance, gram, load_transposed, solve_rows
 from faceskin.model.brdf import INTERPOLATIONS, SPACES, BRDFBasis
-from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
+from faceskin.model.fresnel import ETA_SKIN
+from faceskin.model.skin import surface_brdf_scalar
 
 __all__ = [
     "LumitexelFit",
@@ -74,7 +75,7 @@ def _sample_system(cos_i, refl, sqrt_w, eta, use_fresnel, cube, cosine_in_data, 
     """Per-sample row scale ``s`` and right-hand side ``y`` of the fit system (module docstring)."""
     for q in numba.prange(cos_i.size):
         c = cos_i[q]
-        sc = c * fr_dielectric_scalar(c, eta) if use_fresnel else c
+        sc = c * surface_brdf_scalar(1.0, c, eta, False, use_fresnel)  # the surface term per unit fs
         yq = refl[q] if cosine_in_data else c * refl[q]
         if cube:
             s[q] = sqrt_w[q] * np.cbrt(sc)

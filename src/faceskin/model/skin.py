@@ -23,17 +23,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.mesh import TriMesh
 from faceskin.model.texture import sample_bilinear
-from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance, fresnel_transmittance
+from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
 
 SCHEMA_VERSION = 1
 
-__all__ = ["MapSamples", "Parameter", "SCHEMA_VERSION", "SkinModel", "local_frame", "to_local"]
+__all__ = ["MapSamples", "Parameter", "SCHEMA_VERSION", "SkinModel", "local_frame", "surface_brdf",
+           "surface_brdf_scalar", "to_local"]
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,41 @@ class MapSamples:
 
 
 # ------------------------------------------------------------------ frames ---
+
+@numba.njit(cache=True, nogil=True)
+def surface_brdf_scalar(fs, cos_i, eta, cube, fresnel):
+    """The model's surface BRDF ``Fr(eta, cos_i) fs`` (PAPER.md §1, the first term of Eq. 1), one value.
+
+    ``fs`` is the basis combination ``sum_j c_j b_j(wi, wo)`` in the fit
+    space: clipped at 0, then cubed when ``cube`` (the cube-root space);
+    times the dielectric ``Fr`` of the oil layer at incidence ``cos_i`` unless
+    ``fresnel`` is False. The one copy of the formula: the renderer's direct
+    lighting, the fit's systems (``fs = 1``: the row scale ``Fr cos_i``) and
+    :meth:`SkinModel.surface_term` call it. Multiply by the irradiance
+    ``E = E_perp cos_i`` for the reflected radiance.
+    """
+    f = fs if fs > 0.0 else 0.0
+    if cube:
+        f = f * f * f
+    if fresnel:
+        f *= fr_dielectric_scalar(cos_i, eta)
+    return f
+
+
+@numba.njit(cache=True, nogil=True)
+def _surface_brdf_kernel(fs, cos_i, eta, cube, fresnel, out):
+    for q in range(fs.size):
+        out[q] = surface_brdf_scalar(fs[q], cos_i[q], eta, cube, fresnel)
+
+
+def surface_brdf(fs, cos_i, eta: float = ETA_SKIN, *, cube: bool = False, fresnel: bool = True) -> np.ndarray:
+    """:func:`surface_brdf_scalar` over arrays: ``Fr(eta, cos_i) max(fs, 0)^(3 if cube)``, float64, shape of ``fs``."""
+    f = np.ascontiguousarray(fs, dtype=np.float64)
+    c = np.ascontiguousarray(np.broadcast_to(np.asarray(cos_i, dtype=np.float64), f.shape))
+    out = np.empty(f.shape)
+    _surface_brdf_kernel(f.reshape(-1), c.reshape(-1), float(eta), bool(cube), bool(fresnel), out.reshape(-1))
+    return out
+
 
 def local_frame(normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Orthonormal tangent frames ``(t, s, n)`` around unit normals.
@@ -361,9 +398,8 @@ class SkinModel:
         wo_l = to_local(wo, t, s, n)
         coeffs = sample_bilinear(self.coeffs, uv, dtype=np.float32)
         fs = self.basis.evaluate(coeffs, wi_l, wo_l, interpolation=interpolation, workers=workers)
-        fr = fresnel_reflectance(wi_l[:, 2], self.eta)
         visible = (wi_l[:, 2] > 0.0) & (wo_l[:, 2] > 0.0)
-        return np.where(visible, fr * fs, 0.0)
+        return np.where(visible, surface_brdf(fs, wi_l[:, 2], self.eta), 0.0)
 
     def diffuse_brdf_term(self, uv, wi, wo, normal=None) -> np.ndarray:
         """BRDF approximation of the subsurface term, ``Ft(eta, n.wi) Ft(eta, n.wo) Rd / pi`` (PAPER.md §3).

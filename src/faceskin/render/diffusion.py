@@ -72,7 +72,7 @@ from faceskin.geometry.uv_raster import rasterize_uv
 from faceskin.model.checks import as_real, nonnegative, positive
 from faceskin.model.mesh import TriMesh
 
-# the sum-of-Gaussians names this module uses; default_sog_table and sog_weights stay importable from here
+# the sum-of-Gaussians fit this module blurs with
 from faceskin.render.sum_of_gaussians import (
     DEFAULT_VARIANCES_MM2,
     SoGTable,

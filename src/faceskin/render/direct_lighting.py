@@ -28,6 +28,7 @@ from faceskin.geometry import embree
 from faceskin.geometry.rasterize import raster_band
 from faceskin.model.brdf import gather_rows
 from faceskin.model.fresnel import fr_dielectric_scalar
+from faceskin.model.skin import surface_brdf_scalar
 from faceskin.render.camera_samples import CHUNK, hit_samples
 
 __all__ = ["SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "direct_image_kernel", "direct_view_kernel", "light_range",
@@ -113,12 +114,7 @@ def shade_range(wi, cos_i, dist, e_perp, falloff_point, frame, wo_local, weights
             wl2 = c
             fs = gather_rows(tables, weights[i], wl0, wl1, wl2, wo_local[i, 0], wo_local[i, 1], wo_local[i, 2],
                              interp, idx, wgt)
-            if fs < 0.0:
-                fs = 0.0
-            if cube:
-                fs = fs * fs * fs
-            if fresnel_surface:
-                fs *= fr_dielectric_scalar(c, eta)
+            fs = surface_brdf_scalar(fs, c, eta, cube, fresnel_surface)
             for k in range(3):
                 surface[i, k] += fs * e_perp[k] * scale
         ft = 1.0 - fr_dielectric_scalar(c, eta)

@@ -63,11 +63,14 @@ from faceskin.model.fresnel import fresnel_transmittance
 from faceskin.model.skin import SkinModel, local_frame
 from faceskin.model.texture import sample_bilinear
 from faceskin.render.camera_samples import view_kernel
-from faceskin.render.diffusion import COARSE_SIGMA_TEXELS
+from faceskin.render.diffusion import COARSE_SIGMA_TEXELS, TextureDiffusion, stretch_map
 from faceskin.render.direct_lighting import (SHADOW_EPSILON_MM, SHADOW_OFFSET_MM, direct_image_kernel,
                                              direct_view_kernel, light_terms_kernel)
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
 from faceskin.render.splat import radiance_kernel, splat_kernel
+from faceskin.render.subsurface import dipole_constants, integrate
+from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
+from faceskin.render.surfel_tree import build_tree
 
 __all__ = ["SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SUBSURFACE_MODES", "RenderOptions", "RenderResult", "Renderer",
            "View", "compress_coefficients", "emitter_samples", "shading_frames"]
@@ -308,8 +311,6 @@ class Renderer:
         view = View(camera=camera, pixel=samples // spp, weight=1.0 / spp, position=position, normal=normal,
                     gnormal=gnormal, uv=uv, wo=wo, ft_o=ft_o, rd=rd, weights=weights, frame=frame, wo_local=wo_local)
         if self.options.subsurface == "hierarchical":
-            from faceskin.render.subsurface import dipole_constants
-
             tr = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-3)
             ssp, sa = coefficients_from_rd_translucency(np.clip(rd, 1e-4, 0.999), tr, self.eta)
             view.constants = dipole_constants(ssp, sa, eta=self.eta)
@@ -387,23 +388,19 @@ class Renderer:
         e_t = self.transmitted_irradiance(emitters)
         irr = self.irradiance_points()
         if mode == "hierarchical":
-            from faceskin.render import subsurface as hs
-
-            tree = hs.build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
+            tree = build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
             kw = {} if self.options.eps is None else {"eps": self.options.eps}
-            return [hs.integrate(tree, v.position, constants=v.constants, **kw) for v in views]
+            return [integrate(tree, v.position, constants=v.constants, **kw) for v in views]
         m_tex = self._texture_diffusion(e_t)
         return [sample_bilinear(m_tex, v.uv) for v in views]
 
     def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
         """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
-        from faceskin.render import diffusion
-
         irr = self.irradiance_points()
         size = irr["size"]
         rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
         if self._tex_state is None:
-            stretch, covered = diffusion.stretch_map(self.model.mesh, size)
+            stretch, covered = stretch_map(self.model.mesh, size)
             uv = irr["surfels"].uv
             rd = np.full((size, size, 3), 0.5)
             tr = np.ones((size, size, 3))
@@ -411,12 +408,12 @@ class Renderer:
             tr[rows, cols] = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-2)
             coverage = np.zeros((size, size))
             coverage[rows, cols] = 1.0
-            table = diffusion.default_sog_table(self.eta)
-            weights = diffusion.sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
+            table = default_sog_table(self.eta)
+            weights = sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
             # checks, kernel widths and recurrence constants prepared once for all lights
-            self._tex_state = diffusion.TextureDiffusion(weights, stretch, coverage,
-                                                         variances_mm2=table.variances_mm2,
-                                                         coarse_sigma_texels=self.options.diffusion_coarse_sigma)
+            self._tex_state = TextureDiffusion(weights, stretch, coverage,
+                                               variances_mm2=table.variances_mm2,
+                                               coarse_sigma_texels=self.options.diffusion_coarse_sigma)
         e_tex = np.zeros((size, size, 3))
         e_tex[rows, cols] = e_t
         return self._tex_state(e_tex)

@@ -16,7 +16,7 @@ arbitrary query points from a cloud of surfels (position, area, ``E_t``):
 * :func:`~faceskin.render.surfel_tree.build_tree` -- the octree over the
   surfels (:mod:`faceskin.render.surfel_tree`: node areas, powers,
   luminance-power-weighted mean positions and covariances, bounding boxes;
-  re-exported here);
+  its examples import it from here);
 * :func:`integrate` -- Jensen & Buhler's traversal per query point
   (``numba.prange`` over the points); :func:`brute_force` -- the exact
   ``O(N M)`` sum with the same near-field treatment, the reference;
@@ -119,7 +119,7 @@ from faceskin.render._dipole_kernels import (
     profile_r2,
     profile_r2_derivatives,
 )
-# SurfelTree and build_tree live in surfel_tree; the renderer builds and integrates through this module
+# the tree integrate() traverses (build_tree: for the examples below)
 from faceskin.render.surfel_tree import SurfelTree, build_tree, check_points, check_surfels
 
 __all__ = [
