@@ -14,11 +14,13 @@ faceskin.errors.InputError: sigma must be > 0
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from faceskin.errors import InputError
 
-__all__ = ["as_real", "finite", "positive", "nonnegative", "open_unit"]
+__all__ = ["as_real", "finite", "positive", "nonnegative", "nonnegative_scalar", "open_unit"]
 
 
 def as_real(x, name: str, *, keep_float32: bool = False) -> np.ndarray:
@@ -64,3 +66,15 @@ def open_unit(x, name: str) -> np.ndarray:
     if ((a <= 0) | (a >= 1)).any():
         raise InputError(f"{name} must lie in (0, 1)")
     return a
+
+
+def nonnegative_scalar(x, name: str, units: str = "") -> float:
+    """One real number, finite and >= 0, as a float (``units`` named in the message, e.g. ``"mm"``)."""
+    u = f" ({units})" if units else ""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a real number{u}, got {x!r}") from None
+    if not math.isfinite(v) or v < 0.0:
+        raise InputError(f"{name} must be finite and >= 0{u}, got {x!r}")
+    return v

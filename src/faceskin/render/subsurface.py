@@ -105,7 +105,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.model.checks import as_real
+from faceskin.model.checks import as_real, nonnegative_scalar
 from faceskin.model.fresnel import ETA_SKIN, A, check_eta
 from faceskin.model.dipole import check_coefficients
 from faceskin.render._dipole_kernels import (
@@ -235,12 +235,7 @@ def _near_parameters(near_radius, spacing: float) -> tuple[float, float, np.ndar
     if near_radius is None:
         rho2 = NEAR_RADIUS_FACTOR * spacing
     else:
-        try:
-            rho2 = float(near_radius)
-        except (TypeError, ValueError):
-            raise InputError(f"near_radius must be a real number (mm), got {near_radius!r}") from None
-        if not math.isfinite(rho2) or rho2 < 0.0:
-            raise InputError(f"near_radius must be finite and >= 0 (mm), got {near_radius!r}")
+        rho2 = nonnegative_scalar(near_radius, "near_radius", "mm")
     rho1 = NEAR_INNER_FRACTION * rho2
     x, wq = np.polynomial.legendre.leggauss(_N_GAUSS)
     t = 0.5 * (x + 1.0)
@@ -472,12 +467,7 @@ def integrate(
     if not isinstance(tree, SurfelTree):
         raise InputError(f"tree must be a SurfelTree (build_tree), got {type(tree).__name__}")
     q = check_points(query_positions, "query_positions")
-    try:
-        eps_f = float(eps)
-    except (TypeError, ValueError):
-        raise InputError(f"eps must be a real number, got {eps!r}") from None
-    if not math.isfinite(eps_f) or eps_f < 0.0:
-        raise InputError(f"eps must be finite and >= 0, got {eps!r}")
+    eps_f = nonnegative_scalar(eps, "eps")
     if isinstance(order, bool) or order not in (0, 2):
         raise InputError(f"order must be 0 (monopole) or 2 (with the second-order term), got {order!r}")
     k = _query_constants(q.shape[0], sigma_s_prime, sigma_a, constants, eta)
