@@ -64,8 +64,8 @@ import numpy as np
 from faceskin.fit.basis import nmf, nmf_basis, refit_basis_in_data_space
 from faceskin.fit.nnls import batched_nnls, gram, solve_rows
 from faceskin.fit.specular import fit_lumitexels_csr, iter_fit_lumitexels
+from faceskin.io.basis_cache import cached_default_basis
 from faceskin.model.fresnel import fresnel_reflectance
-from faceskin.model.library import default_basis
 from faceskin.rig.dome import make_dome
 
 N_SLOTS = 1200  # padded samples per lumitexel (the paper: up to 1,200)
@@ -570,7 +570,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
-    basis = default_basis("cube-root")
+    basis = cached_default_basis("cube-root")
     print(f"faceskin fit benchmark: default basis ({basis.n_basis} BRDFs, cube-root tables) loaded in "
           f"{time.perf_counter() - t0:.1f} s")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "

@@ -28,8 +28,8 @@ import time
 
 import numpy as np
 
+from faceskin.io.basis_cache import cached_default_basis
 from faceskin.model.halfdiff import merl_index
-from faceskin.model.library import default_basis
 
 
 def _hemisphere(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -58,7 +58,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     n, chunk = int(args.n), int(args.chunk)
 
-    basis = default_basis("linear")
+    basis = cached_default_basis("linear")
     k = basis.n_basis
     rng = np.random.default_rng(args.seed)
     wi, wo = _hemisphere(rng, n), _hemisphere(rng, n)

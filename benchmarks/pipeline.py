@@ -43,7 +43,7 @@ def _peak_gib() -> float:
 def _demo_capture(work: Path) -> Path:
     from faceskin.experiments.demo import DemoConfig
     from faceskin.io.model_bundle import write_model
-    from faceskin.model.library import default_basis
+    from faceskin.io.basis_cache import cached_default_basis
     from faceskin.rig.dome import make_dome
     from faceskin.synth.dome import virtual_capture
     from faceskin.synth.subject import make_subject, sensor_sites
@@ -55,7 +55,7 @@ def _demo_capture(work: Path) -> Path:
     cfg = DemoConfig()
     t0 = time.perf_counter()
     subject = make_subject(Traits(age=31, gender="male", skin_type="caucasian", condition="normal"), seed=cfg.seed,
-                           size=cfg.map_size, basis=default_basis(), resolution_mm=cfg.face_resolution_mm)
+                           size=cfg.map_size, basis=cached_default_basis(), resolution_mm=cfg.face_resolution_mm)
     write_model(work / "subject", subject)
     virtual_capture(subject, make_dome(cfg.n_lights, cfg.n_cameras, cfg.image_size), cap,
                     sites=sensor_sites(subject), seed=cfg.seed, half=True)
@@ -70,7 +70,7 @@ def part_a(work: Path, modes) -> None:
     from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.model_bundle import read_model
-    from faceskin.model.library import default_basis
+    from faceskin.io.basis_cache import cached_default_basis
 
     cap_dir = _demo_capture(work)
     cfg = DemoConfig()
@@ -78,7 +78,7 @@ def part_a(work: Path, modes) -> None:
     truth = read_model(cap.ground_truth_path)
     hold = holdout_split(cap.rig)
     train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
-    basis = default_basis()
+    basis = cached_default_basis()
     rows, times = {}, {}
     for mode in modes:
         opts = FitOptions(size=truth.albedo.shape[0], n_nmf=cfg.n_nmf, extra_ks=cfg.figure7_ks, seed=cfg.seed,

@@ -7,8 +7,8 @@ import pytest
 from faceskin.errors import InputError
 from faceskin.fit.basis import NMFCurve, choose_k, nmf, nmf_basis, nmf_error_curve, plot_error_curve, refit
 from faceskin.fit.specular import fit_lumitexels
+from faceskin.io.basis_cache import cached_default_basis
 from faceskin.model.fresnel import fresnel_reflectance
-from faceskin.model.library import default_basis
 
 
 def _low_rank(rng, P=800, K=59, k=4):
@@ -106,7 +106,7 @@ def test_bad_input():
 @pytest.fixture(scope="module")
 def basis12():
     """12 of the default basis BRDFs (every fifth), cube-root tables."""
-    return default_basis("cube-root").subset(range(0, 59, 5))
+    return cached_default_basis("cube-root").subset(range(0, 59, 5))
 
 
 def test_nmf_basis_tables_are_the_combination_in_the_fit_space(basis12):

@@ -7,8 +7,8 @@ from scipy.optimize import nnls
 from faceskin.errors import InputError
 from faceskin.fit.nnls import batched_nnls
 from faceskin.fit.specular import fit_lumitexels, iter_fit_lumitexels
+from faceskin.io.basis_cache import cached_default_basis
 from faceskin.model.fresnel import fresnel_reflectance
-from faceskin.model.library import default_basis
 
 OBJ_RTOL = 1e-6  # the brief: same optimum as scipy to 1e-6 relative in the objective
 
@@ -274,7 +274,7 @@ def test_bad_input_raises_typed_errors():
 @pytest.fixture(scope="module")
 def basis():
     """The default 59-BRDF basis, cube-root tables (the paper's fit space)."""
-    return default_basis("cube-root")
+    return cached_default_basis("cube-root")
 
 
 def _lumitexels(rng, basis, P, n):

@@ -1,4 +1,7 @@
-"""The default 59-BRDF basis: physics (reciprocity, energy, non-negativity), rank, caching, MERL folders."""
+"""The default 59-BRDF basis: physics (reciprocity, energy, non-negativity), rank, determinism, MERL folders.
+
+Its on-disk cache is tested in ``tests/io/test_basis_cache.py``.
+"""
 
 import math
 
@@ -8,6 +11,7 @@ from scipy.special import erf
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.io import merl as merl_io
+from faceskin.io.basis_cache import cached_default_basis
 from faceskin.io.merl import read_merl, write_merl
 from faceskin.model import brdf
 from faceskin.model import halfdiff as hd
@@ -21,7 +25,7 @@ MICROFACET = ("ggx", "beckmann", "ward", "vcavity", "gtr1")
 
 @pytest.fixture(scope="module")
 def basis():
-    return lib.default_basis()
+    return cached_default_basis()
 
 
 def _pairs(rng, n):
@@ -211,24 +215,31 @@ def test_rank_59_and_condition_number(basis, capsys):
 
 
 def test_cube_root_space(basis):
-    cube = lib.default_basis("cube-root")
+    cube = lib.default_basis("cube-root", tables=basis.tables.copy())
     assert cube.space == "cube-root" and cube.names == basis.names
     rows = np.random.default_rng(5).choice(N, 50000, replace=False)
     np.testing.assert_allclose(cube.tables[rows].astype(np.float64) ** 3, basis.tables[rows], rtol=2e-6, atol=1e-36)
     assert (basis.tables[rows][basis.tables[rows] > 0] >= lib.FLUSH_BELOW).all()  # no subnormals
 
 
-def test_generation_is_deterministic_and_cached(tmp_path, basis):
-    fresh = lib.default_basis(cache_dir=tmp_path)
-    files = list(tmp_path.glob("basis-*.npy"))
-    assert len(files) == 1 and files[0].name == f"basis-{fresh.metadata['cache_key']}.npy"
+def test_generation_is_deterministic(basis):
+    fresh = lib.default_basis()  # generated here, no file read or written
     np.testing.assert_array_equal(fresh.tables, basis.tables)
-    # a corrupt cache file is ignored (and then regenerated)
-    files[0].write_bytes(b"not an npy file")  # (also frees the 344 MB copy in pytest's kept tmp dirs)
-    assert lib._load_cached(files[0], 59) is None
+    assert fresh.metadata["cache_key"] == lib.default_basis_key() == basis.metadata["cache_key"]
     meta = fresh.metadata["lobes"]
     assert [m["name"] for m in meta] == list(basis.names)
     assert all(m["max_albedo"] <= 0.9 + 1e-12 for m in meta)
+
+
+@pytest.mark.parametrize("tables", [np.zeros((N, 58), np.float32), np.zeros((N, 59), np.float64), [[0.0] * 59]])
+def test_default_basis_rejects_other_tables(tables):
+    with pytest.raises(InputError, match="tables must be a"):
+        lib.default_basis(tables=tables)
+
+
+def test_default_basis_rejects_an_unknown_space():
+    with pytest.raises(InputError, match="space must be one of"):
+        lib.default_basis("log")
 
 
 def test_load_basis_reproduces_written_basis(tmp_path, basis):

@@ -12,9 +12,9 @@ app = typer.Typer(help="The BRDF basis: write it as MERL files, plot it.", no_ar
 
 def _basis(basis_dir: Path | None):
     if basis_dir is None:
-        from faceskin.model.library import default_basis
+        from faceskin.io.basis_cache import cached_default_basis
 
-        return default_basis()
+        return cached_default_basis()
     from faceskin.io.merl import load_basis
 
     return load_basis(basis_dir)

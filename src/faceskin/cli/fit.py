@@ -40,10 +40,10 @@ def fit(
     from faceskin.fit.basis import plot_error_curve
     from faceskin.fit.distributed import TilePool
     from faceskin.fit.pipeline import FitOptions, fit_capture
+    from faceskin.io.basis_cache import cached_default_basis
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.merl import load_basis
     from faceskin.io.model_bundle import write_model
-    from faceskin.model.library import default_basis
 
     from faceskin.errors import InputError
 
@@ -53,7 +53,7 @@ def fit(
                       memory_limit_bytes=int(memory_gb * 1e9))
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
-        b = load_basis(basis) if basis is not None else default_basis()
+        b = load_basis(basis) if basis is not None else cached_default_basis()
         res = fit_capture(cap, b, opts, scheduler=pool,
                           work_dir=work_dir if work_dir is not None else Path(out).resolve().parent)
     for line in res.warnings:

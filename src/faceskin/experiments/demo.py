@@ -315,7 +315,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     from faceskin.io.mesh import read_mesh
     from faceskin.io.model_bundle import write_model
     from faceskin.io.png import write_png
-    from faceskin.model.library import default_basis
+    from faceskin.io.basis_cache import cached_default_basis
     from faceskin.render.renderer import Renderer, RenderOptions
     from faceskin.rig.dome import make_dome
     from faceskin.synth.dome import virtual_capture
@@ -330,7 +330,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     t_start = time.perf_counter()
 
     with _stage(report, console, "basis"):
-        basis = default_basis()
+        basis = cached_default_basis()
         write_basis_merl(basis, out / "basis")
         plot_basis_sheet(basis, out / "basis.png")
     report.add("The default BRDF basis",

@@ -118,9 +118,9 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
     FaceRecord
     """
     from faceskin.fit.pipeline import FitOptions, fit_capture
+    from faceskin.io.basis_cache import cached_default_basis
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.model_bundle import write_model
-    from faceskin.model.library import default_basis
     from faceskin.rig.dome import make_dome
     from faceskin.synth.dome import virtual_capture
     from faceskin.synth.subject import make_subject, sensor_sites
@@ -157,7 +157,7 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
         t = time.perf_counter()
         fit_opts = FitOptions(size=opts.fit_size, n_nmf=opts.n_nmf, nmf_points=opts.nmf_points, seed=spec.seed,
                               nmf_ks=())
-        res = fit_capture(read_capture(cap_dir), default_basis(), fit_opts, progress=progress,
+        res = fit_capture(read_capture(cap_dir), cached_default_basis(), fit_opts, progress=progress,
                           work_dir=work or root)
         write_model(bundle, res.model)
         timings["fit"] = time.perf_counter() - t

@@ -154,10 +154,10 @@ Fresnel rise at grazing separates them). The basis has numerical rank 59 with
 a condition number of about 5e4 (linear) / 4e4 (cube root) on its
 above-horizon bins, columns normalised (``tests/model/test_library.py``).
 
-The generated array is cached on disk (``<cache>/basis-<hash>.npy``, the hash
-covers :data:`LIBRARY_VERSION` and every lobe's parameters), in
-``$FACESKIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/faceskin``, else
-``~/.cache/faceskin``; it is built once (numba, a few seconds on two cores).
+This module only computes (numba, a few seconds on two cores); the on-disk
+copy of the generated array is :mod:`faceskin.io.basis_cache`
+(``cached_default_basis``), named by :func:`default_basis_key` (a hash of
+:data:`LIBRARY_VERSION`, the generation constants and every lobe's parameters).
 
 References
 ----------
@@ -184,10 +184,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
-import os
-import secrets
 from dataclasses import dataclass
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -206,6 +203,7 @@ __all__ = [
     "LIBRARY_VERSION",
     "LobeSpec",
     "default_basis",
+    "default_basis_key",
     "evaluate_lobe",
     "library_specs",
     "lobe_specs_of",
@@ -631,13 +629,14 @@ def _cache_key(specs) -> str:
     return h.hexdigest()[:16]
 
 
-def default_cache_dir() -> Path:
-    """Where the generated basis is cached: ``$FACESKIN_CACHE_DIR``, ``$XDG_CACHE_HOME/faceskin`` or ``~/.cache/faceskin``."""
-    env = os.environ.get("FACESKIN_CACHE_DIR")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "faceskin"
+def default_basis_key() -> str:
+    """16 hex digits that change whenever the generated default basis would: the name of a stored copy.
+
+    A hash of :data:`LIBRARY_VERSION`, the generation constants and every
+    lobe's family and parameters (``metadata["cache_key"]`` of
+    :func:`default_basis`; :mod:`faceskin.io.basis_cache` names its file by it).
+    """
+    return _cache_key(_SPECS)
 
 
 def _generate(specs, workers) -> np.ndarray:
@@ -661,42 +660,20 @@ def tabulate_lobes(specs, *, workers=None) -> BRDFBasis:
     return BRDFBasis(_generate(specs, workers), tuple(s.name for s in specs))
 
 
-def _load_cached(path: Path, n_lobes: int):
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError):
-        return None
-    if arr.shape != (N_SAMPLES, n_lobes) or arr.dtype != np.float32:
-        return None
-    return arr
-
-
-def _save_cached(path: Path, arr: np.ndarray) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
-        try:
-            with open(tmp, "wb") as f:
-                np.save(f, arr, allow_pickle=False)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-    except OSError:
-        pass  # a read-only cache only costs a regeneration next time
-
-
-def default_basis(space: str = "linear", *, use_cache: bool = True, cache_dir=None, workers=None) -> BRDFBasis:
+def default_basis(space: str = "linear", *, tables=None, workers=None) -> BRDFBasis:
     """The default 59-BRDF basis (module docstring), tabulated in the MERL layout.
+
+    A pure computation; :func:`faceskin.io.basis_cache.cached_default_basis`
+    keeps a copy of the generated tables on disk and passes it back as ``tables``.
 
     Parameters
     ----------
     space : "linear" or "cube-root"
         Storage space of the returned tables (:mod:`faceskin.model.brdf`).
-    use_cache : bool, keyword-only
-        Load / store the generated linear tables in the cache directory.
-    cache_dir : path, optional, keyword-only
-        Overrides :func:`default_cache_dir`.
+    tables : (1458000, 59) float32 ndarray, optional, keyword-only
+        The linear tables generated before (a stored copy whose name is
+        :func:`default_basis_key`); taken over without a copy, and turned to
+        cube roots in place for ``space="cube-root"``. None: generate them.
     workers : int or None, keyword-only
         Threads for the generation (None: all cores).
 
@@ -710,16 +687,15 @@ def default_basis(space: str = "linear", *, use_cache: bool = True, cache_dir=No
     if space not in SPACES:
         raise InputError(f"space must be one of {SPACES}, got {space!r}")
     specs = _SPECS
-    key = _cache_key(specs)
-    path = Path(cache_dir if cache_dir is not None else default_cache_dir()) / f"basis-{key}.npy"
-    tables = _load_cached(path, len(specs)) if use_cache else None
     if tables is None:
         tables = _generate(specs, workers)
-        if use_cache:
-            _save_cached(path, tables)
+    elif not (isinstance(tables, np.ndarray) and tables.shape == (N_SAMPLES, len(specs))
+              and tables.dtype == np.float32):
+        raise InputError(f"tables must be a ({N_SAMPLES}, {len(specs)}) float32 array (the linear default basis), "
+                         f"got {getattr(tables, 'dtype', type(tables).__name__)} {np.shape(tables)}")
     metadata = {
         "generator": LIBRARY_VERSION,
-        "cache_key": key,
+        "cache_key": _cache_key(specs),
         "below_horizon": f"cosines clamped to {COS_MIN}",
         "lobes": [
             {"name": s.name, "family": s.family, "params": list(s.params),

@@ -146,9 +146,9 @@ def make_subject(
         else:
             source["color_map"] = "array"
     if basis is None:
-        from faceskin.model.library import default_basis  # noqa: PLC0415 (344 MB: only when needed)
+        from faceskin.io.basis_cache import cached_default_basis  # noqa: PLC0415 (344 MB: only when needed)
 
-        basis = default_basis()
+        basis = cached_default_basis()
     maps = ground_truth_maps(mesh, landmarks, traits, seed=maps_rng, size=size, basis=basis, color_map=color_map)
     provenance = {
         "generator": _GENERATOR,
