@@ -22,7 +22,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'diffuse': ('AlbedoResult', 'DISCARD', 'InterfaceReflection', 'MIN_COS', 'albedo_from_tile', 'estimate_albedo', 'interface_reflection', 'refine_albedo'),
     'distributed': ('CONNECT_TIMEOUT_S', 'IN_FLIGHT_PER_SLOT', 'TilePool', 'WORKER_TIMEOUT_S', 'map_tiles'),
     'lumitexels': ('COUNT_FIELDS', 'EDGE_FACTOR', 'FILTERS', 'INPUT_COUNT_FIELDS', 'LumitexelCounts', 'LumitexelStore', 'LumitexelTile', 'NAN_WARN_FRACTION', 'SATURATED_LIGHT_FRACTION', 'SurfelSet', 'extract_lumitexels', 'subdivided_surfels', 'texture_surfels'),
-    'nnls': ('NNLSResult', 'STATUS', 'as_real', 'batched_nnls', 'check_tolerance', 'gram', 'load_transposed', 'solve_rows'),
+    'nnls': ('NNLSResult', 'STATUS', 'batched_nnls', 'check_tolerance', 'gram', 'load_transposed', 'solve_rows'),
     'normals': ('METHODS', 'NormalResult', 'OUTLIER_DEG', 'angular_error_deg', 'estimate_normals', 'normals_from_tile', 'refine_normals'),
     'pipeline': ('FULL_BASIS', 'FitOptions', 'FitResult', 'NORMAL_FILLS', 'bake_normals', 'fit_capture', 'subset_capture'),
     'specular': ('LumitexelFit', 'LumitexelSystems', 'fit_lumitexels', 'fit_lumitexels_csr', 'gram_systems', 'iter_fit_lumitexels', 'lumitexel_systems'),

@@ -90,8 +90,9 @@ import numpy as np
 
 from faceskin._parallel import parallel_for, positive_int, resolve_workers
 from faceskin.errors import InputError
+from faceskin.model.checks import as_real
 
-__all__ = ["NNLSResult", "STATUS", "as_real", "batched_nnls", "check_tolerance", "gram", "load_transposed",
+__all__ = ["NNLSResult", "STATUS", "batched_nnls", "check_tolerance", "gram", "load_transposed",
            "solve_rows"]
 
 STATUS = {
@@ -932,16 +933,6 @@ def check_tolerance(tol, max_iter, K):
     if max_iter is None:
         max_iter = 3 * K
     return tol, positive_int(max_iter, "max_iter")
-
-
-def as_real(a, name: str, keep_float32: bool = False) -> np.ndarray:
-    try:
-        arr = np.asarray(a)
-        if not (keep_float32 and arr.dtype == np.float32):
-            arr = arr.astype(np.float64, copy=False)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a real array: {exc}") from None
-    return arr
 
 
 def _dense_problems(A, b, weights, valid):

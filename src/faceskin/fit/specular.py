@@ -52,8 +52,9 @@ import numpy as np
 
 from faceskin._parallel import positive_int, resolve_workers
 from faceskin.errors import InputError
-from faceskin.fit.nnls import as_real, check_tolerance, gram, load_transposed, solve_rows
+from faceskin.fit.nnls import check_tolerance, gram, load_transposed, solve_rows
 from faceskin.model.brdf import INTERPOLATIONS, SPACES, BRDFBasis
+from faceskin.model.checks import as_real
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import surface_brdf_scalar
 

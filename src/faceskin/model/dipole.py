@@ -41,6 +41,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from faceskin.errors import InputError
+from faceskin.model.checks import as_real
 from faceskin.model.fresnel import ETA_SKIN, A, check_eta
 
 __all__ = [
@@ -63,18 +64,10 @@ _SQRT3 = float(np.sqrt(3.0))
 # ----------------------------------------------------------------------------
 # validation
 # ----------------------------------------------------------------------------
-def _as_real(x, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a real number or array: {exc}") from None
-    return a
-
-
 def check_coefficients(sigma_s_prime, sigma_a) -> tuple[np.ndarray, np.ndarray]:
     """Validate coefficients (mm^-1): finite, non-negative, broadcastable, not both zero; float64 arrays out."""
-    s = _as_real(sigma_s_prime, "sigma_s_prime")
-    a = _as_real(sigma_a, "sigma_a")
+    s = as_real(sigma_s_prime, "sigma_s_prime")
+    a = as_real(sigma_a, "sigma_a")
     for name, v in (("sigma_s_prime", s), ("sigma_a", a)):
         if not np.all(np.isfinite(v)) or np.any(v < 0.0):
             raise InputError(f"{name} must be finite and >= 0 (mm^-1)")
@@ -90,7 +83,7 @@ def check_coefficients(sigma_s_prime, sigma_a) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_alpha_prime(alpha_prime) -> np.ndarray:
-    ap = _as_real(alpha_prime, "alpha_prime")
+    ap = as_real(alpha_prime, "alpha_prime")
     if np.any(np.isnan(ap)) or np.any(ap < 0.0) or np.any(ap > 1.0):
         raise InputError("alpha_prime (reduced albedo) must lie in [0, 1] and not be NaN")
     return ap
@@ -285,7 +278,7 @@ def reduced_albedo_from_rd(rd, eta=ETA_SKIN) -> np.ndarray:
     >>> round(float(reduced_albedo_from_rd(0.07450687591693184)), 12)
     0.5
     """
-    r = _as_real(rd, "rd")
+    r = as_real(rd, "rd")
     e = check_eta(eta)
     if np.any(np.isnan(r)):
         raise InputError("rd contains NaN; the attainable range of Rd is [0, Rd(1)] = [0, 1]")
@@ -333,7 +326,7 @@ def coefficients_from_rd_translucency(rd, translucency_mm, eta=ETA_SKIN) -> tupl
         would be 0 and ``sigma_s'`` undetermined); translucency not finite
         and > 0.
     """
-    t = _as_real(translucency_mm, "translucency_mm")
+    t = as_real(translucency_mm, "translucency_mm")
     if not np.all(np.isfinite(t)) or np.any(t <= 0.0):
         raise InputError("translucency_mm (1/sigma_tr) must be finite and > 0 (mm)")
     alpha_prime = reduced_albedo_from_rd(rd, eta)
@@ -471,7 +464,7 @@ def radial_profile(r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
     >>> radial_profile(r[:, None], [0.74, 0.88, 1.01], [0.032, 0.17, 0.48]).shape
     (3, 3)
     """
-    r = _as_real(r_mm, "r_mm")
+    r = as_real(r_mm, "r_mm")
     if not np.all(np.isfinite(r)) or np.any(r < 0.0):
         raise InputError("r_mm must be finite and >= 0 (distance in mm)")
     s, a = check_coefficients(sigma_s_prime, sigma_a)
@@ -654,12 +647,12 @@ def fit_profile(
     point of a coarse log-spaced grid over ``(sigma_tr, 1 - alpha')``
     (0.02-30 mm^-1, 1e-5-0.999).
     """
-    r = _as_real(r_mm, "r_mm")
+    r = as_real(r_mm, "r_mm")
     if r.ndim != 1:
         raise InputError(f"r_mm must be a 1-D array of distances (n,), got shape {r.shape}")
     if not np.all(np.isfinite(r)) or np.any(r < 0.0):
         raise InputError("r_mm must be finite and >= 0 (distances in mm)")
-    v = _as_real(values, "values")
+    v = as_real(values, "values")
     if v.ndim not in (1, 2) or v.shape[0] != r.shape[0]:
         raise InputError(
             f"values must have shape (n,) or (n, C) with n = {r.shape[0]} samples, got {v.shape}"
@@ -670,7 +663,7 @@ def fit_profile(
     if weights is None:
         w = np.ones_like(v)
     else:
-        w = _as_real(weights, "weights")
+        w = as_real(weights, "weights")
         if w.ndim == 1 and v.ndim == 2:
             w = w[:, None]
         try:

@@ -38,6 +38,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
+from faceskin.model.checks import as_real
 
 __all__ = [
     "A",
@@ -69,14 +70,6 @@ def check_eta(eta) -> np.ndarray:
     if not np.all(np.isfinite(e)) or np.any(e <= 0.0):
         raise InputError(f"eta must be finite and > 0 (relative index of refraction), got {eta!r}")
     return e
-
-
-def _as_cos(cos_theta) -> np.ndarray:
-    try:
-        c = np.asarray(cos_theta, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"cos_theta must be a real number or array: {exc}") from None
-    return c
 
 
 # ----------------------------------------------------------------------------
@@ -166,7 +159,7 @@ def fresnel_reflectance(cos_theta, eta=ETA_SKIN, *, inside: bool = False) -> np.
     1.0
     """
     e = check_eta(eta)
-    c = np.clip(_as_cos(cos_theta), 0.0, 1.0)
+    c = np.clip(as_real(cos_theta, "cos_theta"), 0.0, 1.0)
     eta_rel = 1.0 / e if inside else e
     return _fr_dielectric(c, eta_rel)
 
