@@ -40,27 +40,28 @@ HALF_PI = 0.5 * math.pi
 
 __all__ = [
     "N_PHI_D", "N_THETA_D", "N_THETA_H", "bins_from_merl_index", "continuous_bins_one", "directions_from_halfdiff",
-    "halfdiff_from_directions", "halfdiff_from_merl_bins", "halfdiff_one", "index_one", "merl_bin_centers",
+    "half_vector_one", "halfdiff_from_directions", "halfdiff_from_merl_bins", "halfdiff_one", "index_one", "merl_bin_centers",
     "merl_bin_directions", "merl_bins_from_halfdiff", "merl_index", "merl_index_from_bins",
 ]
 """``*_one``: scalar kernels for other numba kernels (no validation); the rest take and return arrays."""
 
 
 @numba.njit(cache=True, inline="always")
-def halfdiff_one(ix, iy, iz, ox, oy, oz):
-    """(theta_h, phi_h, theta_d, phi_d) of one direction pair (Rusinkiewicz 1998)."""
+def half_vector_one(ix, iy, iz, ox, oy, oz):
+    """The unit half vector ``(wi + wo) / |wi + wo|`` of one direction pair; ``+z`` where ``wi = -wo``."""
     hx = ix + ox
     hy = iy + oy
     hz = iz + oz
     norm = math.sqrt(hx * hx + hy * hy + hz * hz)
     if norm > 0.0:
-        hx /= norm
-        hy /= norm
-        hz /= norm
-    else:  # wi = -wo: the half vector is undefined; take the normal
-        hx = 0.0
-        hy = 0.0
-        hz = 1.0
+        return hx / norm, hy / norm, hz / norm
+    return 0.0, 0.0, 1.0  # the half vector is undefined; take the normal
+
+
+@numba.njit(cache=True, inline="always")
+def halfdiff_one(ix, iy, iz, ox, oy, oz):
+    """(theta_h, phi_h, theta_d, phi_d) of one direction pair (Rusinkiewicz 1998)."""
+    hx, hy, hz = half_vector_one(ix, iy, iz, ox, oy, oz)
     theta_h = math.acos(min(1.0, max(-1.0, hz)))
     phi_h = math.atan2(hy, hx)
     # d = R_y(-theta_h) R_z(-phi_h) wi, the rotations' sines and cosines from h itself (no trigonometry):

@@ -193,7 +193,7 @@ from faceskin.errors import InputError
 from faceskin._parallel import parallel_for
 from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis, hemisphere_quadrature
 from faceskin.model.fresnel import fr_dielectric_scalar
-from faceskin.model.halfdiff import merl_bin_directions
+from faceskin.model.halfdiff import half_vector_one, merl_bin_directions
 from faceskin.model.color import REC709_LUMINANCE
 
 __all__ = [
@@ -418,16 +418,7 @@ def _lobe_value(family, p0, p1, p2, ix, iy, iz, ox, oy, oz):
     """Unscaled value (1/sr) of one analytic lobe at one direction pair (module docstring)."""
     ci = max(iz, COS_MIN)
     co = max(oz, COS_MIN)
-    hx = ix + ox
-    hy = iy + oy
-    hz = iz + oz
-    hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-    if hn > 0.0:
-        hx /= hn
-        hy /= hn
-        hz /= hn
-    else:
-        hx, hy, hz = 0.0, 0.0, 1.0
+    hx, hy, hz = half_vector_one(ix, iy, iz, ox, oy, oz)
     cos_h = min(1.0, max(0.0, hz))  # cos theta_h (bin centres: theta_h < 90°)
     cos_d = min(1.0, max(0.0, ix * hx + iy * hy + iz * hz))  # cos theta_d = wi.h = wo.h
     if family == 0:  # GGX, Walter 2007 Eq. 33 + height-correlated Smith (Heitz 2014 Eq. 99)
