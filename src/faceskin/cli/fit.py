@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from faceskin.errors import InputError
+
 
 def fit(
     capture: Path = typer.Argument(..., help="Capture bundle (virtual or real)."),
@@ -44,8 +46,6 @@ def fit(
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.merl import load_basis
     from faceskin.io.model_bundle import write_model
-
-    from faceskin.errors import InputError
 
     if not memory_gb > 0:
         raise InputError(f"--memory must be > 0 GB, got {memory_gb}")

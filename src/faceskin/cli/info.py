@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -81,8 +82,6 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
 
 
 def _accepts_load_basis() -> bool:
-    import inspect
-
     from faceskin.io.model_bundle import read_model
 
     return "load_basis" in inspect.signature(read_model).parameters

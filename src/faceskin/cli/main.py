@@ -4,6 +4,11 @@ Every error a user can cause (:class:`faceskin.errors.FaceskinError`) is printed
 as one line on stderr with a non-zero exit status (2), never a traceback; so is
 an operating-system error reading or writing a file (a missing or unwritable
 output folder, a full disk: status 1), naming the path.
+
+The command modules import the packages a command calls (fit, render, synth,
+experiments; about 1.4 s together) inside the command's function, so that
+``faceskin --help`` and a usage error answer without loading them: start-up
+time is the only reason for those function-local imports.
 """
 
 from __future__ import annotations

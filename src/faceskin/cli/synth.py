@@ -8,14 +8,13 @@ import typer
 from rich.console import Console
 
 from faceskin.errors import InputError
+from faceskin.synth.traits import Traits
 
 app = typer.Typer(help="Synthetic subjects (ground-truth SkinModels).", no_args_is_help=True)
 
 
 def parse_traits(text: str):
     """``"age=31,gender=male,skin=caucasian,condition=normal"`` -> Traits (keys may be omitted)."""
-    from faceskin.synth.traits import Traits
-
     fields = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         if "=" not in part:

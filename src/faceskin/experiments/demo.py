@@ -33,8 +33,28 @@ from pathlib import Path
 
 import numpy as np
 from rich.console import Console
+from rich.table import Table
 
+from faceskin.analysis.basis_plot import plot_basis_sheet
 from faceskin.errors import MissingFileError
+from faceskin.experiments.recovery import holdout_split, recovery, recovery_rows, relighting_error
+from faceskin.fit.basis import plot_error_curve
+from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
+from faceskin.io.basis_cache import cached_default_basis
+from faceskin.io.capture_bundle import read_capture
+from faceskin.io.merl import write_basis_merl
+from faceskin.io.mesh import read_mesh
+from faceskin.io.model_bundle import read_model, write_model
+from faceskin.io.png import srgb_encode, write_png
+from faceskin.render.cameras import default_camera, light_from_text
+from faceskin.render.renderer import Renderer, RenderOptions
+from faceskin.rig.dome import make_dome
+from faceskin.synth.dome import virtual_capture
+from faceskin.synth.subject import make_subject, read_color_map, sensor_sites
+from faceskin.synth.traits import Traits
+
+# matplotlib alone is imported inside the figure functions: selecting its Agg backend is a process-wide
+# switch, made only when the demo draws (not when a caller imports DemoConfig).
 
 HEAD_DIR = Path(__file__).resolve().parents[3] / ".." / "shared" / "refdata" / "heads" / "leeperrysmith"
 HEAD_SCALE_MM = 53.0  # the scan's units are about 53 mm (chin to crown ~4.3 units)
@@ -114,9 +134,6 @@ def dome_contact_sheet(capture_dir: Path, out_png: Path, *, light: int | None = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from faceskin.io.capture_bundle import read_capture
-    from faceskin.io.png import srgb_encode
-
     cap = read_capture(capture_dir)
     n_cam, n_light = len(cap.rig.cameras), len(cap.rig.lights)
     if light is None:  # the light closest to the front (+z)
@@ -141,8 +158,6 @@ def dome_contact_sheet(capture_dir: Path, out_png: Path, *, light: int | None = 
 
 
 def _tone(img: np.ndarray, scale: float) -> np.ndarray:
-    from faceskin.io.png import srgb_encode
-
     return np.clip(srgb_encode(np.clip(np.asarray(img, np.float64) * scale, 0, 1)), 0, 1)
 
 
@@ -198,8 +213,6 @@ def _crop_box(masks) -> tuple:
 
 def figure11(capture, model, pairs, out_png: Path, *, title: str) -> Path:
     """Photographs beside renders of the fitted model under the same calibrated camera and light (Figure 11)."""
-    from faceskin.render.renderer import Renderer, RenderOptions
-
     ren = Renderer(model, RenderOptions(subsurface="texture"))
     rows, views = [], {}
     for cam, light in pairs:
@@ -218,8 +231,6 @@ def figure11(capture, model, pairs, out_png: Path, *, title: str) -> Path:
 
 def figure_components(model, camera, light, out_png: Path, *, title: str) -> Path:
     """Full model, surface only, subsurface only, BRDF approximation only (Figure 12)."""
-    from faceskin.render.renderer import Renderer, RenderOptions
-
     res = Renderer(model, RenderOptions(subsurface="hierarchical")).render(camera, [light])
     ys, xs = _crop_box([res.coverage > 0])
     scale = 0.8 / max(np.percentile(res.radiance[ys, xs], 99.0), 1e-9)
@@ -236,8 +247,6 @@ def figure7(models_by_k: dict, camera, light, out_png: Path, *, title: str, erro
     share the main model's albedo and normal maps (refined against its surface term): only the surface term
     differs from k to k.
     """
-    from faceskin.render.renderer import Renderer, RenderOptions
-
     full, surf = [], []
     scale = None
     for k, model in models_by_k.items():
@@ -275,8 +284,6 @@ def _recovery_html(rows) -> str:
 
 
 def _print_recovery(console: Console, title: str, rows) -> None:
-    from rich.table import Table
-
     t = Table(title=title)
     for col in ("quantity", "measured", "target"):
         t.add_column(col)
@@ -289,11 +296,6 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
                      seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24),
                      extra_data_iters: int | None = None):
     """Fit a virtual capture with held-out lights and camera; returns (FitResult, recovery dict, HoldOut, capture, truth)."""
-    from faceskin.experiments.recovery import holdout_split, recovery
-    from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
-    from faceskin.io.capture_bundle import read_capture
-    from faceskin.io.model_bundle import read_model, write_model
-
     cap = read_capture(capture_dir)
     truth = read_model(cap.ground_truth_path)
     hold = holdout_split(cap.rig)
@@ -309,19 +311,6 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
 
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
     """Run the demo into ``out``; returns the report's path."""
-    from faceskin.analysis.basis_plot import plot_basis_sheet
-    from faceskin.render.cameras import default_camera, light_from_text
-    from faceskin.io.merl import write_basis_merl
-    from faceskin.io.mesh import read_mesh
-    from faceskin.io.model_bundle import write_model
-    from faceskin.io.png import write_png
-    from faceskin.io.basis_cache import cached_default_basis
-    from faceskin.render.renderer import Renderer, RenderOptions
-    from faceskin.rig.dome import make_dome
-    from faceskin.synth.dome import virtual_capture
-    from faceskin.synth.subject import make_subject, read_color_map, sensor_sites
-    from faceskin.synth.traits import Traits
-
     cfg = config or (DemoConfig.quick() if quick else DemoConfig())
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -383,9 +372,6 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         else:
             raise MissingFileError(obj, "the real head scan of ../shared/refdata is missing")
     report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
-
-    from faceskin.fit.basis import plot_error_curve
-    from faceskin.experiments.recovery import recovery_rows, relighting_error
 
     with _stage(report, console, "fit"):
         res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,

@@ -33,6 +33,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from faceskin.errors import InputError
+from faceskin.fit.distributed import map_tiles
+from faceskin.fit.pipeline import FitOptions, fit_capture
+from faceskin.io.basis_cache import cached_default_basis
+from faceskin.io.capture_bundle import read_capture
+from faceskin.io.model_bundle import write_model
+from faceskin.rig.dome import make_dome
+from faceskin.synth.dome import virtual_capture
+from faceskin.synth.subject import make_subject, sensor_sites
 from faceskin.synth.traits import Traits
 
 __all__ = ["FaceBuildOptions", "FaceRecord", "FaceSpec", "build_face", "build_faces"]
@@ -117,14 +125,6 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
     -------
     FaceRecord
     """
-    from faceskin.fit.pipeline import FitOptions, fit_capture
-    from faceskin.io.basis_cache import cached_default_basis
-    from faceskin.io.capture_bundle import read_capture
-    from faceskin.io.model_bundle import write_model
-    from faceskin.rig.dome import make_dome
-    from faceskin.synth.dome import virtual_capture
-    from faceskin.synth.subject import make_subject, sensor_sites
-
     opts = options or FaceBuildOptions()
     root = Path(root)
     bundle = root / "faces" / spec.face_id
@@ -178,8 +178,6 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
     it was built. Duplicate face ids are an :class:`InputError` (two tasks
     would write one folder).
     """
-    from faceskin.fit.distributed import map_tiles
-
     specs = list(specs)
     seen: set = set()
     for s in specs:
