@@ -11,12 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceskin.fit.lumitexels import LumitexelTile, extract_lumitexels
+from faceskin.fit.lumitexels import extract_lumitexels
 from faceskin.fit.normals import estimate_normals
 from faceskin.io.capture_bundle import read_capture
 from faceskin.io.model_bundle import read_model
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.library import library_specs, tabulate_lobes
+from faceskin.model.lumitexel import LumitexelTile
 from faceskin.rig.dome import geodesic_lights, make_dome
 from faceskin.synth.dome import virtual_capture
 from faceskin.synth.subject import make_subject, sensor_sites

@@ -16,7 +16,8 @@ import pytest
 from faceskin.cli.main import EXIT_USER_ERROR, main
 from faceskin.errors import FileFormatError, GeometryError, MissingFileError
 from faceskin.fit.diffuse import estimate_albedo
-from faceskin.fit.lumitexels import NAN_WARN_FRACTION, extract_lumitexels
+from faceskin.fit.input_report import NAN_WARN_FRACTION
+from faceskin.fit.lumitexels import extract_lumitexels
 from faceskin.fit.normals import estimate_normals
 from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
 from faceskin.fit.translucency import estimate_translucency

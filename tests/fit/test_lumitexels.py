@@ -5,17 +5,13 @@ import pytest
 from scipy.ndimage import map_coordinates
 
 from faceskin.errors import GeometryError, InputError
-from faceskin.fit.lumitexels import (
-    COUNT_FIELDS,
-    LumitexelStore,
-    _sample,
-    extract_lumitexels,
-    subdivided_surfels,
-    texture_surfels,
-)
+from faceskin.fit.lumitexel_sampling import sample_image as _sample
+from faceskin.fit.lumitexels import extract_lumitexels, subdivided_surfels, texture_surfels
 from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster
 from faceskin.io.capture_bundle import CaptureBundle
+from faceskin.io.lumitexel_store import LumitexelStore
 from faceskin.model.calibration import Camera, Light, Rig
+from faceskin.model.lumitexel import COUNT_FIELDS
 from faceskin.model.mesh import TriMesh
 
 SIZE = 128

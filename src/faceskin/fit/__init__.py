@@ -6,6 +6,8 @@ Modules with public names (imported on first use):
 * :mod:`~faceskin.fit.basis`
 * :mod:`~faceskin.fit.diffuse`
 * :mod:`~faceskin.fit.distributed`
+* :mod:`~faceskin.fit.input_report`
+* :mod:`~faceskin.fit.lumitexel_sampling`
 * :mod:`~faceskin.fit.lumitexels`
 * :mod:`~faceskin.fit.nnls`
 * :mod:`~faceskin.fit.normals`
@@ -21,7 +23,9 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'basis': ('DataRefit', 'NMFCurve', 'NMFFactors', 'choose_k', 'nmf', 'nmf_basis', 'nmf_error_curve', 'plot_error_curve', 'refit', 'refit_basis_in_data_space'),
     'diffuse': ('AlbedoResult', 'DISCARD', 'InterfaceReflection', 'MIN_COS', 'albedo_from_tile', 'estimate_albedo', 'interface_reflection', 'refine_albedo'),
     'distributed': ('CONNECT_TIMEOUT_S', 'IN_FLIGHT_PER_SLOT', 'TilePool', 'WORKER_TIMEOUT_S', 'map_tiles'),
-    'lumitexels': ('COUNT_FIELDS', 'EDGE_FACTOR', 'FILTERS', 'INPUT_COUNT_FIELDS', 'LumitexelCounts', 'LumitexelStore', 'LumitexelTile', 'NAN_WARN_FRACTION', 'SATURATED_LIGHT_FRACTION', 'SurfelSet', 'extract_lumitexels', 'subdivided_surfels', 'texture_surfels'),
+    'input_report': ('INPUT_COUNT_FIELDS', 'NAN_WARN_FRACTION', 'SATURATED_LIGHT_FRACTION', 'bad_input_report'),
+    'lumitexel_sampling': ('CAM_OK', 'EDGE', 'EDGE_FACTOR', 'NOT_FACING', 'OCCLUDED', 'OUT_OF_FRAME', 'bad_pixels', 'bilinear_samples', 'camera_status', 'sample_image'),
+    'lumitexels': ('FILTERS', 'SATURATION_RTOL', 'extract_lumitexels', 'subdivided_surfels', 'texture_surfels'),
     'nnls': ('NNLSResult', 'STATUS', 'batched_nnls', 'check_tolerance', 'gram', 'load_transposed', 'solve_rows'),
     'normals': ('METHODS', 'NormalResult', 'OUTLIER_DEG', 'angular_error_deg', 'estimate_normals', 'normals_from_tile', 'refine_normals'),
     'pipeline': ('FULL_BASIS', 'FitOptions', 'FitResult', 'NORMAL_FILLS', 'bake_normals', 'fit_capture', 'subset_capture'),

@@ -28,10 +28,11 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.fit.lumitexels import LumitexelStore, SurfelSet
 from faceskin.geometry.pushpull import push_pull, splat
+from faceskin.io.lumitexel_store import LumitexelStore
 from faceskin.model.brdf import halfvector_quadrature
 from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance
+from faceskin.model.surfels import SurfelSet
 
 __all__ = [
     "surface_albedo",

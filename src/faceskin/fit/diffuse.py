@@ -74,8 +74,9 @@ import numpy as np
 
 from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
-from faceskin.fit.lumitexels import LumitexelStore, LumitexelTile
+from faceskin.io.lumitexel_store import LumitexelStore
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
+from faceskin.model.lumitexel import LumitexelTile
 from faceskin.model.skin import local_frame
 
 __all__ = [

@@ -73,8 +73,9 @@ import numpy as np
 
 from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
-from faceskin.fit.lumitexels import LumitexelStore, LumitexelTile
+from faceskin.io.lumitexel_store import LumitexelStore
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
+from faceskin.model.lumitexel import LumitexelTile
 
 __all__ = ["METHODS", "OUTLIER_DEG", "NormalResult", "estimate_normals", "normals_from_tile", "angular_error_deg",
            "refine_normals"]

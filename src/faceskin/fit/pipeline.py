@@ -59,7 +59,8 @@ from faceskin.fit import basis as nmf_mod
 from faceskin.fit.bake import bake_maps, flag_lumitexels, surface_albedo
 from faceskin.fit.diffuse import estimate_albedo, interface_reflection, refine_albedo
 from faceskin.fit.distributed import map_tiles
-from faceskin.fit.lumitexels import LumitexelTile, extract_lumitexels, texture_surfels
+from faceskin.fit.lumitexels import extract_lumitexels, texture_surfels
+from faceskin.model.lumitexel import LumitexelTile
 from faceskin.fit.normals import estimate_normals, refine_normals
 from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_systems
 from faceskin.fit.translucency import estimate_translucency

@@ -4,7 +4,7 @@
 * :mod:`~faceskin.geometry.rasterize` -- z-buffer rasterisation of a camera view (the face behind each sample).
 * :mod:`~faceskin.geometry.camera_rays` -- pixel-sample rays of a pinhole camera, float64 triangle hits.
 * :mod:`~faceskin.geometry.subdivision` -- Loop subdivision carrying uvs.
-* :mod:`~faceskin.geometry.surfels` -- per-vertex and per-texel surfels.
+* :mod:`~faceskin.geometry.surfels` -- per-vertex and per-texel surfels (the type: :class:`faceskin.model.surfels.Surfels`).
 * :mod:`~faceskin.geometry.uv_raster` -- the triangle and barycentrics behind each texel of a uv map.
 * :mod:`~faceskin.geometry.parameterize` -- disk uv maps (SLIM, LSCM, Tutte).
 * :mod:`~faceskin.geometry.pushpull` -- splatting and pull-push hole filling.
@@ -15,7 +15,7 @@ from faceskin.geometry.parameterize import ParamResult, check_disk, distortion, 
 from faceskin.geometry.pushpull import fill_holes, push_pull, splat
 from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster, RayHits, interpolate
 from faceskin.geometry.subdivision import loop_subdivide, subdivide_to
-from faceskin.geometry.surfels import Surfels, surfels_from_mesh, surfels_from_texture
+from faceskin.geometry.surfels import surfels_from_mesh, surfels_from_texture
 from faceskin.geometry.topology import (
     connected_components,
     largest_component,
@@ -31,7 +31,6 @@ __all__ = [
     "ParamResult",
     "RayCaster",
     "RayHits",
-    "Surfels",
     "check_disk",
     "connected_components",
     "distortion",

@@ -2,7 +2,7 @@
 
 The paper stores its subdivided scan as an unstructured list of surfels; each
 carries a position, a normal, the area it stands for and its texture
-coordinate. Two ways to make them:
+coordinate (:class:`faceskin.model.surfels.Surfels`). Two ways to make them:
 
 * :func:`surfels_from_mesh` -- one surfel per vertex (the paper's choice after
   Loop subdivision);
@@ -19,8 +19,6 @@ Texel convention (ARCHITECTURE.md, glTF): texel ``(row, col)`` covers
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import igl
 import numpy as np
 
@@ -29,52 +27,11 @@ from faceskin.geometry.raycast import interpolate
 from faceskin.geometry.topology import check_mesh, smooth_vertex_normals
 from faceskin.geometry.uv_raster import check_texture_size, rasterize_uv
 from faceskin.model.mesh import TriMesh
+from faceskin.model.surfels import Surfels
 
-__all__ = ["Surfels", "surfels_from_mesh", "surfels_from_texture"]
+__all__ = ["surfels_from_mesh", "surfels_from_texture"]
 
 _AREA_RULES = ("barycentric", "voronoi")
-
-
-@dataclass(eq=False)
-class Surfels:
-    """An unstructured list of oriented surface samples.
-
-    Attributes
-    ----------
-    position : (N, 3) float64 ndarray, mm
-    normal : (N, 3) float64 ndarray, unit, outward
-    area : (N,) float64 ndarray, mm^2
-        Surface area each surfel stands for; the areas sum to the sampled area.
-    uv : (N, 2) float64 ndarray
-        Texture coordinate (glTF convention); NaN when the mesh has no uvs.
-    face : (N,) int64 ndarray
-        Source triangle of the mesh the surfel lies on.
-    bary : (N, 2) float64 ndarray
-        Position within ``face`` as Embree barycentrics ``(u, v)`` (weights
-        ``1 - u - v, u, v`` of the triangle's corners 0, 1, 2), so per-vertex
-        data can be interpolated with :func:`faceskin.geometry.raycast.interpolate`.
-    """
-
-    position: np.ndarray
-    normal: np.ndarray
-    area: np.ndarray
-    uv: np.ndarray
-    face: np.ndarray
-    bary: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.position.shape[0])
-
-    def subset(self, index: np.ndarray) -> Surfels:
-        """The surfels selected by ``index`` (a bool mask or integer indices)."""
-        return Surfels(
-            position=self.position[index],
-            normal=self.normal[index],
-            area=self.area[index],
-            uv=self.uv[index],
-            face=self.face[index],
-            bary=self.bary[index],
-        )
 
 
 def surfels_from_mesh(mesh: TriMesh, *, area: str = "barycentric", normals: np.ndarray | None = None) -> Surfels:
