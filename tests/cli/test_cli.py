@@ -113,15 +113,6 @@ def test_an_unwritable_output_folder_is_one_line_error(tmp_path, capsys):
     assert blocker.read_text() == "not a folder"  # nothing written over it
 
 
-def test_demo_timing_list_nests_the_basis_refit():
-    """The demo's stage list shows the nested "NMF basis: ..." times inside the stage that holds them (no double count)."""
-    from faceskin.experiments.demo import _timing_text
-
-    text = _timing_text({"lumitexels": 24.0, "NMF basis: data gather": 5.0, "NMF basis: data refit (k=4)": 3.0,
-                         "NMF (k=4) + refit": 106.0, "bake": 6.0})
-    assert text == "lumitexels 24 s, NMF (k=4) + refit 106 s (of which data gather 5 s, data refit (k=4) 3 s), bake 6 s"
-
-
 def test_info_on_a_model_bundle_lists_its_parameters(tmp_path, capsys):
     """``faceskin info`` prints SkinModel.parameters(): every name, its range and the maps' channel means."""
     from faceskin.io.model_bundle import write_model

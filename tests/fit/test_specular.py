@@ -167,7 +167,7 @@ def test_mixed_precision_path_and_float64_fallback():
       fails; elsewhere the mixed-precision answer has the float64 solver's objective;
     * entries ~1e20 (finite, but their squares overflow float32): the float64 path, still scipy's optimum.
     """
-    from faceskin.fit.nnls import _dense_problems, solve_rows
+    from faceskin.fit.nnls import dense_problems, solve_rows
 
     rng = np.random.default_rng(14)
     P, n, K = 40, 90, 14
@@ -175,7 +175,7 @@ def test_mixed_precision_path_and_float64_fallback():
     b = A @ rng.uniform(-0.5, 1.0, K) + 0.1 * rng.standard_normal((P, n))
     mixed = batched_nnls(A, b)
     assert not mixed.float64_gram.any()
-    T, rows, s, y, off, K_ = _dense_problems(A, b, None, None)
+    T, rows, s, y, off, K_ = dense_problems(A, b, None, None)
     pure = solve_rows(T, rows, s, y, off, K_, 1e-10, 3 * K, 1, mixed=False)
     assert pure.float64_gram.all()
     np.testing.assert_allclose(mixed.rnorm**2, pure.rnorm**2, rtol=1e-12)
@@ -184,7 +184,7 @@ def test_mixed_precision_path_and_float64_fallback():
     A9 = _conditioned(rng, 20, 80, 15, 1e9)
     b9 = rng.standard_normal((20, 80))
     res9 = batched_nnls(A9, b9)
-    pure9 = solve_rows(*_dense_problems(A9, b9, None, None), 1e-10, 45, 1, mixed=False)
+    pure9 = solve_rows(*dense_problems(A9, b9, None, None), 1e-10, 45, 1, mixed=False)
     f64 = res9.float64_gram
     assert 0 < f64.sum() < 20  # some, not all (measured 3 of 20)
     np.testing.assert_array_equal(res9.x[f64], pure9.x[f64])  # the fallback is the float64 solver, bit for bit

@@ -8,6 +8,7 @@ integrator of faceskin.render.subsurface on the texel surfels.
 import numpy as np
 import pytest
 from scipy import integrate as sint
+from scipy import ndimage
 
 from faceskin.errors import GeometryError, InputError
 from faceskin.geometry.surfels import surfels_from_texture
@@ -307,7 +308,9 @@ def _diffuse_reference(e, wt, mpt, cov, v, truncate=4.0):
     import math
 
     h, w = cov.shape
-    mpt = df._fill_uncovered(mpt, cov > 0.0)  # uncovered texels take their nearest covered texel's stretch
+    if not np.all(cov > 0.0):  # uncovered texels take their nearest covered texel's stretch
+        _, (ii, jj) = ndimage.distance_transform_edt(cov <= 0.0, return_indices=True)
+        mpt = mpt[ii, jj]
     state = np.concatenate([e * cov[..., None], cov[..., None]], axis=-1)
     acc = np.zeros((h, w, 3))
     prev = 0.0

@@ -183,9 +183,15 @@ def _grid_png(rows: list, out_png: Path, title: str, *, cell: float = 2.6) -> Pa
     return out_png
 
 
-def _timing_text(timings: dict) -> str:
-    """The fit's stage times; the nested "NMF basis: ..." entries (recorded before the stage that holds them) are
-    shown inside it, so that the list adds up."""
+def timing_summary(timings: dict) -> str:
+    """The fit's stage times (``FitResult.timings``, seconds) as one line of the demo's report.
+
+    The nested ``"NMF basis: ..."`` entries (recorded before the stage that holds them) are shown inside
+    it, so that the list adds up:
+
+    >>> timing_summary({"lumitexels": 24.0, "NMF basis: data gather": 5.0, "NMF (k=4) + refit": 106.0})
+    'lumitexels 24 s, NMF (k=4) + refit 106 s (of which data gather 5 s)'
+    """
     parts, nested = [], []
     for name, sec in timings.items():
         if name.startswith("NMF basis:"):
@@ -396,7 +402,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                       "(relit: held-out lights / held-out camera)", errors=k_errors)
         figure_maps(res.model, truth, out / "maps.png", title="fitted maps and ground truth")
     warn = "".join(f"<li>{html.escape(w)}</li>" for w in res.warnings)
-    timing = _timing_text(res.timings)
+    timing = timing_summary(res.timings)
     report.add("Fit of the virtual capture (held-out lights and camera)",
                f"<p>Fitted from {len(hold.train_cameras)} cameras x {len(hold.train_lights)} lights; held out: "
                f"lights {list(hold.lights)} and camera {hold.camera}. Model bundle <code>fit/</code>, "

@@ -92,7 +92,7 @@ from faceskin._parallel import parallel_for, positive_int, resolve_workers
 from faceskin.errors import InputError
 from faceskin.model.checks import as_real
 
-__all__ = ["NNLSResult", "STATUS", "batched_nnls", "check_tolerance", "gram", "load_transposed",
+__all__ = ["NNLSResult", "STATUS", "batched_nnls", "check_tolerance", "dense_problems", "gram", "load_transposed",
            "solve_rows"]
 
 STATUS = {
@@ -935,8 +935,14 @@ def check_tolerance(tol, max_iter, K):
     return tol, positive_int(max_iter, "max_iter")
 
 
-def _dense_problems(A, b, weights, valid):
-    """Validated views and the flat sample layout of a dense batch."""
+def dense_problems(A, b, weights=None, valid=None):
+    """A dense batch ``(A, b, weights, valid)`` of :func:`batched_nnls`, validated, in :func:`solve_rows`'s layout.
+
+    Returns ``(T, rows, s, y, off, K)``, the first six arguments of
+    :func:`solve_rows`: problem ``p`` is rows ``T[rows[q]] * s[q]`` with
+    right-hand sides ``y[q]`` for ``q`` in ``off[p]..off[p+1]`` (``rows`` and
+    ``s`` empty when every sample is used unscaled).
+    """
     A = as_real(A, "A", keep_float32=True)
     b = as_real(b, "b")
     if A.ndim != 3:
@@ -1037,7 +1043,7 @@ def batched_nnls(A, b=None, *, weights=None, valid=None, tol: float = 1e-10, max
         if weights is not None or valid is not None:
             raise InputError("with chunks, pass weights / valid inside each chunk tuple")
         return NNLSResult.concatenate(_iter_chunks(A, tol, max_iter, workers))
-    T, rows, s, y, off, K = _dense_problems(A, b, weights, valid)
+    T, rows, s, y, off, K = dense_problems(A, b, weights, valid)
     tol, max_iter = check_tolerance(tol, max_iter, K)
     return solve_rows(T, rows, s, y, off, K, tol, max_iter, workers)
 
@@ -1050,7 +1056,7 @@ def _iter_chunks(chunks, tol, max_iter, workers) -> Iterator[NNLSResult]:
         if not isinstance(chunk, tuple) or not 2 <= len(chunk) <= 4:
             raise InputError(f"chunk {i} must be a tuple (A_c, b_c[, weights_c[, valid_c]])")
         a_c, b_c, w_c, v_c = (*chunk, None, None)[:4]
-        T, rows, s, y, off, K = _dense_problems(a_c, b_c, w_c, v_c)
+        T, rows, s, y, off, K = dense_problems(a_c, b_c, w_c, v_c)
         if K0 is not None and K != K0:
             raise InputError(f"chunk {i} has {K} columns, earlier chunks {K0}")
         K0 = K

@@ -1,0 +1,21 @@
+"""The demo's report text."""
+
+import re
+
+from faceskin.experiments.demo import timing_summary
+
+
+def test_timing_summary_nests_the_basis_refit():
+    """The stage list shows the nested "NMF basis: ..." times inside the stage that holds them (no double count)."""
+    timings = {"lumitexels": 24.0, "NMF basis: data gather": 5.0, "NMF basis: data refit (k=4)": 3.0,
+               "NMF (k=4) + refit": 106.0, "bake": 6.0}
+    text = timing_summary(timings)
+    assert text == "lumitexels 24 s, NMF (k=4) + refit 106 s (of which data gather 5 s, data refit (k=4) 3 s), bake 6 s"
+    outside = re.sub(r" \(of which .*? s\)", "", text)  # the top-level list adds up to the stages' total
+    top = [float(t) for t in re.findall(r"(\d+) s", outside)]
+    assert sum(top) == sum(v for k, v in timings.items() if not k.startswith("NMF basis:"))
+
+
+def test_timing_summary_keeps_trailing_nested_entries():
+    assert timing_summary({"bake": 6.0, "NMF basis: data gather": 5.0}) == "bake 6 s, data gather 5 s"
+    assert timing_summary({}) == ""
