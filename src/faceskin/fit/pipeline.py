@@ -1,6 +1,6 @@
 """``fit_capture``: a CaptureBundle to a SkinModel, the chain of PAPER.md §2-5, in the paper's order.
 
-Stages, each one pass over the lumitexel store (:class:`~faceskin.fit.lumitexels.LumitexelStore`):
+Stages, each one pass over the lumitexel store (:class:`~faceskin.io.lumitexel_store.LumitexelStore`):
 
 1. *lumitexels* at the bake resolution (texture surfels), streamed from the
    images camera by camera; kept in memory, or on disk in a temporary

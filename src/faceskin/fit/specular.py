@@ -544,7 +544,7 @@ def lumitexel_systems(wi_local, wo_local, reflectance, offsets, basis: BRDFBasis
                       cosine_in_data: bool = False, workers=None, where: str = "") -> LumitexelSystems:
     """The fit systems of lumitexels whose samples are in CSR order (lumitexel ``p``: ``offsets[p]:offsets[p+1]``).
 
-    The layout of a lumitexel tile (:class:`faceskin.fit.lumitexels.LumitexelTile`,
+    The layout of a lumitexel tile (:class:`faceskin.model.lumitexel.LumitexelTile`,
     :class:`faceskin.fit.diffuse.InterfaceReflection`), without padding.
     Arguments as :func:`fit_lumitexels` (``wi_local``, ``wo_local`` (M, 3),
     ``reflectance`` (M,), ``valid`` (M,) bool). Samples with ``valid``
