@@ -390,6 +390,15 @@ def _drop_dependent(G, pidx, start, npass, L, x, inpass, dep_tol):
     return npass
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _empty_active_set(x, inpass, rejected, K):
+    """Lawson-Hanson's start: ``x = 0``, every column in the active (zero) set, none rejected."""
+    for j in range(K):
+        x[j] = 0.0
+        inpass[j] = False
+        rejected[j] = False
+
+
 @numba.njit(cache=True, nogil=True)
 def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w, col_norm, dep_tol):
     """Lawson-Hanson NNLS on the normal equations ``G x = c`` (FNNLS form).
@@ -398,14 +407,8 @@ def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, 
     ``pidx[:npass]`` the passive set in Cholesky order, ``L`` its factor.
     ``dep_tol``: relative Cholesky pivot below which a column is dependent.
     """
-    for j in range(K):
-        x[j] = 0.0
-        inpass[j] = False
-        rejected[j] = False
-    npass = 0
-    n_iter = 0
-    threshold = tol * y_norm
-    converged = False
+    _empty_active_set(x, inpass, rejected, K)
+    npass, n_iter, threshold, converged = 0, 0, tol * y_norm, False
     while n_iter < max_iter:
         # gradient w = c - G x (the negative half-gradient of ||Ax - y||^2)
         for j in range(K):
@@ -500,14 +503,8 @@ def _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, z
     The fallback: no normal equations, so it is as accurate as the QR form.
     Returns ``(npass, n_iter, hit_limit)``.
     """
-    for j in range(K):
-        x[j] = 0.0
-        inpass[j] = False
-        rejected[j] = False
-    npass = 0
-    n_iter = 0
-    threshold = tol * y_norm
-    converged = False
+    _empty_active_set(x, inpass, rejected, K)
+    npass, n_iter, threshold, converged = 0, 0, tol * y_norm, False
     while n_iter < max_iter:
         _residual_gradient(At, yv, nv, K, x, r, w)
         best = _entering_column(w, K, inpass, rejected, col_norm, threshold)

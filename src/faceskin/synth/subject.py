@@ -29,6 +29,7 @@ import numpy as np
 from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.geometry.parameterize import parameterize
 from faceskin.geometry.topology import check_mesh
+from faceskin.io.basis_cache import cached_default_basis
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact
 from faceskin.model.mesh import TriMesh
@@ -76,7 +77,7 @@ def make_subject(
         welded disk). Default: a procedural face.
     basis : BRDFBasis, optional
         Basis of the coefficient maps; default
-        :func:`faceskin.model.library.default_basis` (linear space).
+        :func:`faceskin.io.basis_cache.cached_default_basis` (linear space).
     landmarks : FaceLandmarks, optional
         Of ``mesh``; default: found automatically (or the procedural face's).
     color_map : (H, W, 3) array_like or path, optional
@@ -146,8 +147,6 @@ def make_subject(
         else:
             source["color_map"] = "array"
     if basis is None:
-        from faceskin.io.basis_cache import cached_default_basis  # noqa: PLC0415 (344 MB: only when needed)
-
         basis = cached_default_basis()
     maps = ground_truth_maps(mesh, landmarks, traits, seed=maps_rng, size=size, basis=basis, color_map=color_map)
     provenance = {
