@@ -66,6 +66,7 @@ from faceskin.geometry.camera_rays import refine_hit, sample_direction, sample_p
 from faceskin.geometry.rasterize import CameraRaster, camera_raster, raster_faces
 from faceskin.geometry.topology import mesh_normals
 from faceskin.model.calibration import Camera
+from faceskin.model.checks import broadcast
 from faceskin.model.mesh import TriMesh
 
 __all__ = ["DEFAULT_EPSILON_MM", "RayCaster", "RayHits", "interpolate"]
@@ -352,12 +353,7 @@ class RayCaster:
         p = _as_points(points, "points")
         n = _as_points(normals, "normals")
         e = _as_points(eye_positions, "eye_positions")
-        try:
-            p, n, e = np.broadcast_arrays(p, n, e)
-        except ValueError:
-            raise InputError(
-                f"points {p.shape}, normals {n.shape} and eye_positions {e.shape} do not broadcast"
-            ) from None
+        p, n, e = broadcast(points=p, normals=n, eye_positions=e)
         eps = _check_epsilon(epsilon_mm)
         n = n / np.linalg.norm(n, axis=1, keepdims=True)
         to_eye = e - p
@@ -440,10 +436,7 @@ class RayCaster:
     def _rays(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
         o = _as_points(origins, "origins")
         d = _as_points(directions, "directions")
-        try:
-            o, d = np.broadcast_arrays(o, d)
-        except ValueError:
-            raise InputError(f"origins {o.shape} and directions {d.shape} do not broadcast") from None
+        o, d = broadcast(origins=o, directions=d)
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         if not (length > 0).all():
             raise InputError("ray directions must be non-zero")

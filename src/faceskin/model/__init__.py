@@ -18,7 +18,7 @@ from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'brdf': ('BRDFBasis', 'INTERPOLATIONS', 'N_SAMPLES', 'SPACES', 'as_directions', 'directional_albedo', 'disk_filter', 'halfvector_quadrature', 'hemisphere_quadrature'),
-    'checks': ('as_real', 'finite', 'nonnegative', 'nonnegative_scalar', 'open_unit', 'positive'),
+    'checks': ('as_real', 'broadcast', 'finite', 'nonnegative', 'nonnegative_scalar', 'open_unit', 'positive'),
     'color': ('REC709_LUMINANCE', 'luminance', 'srgb_decode', 'srgb_encode'),
     'dipole': ('ProfileFit', 'coefficients_from_rd_translucency', 'fit_profile', 'radial_profile', 'rd_profile_scalar', 'rd_translucency_from_coefficients', 'reduced_albedo', 'reduced_albedo_from_rd', 'sigma_tr', 'total_diffuse_reflectance'),
     'fresnel': ('A', 'ETA_SKIN', 'check_eta', 'diffuse_fresnel_reflectance', 'diffuse_fresnel_reflectance_exact', 'fr_dielectric_scalar', 'fresnel_reflectance', 'fresnel_reflectance_inside', 'fresnel_transmittance'),

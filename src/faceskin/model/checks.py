@@ -20,7 +20,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 
-__all__ = ["as_real", "finite", "positive", "nonnegative", "nonnegative_scalar", "open_unit"]
+__all__ = ["as_real", "broadcast", "finite", "positive", "nonnegative", "nonnegative_scalar", "open_unit"]
 
 
 def as_real(x, name: str, *, keep_float32: bool = False) -> np.ndarray:
@@ -78,3 +78,16 @@ def nonnegative_scalar(x, name: str, units: str = "") -> float:
     if not math.isfinite(v) or v < 0.0:
         raise InputError(f"{name} must be finite and >= 0{u}, got {x!r}")
     return v
+
+
+def broadcast(**arrays: np.ndarray) -> list[np.ndarray]:
+    """``np.broadcast_arrays`` of the named arrays, in order; InputError naming them and their shapes if they do not.
+
+    >>> [a.shape for a in broadcast(x=np.zeros(3), y=np.zeros((2, 1)))]
+    [(2, 3), (2, 3)]
+    """
+    try:
+        return list(np.broadcast_arrays(*arrays.values()))
+    except ValueError:
+        parts = [f"{name} {np.shape(a)}" for name, a in arrays.items()]
+        raise InputError(f"{', '.join(parts[:-1])} and {parts[-1]} do not broadcast") from None

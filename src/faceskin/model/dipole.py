@@ -41,7 +41,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from faceskin.errors import InputError
-from faceskin.model.checks import as_real
+from faceskin.model.checks import as_real, broadcast
 from faceskin.model.fresnel import ETA_SKIN, A, check_eta
 
 __all__ = [
@@ -71,12 +71,7 @@ def check_coefficients(sigma_s_prime, sigma_a) -> tuple[np.ndarray, np.ndarray]:
     for name, v in (("sigma_s_prime", s), ("sigma_a", a)):
         if not np.all(np.isfinite(v)) or np.any(v < 0.0):
             raise InputError(f"{name} must be finite and >= 0 (mm^-1)")
-    try:
-        s, a = np.broadcast_arrays(s, a)
-    except ValueError:
-        raise InputError(
-            f"sigma_s_prime {s.shape} and sigma_a {a.shape} do not broadcast"
-        ) from None
+    s, a = broadcast(sigma_s_prime=s, sigma_a=a)
     if np.any(s + a <= 0.0):
         raise InputError("sigma_s_prime + sigma_a must be > 0 (the medium has no extinction)")
     return s, a

@@ -53,7 +53,7 @@ from scipy.optimize import nnls
 
 from faceskin.errors import InputError
 from faceskin.model import dipole
-from faceskin.model.checks import as_real, open_unit, positive
+from faceskin.model.checks import as_real, broadcast, open_unit, positive
 from faceskin.model.fresnel import ETA_SKIN, A
 
 __all__ = [
@@ -89,10 +89,7 @@ def check_variances(variances_mm2) -> np.ndarray:
 def _check_rd_translucency(rd, translucency_mm) -> tuple[np.ndarray, np.ndarray]:
     r = open_unit(rd, "rd")
     t = positive(translucency_mm, "translucency_mm")
-    try:
-        r, t = np.broadcast_arrays(r, t)
-    except ValueError:
-        raise InputError(f"rd {r.shape} and translucency_mm {t.shape} do not broadcast") from None
+    r, t = broadcast(rd=r, translucency_mm=t)
     return r, t
 
 

@@ -77,6 +77,11 @@ class ImagerModel:
         return self.full_well_e / (2 ** self.bits - 1)
 
     @property
+    def saturation_count(self) -> int:
+        """ADC count at and above which a sample counts as saturated (one below the top code)."""
+        return (2 ** self.bits - 1) - 1
+
+    @property
     def saturation_radiance(self) -> float:
         """Radiance that fills the well at the shortest exposure."""
         return self.full_well_e / (self.electrons_per_unit * min(self.exposures))
@@ -189,8 +194,7 @@ def dark_sum_cdf(imager: ImagerModel) -> np.ndarray:
     ``S`` is the sum of ``len(exposures)`` independent such counts. The last
     entry is 1 exactly.
     """
-    return _dark_sum_cdf(imager.read_noise_e, imager.gain, len(imager.exposures),
-                         (2 ** imager.bits - 1) - 1)
+    return _dark_sum_cdf(imager.read_noise_e, imager.gain, len(imager.exposures), imager.saturation_count)
 
 
 @functools.lru_cache(maxsize=8)
@@ -248,7 +252,7 @@ def photograph(radiance: np.ndarray, imager: ImagerModel, rng: np.random.Generat
     saturated = np.zeros(r.size // n_channels, dtype=np.bool_)
     _develop_kernel(lit, lam, z, small, pois, z_small, dark_sum_cdf(imager), u, np.float32(imager.read_noise_e ** 2),
                     np.float32(imager.read_noise_e), np.float32(imager.full_well_e), np.float32(imager.gain),
-                    float(imager.gain), np.float32((2 ** imager.bits - 1) - 1), exposures, float(imager.electrons_per_unit),
+                    float(imager.gain), np.float32(imager.saturation_count), exposures, float(imager.electrons_per_unit),
                     float(imager.saturation_radiance), n_channels, merged, saturated)
     return merged.reshape(shape), saturated.reshape(shape[:2] if len(shape) == 3 else shape)
 
