@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from faceskin.errors import InputError
-from faceskin.fit.diffuse import albedo_from_tile, estimate_albedo, interface_reflection
+from faceskin.fit.diffuse import AlbedoOptions, albedo_from_tile, estimate_albedo, interface_reflection
 from faceskin.model.fresnel import fresnel_reflectance, fresnel_transmittance
 
 RNG = np.random.default_rng(3)
@@ -147,6 +147,10 @@ def test_bad_options(make_tile, lumitexels):
             albedo_from_tile(tile, **kw)
     with pytest.raises(InputError, match="LumitexelStore"):
         estimate_albedo(tile)
+    with pytest.raises(InputError, match="no option 'k'"):
+        albedo_from_tile(tile, k=2)
+    opts = AlbedoOptions(discard=0, min_cos=0.3)
+    assert np.array_equal(albedo_from_tile(tile, opts).rd, albedo_from_tile(tile, discard=0, min_cos=0.3).rd, equal_nan=True)
     r = albedo_from_tile(tile)
     with pytest.raises(InputError, match="reduce"):
         interface_reflection(tile, r, reduce="max")

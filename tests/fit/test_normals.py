@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from faceskin.errors import InputError
-from faceskin.fit.normals import angular_error_deg, estimate_normals, normals_from_tile
+from faceskin.fit.normals import NormalOptions, angular_error_deg, estimate_normals, normals_from_tile
 from faceskin.model.fresnel import fresnel_transmittance
 
 RNG = np.random.default_rng(7)
@@ -144,6 +144,21 @@ def test_bad_options(lumitexels, make_tile):
             normals_from_tile(tile, **kw)
     with pytest.raises(InputError, match="LumitexelStore"):
         estimate_normals(tile)
+    with pytest.raises(InputError, match="no option 'sigma'"):
+        normals_from_tile(tile, sigma=1.0)
+    with pytest.raises(InputError, match="NormalOptions"):
+        normals_from_tile(tile, {"method": "paper"})
+
+
+def test_options_object_and_keywords_agree(make_tile):
+    tile = make_tile(_tilted(20, 10, RNG), None, _diffuse())
+    opts = NormalOptions(method="paper", n_brightest=3)
+    a, b = normals_from_tile(tile, opts), normals_from_tile(tile, method="paper", n_brightest=3)
+    assert np.array_equal(a.normal, b.normal) and a.method == "paper"
+    # keywords override the object's fields; the channel default follows the method
+    c = normals_from_tile(tile, opts, method="photometric")
+    assert np.array_equal(c.normal, normals_from_tile(tile).normal)
+    assert NormalOptions(method="paper").channel_index == -1 and NormalOptions().channel_index == -2
 
 
 def _diffuse_and_lobe(rd=0.5, eta=1.3, ks=2.0, alpha=0.05):

@@ -75,6 +75,7 @@ import numpy as np
 from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
 from faceskin.io.lumitexel_store import LumitexelStore
+from faceskin.model.checks import options_with
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
 from faceskin.model.lumitexel import LumitexelTile
 from faceskin.model.skin import local_frame
@@ -82,6 +83,7 @@ from faceskin.model.skin import local_frame
 __all__ = [
     "DISCARD",
     "MIN_COS",
+    "AlbedoOptions",
     "AlbedoResult",
     "InterfaceReflection",
     "albedo_from_tile",
@@ -126,27 +128,59 @@ class AlbedoResult:
         return np.isfinite(self.rd).all(axis=1)
 
 
-def _check(discard, min_cos, min_samples, eta):
-    if isinstance(discard, bool) or not isinstance(discard, (int, float, np.integer, np.floating)):
-        raise InputError(f"discard must be an integer k >= 0 or a fraction in [0, 1), got {discard!r}")
-    if isinstance(discard, (int, np.integer)):
-        if discard < 0:
-            raise InputError(f"discard (the k smallest samples) must be >= 0, got {discard}")
-        k, frac = int(discard), -1.0
-    else:
-        frac = float(discard)
-        if not 0.0 <= frac < 1.0:
-            raise InputError(f"a fractional discard must lie in [0, 1), got {frac}")
-        k = -1
-    min_cos = float(min_cos)
-    if not 0.0 <= min_cos < 1.0:
-        raise InputError(f"min_cos must lie in [0, 1), got {min_cos}")
-    if isinstance(min_samples, bool) or int(min_samples) != min_samples or int(min_samples) < 1:
-        raise InputError(f"min_samples must be an integer >= 1, got {min_samples!r}")
-    eta = float(eta)
-    if not (np.isfinite(eta) and eta > 0):
-        raise InputError(f"eta must be finite and > 0, got {eta}")
-    return k, frac, min_cos, int(min_samples), eta
+@dataclass(frozen=True)
+class AlbedoOptions:
+    """The options of the stable-minimum albedo estimate, checked on construction.
+
+    Attributes
+    ----------
+    eta : float
+        Relative index of refraction (``ETA_SKIN`` = 1.3).
+    discard : int or float
+        Integer ``k``: drop the ``k`` smallest ratios; float in [0, 1): drop
+        that fraction of them (``floor(discard * n_used)``). Default
+        ``DISCARD`` = 0.05 (module docstring).
+    min_cos : float
+        Grazing threshold on ``cos_i`` and ``cos_o`` (``MIN_COS`` = 0.5).
+    min_samples : int
+        Fewer usable samples than this: NaN (4).
+    """
+
+    eta: float = ETA_SKIN
+    discard: float | int = DISCARD
+    min_cos: float = MIN_COS
+    min_samples: int = 4
+
+    def __post_init__(self):
+        discard = self.discard
+        if isinstance(discard, bool) or not isinstance(discard, (int, float, np.integer, np.floating)):
+            raise InputError(f"discard must be an integer k >= 0 or a fraction in [0, 1), got {discard!r}")
+        if isinstance(discard, (int, np.integer)):
+            if discard < 0:
+                raise InputError(f"discard (the k smallest samples) must be >= 0, got {discard}")
+            discard = int(discard)
+        elif not 0.0 <= float(discard) < 1.0:
+            raise InputError(f"a fractional discard must lie in [0, 1), got {float(discard)}")
+        else:
+            discard = float(discard)
+        min_cos = float(self.min_cos)
+        if not 0.0 <= min_cos < 1.0:
+            raise InputError(f"min_cos must lie in [0, 1), got {min_cos}")
+        m = self.min_samples
+        if isinstance(m, bool) or int(m) != m or int(m) < 1:
+            raise InputError(f"min_samples must be an integer >= 1, got {m!r}")
+        eta = float(self.eta)
+        if not (np.isfinite(eta) and eta > 0):
+            raise InputError(f"eta must be finite and > 0, got {eta}")
+        for name, value in (("discard", discard), ("min_cos", min_cos), ("min_samples", int(m)), ("eta", eta)):
+            object.__setattr__(self, name, value)
+
+    @property
+    def discard_k_frac(self) -> tuple[int, float]:
+        """The kernel's ``(k, frac)``: one of them is -1 (unused)."""
+        if isinstance(self.discard, int):
+            return self.discard, -1.0
+        return -1, self.discard
 
 
 def _normals_for(store_normals: np.ndarray, normals, n: int) -> np.ndarray:
@@ -162,33 +196,20 @@ def _normals_for(store_normals: np.ndarray, normals, n: int) -> np.ndarray:
     return np.ascontiguousarray(nn / length)
 
 
-def estimate_albedo(
-    store: LumitexelStore,
-    *,
-    normals=None,
-    eta: float = ETA_SKIN,
-    discard: float | int = DISCARD,
-    min_cos: float = MIN_COS,
-    min_samples: int = 4,
-) -> AlbedoResult:
+def estimate_albedo(store: LumitexelStore, options: AlbedoOptions | None = None, /, *, normals=None,
+                    **overrides) -> AlbedoResult:
     """Diffuse albedo ``Rd`` of every surfel: a stable minimum over its lumitexel (PAPER.md §3).
 
     Parameters
     ----------
     store : LumitexelStore
+    options : AlbedoOptions, optional
+        Default ``AlbedoOptions()``.
     normals : (N, 3) ndarray or NormalResult, optional, keyword-only
         Fine-scale normals (:func:`faceskin.fit.normals.estimate_normals`);
         default: the scan's smooth normals.
-    eta : float, keyword-only
-        Relative index of refraction (1.3).
-    discard : int or float, keyword-only
-        Integer ``k``: drop the ``k`` smallest ratios; float in [0, 1): drop
-        that fraction of them (``floor(discard * n_used)``). Default
-        ``DISCARD`` = 0.05 (module docstring).
-    min_cos : float, keyword-only
-        Grazing threshold on ``cos_i`` and ``cos_o`` (``MIN_COS`` = 0.5).
-    min_samples : int, keyword-only
-        Fewer usable samples than this: NaN (4).
+    **overrides
+        Fields of :class:`AlbedoOptions` to change, e.g. ``discard=0``.
 
     Returns
     -------
@@ -196,40 +217,34 @@ def estimate_albedo(
     """
     if not isinstance(store, LumitexelStore):
         raise InputError(f"estimate_albedo needs a LumitexelStore, got {type(store).__name__}")
+    opts = options_with(AlbedoOptions, options, overrides)
     nrm = _normals_for(store.surfels.normal, normals, store.n_surfels)
-    k, frac, min_cos, min_samples, eta = _check(discard, min_cos, min_samples, eta)
     rd = np.full((store.n_surfels, 3), np.nan)
     n_used = np.zeros(store.n_surfels, np.int64)
     for tile in store.tiles():
         s = slice(tile.start, tile.stop)
-        rd[s], n_used[s] = _albedo_tile(tile, nrm[s], k, frac, min_cos, min_samples, eta)
-    return AlbedoResult(rd=rd, n_used=n_used, normal=nrm, discard=discard, min_cos=min_cos, eta=eta)
+        rd[s], n_used[s] = _albedo_tile(tile, nrm[s], opts)
+    return AlbedoResult(rd=rd, n_used=n_used, normal=nrm, discard=opts.discard, min_cos=opts.min_cos, eta=opts.eta)
 
 
-def albedo_from_tile(
-    tile: LumitexelTile,
-    *,
-    normals=None,
-    eta: float = ETA_SKIN,
-    discard: float | int = DISCARD,
-    min_cos: float = MIN_COS,
-    min_samples: int = 4,
-) -> AlbedoResult:
+def albedo_from_tile(tile: LumitexelTile, options: AlbedoOptions | None = None, /, *, normals=None,
+                     **overrides) -> AlbedoResult:
     """:func:`estimate_albedo` of one tile (``normals``: ``(n, 3)`` for the tile's surfels)."""
     if not isinstance(tile, LumitexelTile):
         raise InputError(f"albedo_from_tile needs a LumitexelTile, got {type(tile).__name__}")
+    opts = options_with(AlbedoOptions, options, overrides)
     nrm = _normals_for(tile.normal, normals, tile.n_surfels)
-    k, frac, min_cos, min_samples, eta = _check(discard, min_cos, min_samples, eta)
-    rd, n_used = _albedo_tile(tile, nrm, k, frac, min_cos, min_samples, eta)
-    return AlbedoResult(rd=rd, n_used=n_used, normal=nrm, discard=discard, min_cos=min_cos, eta=eta)
+    rd, n_used = _albedo_tile(tile, nrm, opts)
+    return AlbedoResult(rd=rd, n_used=n_used, normal=nrm, discard=opts.discard, min_cos=opts.min_cos, eta=opts.eta)
 
 
-def _albedo_tile(tile, nrm, k, frac, min_cos, min_samples, eta):
+def _albedo_tile(tile, nrm, opts: AlbedoOptions):
+    k, frac = opts.discard_k_frac
     rd = np.full((tile.n_surfels, 3), np.nan)
     n_used = np.zeros(tile.n_surfels, np.int64)
     _stable_min_kernel(np.asarray(tile.offsets, np.int64), np.asarray(tile.fr_cos, np.float64),
-                       np.ascontiguousarray(tile.wi), np.ascontiguousarray(tile.wo), nrm, eta, min_cos, k, frac,
-                       min_samples, rd, n_used)
+                       np.ascontiguousarray(tile.wi), np.ascontiguousarray(tile.wo), nrm, opts.eta, opts.min_cos, k,
+                       frac, opts.min_samples, rd, n_used)
     return rd, n_used
 
 

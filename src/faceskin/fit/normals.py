@@ -74,10 +74,11 @@ import numpy as np
 from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
 from faceskin.io.lumitexel_store import LumitexelStore
+from faceskin.model.checks import options_with
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
 from faceskin.model.lumitexel import LumitexelTile
 
-__all__ = ["METHODS", "OUTLIER_DEG", "NormalResult", "estimate_normals", "normals_from_tile", "angular_error_deg",
+__all__ = ["METHODS", "OUTLIER_DEG", "NormalOptions", "NormalResult", "estimate_normals", "normals_from_tile", "angular_error_deg",
            "refine_normals"]
 
 METHODS = ("photometric", "paper")
@@ -127,68 +128,86 @@ def angular_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)))
 
 
-def _check_options(method, outlier_deg, min_cameras, n_brightest, min_cos, iterations, channel, eta):
-    if method not in METHODS:
-        raise InputError(f"method must be one of {METHODS}, got {method!r}")
-    if channel is None:
-        channel = "chromatic" if method == "photometric" else "mean"
-    outlier_deg = float(outlier_deg)
-    if not 0.0 < outlier_deg <= 180.0:
-        raise InputError(f"outlier_deg must lie in (0, 180], got {outlier_deg}")
-    if isinstance(min_cameras, bool) or int(min_cameras) != min_cameras or int(min_cameras) < 1:
-        raise InputError(f"min_cameras must be an integer >= 1, got {min_cameras!r}")
-    if isinstance(n_brightest, bool) or int(n_brightest) != n_brightest or int(n_brightest) < 1:
-        raise InputError(f"n_brightest must be an integer >= 1, got {n_brightest!r}")
-    min_cos = float(min_cos)
-    if not -1.0 <= min_cos < 1.0:
-        raise InputError(f"min_cos must lie in [-1, 1), got {min_cos}")
-    if isinstance(iterations, bool) or int(iterations) != iterations or int(iterations) < 1:
-        raise InputError(f"iterations must be an integer >= 1, got {iterations!r}")
-    if channel not in _CHANNELS:
-        raise InputError(f"channel must be one of {tuple(_CHANNELS)}, got {channel!r}")
-    eta = float(eta)
-    if not (np.isfinite(eta) and eta > 0):
-        raise InputError(f"eta must be finite and > 0, got {eta}")
-    return outlier_deg, int(min_cameras), int(n_brightest), min_cos, int(iterations), _CHANNELS[channel], eta
+def _count(value, name: str) -> int:
+    if isinstance(value, bool) or int(value) != value or int(value) < 1:
+        raise InputError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
 
 
-def estimate_normals(
-    store: LumitexelStore,
-    *,
-    method: str = "photometric",
-    outlier_deg: float = OUTLIER_DEG,
-    min_cameras: int = 2,
-    n_brightest: int = 4,
-    min_cos: float = 0.2,
-    iterations: int = 3,
-    channel: str | None = None,
-    eta: float = ETA_SKIN,
-) -> NormalResult:
+@dataclass(frozen=True)
+class NormalOptions:
+    """The options of the normal estimators, checked on construction.
+
+    Attributes
+    ----------
+    method : {"photometric", "paper"}
+        See the module docstring (default ``"photometric"``).
+    outlier_deg : float
+        Outlier threshold across cameras, degrees (``OUTLIER_DEG`` = 15).
+    min_cameras : int
+        Cameras needed; fewer: the scan's normal, flagged (2).
+    n_brightest : int
+        ``"paper"``: samples interpolated per camera (4).
+    min_cos : float
+        ``"photometric"``: samples with ``n . wi`` at or below this are not used (0.2).
+    iterations : int
+        ``"photometric"``: Fresnel re-weighting passes (3).
+    channel : {"chromatic", "mean", "red", "green", "blue"} or None
+        The per-sample signal: ``"chromatic"`` (the default of
+        ``"photometric"``) the specular-free diffuse shading of the dichromatic
+        model (module docstring); ``"mean"`` (the default of ``"paper"``, whose
+        brightest samples must include the highlight) the mean of ``fr_cos``
+        over RGB; or one channel. None: the method's default.
+    eta : float
+        Relative index of refraction of the skin (``ETA_SKIN`` = 1.3).
+    """
+
+    method: str = "photometric"
+    outlier_deg: float = OUTLIER_DEG
+    min_cameras: int = 2
+    n_brightest: int = 4
+    min_cos: float = 0.2
+    iterations: int = 3
+    channel: str | None = None
+    eta: float = ETA_SKIN
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise InputError(f"method must be one of {METHODS}, got {self.method!r}")
+        outlier_deg = float(self.outlier_deg)
+        if not 0.0 < outlier_deg <= 180.0:
+            raise InputError(f"outlier_deg must lie in (0, 180], got {outlier_deg}")
+        min_cos = float(self.min_cos)
+        if not -1.0 <= min_cos < 1.0:
+            raise InputError(f"min_cos must lie in [-1, 1), got {min_cos}")
+        if self.channel is not None and self.channel not in _CHANNELS:
+            raise InputError(f"channel must be one of {tuple(_CHANNELS)}, got {self.channel!r}")
+        eta = float(self.eta)
+        if not (np.isfinite(eta) and eta > 0):
+            raise InputError(f"eta must be finite and > 0, got {eta}")
+        for name, value in (("outlier_deg", outlier_deg), ("min_cos", min_cos), ("eta", eta),
+                            ("min_cameras", _count(self.min_cameras, "min_cameras")),
+                            ("n_brightest", _count(self.n_brightest, "n_brightest")),
+                            ("iterations", _count(self.iterations, "iterations"))):
+            object.__setattr__(self, name, value)
+
+    @property
+    def channel_index(self) -> int:
+        """The kernel's code of the signal: -2 chromatic, -1 the RGB mean, 0-2 one channel."""
+        channel = self.channel or ("chromatic" if self.method == "photometric" else "mean")
+        return _CHANNELS[channel]
+
+
+def estimate_normals(store: LumitexelStore, options: NormalOptions | None = None, /, **overrides) -> NormalResult:
     """Object-space normals of every surfel of a lumitexel store (PAPER.md §3).
 
     Parameters
     ----------
     store : LumitexelStore
-    method : {"photometric", "paper"}, keyword-only
-        See the module docstring (default ``"photometric"``).
-    outlier_deg : float, keyword-only
-        Outlier threshold across cameras, degrees (``OUTLIER_DEG`` = 15).
-    min_cameras : int, keyword-only
-        Cameras needed; fewer: the scan's normal, flagged (2).
-    n_brightest : int, keyword-only
-        ``"paper"``: samples interpolated per camera (4).
-    min_cos : float, keyword-only
-        ``"photometric"``: samples with ``n . wi`` at or below this are not used (0.2).
-    iterations : int, keyword-only
-        ``"photometric"``: Fresnel re-weighting passes (3).
-    channel : {"chromatic", "mean", "red", "green", "blue"}, optional, keyword-only
-        The per-sample signal: ``"chromatic"`` (default of ``"photometric"``)
-        the specular-free diffuse shading of the dichromatic model (module
-        docstring); ``"mean"`` (default of ``"paper"``, whose brightest
-        samples must include the highlight) the mean of ``fr_cos`` over RGB;
-        or one channel.
-    eta : float, keyword-only
-        Relative index of refraction of the skin (1.3).
+    options : NormalOptions, optional
+        Default ``NormalOptions()``.
+    **overrides
+        Fields of :class:`NormalOptions` to change, e.g. ``method="paper"``.
 
     Returns
     -------
@@ -196,37 +215,25 @@ def estimate_normals(
     """
     if not isinstance(store, LumitexelStore):
         raise InputError(f"estimate_normals needs a LumitexelStore, got {type(store).__name__}")
+    opts = options_with(NormalOptions, options, overrides)
     n = store.n_surfels
     out = NormalResult(normal=store.surfels.normal.copy(), n_cameras=np.zeros(n, np.int64),
                        n_estimates=np.zeros(n, np.int64), fallback=np.ones(n, bool),
-                       spread_deg=np.full(n, np.nan), method=method, outlier_deg=float(outlier_deg))
+                       spread_deg=np.full(n, np.nan), method=opts.method, outlier_deg=opts.outlier_deg)
     for tile in store.tiles():
-        r = normals_from_tile(tile, method=method, outlier_deg=outlier_deg, min_cameras=min_cameras,
-                              n_brightest=n_brightest, min_cos=min_cos, iterations=iterations, channel=channel,
-                              eta=eta)
+        r = normals_from_tile(tile, opts)
         s = slice(tile.start, tile.stop)
         out.normal[s], out.n_cameras[s], out.n_estimates[s] = r.normal, r.n_cameras, r.n_estimates
         out.fallback[s], out.spread_deg[s] = r.fallback, r.spread_deg
     return out
 
 
-def normals_from_tile(
-    tile: LumitexelTile,
-    *,
-    method: str = "photometric",
-    outlier_deg: float = OUTLIER_DEG,
-    min_cameras: int = 2,
-    n_brightest: int = 4,
-    min_cos: float = 0.2,
-    iterations: int = 3,
-    channel: str | None = None,
-    eta: float = ETA_SKIN,
-) -> NormalResult:
-    """The normals of one tile's surfels (same options as :func:`estimate_normals`)."""
+def normals_from_tile(tile: LumitexelTile, options: NormalOptions | None = None, /, **overrides) -> NormalResult:
+    """The normals of one tile's surfels (the options of :func:`estimate_normals`)."""
     if not isinstance(tile, LumitexelTile):
         raise InputError(f"normals_from_tile needs a LumitexelTile, got {type(tile).__name__}")
-    outlier_deg, min_cameras, n_brightest, min_cos, iterations, ch, eta = _check_options(
-        method, outlier_deg, min_cameras, n_brightest, min_cos, iterations, channel, eta)
+    opts = options_with(NormalOptions, options, overrides)
+    ch = opts.channel_index
     fr = np.asarray(tile.fr_cos, dtype=np.float64)
     if ch == -2:
         y = _specular_free(np.asarray(tile.offsets, np.int64), fr)
@@ -242,11 +249,11 @@ def normals_from_tile(
     spread = np.full(n, np.nan)
     _normals_kernel(np.asarray(tile.offsets, np.int64), np.asarray(tile.camera, np.int64), y,
                     np.ascontiguousarray(tile.wi), np.ascontiguousarray(tile.wo),
-                    np.ascontiguousarray(tile.normal, dtype=np.float64), method == "paper", n_brightest, min_cos,
-                    iterations, eta, np.cos(np.radians(outlier_deg)), min_cameras,
+                    np.ascontiguousarray(tile.normal, dtype=np.float64), opts.method == "paper", opts.n_brightest,
+                    opts.min_cos, opts.iterations, opts.eta, np.cos(np.radians(opts.outlier_deg)), opts.min_cameras,
                     normal, n_cam, n_est, fallback, spread)
     return NormalResult(normal=normal, n_cameras=n_cam, n_estimates=n_est, fallback=fallback, spread_deg=spread,
-                        method=method, outlier_deg=outlier_deg)
+                        method=opts.method, outlier_deg=opts.outlier_deg)
 
 
 @numba.njit(cache=True)

@@ -14,13 +14,16 @@ faceskin.errors.InputError: sigma must be > 0
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from faceskin.errors import InputError
 
-__all__ = ["as_real", "broadcast", "finite", "positive", "nonnegative", "nonnegative_scalar", "open_unit"]
+__all__ = [
+    "as_real", "broadcast", "finite", "positive", "nonnegative", "nonnegative_scalar", "open_unit", "options_with",
+]
 
 
 def as_real(x, name: str, *, keep_float32: bool = False) -> np.ndarray:
@@ -91,3 +94,21 @@ def broadcast(**arrays: np.ndarray) -> list[np.ndarray]:
     except ValueError:
         parts = [f"{name} {np.shape(a)}" for name, a in arrays.items()]
         raise InputError(f"{', '.join(parts[:-1])} and {parts[-1]} do not broadcast") from None
+
+
+def options_with(cls: type, options, overrides: dict):
+    """``options`` (an instance of the dataclass ``cls``; None: ``cls()``) with the fields in ``overrides`` changed.
+
+    The one way a function that takes an options object also takes its fields
+    as keywords; an unknown field or a wrong type is an InputError naming it.
+    """
+    if options is None:
+        options = cls()
+    elif not isinstance(options, cls):
+        raise InputError(f"options must be a {cls.__name__}, got {type(options).__name__}")
+    if not overrides:
+        return options
+    unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise InputError(f"{cls.__name__} has no option {', '.join(map(repr, unknown))}")
+    return dataclasses.replace(options, **overrides)
