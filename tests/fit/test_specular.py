@@ -202,7 +202,7 @@ def test_float64_stage_repairs_a_wrong_float32_active_set():
     Warm starts: the optimum's passive set with half its columns removed and three wrong ones added
     (positive values), and an all-positive start; the float64 stage must add, drop and verify.
     """
-    from faceskin.fit.nnls import _kkt_violation, _lh_exact
+    from faceskin.fit.nnls import warm_started_nnls
 
     rng = np.random.default_rng(15)
     P, n, K = 30, 120, 12
@@ -210,13 +210,8 @@ def test_float64_stage_repairs_a_wrong_float32_active_set():
     b = np.einsum("pnk,pk->pn", A, np.where(rng.random((P, K)) < 0.5, 0.0, rng.uniform(0.1, 1.0, (P, K))))
     b += 0.05 * rng.standard_normal((P, n))
     x_ref, f_ref = _scipy(A, b)
-    kp = (K + 1 + 3) // 4 * 4
     n_added = n_dropped = 0
     for p in range(P):
-        At = np.zeros((kp, n))
-        At[:K] = A[p].T
-        At[K] = b[p]
-        col_norm = np.linalg.norm(A[p], axis=0)
         for start in ("wrong", "all"):
             x = np.where(x_ref[p] > 0, x_ref[p], 0.0)
             if start == "wrong":
@@ -228,20 +223,18 @@ def test_float64_stage_repairs_a_wrong_float32_active_set():
                 x = np.full(K, 0.3)
             n_added += int(np.sum((x == 0) & (x_ref[p] > 0)))
             n_dropped += int(np.sum((x > 0) & (x_ref[p] == 0)))
-            bufs = dict(pidx=np.empty(K, np.int64), inpass=np.empty(K, bool), rejected=np.empty(K, bool),
-                        L=np.zeros((K + 1, K)), z=np.empty(2 * K), g=np.empty(K), r=np.empty(n), G64=np.empty((K, K)),
-                        c64=np.empty(K), have=np.empty(K, bool), hv=np.empty(K + 1, np.int64))
-            npass, n_iter, limit, f, y_norm = _lh_exact(At, n, K, 1e-10, 3 * K, x, bufs["pidx"], bufs["inpass"],
-                                                        bufs["rejected"], bufs["L"], bufs["z"], bufs["g"],
-                                                        bufs["r"], bufs["G64"], bufs["c64"], bufs["have"],
-                                                        bufs["hv"], col_norm)
-            assert not limit
-            assert _kkt_violation(bufs["g"], x, K, col_norm, y_norm) <= 1e-8
-            assert (x >= 0).all()
-            f_true = np.sum((A[p] @ x - b[p]) ** 2)
-            np.testing.assert_allclose(f, f_true, rtol=1e-10)
+            r = warm_started_nnls(A[p], b[p], x)
+            assert not r.hit_limit
+            assert r.kkt_violation <= 1e-8
+            assert (r.x >= 0).all()
+            f_true = np.sum((A[p] @ r.x - b[p]) ** 2)
+            np.testing.assert_allclose(r.objective, f_true, rtol=1e-10)
             assert abs(f_true - f_ref[p]) <= 1e-9 * f_ref[p]
     assert n_added > 30 and n_dropped > 30  # the starts really were wrong
+    with pytest.raises(InputError, match="x0"):
+        warm_started_nnls(A[0], b[0], -np.ones(K))
+    with pytest.raises(InputError, match="shape"):
+        warm_started_nnls(A[0], b[0, :-1], np.ones(K))
 
 
 def test_bad_input_raises_typed_errors():

@@ -119,7 +119,7 @@ def test_rewrite_replaces_the_bundle(tmp_path, model, monkeypatch):
     other = make_model(1)
     write_model(p, other)  # renameat2 exchange where available
     assert_same_model(other, read_model(p))
-    monkeypatch.setattr(atomic, "_exchange", lambda a, b: False)  # the two-rename path
+    monkeypatch.setattr(atomic, "exchange_paths", lambda a, b: False)  # the two-rename path
     write_model(p, model)
     assert_same_model(model, read_model(p))
     assert _siblings(p) == []
@@ -350,7 +350,7 @@ if mode == "midway":             # killed while writing the maps
         return real(*a, **k)
     mb.write_channels = dying
 elif mode == "window":           # killed between the two renames of the fallback commit
-    at._exchange = lambda a, b: False
+    at.exchange_paths = lambda a, b: False
     real_rename = os.rename
     def rename(a, b):
         real_rename(a, b)
@@ -390,7 +390,7 @@ def test_killed_writer(tmp_path, model, mode, expect):
 def test_live_writers_temporaries_are_left_alone(tmp_path, model):
     p = tmp_path / "m"
     write_model(p, model)
-    live = tmp_path / f".m.tmp-{atomic._host()}-{os.getpid()}-0123abcd"  # this process: alive
+    live = atomic.temp_sibling(p)  # this process: alive
     live.mkdir()
     other_host = tmp_path / f".m.tmp-otherhost-1-0123abcd"
     other_host.mkdir()

@@ -190,10 +190,10 @@ def test_evaluate_input_errors(basis):
         basis.gather(bad, wi)
 
 
-def test_bin_centre_pairs_match_halfdiff():
+def test_scalar_bin_pairs_match_the_array_form():
     rows = np.random.default_rng(6).choice(N, 3000, replace=False)
     wi, wo = hd.merl_bin_directions(0.0)
-    got = np.array([brdf._bin_centre_pair(int(b)) for b in rows])
+    got = np.array([hd.merl_bin_pair_one(int(b)) for b in rows])
     np.testing.assert_allclose(got[:, :3], wi[rows], atol=1e-12)
     np.testing.assert_allclose(got[:, 3:], wo[rows], atol=1e-12)
 

@@ -16,7 +16,7 @@ from scipy import special
 from faceskin.errors import FaceskinError, InputError
 from faceskin.model import dipole
 from faceskin.model.fresnel import A, fresnel_transmittance
-from faceskin.render import _dipole_kernels as dk
+from faceskin.model import dipole_kernels as dk
 from faceskin.render import subsurface as ss
 
 # skin-like: Weyrich et al. 2006 Table 2 cheek means (1/sigma_tr) and plausible Rd

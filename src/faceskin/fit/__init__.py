@@ -26,7 +26,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'input_report': ('INPUT_COUNT_FIELDS', 'NAN_WARN_FRACTION', 'SATURATED_LIGHT_FRACTION', 'bad_input_report'),
     'lumitexel_sampling': ('CAM_OK', 'EDGE', 'EDGE_FACTOR', 'NOT_FACING', 'OCCLUDED', 'OUT_OF_FRAME', 'bad_pixels', 'bilinear_samples', 'camera_status', 'sample_image'),
     'lumitexels': ('FILTERS', 'SATURATION_RTOL', 'extract_lumitexels', 'subdivided_surfels', 'texture_surfels'),
-    'nnls': ('NNLSResult', 'STATUS', 'batched_nnls', 'check_tolerance', 'dense_problems', 'gram', 'load_transposed', 'solve_rows'),
+    'nnls': ('NNLSResult', 'STATUS', 'WarmStart', 'batched_nnls', 'check_tolerance', 'dense_problems', 'gram', 'load_transposed', 'solve_rows', 'warm_started_nnls'),
     'normals': ('METHODS', 'NormalOptions', 'NormalResult', 'OUTLIER_DEG', 'angular_error_deg', 'estimate_normals', 'normals_from_tile', 'refine_normals'),
     'pipeline': ('FULL_BASIS', 'FitOptions', 'FitResult', 'NORMAL_FILLS', 'bake_normals', 'fit_capture', 'subset_capture'),
     'specular': ('LumitexelFit', 'LumitexelSystems', 'fit_lumitexels', 'fit_lumitexels_csr', 'gram_systems', 'iter_fit_lumitexels', 'lumitexel_systems'),

@@ -90,10 +90,10 @@ import numpy as np
 
 from faceskin._parallel import parallel_for, positive_int, resolve_workers
 from faceskin.errors import InputError
-from faceskin.model.checks import as_real
+from faceskin.model.checks import as_real, finite, nonnegative
 
-__all__ = ["NNLSResult", "STATUS", "batched_nnls", "check_tolerance", "dense_problems", "gram", "load_transposed",
-           "solve_rows"]
+__all__ = ["NNLSResult", "STATUS", "WarmStart", "batched_nnls", "check_tolerance", "dense_problems", "gram",
+           "load_transposed", "solve_rows", "warm_started_nnls"]
 
 STATUS = {
     0: "converged (normal equations)",
@@ -342,6 +342,14 @@ def _entering_column(w, K, inpass, rejected, col_norm, threshold):
 
 
 @numba.njit(cache=True, nogil=True)
+def _enter(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol):  # pragma: no cover
+    """Column ``best`` (already appended to the factor ``L``) enters the passive set; then the inner loop."""
+    pidx[npass] = best
+    inpass[best] = True
+    return _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass + 1, best, n_iter, max_iter, dep_tol)
+
+
+@numba.njit(cache=True, nogil=True)
 def _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol):
     """Lawson-Hanson's inner loop on the passive set ``pidx[:npass]`` (factor ``L`` of ``G_PP``).
 
@@ -425,11 +433,7 @@ def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, 
         if _chol_append(G, pidx, npass, L, best, dep_tol) <= dep_tol:
             rejected[best] = True  # (numerically) in the span of the passive columns
             continue
-        pidx[npass] = best
-        inpass[best] = True
-        npass += 1
-        npass, n_iter = _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter,
-                                    dep_tol)
+        npass, n_iter = _enter(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol)
     return npass, n_iter, not converged
 
 
@@ -715,11 +719,8 @@ def _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G
         if not added:
             converged = True
             break
-        pidx[npass] = best
-        inpass[best] = True
-        npass += 1
-        npass, n_iter = _inner_loop(G64, c64, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter,
-                                    _DEP_TOL)
+        npass, n_iter = _enter(G64, c64, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter,
+                               _DEP_TOL)
     return npass, n_iter, not converged, f, y_norm
 
 
@@ -1059,6 +1060,75 @@ def _iter_chunks(chunks, tol, max_iter, workers) -> Iterator[NNLSResult]:
         K0 = K
         tl, mi = check_tolerance(tol, max_iter, K)
         yield solve_rows(T, rows, s, y, off, K, tl, mi, workers, what=f"A (chunk {i})")
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """The result of :func:`warm_started_nnls`.
+
+    Attributes
+    ----------
+    x : (K,) float64
+        The solution.
+    objective : float
+        ``||A x - b||^2``, computed in float64 from ``A`` itself.
+    kkt_violation : float
+        Largest relative violation of the KKT conditions, ``max_j |g_j| / (||a_j|| ||b||)``
+        over the free variables and ``max_j g_j / (||a_j|| ||b||)`` over the bound ones
+        (``g = A^T (b - A x)``); 0 at the optimum.
+    n_iter : int
+        Active-set iterations.
+    hit_limit : bool
+        ``max_iter`` was reached before the KKT test passed.
+    """
+
+    x: np.ndarray
+    objective: float
+    kkt_violation: float
+    n_iter: int
+    hit_limit: bool
+
+
+def warm_started_nnls(A, b, x0, *, tol: float = 1e-10, max_iter: int | None = None) -> WarmStart:
+    """One NNLS problem ``argmin_{x >= 0} ||A x - b||``, started from ``x0``.
+
+    The second stage of the mixed-precision solver (module docstring), which
+    :func:`batched_nnls` starts from its float32 pass: Lawson-Hanson in float64
+    with the positive entries of ``x0`` as the first passive set, one
+    corrected semi-normal-equations step per iteration (Björck 1987) and the
+    exact gradient. Columns are added and dropped until the KKT conditions
+    hold, so a wrong start costs iterations, not accuracy. For refits that
+    start from a previous solution.
+
+    Parameters
+    ----------
+    A : (n, K) array_like
+    b : (n,) array_like
+    x0 : (K,) array_like
+        Non-negative start.
+    tol, max_iter : as :func:`batched_nnls`.
+    """
+    A = finite(A, "A")
+    if A.ndim != 2 or A.shape[0] < 1 or A.shape[1] < 1:
+        raise InputError(f"A must be a non-empty (n, K) matrix, got shape {A.shape}")
+    n, K = A.shape
+    b = finite(b, "b")
+    x = nonnegative(x0, "x0").copy()
+    if b.shape != (n,) or x.shape != (K,):
+        raise InputError(f"b must have shape ({n},) and x0 ({K},), got {b.shape} and {x.shape}")
+    tol, max_iter = check_tolerance(tol, max_iter, K)
+    kp = (K + 1 + 3) // 4 * 4
+    At = np.zeros((kp, n))
+    At[:K] = A.T
+    At[K] = b
+    col_norm = np.linalg.norm(A, axis=0)
+    g = np.empty(K)
+    _, n_iter, limit, f, y_norm = _lh_exact(
+        At, n, K, tol, max_iter, x, np.empty(K, np.int64), np.empty(K, bool), np.empty(K, bool), np.zeros((K + 1, K)),
+        np.empty(2 * K), g, np.empty(n), np.empty((K, K)), np.empty(K), np.empty(K, bool), np.empty(K + 1, np.int64),
+        col_norm)
+    return WarmStart(x=x, objective=float(f), kkt_violation=float(_kkt_violation(g, x, K, col_norm, y_norm)),
+                     n_iter=int(n_iter), hit_limit=bool(limit))
 
 
 # ------------------------------------------------------- lumitexel system ---

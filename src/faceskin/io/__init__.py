@@ -18,7 +18,7 @@ Modules with public names (imported on first use):
 from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    'atomic': ('atomic_dir', 'atomic_file', 'is_temp_name', 'recover'),
+    'atomic': ('atomic_dir', 'atomic_file', 'exchange_paths', 'is_temp_name', 'recover', 'temp_sibling'),
     'basis_cache': ('cached_default_basis', 'default_cache_dir', 'read_cached_tables', 'write_cached_tables'),
     'capture_bundle': ('CaptureBundle', 'CaptureWriter', 'ImageStore', 'SENSOR_LOCATIONS', 'SensorProfile', 'image_relpath', 'read_capture', 'read_sensor', 'write_capture', 'write_sensor'),
     'exr': ('natural_sorted', 'read_channels', 'read_exr', 'read_exr_info', 'read_rgb', 'write_channels', 'write_exr', 'write_rgb'),

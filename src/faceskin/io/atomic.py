@@ -65,7 +65,7 @@ from pathlib import Path
 
 from faceskin.errors import FileFormatError
 
-__all__ = ["atomic_dir", "atomic_file", "is_temp_name", "recover"]
+__all__ = ["atomic_dir", "atomic_file", "exchange_paths", "is_temp_name", "recover", "temp_sibling"]
 
 _TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<host>[A-Za-z0-9_.]+)-(?P<pid>\d+)-(?P<token>[0-9a-f]{8})")
 
@@ -75,7 +75,14 @@ def _host() -> str:
     return host[:64]
 
 
-def _sibling(path: Path, kind: str, suffix: str = "") -> Path:
+def temp_sibling(path: Path, kind: str = "tmp", suffix: str = "") -> Path:
+    """A fresh name beside ``path`` for this process's temporary (``kind="tmp"``) or displaced (``"old"``) copy.
+
+    ``.NAME.KIND-HOST-PID-TOKEN``: :func:`recover` removes it once the process
+    ``PID`` on ``HOST`` is gone, and never while it lives.
+    """
+    if kind not in ("tmp", "old"):
+        raise ValueError(f"kind must be 'tmp' or 'old', got {kind!r}")
     return path.parent / f".{path.name}.{kind}-{_host()}-{os.getpid()}-{secrets.token_hex(4)}{suffix}"
 
 
@@ -188,7 +195,7 @@ _RENAME_EXCHANGE = 2
 _renameat2 = None
 
 
-def _exchange(a: Path, b: Path) -> bool:
+def exchange_paths(a: Path, b: Path) -> bool:
     """Atomically swap two existing paths (Linux ``renameat2``); False if unsupported."""
     global _renameat2
     if not sys.platform.startswith("linux"):
@@ -220,8 +227,8 @@ def _commit_dir(tmp: Path, path: Path) -> None:
         return
     if not path.is_dir() or path.is_symlink():
         raise FileFormatError(path, "exists and is not a directory; refusing to replace it with a bundle")
-    old = _sibling(path, "old")
-    if _exchange(tmp, path):
+    old = temp_sibling(path, "old")
+    if exchange_paths(tmp, path):
         # tmp now holds the previous bundle; give it its proper name, then drop it.
         os.rename(tmp, old)
     else:
@@ -267,7 +274,7 @@ def atomic_dir(path: str | os.PathLike, *, manifest: str | None = None, durable:
     recover(path, manifest=manifest)
     if os.path.lexists(path) and (not path.is_dir() or path.is_symlink()):
         raise FileFormatError(path, "exists and is not a directory; refusing to replace it with a bundle")
-    tmp = _sibling(path, "tmp")
+    tmp = temp_sibling(path, "tmp")
     tmp.mkdir()
     try:
         yield tmp
@@ -305,7 +312,7 @@ def atomic_file(path: str | os.PathLike, *, durable: bool = False) -> Iterator[P
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     recover(path)
-    tmp = _sibling(path, "tmp", path.suffix)
+    tmp = temp_sibling(path, "tmp", path.suffix)
     try:
         yield tmp
         if not tmp.is_file():

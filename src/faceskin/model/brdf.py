@@ -62,20 +62,20 @@ from faceskin.errors import InputError
 from faceskin.model.halfdiff import (
     N_PHI_D,
     N_THETA_D,
+    N_SAMPLES,
     N_THETA_H,
     continuous_bins_one,
     halfdiff_one,
     index_one,
+    merl_bin_pair_one,
 )
 
-N_SAMPLES = 1458000
 SPACES = ("linear", "cube-root")
 INTERPOLATIONS = ("nearest", "trilinear")
 
 __all__ = [
     "BRDFBasis",
     "INTERPOLATIONS",
-    "N_SAMPLES",
     "SPACES",
     "as_directions",
     "directional_albedo",
@@ -251,37 +251,6 @@ def gather_rows(tables, coeffs_row, ix, iy, iz, ox, oy, oz, trilinear, idx, wgt)
     return s
 
 
-@numba.njit(cache=True, inline="always")
-def _bin_centre_pair(b):
-    """Local-frame (wi, wo) at the centre of flat MERL bin ``b``, phi_h = 0.
-
-    Same construction as ``halfdiff.directions_from_halfdiff``.
-    """
-    i = b // _TH_STRIDE
-    rest = b - i * _TH_STRIDE
-    j = rest // _TD_STRIDE
-    k = rest - j * _TD_STRIDE
-    ah = (i + 0.5) / N_THETA_H
-    theta_h = ah * ah * (0.5 * math.pi)
-    theta_d = (j + 0.5) / N_THETA_D * (0.5 * math.pi)
-    phi_d = (k + 0.5) / N_PHI_D * math.pi
-    dx = math.sin(theta_d) * math.cos(phi_d)
-    dy = math.sin(theta_d) * math.sin(phi_d)
-    dz = math.cos(theta_d)
-    ct = math.cos(theta_h)
-    st = math.sin(theta_h)
-    ix = dx * ct + dz * st
-    iy = dy
-    iz = dz * ct - dx * st
-    hx = st
-    hz = ct
-    dot = ix * hx + iz * hz
-    ox = 2.0 * dot * hx - ix
-    oy = -iy
-    oz = 2.0 * dot * hz - iz
-    return ix, iy, iz, ox, oy, oz
-
-
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def _disk_filter_kernel(tables, cube, cap, out, start, stop):
     """Average each bin's BRDF over incident directions in a cone around its wi (PAPER.md §4).
@@ -296,7 +265,7 @@ def _disk_filter_kernel(tables, cube, cap, out, start, stop):
     wgt = np.empty(8, dtype=np.float64)
     acc = np.empty(n_basis, dtype=np.float64)
     for b in range(start, stop):
-        ix, iy, iz, ox, oy, oz = _bin_centre_pair(b)
+        ix, iy, iz, ox, oy, oz = merl_bin_pair_one(b)
         if iz <= 0.0 or oz <= 0.0:
             for k in range(n_basis):
                 out[b, k] = tables[b, k]

@@ -39,9 +39,9 @@ HALF_PI = 0.5 * math.pi
 # ---------------------------------------------------------------- kernels ---
 
 __all__ = [
-    "N_PHI_D", "N_THETA_D", "N_THETA_H", "bins_from_merl_index", "continuous_bins_one", "directions_from_halfdiff",
-    "half_vector_one", "halfdiff_from_directions", "halfdiff_from_merl_bins", "halfdiff_one", "index_one", "merl_bin_centers",
-    "merl_bin_directions", "merl_bins_from_halfdiff", "merl_index", "merl_index_from_bins",
+    "N_PHI_D", "N_SAMPLES", "N_THETA_D", "N_THETA_H", "bins_from_merl_index", "continuous_bins_one",
+    "directions_from_halfdiff", "half_vector_one", "halfdiff_from_directions", "halfdiff_from_merl_bins", "halfdiff_one", "index_one", "merl_bin_centers",
+    "merl_bin_directions", "merl_bin_pair_one", "merl_bins_from_halfdiff", "merl_index", "merl_index_from_bins",
 ]
 """``*_one``: scalar kernels for other numba kernels (no validation); the rest take and return arrays."""
 
@@ -110,6 +110,38 @@ def index_one(ch, cd, cp):
     j = min(max(int(cd), 0), N_THETA_D - 1)
     k = min(max(int(cp), 0), N_PHI_D - 1)
     return k + N_PHI_D * j + N_PHI_D * N_THETA_D * i
+
+
+@numba.njit(cache=True, inline="always")
+def merl_bin_pair_one(b):
+    """Local-frame ``(wi, wo)`` at the centre of flat MERL bin ``b``, ``phi_h = 0``.
+
+    The scalar form of :func:`merl_bin_directions` (the construction of
+    :func:`directions_from_halfdiff`), for kernels that visit every bin.
+    """
+    i = b // (N_THETA_D * N_PHI_D)
+    rest = b - i * (N_THETA_D * N_PHI_D)
+    j = rest // N_PHI_D
+    k = rest - j * N_PHI_D
+    ah = (i + 0.5) / N_THETA_H
+    theta_h = ah * ah * (0.5 * math.pi)
+    theta_d = (j + 0.5) / N_THETA_D * (0.5 * math.pi)
+    phi_d = (k + 0.5) / N_PHI_D * math.pi
+    dx = math.sin(theta_d) * math.cos(phi_d)
+    dy = math.sin(theta_d) * math.sin(phi_d)
+    dz = math.cos(theta_d)
+    ct = math.cos(theta_h)
+    st = math.sin(theta_h)
+    ix = dx * ct + dz * st
+    iy = dy
+    iz = dz * ct - dx * st
+    hx = st
+    hz = ct
+    dot = ix * hx + iz * hz
+    ox = 2.0 * dot * hx - ix
+    oy = -iy
+    oz = 2.0 * dot * hz - iz
+    return ix, iy, iz, ox, oy, oz
 
 
 @numba.njit(cache=True)

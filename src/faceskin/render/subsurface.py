@@ -44,7 +44,7 @@ default) adds the second-order term of the Taylor expansion about the mean
 ``u = p_node - x`` and ``S`` the node's luminance-power-weighted covariance
 of positions, ``E[Rd] ~ F + F'(|u|^2) tr S + 2 F''(|u|^2) u^T S u``
 (``F'`` and ``F''`` in closed form:
-:func:`faceskin.render._dipole_kernels.profile_r2_derivatives`).  It costs
+:func:`faceskin.model.dipole_kernels.profile_r2_derivatives`).  It costs
 ~2x per node and buys ~10x accuracy at the same eps.
 
 The default, ``DEFAULT_EPS = 0.2`` with ``order=2``, keeps the hierarchy's
@@ -71,7 +71,7 @@ split with a smooth radial partition of unity ``w(r)`` (``w = 1`` for
   ``kappa = I_near c / sum_i Rd(r_i) w_i A_i``, where
   ``I_near = ∫ Rd w dA = ∫_{rho1}^{rho2} G(r) (-w'(r)) dr`` (integration by
   parts, ``G(r) = ∫_0^r Rd 2 pi r dr`` the closed-form disk integral of
-  :func:`faceskin.render._dipole_kernels.disk_integral`, 8-point
+  :func:`faceskin.model.dipole_kernels.disk_integral`, 8-point
   Gauss-Legendre) and ``c = sum_i w_i A_i / ∫ w dA`` the local surface
   coverage (1 inside the surface, ~1/2 at a straight mesh border, so borders
   are not brightened).  A query point on a surfel (``r = 0``) is the case the
@@ -107,8 +107,8 @@ import numpy as np
 from faceskin.errors import InputError
 from faceskin.model.checks import as_real, nonnegative_scalar
 from faceskin.model.fresnel import ETA_SKIN, A, check_eta
-from faceskin.model.dipole import check_coefficients
-from faceskin.render._dipole_kernels import (
+from faceskin.model.dipole import check_coefficients, rd_profile_r2
+from faceskin.model.dipole_kernels import (
     I_ALPHA,
     I_SIGMA_TR,
     I_ZR,
@@ -116,7 +116,6 @@ from faceskin.render._dipole_kernels import (
     N_CONSTANTS,
     constants_from_coefficients,
     disk_integral,
-    profile_r2,
     profile_r2_derivatives,
 )
 # the tree integrate() traverses (build_tree: for the examples below)
@@ -333,7 +332,8 @@ def _integrate_kernel(
                     else:
                         for c in range(n_ch):
                             kc = k_m[c]
-                            far[c] += profile_r2(dist2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * n_power[k, c]
+                            far[c] += (rd_profile_r2(dist2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV])
+                                       * n_power[k, c])
                     continue
             if n_children[k] == 0:
                 for i in range(n_start[k], n_end[k]):
@@ -347,14 +347,15 @@ def _integrate_kernel(
                         cov += w * a_i
                         for c in range(n_ch):
                             kc = k_m[c]
-                            p = profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * a_i
+                            p = rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * a_i
                             far[c] += p * (1.0 - w) * irr[i, c]
                             near_e[c] += p * w * irr[i, c]
                             near_d[c] += p * w
                     else:
                         for c in range(n_ch):
                             kc = k_m[c]
-                            far[c] += profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * a_i * irr[i, c]
+                            far[c] += (rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV])
+                                       * a_i * irr[i, c])
             else:
                 for child in range(n_first[k], n_first[k] + n_children[k]):
                     stack[sp] = child
@@ -383,7 +384,7 @@ def _brute_force_kernel(pos, area, irr, query, consts, rho1, rho2, radii, weight
             cov += w * area[i]
             for c in range(n_ch):
                 kc = k_m[c]
-                p = profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * area[i]
+                p = rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * area[i]
                 far[c] += p * (1.0 - w) * irr[i, c]
                 near_e[c] += p * w * irr[i, c]
                 near_d[c] += p * w

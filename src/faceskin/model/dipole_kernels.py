@@ -1,4 +1,4 @@
-"""Numba scalar kernels of the dipole profile and its disk integral (render-time).
+"""Numba scalar kernels of the dipole profile and its disk integral, for the integrators.
 
 The subsurface integrators (:mod:`faceskin.render.subsurface`,
 :mod:`faceskin.render.diffusion`) evaluate the Jensen et al. 2001 radial
@@ -12,9 +12,9 @@ with ``sigma_t' = sigma_s' + sigma_a``, ``alpha' = sigma_s' / sigma_t'``,
 real source) and ``zv = zr (1 + 4 A / 3)`` (height of the virtual source;
 Jensen et al. 2001 §2.4), and then call the scalar kernels here:
 
-* ``profile_r2`` -- ``Rd(r)`` (mm^-2) from the **squared** distance: the
-  model's own :func:`faceskin.model.dipole.rd_profile_r2` (Jensen et al. 2001
-  Eq. 4), imported here for the integrators;
+* :func:`faceskin.model.dipole.rd_profile_r2` -- ``Rd(r)`` (mm^-2) from the
+  **squared** distance (Jensen et al. 2001 Eq. 4), the model's one copy;
+* :func:`profile_r2_derivatives` -- it and its first two derivatives in ``r^2``;
 * :func:`disk_integral` -- ``∫_0^R Rd(r) 2 pi r dr``, the fraction of the
   incident power that leaves within distance ``R`` of the point of incidence,
   in closed form (derivation in its docstring).  ``R -> inf`` gives the total
@@ -36,7 +36,7 @@ import math
 import numba
 import numpy as np
 
-from faceskin.model.dipole import rd_profile_r2 as profile_r2
+from faceskin.model.dipole import rd_profile_r2
 
 __all__ = [
     "I_ALPHA",
@@ -48,7 +48,6 @@ __all__ = [
     "disk_integral",
     "disk_integral_array",
     "profile_array",
-    "profile_r2",
     "profile_r2_derivatives",
 ]
 
@@ -164,7 +163,7 @@ def profile_array(r: np.ndarray, constants: np.ndarray, out: np.ndarray) -> None
         r2 = r[i] * r[i]
         for c in range(constants.shape[1]):
             k = constants[i, c]
-            out[i, c] = profile_r2(r2, k[I_ALPHA], k[I_SIGMA_TR], k[I_ZR], k[I_ZV])
+            out[i, c] = rd_profile_r2(r2, k[I_ALPHA], k[I_SIGMA_TR], k[I_ZR], k[I_ZV])
 
 
 @numba.njit(cache=True, nogil=True)
