@@ -188,6 +188,29 @@ def test_profile_far_field_and_near_source(mi, cheek, cheek_red_total, record_pr
     assert near_v - near_d > 5.0 * near_se
 
 
+def test_random_walk_agrees_with_volpath(cheek, cheek_red_total, record_property):
+    """faceskin's own transport (the ground truth's subsurface physics) against Mitsuba's volpath: same physics.
+
+    Cheek red (alpha' 0.980, eta 1.3): the fraction of the entering light that
+    re-emerges, random walk (:func:`faceskin.synth.transport.simulate_beam`,
+    200k paths) against volpath (65k paths): two codes for the same
+    transport. Measured 0.5593 +- 0.0008 against 0.5630 +- 0.0010 (-0.66 %,
+    -2.9 combined s.e.; volpath cuts paths at albedo^n < 1e-6, a bias low of
+    its own; the benchmark's volpath run gave 0.560, and on Marble G, Skimmilk
+    R, Skin1 G / B the two agree within -0.6 to +0.3 %). Bound: 1.3 %.
+    """
+    from faceskin.synth.transport import simulate_beam
+
+    s, a = float(cheek[0][0]), float(cheek[1][0])
+    rd_v, se_v, _ = cheek_red_total
+    mc = simulate_beam(s / (s + a), ETA, n_paths=200_000, seed=11)
+    se = np.hypot(se_v, mc.total_stderr)
+    print(f"random walk {mc.total:.4f} +- {mc.total_stderr:.4f}, volpath {rd_v:.4f} +- {se_v:.4f} "
+          f"({(mc.total - rd_v) / se:+.1f} s.e.)")
+    record_property("deviation_in_stderr", float((mc.total - rd_v) / se))
+    assert abs(mc.total / rd_v - 1.0) < 0.013
+
+
 def test_slab_scene_rejects_bad_input(mi):
     """The scene helpers raise InputError naming the problem."""
     with pytest.raises(InputError, match="sigma_s_prime"):

@@ -47,6 +47,7 @@ __all__ = [
     "diffuse_fresnel_reflectance",
     "diffuse_fresnel_reflectance_exact",
     "fr_dielectric_scalar",
+    "fresnel_moment",
     "fresnel_reflectance",
     "fresnel_reflectance_inside",
     "fresnel_transmittance",
@@ -277,6 +278,44 @@ def diffuse_fresnel_reflectance_exact(eta=ETA_SKIN, *, inside: bool = True) -> n
     # inside=True asks for the medium's side; the medium is the dense side when eta >= 1
     want_dense = dense_inside if inside else ~dense_inside
     return np.where(want_dense, f_from_dense, f_from_thin)
+
+
+def fresnel_moment(eta=ETA_SKIN, i: int = 1) -> np.ndarray:
+    """The ``i``-th Fresnel moment of the boundary, seen from inside the medium.
+
+    ``F_i = ∫_0^1 Fr_in(mu) mu^i dmu`` (pbrt-v3 §11.4.1, ``FresnelMoment1/2``;
+    ``2 F_1`` is Jensen's internal ``F_dr``), with ``Fr_in`` the reflectance for
+    light inside a medium of relative index ``eta`` (total internal reflection
+    below ``mu_c = sqrt(1 - 1/eta^2)``). The photon-beam-diffusion boundary
+    condition (Habel et al. 2013) uses ``F_1`` and ``F_2``.
+
+    Computed exactly (to ~1e-13), not by pbrt's polynomial: with the cosine
+    outside, ``mu_t``, as the variable (Snell: ``eta^2 mu dmu = mu_t dmu_t``,
+    and ``Fr`` is the same either way through the boundary)
+    ``F_i = mu_c^(i+1) / (i+1) + eta^-2 ∫_0^1 Fr_out(mu_t) mu(mu_t)^(i-1) mu_t dmu_t``,
+    a smooth integrand (Gauss-Legendre, order 96). For ``eta < 1`` there is
+    no total internal reflection and the integral is taken directly.
+
+    >>> round(float(2 * fresnel_moment(1.3, 1)), 6) == round(float(diffuse_fresnel_reflectance_exact(1.3)), 6)
+    True
+    """
+    e = check_eta(eta)
+    if isinstance(i, bool) or int(i) != i or i < 0:
+        raise InputError(f"the moment i must be an integer >= 0, got {i!r}")
+    i = int(i)
+    x, w = np.polynomial.legendre.leggauss(_GAUSS_LEGENDRE_ORDER)
+    mu = 0.5 * (x + 1.0)[(None,) * e.ndim]
+    w = 0.5 * w
+    ee = e[..., None]
+    dense = ee >= 1.0
+    # eta >= 1: through the outside cosine; eta < 1: Fr_in has no TIR, integrate directly
+    mu_c2 = np.where(dense, 1.0 - 1.0 / (ee * ee), 0.0)
+    mu_in = np.sqrt(np.maximum(1.0 - (1.0 - mu * mu) / (ee * ee), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):  # mu_in > 0 where eta >= 1, the only place it is used
+        via_out = np.sum(w * _fr_dielectric(mu, ee) * mu_in ** (i - 1) * mu, axis=-1) / (e * e)
+    direct = np.sum(w * _fr_dielectric(mu, 1.0 / ee) * mu ** i, axis=-1)
+    mc = np.sqrt(mu_c2[..., 0])
+    return np.where(e >= 1.0, mc ** (i + 1) / (i + 1) + via_out, direct)
 
 
 def A(eta=ETA_SKIN) -> np.ndarray:  # noqa: N802  (the paper's symbol)

@@ -10,6 +10,7 @@ Modules with public names (imported on first use):
 * :mod:`~faceskin.synth.regions`
 * :mod:`~faceskin.synth.subject`
 * :mod:`~faceskin.synth.traits`
+* :mod:`~faceskin.synth.transport`
 * :mod:`~faceskin.synth.translucency`
 """
 
@@ -24,5 +25,6 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'regions': ('REGIONS', 'region_masks'),
     'subject': ('SENSOR_SITES', 'make_subject', 'read_color_map', 'sensor_sites'),
     'traits': ('AGE_RANGE', 'AppearanceParams', 'CONDITIONS', 'GENDERS', 'GROUPS', 'SKIN_TYPES', 'Traits', 'appearance_parameters'),
+    'transport': ('ROULETTE_WEIGHT', 'TransportTally', 'simulate_beam'),
     'translucency': ('SIGMA_TR_TABLE2', 'sample_sigma_tr', 'translucency_at'),
 })

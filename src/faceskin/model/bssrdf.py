@@ -1,0 +1,326 @@
+"""Subsurface scattering models by name: the paper's dipole and photon beam diffusion.
+
+One place from which the renderer, the fit and the virtual dome take their
+subsurface term (issue "an honest virtual world"; PAPER.md §1). A model is a
+radial profile ``Rd(r)`` (mm^-2: the radiant exitance at distance ``r`` from a
+narrow beam, per unit power that entered the medium) and its integral over the
+plane, the total diffuse reflectance ``Rd = ∫ Rd(r) 2 pi r dr`` of the light
+that entered, for a semi-infinite homogeneous medium with reduced coefficients
+``sigma_s'``, ``sigma_a`` (mm^-1), an isotropic phase function and a smooth
+boundary of relative index ``eta``:
+
+* ``"dipole"`` -- Jensen et al. 2001 (the paper's; :mod:`faceskin.model.dipole`):
+  the classical dipole, no single scattering.
+* ``"pbd"`` -- photon beam diffusion (Habel, Christensen, Jarosz 2013) as pbrt
+  builds its ``TabulatedBSSRDF`` (pbrt-v3 §15.5, pbrt-v4 ``BeamDiffusionMS`` /
+  ``BeamDiffusionSS``): the multiple scattering is a sum of dipoles along the
+  refracted beam with Grosjean's diffusion coefficient
+  ``D_G = (2 sigma_a + sigma_s') / (3 sigma_t'^2)``, the extrapolated boundary
+  ``z_e = -2 D_G (1 + 3 F_2) / (1 - 2 F_1)`` and the exitance
+  ``c_phi phi + c_E E.n`` (``c_phi = (1 - 2 F_1) / 4``, ``c_E = (1 - 3 F_2) / 2``,
+  ``F_i`` the internal Fresnel moments, :func:`faceskin.model.fresnel.fresnel_moment`),
+  each dipole weighted by ``kappa = 1 - exp(-2 sigma_t' (d_r + z_r))``; plus
+  the exact single scattering of the beam. Tabulated once per ``eta`` in
+  optical units (``sigma_t' = 1``) over the albedo ``rho = sigma_s' / sigma_t'``
+  and the radius, ``Rd(r) = sigma_t'^2 Rd_1(rho, r sigma_t')``; its total is
+  the quadrature of the table.
+
+The directional weighting of the exitant radiance, ``L_o = W(wi, wo) ∫ Rd(r) E dA``:
+
+* ``"paper"`` -- ``Ft(wi) Ft(wo) / pi`` (Jensen 2001; Weyrich 2006 Eq. 2);
+* ``"normalized"`` -- ``Ft(wi) Ft(wo) / (c pi)`` with
+  ``c = 1 - F_dr,ext(eta)`` (pbrt's ``SeparableBSSRDF::Sw``): ``∫ Ft cos / (c pi) dω = 1``,
+  so that ``Rd`` is the fraction of the entered light that leaves. The paper's
+  form loses that fraction ``1 - c`` (6 % at eta = 1.3) a second time
+  (``benchmarks/dipole_vs_volpath.py``).
+
+Lengths are millimetres, coefficients mm^-1.
+
+>>> names()
+('dipole', 'pbd')
+>>> round(float(get("dipole").total_reflectance(0.5)), 6)
+0.074507
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from faceskin.errors import InputError
+from faceskin.model import dipole
+from faceskin.model.checks import as_real, broadcast
+from faceskin.model.fresnel import (
+    ETA_SKIN,
+    check_eta,
+    diffuse_fresnel_reflectance_exact,
+    fr_dielectric_scalar,
+    fresnel_moment,
+    fresnel_transmittance,
+)
+
+__all__ = [
+    "WEIGHTINGS",
+    "ClassicalDipole",
+    "PhotonBeamDiffusion",
+    "ProfileTable",
+    "SubsurfaceModel",
+    "directional_weight",
+    "get",
+    "names",
+]
+
+WEIGHTINGS = ("paper", "normalized")
+"""Directional weightings of the subsurface radiance (module docstring), the paper's first."""
+
+_N_RHO = 128
+_N_RADIUS = 256
+_R_MIN, _R_MAX = 1e-4, 256.0  # optical radii (units of 1 / sigma_t') of the table
+_N_BEAM = 512  # depth samples along the beam per profile value (pbrt: 100)
+
+
+def _scalar_eta(eta) -> float:
+    e = check_eta(eta)
+    if e.ndim != 0:
+        raise InputError(f"eta must be one number for a tabulated model, got shape {e.shape}")
+    return float(e)
+
+
+class SubsurfaceModel:
+    """A radial profile and its total reflectance (module docstring); subclasses name one model."""
+
+    name: str = ""
+    reference: str = ""
+
+    def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
+        """Fraction of the light that enters which re-emerges (normal incidence), shape of ``alpha_prime``."""
+        raise NotImplementedError
+
+    def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
+        """``Rd(r)`` in mm^-2, the arguments broadcast (per-channel coefficients: pass ``r_mm[:, None]``)."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r})"
+
+
+class ClassicalDipole(SubsurfaceModel):
+    """Jensen et al. 2001, Eqs. 4-5: :func:`faceskin.model.dipole.radial_profile` and its closed-form total."""
+
+    name = "dipole"
+    reference = "H. W. Jensen et al., A Practical Model for Subsurface Light Transport, SIGGRAPH 2001"
+
+    def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
+        return dipole.total_diffuse_reflectance(alpha_prime, eta)
+
+    def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
+        return dipole.radial_profile(r_mm, sigma_s_prime, sigma_a, eta)
+
+
+# ---------------------------------------------------------------------------------------- photon beam diffusion ---
+@numba.njit(cache=True, nogil=True)
+def _pbd_ms(rho, r, fm1, fm2, n_beam):  # pragma: no cover - numba kernel
+    """Multiple scattering of a normal beam at optical radius ``r`` (pbrt-v4 ``BeamDiffusionMS``, sigma_t' = 1)."""
+    sigma_a = 1.0 - rho
+    d_g = (2.0 * sigma_a + rho) / 3.0
+    sigma_tr = math.sqrt(sigma_a / d_g)
+    ze = -2.0 * d_g * (1.0 + 3.0 * fm2) / (1.0 - 2.0 * fm1)
+    c_phi = 0.25 * (1.0 - 2.0 * fm1)
+    c_e = 0.5 * (1.0 - 3.0 * fm2)
+    ed = 0.0
+    for i in range(n_beam):
+        zr = -math.log(1.0 - (i + 0.5) / n_beam)  # exponentially distributed depth of the real source
+        zv = -zr + 2.0 * ze
+        dr = math.sqrt(r * r + zr * zr)
+        dv = math.sqrt(r * r + zv * zv)
+        er, ev = math.exp(-sigma_tr * dr), math.exp(-sigma_tr * dv)
+        phi = (er / dr - ev / dv) / (4.0 * math.pi * d_g)
+        e_n = (zr * (1.0 + sigma_tr * dr) * er / (dr * dr * dr)
+               - zv * (1.0 + sigma_tr * dv) * ev / (dv * dv * dv)) / (4.0 * math.pi)
+        kappa = 1.0 - math.exp(-2.0 * (dr + zr))
+        ed += kappa * rho * rho * (phi * c_phi + e_n * c_e)
+    return ed / n_beam
+
+
+@numba.njit(cache=True, nogil=True)
+def _pbd_ss(rho, r, eta, n_beam):  # pragma: no cover - numba kernel
+    """Single scattering of a normal beam at optical radius ``r`` (pbrt-v4 ``BeamDiffusionSS``, isotropic phase)."""
+    t_crit = r * math.sqrt(max(eta * eta - 1.0, 0.0))  # shallower scattering leaves beyond the critical angle
+    ess = 0.0
+    for i in range(n_beam):
+        t = t_crit - math.log(1.0 - (i + 0.5) / n_beam)
+        d = math.sqrt(r * r + t * t)
+        cos_o = t / d
+        ess += rho * math.exp(-(d + t_crit)) / (d * d) * (1.0 - fr_dielectric_scalar(cos_o, 1.0 / eta)) * cos_o
+    return ess / (n_beam * 4.0 * math.pi)
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def _pbd_table_kernel(rho_grid, r_grid, eta, fm1, fm2, n_beam, ms, ss):  # pragma: no cover - numba kernel
+    for i in range(rho_grid.shape[0]):
+        for j in range(r_grid.shape[0]):
+            ms[i, j] = _pbd_ms(rho_grid[i], r_grid[j], fm1, fm2, n_beam)
+            ss[i, j] = _pbd_ss(rho_grid[i], r_grid[j], eta, n_beam)
+
+
+@dataclass(frozen=True)
+class ProfileTable:
+    """A radial profile tabulated in optical units: ``Rd_1(rho, r)`` with ``sigma_t' = 1``.
+
+    Attributes
+    ----------
+    rho : (n_rho,) float64
+        Albedos, increasing from 0 to 1 (dense near 1, pbrt's spacing).
+    radius : (n_r,) float64
+        Optical radii, geometric from ``1e-4`` to ``256``.
+    rd : (n_rho, n_r) float64
+        The profile, per unit optical area.
+    total : (n_rho,) float64
+        ``∫ Rd_1 2 pi r dr`` by Simpson's rule in ``ln r`` (the part below the
+        first radius, where ``2 pi r^2 Rd_1 -> 0``, by the trapezoid to 0).
+    """
+
+    rho: np.ndarray
+    radius: np.ndarray
+    rd: np.ndarray
+    total: np.ndarray
+
+
+def _integrate_log(radius: np.ndarray, rd: np.ndarray) -> np.ndarray:
+    """``∫ rd 2 pi r dr`` over the table's radii (Simpson's rule in ln r), rows of ``rd``."""
+    from scipy.integrate import simpson
+
+    f = 2.0 * math.pi * radius * radius * rd  # d(r) = r d(ln r)
+    head = 0.5 * f[..., 0]  # ∫_0^r0 2 pi r Rd dr for a flat Rd near 0; < 1e-6 of the total at r0 = 1e-4
+    return simpson(f, x=np.log(radius), axis=-1) + head
+
+
+@functools.lru_cache(maxsize=8)
+def _pbd_tables(eta: float) -> tuple[ProfileTable, ProfileTable]:
+    """(multiple scattering, single scattering) tables of photon beam diffusion at ``eta`` (~0.5 s once)."""
+    i = np.arange(_N_RHO)
+    rho = (1.0 - np.exp(-8.0 * i / (_N_RHO - 1))) / (1.0 - np.exp(-8.0))
+    radius = np.geomspace(_R_MIN, _R_MAX, _N_RADIUS)
+    ms = np.empty((_N_RHO, _N_RADIUS))
+    ss = np.empty((_N_RHO, _N_RADIUS))
+    _pbd_table_kernel(rho, radius, eta, float(fresnel_moment(eta, 1)), float(fresnel_moment(eta, 2)), _N_BEAM, ms, ss)
+    return (ProfileTable(rho, radius, ms, _integrate_log(radius, ms)),
+            ProfileTable(rho, radius, ss, _integrate_log(radius, ss)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _lookup_kernel(rho_grid, log_r0, dlog_r, table, rho, r_opt, out):  # pragma: no cover - numba kernel
+    """``out[q] = Rd_1(rho[q], r_opt[q])``: linear in rho, log-log in r; 0 beyond the table, flat below it."""
+    n_rho, n_r = table.shape
+    for q in range(rho.shape[0]):
+        p, x = rho[q], r_opt[q]
+        if x <= 0.0:
+            x = 1e-300
+        u = (math.log(x) - log_r0) / dlog_r
+        if u > n_r - 1:
+            out[q] = 0.0
+            continue
+        if u < 0.0:
+            u = 0.0
+        j = min(int(u), n_r - 2)
+        fu = u - j
+        i = np.searchsorted(rho_grid, p) - 1
+        i = min(max(i, 0), n_rho - 2)
+        fr = (p - rho_grid[i]) / (rho_grid[i + 1] - rho_grid[i])
+        fr = min(max(fr, 0.0), 1.0)
+        v = 0.0
+        for a in range(2):
+            y0, y1 = table[i + a, j], table[i + a, j + 1]
+            if y0 > 0.0 and y1 > 0.0:
+                y = math.exp((1.0 - fu) * math.log(y0) + fu * math.log(y1))
+            else:
+                y = (1.0 - fu) * y0 + fu * y1
+            v += (fr if a == 1 else 1.0 - fr) * y
+        out[q] = v
+
+
+def _lookup(table: ProfileTable, rho: np.ndarray, r_opt: np.ndarray) -> np.ndarray:
+    out = np.empty(rho.size)
+    dlog = math.log(table.radius[1] / table.radius[0])
+    _lookup_kernel(table.rho, math.log(table.radius[0]), dlog, table.rd, np.ascontiguousarray(rho.ravel()),
+                   np.ascontiguousarray(r_opt.ravel()), out)
+    return out.reshape(rho.shape)
+
+
+class PhotonBeamDiffusion(SubsurfaceModel):
+    """Photon beam diffusion, multiple + single scattering (Habel et al. 2013; pbrt's tabulated BSSRDF).
+
+    ``single_scattering=False`` keeps the multiple-scattering part alone
+    (what a diffusion model is; the single-scattered light is then missing).
+    """
+
+    name = "pbd"
+    reference = ("R. Habel, P. H. Christensen, W. Jarosz, Photon Beam Diffusion: A Hybrid Monte Carlo Method for "
+                 "Subsurface Scattering, EGSR 2013; pbrt-v4 BeamDiffusionMS/SS")
+
+    def __init__(self, single_scattering: bool = True):
+        self.single_scattering = bool(single_scattering)
+
+    def tables(self, eta=ETA_SKIN) -> tuple[ProfileTable, ...]:
+        """The tables this model sums (multiple scattering, then single scattering if used)."""
+        ms, ss = _pbd_tables(_scalar_eta(eta))
+        return (ms, ss) if self.single_scattering else (ms,)
+
+    def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
+        ap = as_real(alpha_prime, "alpha_prime")
+        if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
+            raise InputError("alpha_prime must lie in [0, 1]")
+        tables = self.tables(eta)
+        total = sum(t.total for t in tables)
+        return PchipInterpolator(tables[0].rho, total)(ap)
+
+    def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
+        r = as_real(r_mm, "r_mm")
+        if not np.all(np.isfinite(r)) or np.any(r < 0.0):
+            raise InputError("r_mm must be finite and >= 0 (distance in mm)")
+        s, a = dipole.check_coefficients(sigma_s_prime, sigma_a)
+        r, s, a = broadcast(r_mm=r, sigma_s_prime=s, sigma_a=a)
+        st = s + a
+        rho, r_opt = s / st, r * st
+        return st * st * sum(_lookup(t, rho, r_opt) for t in self.tables(eta))
+
+    def __repr__(self) -> str:
+        return f"PhotonBeamDiffusion(single_scattering={self.single_scattering})"
+
+
+# ------------------------------------------------------------------------------------------------ the registry ---
+_MODELS: dict[str, SubsurfaceModel] = {"dipole": ClassicalDipole(), "pbd": PhotonBeamDiffusion()}
+
+
+def names() -> tuple[str, ...]:
+    """The subsurface models by name, the paper's (``"dipole"``) first."""
+    return tuple(_MODELS)
+
+
+def get(name: str) -> SubsurfaceModel:
+    """The model called ``name`` (one of :func:`names`); InputError naming the choices otherwise."""
+    try:
+        return _MODELS[name]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown subsurface model {name!r}; choose one of {names()}") from None
+
+
+def directional_weight(cos_i, cos_o, eta=ETA_SKIN, weighting: str = "paper") -> np.ndarray:
+    """``W(wi, wo)``, the factor of ``∫ Rd(r) E dA`` in the exitant radiance (module docstring), sr^-1.
+
+    ``"paper"``: ``Ft(cos_i) Ft(cos_o) / pi``; ``"normalized"``: the same over
+    ``c = 1 - F_dr,ext(eta)``, so that under uniform light of radiance 1 the
+    exitant radiance is ``Ft(cos_o) Rd``: the light that entered leaves in the
+    fraction ``Rd``, as the profile defines it.
+    """
+    if weighting not in WEIGHTINGS:
+        raise InputError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    w = fresnel_transmittance(cos_i, eta) * fresnel_transmittance(cos_o, eta) / math.pi
+    if weighting == "normalized":
+        w = w / (1.0 - diffuse_fresnel_reflectance_exact(eta, inside=False))
+    return w
