@@ -40,34 +40,28 @@ Safeguards:
 
 Mixed precision (the default path)
 ----------------------------------
-The Gram matrix is the dominant cost, so it is first formed in float32 (twice
-the FMA lanes, half the bytes; benchmarks/fit.py) -- but float32 alone is not
-enough: ``cond(G) ~ 1e10 > 1 / eps_float32``. It is used only to *find* the
-active set:
-
-1. float32 ``G32 = [A y]^T [A y]`` (from a float32 copy of the float64 ``A^T``);
-   Lawson-Hanson on it (in float64 arithmetic) with the gradient threshold
-   raised to ``max(tol, 1e-7)`` and the dependence threshold to ``1e-7``
-   (below those the float32 entries are rounding noise).
-2. Lawson-Hanson again in float64, warm-started from that solution
-   (:func:`_lh_exact`): the Gram entries of the passive columns are computed
-   in float64 from ``A`` (``n`` flops each, only for columns that enter), and
-   every outer iteration takes one corrected semi-normal-equations step and
-   then the full float64 gradient ``A^T (y - A x)`` from ``A`` -- so columns
-   the float32 pass missed or wrongly kept are added / dropped here, and the
-   stopping test is the exact one.
-3. The result is accepted when the KKT check on that float64 gradient passes
-   (tolerance as above), the iteration limit was not hit and the passive
-   columns' condition estimate is below 1e6; otherwise (and when the data
-   do not fit float32's range) the problem is solved again by the float64
-   path above (``NNLSResult.float64_gram``). On the default basis's dome
-   systems no problem needed it (benchmarks/fit.py).
+Every problem is first tried by :func:`faceskin.fit.nnls_mixed.solve_mixed`:
+the active set found on a float32 Gram matrix, then completed and verified
+in float64 from ``A``; a problem that fails that verification (or whose data
+do not fit float32) is solved again by the float64 path above
+(``NNLSResult.float64_gram``).
 
 The input check is free: a NaN, Inf or overflowing entry makes a diagonal of
 ``G`` (or ``||y||^2``, computed as one more row of the Gram matrix) non-finite.
 
 Problems run in parallel on Python threads over the problem index (the
 kernels release the GIL), like :mod:`faceskin.model.brdf`.
+
+Modules
+-------
+The kernels it runs live in three modules below this one:
+:mod:`faceskin.fit.normal_equations` (the Gram matrix, the passive set's
+Cholesky factor, the corrected semi-normal-equations step, the exact
+gradient, the condition estimate), :mod:`faceskin.fit.active_set`
+(Lawson-Hanson on the normal equations and on ``A``, the KKT test) and
+:mod:`faceskin.fit.nnls_mixed` (the mixed-precision stage). This module holds
+the float64 path of one problem, the loop over a batch, the results and the
+public API.
 
 References
 ----------
@@ -90,10 +84,21 @@ import numpy as np
 
 from faceskin._parallel import parallel_for, positive_int, resolve_workers
 from faceskin.errors import InputError
+from faceskin.fit.active_set import KKT_TOL, kkt_violation, lh_lstsq, lh_normal
+from faceskin.fit.nnls_mixed import lh_exact, solve_mixed
+from faceskin.fit.normal_equations import (
+    COND_MAX,
+    DEP_TOL,
+    chol_rebuild,
+    condition_estimate,
+    csne_step,
+    gram,
+    residual_gradient,
+)
 from faceskin.model.checks import as_real, finite, nonnegative
 
 __all__ = ["NNLSResult", "STATUS", "WarmStart", "batched_nnls", "check_tolerance", "dense_problems", "gram",
-           "load_transposed", "solve_rows", "warm_started_nnls"]
+           "load_transposed", "solve_rows", "warm_started_nnls"]  # gram: faceskin.fit.normal_equations's
 
 STATUS = {
     0: "converged (normal equations)",
@@ -105,12 +110,6 @@ STATUS = {
 }
 """Meaning of the per-problem ``status`` codes."""
 
-_FAST = {"reassoc", "contract"}
-_DEP_TOL = 1e-12  # relative Cholesky pivot below which a column counts as dependent
-_DEP_TOL32 = 1e-7  # the same on the float32 Gram matrix (its entries carry relative errors ~1e-7)
-_TOL32 = 1e-7  # smallest relative gradient the float32 pass acts on (below that it is rounding noise)
-_KKT_TOL = 1e-8  # relative KKT violation that sends a problem to the fallback
-_COND_MAX = 1e6  # condition estimate of A_P above which the normal equations are not trusted
 _PARALLEL_MIN = 64  # fewer problems than this run on the calling thread
 
 
@@ -121,428 +120,7 @@ def _parallel_problems(kernel, n_problems: int, args: tuple, workers: int) -> No
     parallel_for(kernel, n_problems, args, workers, min_items=_PARALLEL_MIN)
 
 
-# ---------------------------------------------------- dense linear algebra ---
-
-@numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def gram(At, G):
-    """``G = At At^T`` for ``At`` (Kp, n), ``Kp % 4 == 0``: 4 x 4 register blocks, dot products over n.
-
-    ``At`` and ``G`` are both float64 or both float32 (sums in that precision).
-
-    Only the upper blocks are computed, then mirrored: ``n Kp (Kp + 4) / 2``
-    multiply-adds. The 16 accumulators vectorise over ``n`` (AVX2 FMA; about
-    OpenBLAS's dsyrk or faster at 59 x 900: benchmarks/fit.py, part c).
-    """
-    kp, n = At.shape
-    zero = At.dtype.type(0)  # accumulate in the precision of At (float32: twice the lanes per FMA)
-    for k in range(0, kp, 4):
-        for m in range(k, kp, 4):
-            s00 = s01 = s02 = s03 = zero
-            s10 = s11 = s12 = s13 = zero
-            s20 = s21 = s22 = s23 = zero
-            s30 = s31 = s32 = s33 = zero
-            for i in range(n):
-                x0 = At[k, i]
-                x1 = At[k + 1, i]
-                x2 = At[k + 2, i]
-                x3 = At[k + 3, i]
-                y0 = At[m, i]
-                y1 = At[m + 1, i]
-                y2 = At[m + 2, i]
-                y3 = At[m + 3, i]
-                s00 += x0 * y0
-                s01 += x0 * y1
-                s02 += x0 * y2
-                s03 += x0 * y3
-                s10 += x1 * y0
-                s11 += x1 * y1
-                s12 += x1 * y2
-                s13 += x1 * y3
-                s20 += x2 * y0
-                s21 += x2 * y1
-                s22 += x2 * y2
-                s23 += x2 * y3
-                s30 += x3 * y0
-                s31 += x3 * y1
-                s32 += x3 * y2
-                s33 += x3 * y3
-            G[k, m], G[k, m + 1], G[k, m + 2], G[k, m + 3] = s00, s01, s02, s03
-            G[k + 1, m], G[k + 1, m + 1], G[k + 1, m + 2], G[k + 1, m + 3] = s10, s11, s12, s13
-            G[k + 2, m], G[k + 2, m + 1], G[k + 2, m + 2], G[k + 2, m + 3] = s20, s21, s22, s23
-            G[k + 3, m], G[k + 3, m + 1], G[k + 3, m + 2], G[k + 3, m + 3] = s30, s31, s32, s33
-    for k in range(kp):
-        for m in range(k):
-            G[k, m] = G[m, k]
-
-
-@numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def _dot(a, b, n):
-    s = 0.0
-    for i in range(n):
-        s += a[i] * b[i]
-    return s
-
-
-@numba.njit(cache=True, nogil=True)
-def _chol_append(G, pidx, npass, L, j, dep_tol):
-    """Append column ``j`` to the Cholesky factor ``L`` of ``G[pidx, pidx]`` (row ``npass``).
-
-    ``L`` is ``(K + 1, K)``: the factor in its lower triangle and, in its last
-    row, the reciprocal pivots ``1 / L[a, a]`` (the substitutions multiply
-    instead of divide: a division has ~4x a multiply's latency, on the
-    dependence chain of every step). Returns the new squared pivot relative to
-    ``G_jj`` (the squared sine of the angle between ``a_j`` and the span of
-    the passive columns); the row is only valid when that is above the
-    dependence threshold.
-    """
-    dinv = L[L.shape[0] - 1]
-    for a in range(npass):
-        s = G[pidx[a], j]
-        for b in range(a):
-            s -= L[a, b] * L[npass, b]
-        L[npass, a] = s * dinv[a]
-    d = G[j, j]
-    for b in range(npass):
-        d -= L[npass, b] * L[npass, b]
-    rel = d / G[j, j]
-    if rel > dep_tol:
-        piv = math.sqrt(d)
-        L[npass, npass] = piv
-        dinv[npass] = 1.0 / piv
-    return rel
-
-
-@numba.njit(cache=True, nogil=True)
-def _chol_solve(L, npass, rhs, z):
-    """``z = (L L^T)^-1 rhs`` (first ``npass`` entries); ``z`` may alias ``rhs``."""
-    dinv = L[L.shape[0] - 1]
-    for a in range(npass):
-        s = rhs[a]
-        for b in range(a):
-            s -= L[a, b] * z[b]
-        z[a] = s * dinv[a]
-    for a in range(npass - 1, -1, -1):
-        s = z[a]
-        for b in range(a + 1, npass):
-            s -= L[b, a] * z[b]
-        z[a] = s * dinv[a]
-
-
-@numba.njit(cache=True, nogil=True)
-def _chol_rebuild(G, pidx, npass, L, dep_tol, start=0):
-    """Factor ``G[pidx, pidx]`` (rows ``start..npass-1``, the rows before kept); returns how many leading columns
-    were accepted."""
-    for a in range(start, npass):
-        if _chol_append(G, pidx, a, L, pidx[a], dep_tol) <= dep_tol:
-            return a
-    return npass
-
-
-@numba.njit(cache=True, nogil=True)
-def _condition_estimate(G, pidx, npass, L, v, u):
-    """``sqrt(lambda_max / lambda_min)`` of ``G[pidx, pidx]``: a few power / inverse-power steps.
-
-    The condition number of the passive columns ``A_P`` (a lower bound,
-    typically within a factor ~2); 1 for one column, 0 for none.
-    """
-    if npass == 0:
-        return 0.0
-    if npass == 1:
-        return 1.0
-    for a in range(npass):
-        v[a] = 1.0 + 0.1 * a / npass
-    lam_max = 0.0
-    for _ in range(6):
-        nrm = math.sqrt(_dot(v, v, npass))
-        for a in range(npass):
-            v[a] /= nrm
-        for a in range(npass):
-            s = 0.0
-            for b in range(npass):
-                s += G[pidx[a], pidx[b]] * v[b]
-            u[a] = s
-        lam_max = _dot(v, u, npass)
-        for a in range(npass):
-            v[a] = u[a]
-    for a in range(npass):
-        v[a] = 1.0 - 0.1 * a / npass
-    lam_min_inv = 0.0
-    for _ in range(6):
-        nrm = math.sqrt(_dot(v, v, npass))
-        for a in range(npass):
-            v[a] /= nrm
-        _chol_solve(L, npass, v, u)
-        lam_min_inv = _dot(v, u, npass)
-        for a in range(npass):
-            v[a] = u[a]
-    if lam_max <= 0.0 or lam_min_inv <= 0.0:
-        return math.inf
-    return math.sqrt(lam_max * lam_min_inv)
-
-
-# ------------------------------------------------------------- active set ---
-
-@numba.njit(cache=True, nogil=True)
-def _lh_step(K, x, z, pidx, npass, inpass, rejected):
-    """One step of Lawson-Hanson's inner loop, given the subproblem's solution ``z`` on ``pidx[:npass]``.
-
-    If every ``z > 0`` it is accepted (``x_P = z``, the rejections cleared)
-    and ``(-1, npass)`` is returned. Otherwise ``x`` steps towards ``z`` until
-    the blocking variable reaches 0 (ratio test); it and any other zeros leave
-    the passive set, which is compacted in order. Returns ``(npass_new,
-    first_drop)``: the new passive count and the position of the first
-    dropped column (rows of a Cholesky factor before it are unchanged).
-    """
-    alpha = 2.0
-    amin = -1
-    for a in range(npass):
-        if z[a] <= 0.0:
-            xa = x[pidx[a]]
-            t = xa / (xa - z[a]) if xa - z[a] > 0.0 else 0.0
-            if t < alpha:
-                alpha = t
-                amin = a
-    if amin < 0:  # all positive: accept the subproblem's solution
-        for a in range(npass):
-            x[pidx[a]] = z[a]
-        for j in range(K):
-            rejected[j] = False
-        return -1, npass
-    # step towards z until the blocking variable reaches 0; drop it and any other zeros
-    keep = 0
-    first_drop = npass
-    for a in range(npass):
-        j = pidx[a]
-        xj = x[j] + alpha * (z[a] - x[j])
-        if a != amin and xj > 0.0:
-            x[j] = xj
-            pidx[keep] = j
-            keep += 1
-        else:
-            x[j] = 0.0
-            inpass[j] = False
-            first_drop = min(first_drop, a)
-    return keep, first_drop
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _entering_column(w, K, inpass, rejected, col_norm, threshold):
-    """Lawson-Hanson's entering column: the largest scale-free gradient ``w_j / ||a_j||`` above ``threshold``
-    among the columns neither passive nor rejected (-1: none, KKT holds)."""
-    best = -1
-    best_val = threshold
-    for j in range(K):
-        if inpass[j] or rejected[j] or col_norm[j] <= 0.0:
-            continue
-        # scale-free: w_j / ||a_j|| = |cos(a_j, r)| ||r||; compared without a division (one per new best only)
-        if w[j] > best_val * col_norm[j]:
-            best_val = w[j] / col_norm[j]
-            best = j
-    return best
-
-
-@numba.njit(cache=True, nogil=True)
-def _enter(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol):  # pragma: no cover
-    """Column ``best`` (already appended to the factor ``L``) enters the passive set; then the inner loop."""
-    pidx[npass] = best
-    inpass[best] = True
-    return _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass + 1, best, n_iter, max_iter, dep_tol)
-
-
-@numba.njit(cache=True, nogil=True)
-def _inner_loop(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol):
-    """Lawson-Hanson's inner loop on the passive set ``pidx[:npass]`` (factor ``L`` of ``G_PP``).
-
-    Solves the unconstrained subproblem ``G_PP z = c_P``, steps from the
-    feasible ``x`` towards ``z`` until a variable reaches 0, drops it, and
-    repeats until ``z > 0``. ``best`` is the column just added (its first
-    value must be positive, LH's test) or -1 for a warm start. Returns
-    ``(npass, n_iter)``.
-    """
-    first = best >= 0
-    while True:
-        n_iter += 1
-        for a in range(npass):
-            z[a] = c[pidx[a]]
-        _chol_solve(L, npass, z, z)
-        if first and z[npass - 1] <= 0.0:
-            # the new column cannot carry a positive weight: rounding; reject it (LH's test)
-            npass -= 1
-            inpass[best] = False
-            rejected[best] = True
-            return npass, n_iter
-        first = False
-        keep, first_drop = _lh_step(K, x, z, pidx, npass, inpass, rejected)
-        if keep < 0:  # all positive: the subproblem's solution was accepted
-            return npass, n_iter
-        npass = keep
-        # rows of L before the first dropped column are unchanged: refactor from there on
-        npass = _drop_dependent(G, pidx, first_drop, npass, L, x, inpass, dep_tol)
-        if n_iter >= max_iter:
-            return npass, n_iter
-
-
-@numba.njit(cache=True, nogil=True)
-def _drop_dependent(G, pidx, start, npass, L, x, inpass, dep_tol):
-    """Refactor ``G[pidx, pidx]`` from row ``start`` on (rows before it are kept); columns the factorisation
-    rejects leave the passive set (x = 0)."""
-    good = _chol_rebuild(G, pidx, npass, L, dep_tol, start)
-    while good < npass:  # cannot happen in exact arithmetic (a subset of accepted columns)
-        j = pidx[good]
-        x[j] = 0.0
-        inpass[j] = False
-        for a in range(good, npass - 1):
-            pidx[a] = pidx[a + 1]
-        npass -= 1
-        good = _chol_rebuild(G, pidx, npass, L, dep_tol, good)
-    return npass
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _empty_active_set(x, inpass, rejected, K):
-    """Lawson-Hanson's start: ``x = 0``, every column in the active (zero) set, none rejected."""
-    for j in range(K):
-        x[j] = 0.0
-        inpass[j] = False
-        rejected[j] = False
-
-
-@numba.njit(cache=True, nogil=True)
-def _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w, col_norm, dep_tol):
-    """Lawson-Hanson NNLS on the normal equations ``G x = c`` (FNNLS form).
-
-    Returns ``(npass, n_iter, hit_limit)``; ``x`` (K) holds the solution,
-    ``pidx[:npass]`` the passive set in Cholesky order, ``L`` its factor.
-    ``dep_tol``: relative Cholesky pivot below which a column is dependent.
-    """
-    _empty_active_set(x, inpass, rejected, K)
-    npass, n_iter, threshold, converged = 0, 0, tol * y_norm, False
-    while n_iter < max_iter:
-        # gradient w = c - G x (the negative half-gradient of ||Ax - y||^2)
-        for j in range(K):
-            w[j] = c[j]
-        for a in range(npass):  # rows of the symmetric G: contiguous, vectorised
-            xa = x[pidx[a]]
-            row = G[pidx[a]]
-            for j in range(K):
-                w[j] -= xa * row[j]
-        best = _entering_column(w, K, inpass, rejected, col_norm, threshold)
-        if best < 0:
-            converged = True  # KKT: no direction of descent
-            break
-        if _chol_append(G, pidx, npass, L, best, dep_tol) <= dep_tol:
-            rejected[best] = True  # (numerically) in the span of the passive columns
-            continue
-        npass, n_iter = _enter(G, c, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter, dep_tol)
-    return npass, n_iter, not converged
-
-
-@numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def _residual(At, yv, nv, x, pidx, npass, r):
-    """``r = y - A_P x_P`` over the passive columns ``pidx[:npass]``."""
-    for i in range(nv):
-        r[i] = yv[i]
-    for a in range(npass):
-        xk = x[pidx[a]]
-        row = At[pidx[a]]
-        for i in range(nv):
-            r[i] -= xk * row[i]
-
-
-@numba.njit(cache=True, nogil=True)
-def _csne_step(At, yv, nv, x, pidx, npass, L, z, r):
-    """One corrected semi-normal-equations step on the passive set (Björck 1987), in place on ``x``.
-
-    ``r = y - A_P x_P``, ``dz = (R^T R)^-1 A_P^T r`` with the Cholesky factor
-    ``R = L^T`` of ``G_PP``; taken only if it keeps every passive value positive.
-    """
-    _residual(At, yv, nv, x, pidx, npass, r)
-    for a in range(npass):
-        z[a] = _dot(At[pidx[a]], r, nv)
-    _chol_solve(L, npass, z, z)
-    for a in range(npass):
-        if x[pidx[a]] + z[a] <= 0.0:
-            return
-    for a in range(npass):
-        x[pidx[a]] += z[a]
-
-
-@numba.njit(cache=True, nogil=True)
-def _residual_gradient(At, yv, nv, K, x, r, g):
-    """``r = y - A x``, ``g = A^T r`` from the float64 ``At`` (K rows used); returns ``||r||^2``."""
-    for i in range(nv):
-        r[i] = yv[i]
-    for k in range(K):
-        xk = x[k]
-        if xk != 0.0:
-            row = At[k]
-            for i in range(nv):
-                r[i] -= xk * row[i]
-    for k in range(K):
-        g[k] = _dot(At[k], r, nv)
-    return _dot(r, r, nv)
-
-
-@numba.njit(cache=True, nogil=True)
-def _kkt_violation(g, x, K, col_norm, y_norm):
-    """Largest relative violation of the KKT conditions: ``g_j <= 0`` at ``x_j = 0``, ``g_j = 0`` at ``x_j > 0``."""
-    worst = 0.0
-    if y_norm <= 0.0:
-        return 0.0
-    for j in range(K):
-        if col_norm[j] <= 0.0:
-            continue
-        v = g[j] / col_norm[j]
-        if x[j] > 0.0:
-            v = abs(v)
-        if v > worst:
-            worst = v
-    return worst / y_norm
-
-
-@numba.njit(cache=True, nogil=True)
-def _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, z, w, col_norm, r):
-    """Lawson-Hanson NNLS with every subproblem solved on ``A_P`` (LAPACK SVD least squares).
-
-    The fallback: no normal equations, so it is as accurate as the QR form.
-    Returns ``(npass, n_iter, hit_limit)``.
-    """
-    _empty_active_set(x, inpass, rejected, K)
-    npass, n_iter, threshold, converged = 0, 0, tol * y_norm, False
-    while n_iter < max_iter:
-        _residual_gradient(At, yv, nv, K, x, r, w)
-        best = _entering_column(w, K, inpass, rejected, col_norm, threshold)
-        if best < 0:
-            converged = True  # KKT: no direction of descent
-            break
-        pidx[npass] = best
-        inpass[best] = True
-        npass += 1
-        first = True
-        while True:
-            n_iter += 1
-            ap = np.empty((nv, npass))
-            for a in range(npass):
-                row = At[pidx[a]]
-                for i in range(nv):
-                    ap[i, a] = row[i]
-            sol = np.linalg.lstsq(ap, yv[:nv].copy())[0]
-            for a in range(npass):
-                z[a] = sol[a]
-            if first and z[npass - 1] <= 0.0:
-                npass -= 1
-                inpass[best] = False
-                rejected[best] = True
-                break
-            first = False
-            keep, _ = _lh_step(K, x, z, pidx, npass, inpass, rejected)
-            if keep < 0:
-                break
-            npass = keep
-            if n_iter >= max_iter:
-                break
-    return npass, n_iter, not converged
-
+# ---------------------------------------------------- one problem, float64 ---
 
 @numba.njit(cache=True, nogil=True)
 def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L, z, w, g, col_norm, r, v, u):
@@ -568,24 +146,24 @@ def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L,
         return math.nan, 5, 0, 0, 0.0
     for k in range(K):
         col_norm[k] = math.sqrt(G[k, k]) if G[k, k] > 0.0 else 0.0
-    npass, n_iter, limit = _lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w,
-                                      col_norm, _DEP_TOL)
+    npass, n_iter, limit = lh_normal(G, c, K, y_norm, tol, max_iter, x, pidx, inpass, rejected, L, z, w,
+                                      col_norm, DEP_TOL)
     # one corrected semi-normal-equations step on the passive set (Björck 1987):
     # r = y - A_P x_P, dz = (R^T R)^-1 A_P^T r with the Cholesky factor R = L^T
     if npass > 0:
-        _csne_step(At, yv, nv, x, pidx, npass, L, z, r)
-    f = _residual_gradient(At, yv, nv, K, x, r, g)
-    cond = _condition_estimate(G, pidx, npass, L, v, u)
-    kkt_ok = _kkt_violation(g, x, K, col_norm, y_norm) <= _KKT_TOL
+        csne_step(At, yv, nv, x, pidx, npass, L, z, r)
+    f = residual_gradient(At, yv, nv, K, x, r, g)
+    cond = condition_estimate(G, pidx, npass, L, v, u)
+    kkt_ok = kkt_violation(g, x, K, col_norm, y_norm) <= KKT_TOL
     status = 0 if kkt_ok and not limit else (2 if limit else 3)
-    if status != 0 or cond > _COND_MAX:
+    if status != 0 or cond > COND_MAX:
         # the normal equations are not trusted: the active-set algorithm again on A itself
         x2 = z[K:]
-        _, n_iter2, limit2 = _lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x2, pidx, inpass, rejected, z, w,
+        _, n_iter2, limit2 = lh_lstsq(At, yv, nv, K, y_norm, tol, max_iter, x2, pidx, inpass, rejected, z, w,
                                        col_norm, r)
-        f2 = _residual_gradient(At, yv, nv, K, x2, r, g)
+        f2 = residual_gradient(At, yv, nv, K, x2, r, g)
         n_iter += n_iter2
-        kkt2_ok = _kkt_violation(g, x2, K, col_norm, y_norm) <= _KKT_TOL
+        kkt2_ok = kkt_violation(g, x2, K, col_norm, y_norm) <= KKT_TOL
         if f2 <= f or limit:  # the lower objective wins (both are computed from A)
             for k in range(K):
                 x[k] = x2[k]
@@ -597,14 +175,16 @@ def _solve_one(At, yv, nv, K, tol, max_iter, G, c, x, pidx, inpass, rejected, L,
             if x[k] > 0.0:
                 pidx[npass] = k
                 npass += 1
-        npass = _chol_rebuild(G, pidx, npass, L, _DEP_TOL)
-        cond = _condition_estimate(G, pidx, npass, L, v, u)
+        npass = chol_rebuild(G, pidx, npass, L, DEP_TOL)
+        cond = condition_estimate(G, pidx, npass, L, v, u)
     n_active = 0
     for k in range(K):
         if x[k] > 0.0:
             n_active += 1
     return math.sqrt(max(f, 0.0)), status, n_iter, n_active, cond
 
+
+# ------------------------------------------------------------------- batch ---
 
 @numba.njit(cache=True, nogil=True)
 def load_transposed(T, rows, s, yall, o0, nv, K, At):
@@ -627,152 +207,6 @@ def load_transposed(T, rows, s, yall, o0, nv, K, At):
             At[k, i] = dt(0.0)
 
 
-@numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def _to_float32(At, nv, At32):
-    """``At32 = float32(At)`` over the first ``nv`` columns (contiguous rows: vectorised conversion)."""
-    for k in range(At.shape[0]):
-        src = At[k]
-        dst = At32[k]
-        for i in range(nv):
-            dst[i] = np.float32(src[i])
-
-
-@numba.njit(cache=True, nogil=True)
-def _gram_columns(At, nv, K, cols, ncols, G64, c64, have, hv, nh):
-    """Float64 Gram entries of columns ``cols[:ncols]`` with every column gathered so far (``hv[:nh]``), and ``c64``.
-
-    ``At`` (Kp, nv) holds ``A^T`` in rows ``0..K-1`` and ``y`` in row ``K``.
-    Returns the new ``nh``.
-    """
-    yv = At[K]
-    for a in range(ncols):
-        j = cols[a]
-        if have[j]:
-            continue
-        aj = At[j]
-        hv[nh] = j
-        nh += 1
-        have[j] = True
-        for b in range(nh):
-            m = hv[b]
-            v = _dot(At[m], aj, nv)
-            G64[m, j] = v
-            G64[j, m] = v
-        c64[j] = _dot(aj, yv, nv)
-    return nh
-
-
-@numba.njit(cache=True, nogil=True)
-def _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G64, c64, have, hv, col_norm):
-    """Lawson-Hanson in float64, warm-started from the float32 pass's solution ``x`` (mixed precision, step 2).
-
-    Every quantity is float64 and computed from ``A`` itself (``At``: ``A^T``
-    and ``y``, as :func:`_solve_one`): the Gram entries of the columns that
-    enter the passive set (on demand, ``n`` flops per entry), and in each
-    outer iteration the full gradient ``A^T (y - A x)`` after one corrected
-    semi-normal-equations step. Returns ``(npass, n_iter, hit_limit,
-    ||y - A x||^2, ||y||)``; ``g`` holds the final gradient.
-    """
-    for j in range(K):
-        have[j] = False
-        inpass[j] = False
-        rejected[j] = False
-    npass = 0
-    for j in range(K):
-        if x[j] > 0.0:
-            pidx[npass] = j
-            npass += 1
-        else:
-            x[j] = 0.0
-    nh = _gram_columns(At, nv, K, pidx, npass, G64, c64, have, hv, 0)
-    y_norm = math.sqrt(_dot(At[K], At[K], nv))
-    npass = _drop_dependent(G64, pidx, 0, npass, L, x, inpass, _DEP_TOL)
-    for a in range(npass):
-        inpass[pidx[a]] = True
-    n_iter = 0
-    if npass > 0:
-        npass, n_iter = _inner_loop(G64, c64, K, x, pidx, inpass, rejected, L, z, npass, -1, n_iter, max_iter,
-                                    _DEP_TOL)
-    threshold = tol * y_norm
-    converged = False
-    f = 0.0
-    while True:
-        # one corrected semi-normal-equations step on the passive set (Björck 1987), then the exact gradient
-        if npass > 0:
-            _csne_step(At, At[K], nv, x, pidx, npass, L, z, r)
-        f = _residual_gradient(At, At[K], nv, K, x, r, g)
-        if n_iter >= max_iter:
-            break
-        added = False
-        best = -1
-        while True:
-            best = _entering_column(g, K, inpass, rejected, col_norm, threshold)
-            if best < 0:
-                break
-            hv[K] = best  # scratch slot: the one column to add
-            nh = _gram_columns(At, nv, K, hv[K:], 1, G64, c64, have, hv, nh)
-            if _chol_append(G64, pidx, npass, L, best, _DEP_TOL) <= _DEP_TOL:
-                rejected[best] = True
-                continue
-            added = True
-            break
-        if not added:
-            converged = True
-            break
-        npass, n_iter = _enter(G64, c64, K, x, pidx, inpass, rejected, L, z, npass, best, n_iter, max_iter,
-                               _DEP_TOL)
-    return npass, n_iter, not converged, f, y_norm
-
-
-@numba.njit(cache=True, nogil=True)
-def _solve_mixed(At, nv, K, tol, max_iter, At32, G32, G, c, x, pidx, inpass, rejected, L, z, w, g, col_norm, r, v,
-                 u, G64, c64, have, hv):
-    """Mixed precision: active set from a float32 Gram matrix, solution and KKT check in float64.
-
-    ``At`` (Kp, nv) float64 holds ``A^T`` and ``y`` (as :func:`_solve_one`).
-    Returns ``(ok, rnorm, n_iter, n_active, cond)``; ``ok`` False when the
-    float64 verification fails (or float32 cannot hold the data): the caller
-    then solves the problem with the float64 Gram matrix (:func:`_solve_one`).
-    """
-    _to_float32(At, nv, At32)
-    gram(At32, G32)  # float32: twice the FMA lanes of float64, half the bytes
-    kp = G32.shape[0]
-    dmax = 0.0
-    finite = True
-    for k in range(K + 1):
-        d = np.float64(G32[k, k])
-        finite = finite and math.isfinite(d)
-        dmax = max(dmax, d)
-    if not finite or not dmax > 1e-30:  # NaN / Inf, or beyond float32's range: the float64 path (which checks)
-        return False, 0.0, 0, 0, 0.0
-    for a in range(kp):
-        for b in range(kp):
-            G[a, b] = G32[a, b]
-    for k in range(K):
-        c[k] = G[k, K]
-        if G[k, k] > 1e-20 * dmax:
-            col_norm[k] = math.sqrt(G[k, k])  # relative error ~1e-7: only scales the gradient tests
-        else:  # tiny against the other columns: float32 may have underflowed; exact norm
-            col_norm[k] = math.sqrt(_dot(At[k], At[k], nv))
-    y1 = math.sqrt(G[K, K]) if G[K, K] > 0.0 else 0.0
-    # step 1: the active set from the float32 Gram matrix (gradients below ~1e-6 are rounding noise there)
-    npass, it1, _ = _lh_normal(G, c, K, y1, max(tol, _TOL32), max_iter, x, pidx, inpass, rejected, L, z, w,
-                               col_norm, _DEP_TOL32)
-    # step 2: float64 from A itself, warm-started on that active set
-    npass, it2, limit, f, y_norm = _lh_exact(At, nv, K, tol, max_iter, x, pidx, inpass, rejected, L, z, g, r, G64,
-                                            c64, have, hv, col_norm)
-    if limit or _kkt_violation(g, x, K, col_norm, y_norm) > _KKT_TOL:
-        return False, 0.0, 0, 0, 0.0
-    cond = _condition_estimate(G64, pidx, npass, L, v, u)
-    if cond > _COND_MAX:
-        return False, 0.0, 0, 0, 0.0
-    n_active = 0
-    for k in range(K):
-        if x[k] > 0.0:
-            n_active += 1
-    return True, math.sqrt(max(f, 0.0)), it1 + it2, n_active, cond
-
-
 @numba.njit(cache=True, nogil=True)
 def _solve_range(T, rows, s, yall, off, K, tol, max_iter, mixed, x_out, rnorm, status, n_iter, n_active, cond,
                  f64_gram, start, stop):
@@ -781,7 +215,7 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, mixed, x_out, rnorm, s
     Sample ``q`` is the row ``T[rows[q]]`` (float32 or float64, ``K`` values;
     ``rows`` empty: row ``q``) scaled by ``s[q]`` (``s`` empty: 1), with
     right-hand side ``yall[q]``. ``mixed``: try the mixed-precision solver
-    first (:func:`_solve_mixed`); ``f64_gram[p]`` records where the float64
+    first (:func:`solve_mixed`); ``f64_gram[p]`` records where the float64
     Gram matrix was used.
     """
     if stop <= start:
@@ -804,7 +238,7 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, mixed, x_out, rnorm, s
     inpass = np.empty(K, dtype=np.bool_)
     rejected = np.empty(K, dtype=np.bool_)
     have = np.empty(K, dtype=np.bool_)
-    L = np.zeros((K + 1, K))  # factor, then the reciprocal pivots (_chol_append)
+    L = np.zeros((K + 1, K))  # factor, then the reciprocal pivots (chol_append)
     z = np.empty(2 * K)
     w = np.empty(K)
     g = np.empty(K)
@@ -828,7 +262,7 @@ def _solve_range(T, rows, s, yall, off, K, tol, max_iter, mixed, x_out, rnorm, s
         load_transposed(T, rows, s, yall, o0, nv, K, At)
         ok = False
         if mixed:
-            ok, rn, it, na, cn = _solve_mixed(At, nv, K, tol, max_iter, buf32[:kp * nv].reshape(kp, nv), G32, G, c,
+            ok, rn, it, na, cn = solve_mixed(At, nv, K, tol, max_iter, buf32[:kp * nv].reshape(kp, nv), G32, G, c,
                                               x, pidx, inpass, rejected, L, z, w, g, col_norm, r, v, u, G64, c64,
                                               have, hv)
             st = 0
@@ -873,7 +307,7 @@ class NNLSResult:
         The problem was solved with the float64 Gram matrix: the
         mixed-precision solver's float64 verification failed (KKT violation,
         iteration limit, condition estimate above 1e6) or the data do not fit
-        float32 (module docstring). False: its float32 active set, completed
+        float32 (:mod:`faceskin.fit.nnls_mixed`). False: its float32 active set, completed
         and verified in float64, was the answer.
     """
 
@@ -1092,7 +526,7 @@ class WarmStart:
 def warm_started_nnls(A, b, x0, *, tol: float = 1e-10, max_iter: int | None = None) -> WarmStart:
     """One NNLS problem ``argmin_{x >= 0} ||A x - b||``, started from ``x0``.
 
-    The second stage of the mixed-precision solver (module docstring), which
+    The second stage of the mixed-precision solver (:mod:`faceskin.fit.nnls_mixed`), which
     :func:`batched_nnls` starts from its float32 pass: Lawson-Hanson in float64
     with the positive entries of ``x0`` as the first passive set, one
     corrected semi-normal-equations step per iteration (Björck 1987) and the
@@ -1123,12 +557,9 @@ def warm_started_nnls(A, b, x0, *, tol: float = 1e-10, max_iter: int | None = No
     At[K] = b
     col_norm = np.linalg.norm(A, axis=0)
     g = np.empty(K)
-    _, n_iter, limit, f, y_norm = _lh_exact(
+    _, n_iter, limit, f, y_norm = lh_exact(
         At, n, K, tol, max_iter, x, np.empty(K, np.int64), np.empty(K, bool), np.empty(K, bool), np.zeros((K + 1, K)),
         np.empty(2 * K), g, np.empty(n), np.empty((K, K)), np.empty(K), np.empty(K, bool), np.empty(K + 1, np.int64),
         col_norm)
-    return WarmStart(x=x, objective=float(f), kkt_violation=float(_kkt_violation(g, x, K, col_norm, y_norm)),
+    return WarmStart(x=x, objective=float(f), kkt_violation=float(kkt_violation(g, x, K, col_norm, y_norm)),
                      n_iter=int(n_iter), hit_limit=bool(limit))
-
-
-# ------------------------------------------------------- lumitexel system ---
