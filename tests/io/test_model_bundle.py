@@ -13,7 +13,7 @@ import pytest
 
 import faceskin.io.atomic as atomic
 import faceskin.io.model_bundle as mb
-from faceskin.errors import FileFormatError, MapError, MissingFileError, SchemaVersionError
+from faceskin.errors import FileFormatError, InputError, MapError, MissingFileError, SchemaVersionError
 from faceskin.io.exr import read_exr, write_channels
 from faceskin.io.model_bundle import MissingMapError, read_model, write_model
 from faceskin.model.brdf import N_SAMPLES, BRDFBasis
@@ -182,6 +182,24 @@ def _edit_manifest(bundle: Path, edit) -> None:
     d = json.loads(p.read_text())
     edit(d)
     p.write_text(json.dumps(d))
+
+
+def test_the_subsurface_option_is_recorded(tmp_path, model):
+    import dataclasses
+
+    p = tmp_path / "m"
+    write_model(p, dataclasses.replace(model, subsurface="pbd", weighting="normalized"))
+    back = read_model(p, load_basis=False)
+    assert (back.subsurface, back.weighting) == ("pbd", "normalized")
+    assert json.loads((p / "model.json").read_text())["subsurface"] == {"model": "pbd", "weighting": "normalized"}
+    _edit_manifest(p, lambda d: d.pop("subsurface"))  # a bundle from before the option: the paper's model
+    back = read_model(p, load_basis=False)
+    assert (back.subsurface, back.weighting) == ("dipole", "paper")
+    _edit_manifest(p, lambda d: d.update(subsurface={"model": "quantized"}))
+    with pytest.raises(FileFormatError, match="model.json: subsurface.model must be one of"):
+        read_model(p)
+    with pytest.raises(InputError, match="choose one of"):
+        write_model(tmp_path / "n", dataclasses.replace(model, subsurface="quantized"))
 
 
 def test_unknown_schema_version(bundle):

@@ -34,12 +34,13 @@ def _grid(n, half, z=0.0, uv_box=(0.0, 0.0, 1.0, 1.0), flip=False):
     return v, f, uv
 
 
-def _model(mesh, size, *, basis=None, coeffs=None, eta=1.3):
+def _model(mesh, size, *, basis=None, coeffs=None, eta=1.3, subsurface="dipole", weighting="paper"):
     basis = basis or BRDFBasis(np.zeros((1458000, 1), np.float32), ("zero",))
     coeffs = np.ones((size, size, basis.n_basis), np.float32) if coeffs is None else coeffs
     return SkinModel(mesh=mesh, albedo=np.broadcast_to(RD, (size, size, 3)).astype(np.float32),
                      translucency=np.broadcast_to(TR, (size, size, 3)).astype(np.float32),
-                     normal=np.zeros((size, size, 3), np.float32), coeffs=coeffs, basis=basis, eta=eta)
+                     normal=np.zeros((size, size, 3), np.float32), coeffs=coeffs, basis=basis, eta=eta,
+                     subsurface=subsurface, weighting=weighting)
 
 
 def _down_camera(height, size, fov_deg, target=(0.0, 0.0, 0.0)):
@@ -65,6 +66,37 @@ def test_uniformly_lit_slab_gives_rd_e_over_pi(mode):
     np.testing.assert_allclose(got, expect, rtol=0.01)
     # the BRDF approximation is the same identity, exactly
     np.testing.assert_allclose(res.brdf.reshape(-1, 3)[view.pixel], expect, rtol=1e-6)
+
+
+@pytest.mark.parametrize(("subsurface", "weighting"), [("pbd", "paper"), ("dipole", "normalized"),
+                                                      ("pbd", "normalized")])
+def test_every_subsurface_option_conserves_the_slab_identity(subsurface, weighting):
+    """Uniform light on a slab: ``L = Ft(wo) Rd Ft(wi) E / (c pi)`` whatever the profile (its total is Rd).
+
+    ``c = 1`` for the paper's weighting, ``1 - F_dr,ext`` for the normalised
+    one (model.bssrdf). Texture-space diffusion, as the virtual dome renders.
+    """
+    from faceskin.model.bssrdf import directional_weight
+
+    v, f, uv = _grid(121, 60.0)
+    model = _model(TriMesh(v, f, uv), 256, subsurface=subsurface, weighting=weighting)
+    ren = Renderer(model, RenderOptions(subsurface="texture", surface=False, irradiance_size=256))
+    cam = _down_camera(400.0, 32, 6.0)
+    sun = DirectionalSamples(np.array([[0.0, 0.0, 1.0]]), np.array([[2.0, 2.0, 2.0]]))
+    view = ren.view(cam)
+    res = ren.shade(view, [sun])
+    cos_o = view.wo[:, 2]
+    expect = directional_weight(1.0, cos_o, 1.3, weighting)[:, None] * RD * 2.0
+    np.testing.assert_allclose(res.subsurface.reshape(-1, 3)[view.pixel], expect, rtol=0.01)
+    np.testing.assert_allclose(res.brdf.reshape(-1, 3)[view.pixel], expect, rtol=1e-6)
+
+
+def test_hierarchical_integrator_refuses_a_profile_it_cannot_evaluate():
+    from faceskin.errors import InputError
+
+    v, f, uv = _grid(11, 10.0)
+    with pytest.raises(InputError, match="dipole only"):
+        Renderer(_model(TriMesh(v, f, uv), 16, subsurface="pbd"), RenderOptions(subsurface="hierarchical"))
 
 
 def test_pinhole_spot_on_a_slab_gives_the_dipole_profile():

@@ -57,7 +57,9 @@ from faceskin.io.atomic import atomic_dir, atomic_file, is_temp_name, recover
 from faceskin.io.manifest import ManifestFields, check_schema, dumps_json, read_json, write_json
 from faceskin.io.exr import read_channels, read_exr_info, write_channels
 from faceskin.io.mesh import read_mesh, write_mesh
-from faceskin.model.brdf import N_SAMPLES, SPACES, BRDFBasis
+from faceskin.model import bssrdf
+from faceskin.model.brdf import SPACES, BRDFBasis
+from faceskin.model.halfdiff import N_SAMPLES
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SCHEMA_VERSION, SkinModel
 
@@ -231,12 +233,16 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
     _check_basis(path / BASIS_FILE, tables, names, basis.space, n_coeffs, values=True)
     _check_maps(path, maps, k)
     eta = _check_eta(path / MODEL_MANIFEST, model.eta)
+    bssrdf.get(model.subsurface)  # InputError naming the choices: never write a bundle that cannot be read
+    if model.weighting not in bssrdf.WEIGHTINGS:
+        raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {model.weighting!r}")
     h, w = maps["albedo"].shape[:2]
     manifest = {
         "format": MODEL_FORMAT,
         "schema_version": SCHEMA_VERSION,
         "units": "mm",
         "eta": eta,
+        "subsurface": {"model": model.subsurface, "weighting": model.weighting},
         "fit_space": basis.space,
         "basis": {
             "file": BASIS_FILE,
@@ -399,6 +405,13 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
     f = ManifestFields(mfile)
     check_schema(f, d, fmt=MODEL_FORMAT, version=SCHEMA_VERSION)
     eta = _check_eta(mfile, f.number(d, "eta"))
+    sub = f.mapping(d, "subsurface", default={})  # bundles before the option: the paper's
+    subsurface = f.string(sub, "model", "subsurface.") if "model" in sub else "dipole"
+    weighting = f.string(sub, "weighting", "subsurface.") if "weighting" in sub else "paper"
+    if subsurface not in bssrdf.names():
+        f.fail(f"subsurface.model must be one of {bssrdf.names()}, got {subsurface!r}")
+    if weighting not in bssrdf.WEIGHTINGS:
+        f.fail(f"subsurface.weighting must be one of {bssrdf.WEIGHTINGS}, got {weighting!r}")
     space = f.string(d, "fit_space")
     if space not in SPACES:
         f.fail(f"fit_space must be one of {SPACES}, got {space!r}")
@@ -468,5 +481,7 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
         coeffs=maps["coeffs"],
         basis=basis,
         eta=eta,
+        subsurface=subsurface,
+        weighting=weighting,
         provenance=provenance,
     )

@@ -82,6 +82,7 @@ _N_RHO = 128
 _N_RADIUS = 256
 _R_MIN, _R_MAX = 1e-4, 256.0  # optical radii (units of 1 / sigma_t') of the table
 _N_BEAM = 512  # depth samples along the beam per profile value (pbrt: 100)
+_ALPHA_GRID = 1.0 - np.geomspace(1.0, 1e-6, 600)  # 0 ... 0.999999, dense near 1: the inversion's nodes
 
 
 def _scalar_eta(eta) -> float:
@@ -105,8 +106,41 @@ class SubsurfaceModel:
         """``Rd(r)`` in mm^-2, the arguments broadcast (per-channel coefficients: pass ``r_mm[:, None]``)."""
         raise NotImplementedError
 
+    def reduced_albedo_from_rd(self, rd, eta=ETA_SKIN) -> np.ndarray:
+        """The inverse of :meth:`total_reflectance`: ``alpha'`` with ``Rd(alpha') = rd`` (``rd`` in [0, Rd(1)])."""
+        r = as_real(rd, "rd")
+        inverse = _inverse_of(self, _scalar_eta(eta))
+        top = float(inverse.x[-1])
+        if not (np.isfinite(r).all() and ((r >= 0.0) & (r <= top)).all()):
+            raise InputError(f"rd must lie in [0, {top:.4g}] for the {self.name!r} model")
+        return inverse(r)
+
+    def coefficients_from_rd_translucency(self, rd, translucency_mm, eta=ETA_SKIN):
+        """The model's maps to coefficients, ``(Rd, 1/sigma_tr) -> (sigma_s', sigma_a)`` mm^-1.
+
+        ``alpha'`` from this model's total reflectance, then (for every model
+        alike: the translucency map is ``1/sigma_tr`` of the classical
+        diffusion, Weyrich et al. §5) ``sigma_t' = sigma_tr / sqrt(3 (1 - alpha'))``,
+        ``sigma_s' = alpha' sigma_t'``, ``sigma_a = sigma_t' - sigma_s'``.
+        """
+        t = as_real(translucency_mm, "translucency_mm")
+        if not np.all(np.isfinite(t)) or np.any(t <= 0.0):
+            raise InputError("translucency_mm (1/sigma_tr) must be finite and > 0 (mm)")
+        ap = self.reduced_albedo_from_rd(rd, eta)
+        if np.any(ap >= 1.0):
+            raise InputError("rd at the model's maximum means no absorption: sigma_s' is undetermined")
+        ap, t = np.broadcast_arrays(ap, t)
+        sigma_t = 1.0 / (t * np.sqrt(3.0 * (1.0 - ap)))
+        return ap * sigma_t, sigma_t - ap * sigma_t
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
+
+
+@functools.lru_cache(maxsize=32)
+def _inverse_of(model: SubsurfaceModel, eta: float) -> PchipInterpolator:
+    """``Rd -> alpha'`` of ``model`` at ``eta``: monotone cubic through ``_ALPHA_GRID`` (built once)."""
+    return PchipInterpolator(model.total_reflectance(_ALPHA_GRID, eta), _ALPHA_GRID)
 
 
 class ClassicalDipole(SubsurfaceModel):
@@ -114,6 +148,12 @@ class ClassicalDipole(SubsurfaceModel):
 
     name = "dipole"
     reference = "H. W. Jensen et al., A Practical Model for Subsurface Light Transport, SIGGRAPH 2001"
+
+    def reduced_albedo_from_rd(self, rd, eta=ETA_SKIN) -> np.ndarray:
+        return dipole.reduced_albedo_from_rd(rd, eta)
+
+    def coefficients_from_rd_translucency(self, rd, translucency_mm, eta=ETA_SKIN):
+        return dipole.coefficients_from_rd_translucency(rd, translucency_mm, eta)
 
     def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
         return dipole.total_diffuse_reflectance(alpha_prime, eta)
@@ -252,6 +292,13 @@ def _lookup(table: ProfileTable, rho: np.ndarray, r_opt: np.ndarray) -> np.ndarr
     return out.reshape(rho.shape)
 
 
+@functools.lru_cache(maxsize=16)
+def _total_of(single_scattering: bool, eta: float) -> PchipInterpolator:
+    """``alpha' -> Rd`` of photon beam diffusion: monotone cubic through the table's totals."""
+    ms, ss = _pbd_tables(eta)
+    return PchipInterpolator(ms.rho, ms.total + ss.total if single_scattering else ms.total)
+
+
 class PhotonBeamDiffusion(SubsurfaceModel):
     """Photon beam diffusion, multiple + single scattering (Habel et al. 2013; pbrt's tabulated BSSRDF).
 
@@ -275,9 +322,7 @@ class PhotonBeamDiffusion(SubsurfaceModel):
         ap = as_real(alpha_prime, "alpha_prime")
         if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
             raise InputError("alpha_prime must lie in [0, 1]")
-        tables = self.tables(eta)
-        total = sum(t.total for t in tables)
-        return PchipInterpolator(tables[0].rho, total)(ap)
+        return _total_of(self.single_scattering, _scalar_eta(eta))(ap)
 
     def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
         r = as_real(r_mm, "r_mm")

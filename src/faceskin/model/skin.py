@@ -27,10 +27,11 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
+from faceskin.model import bssrdf
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.mesh import TriMesh
 from faceskin.model.texture import sample_bilinear
-from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
+from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar
 
 SCHEMA_VERSION = 1
 
@@ -231,6 +232,10 @@ class SkinModel:
     coeffs : (H, W, n_basis) float32, non-negative coefficients over ``basis``
     basis : BRDFBasis (its ``space`` is the model's fit space)
     eta : relative index of refraction of the skin surface (1.3)
+    subsurface : the subsurface model the albedo and translucency maps belong
+        to, by name (:func:`faceskin.model.bssrdf.names`; the paper's ``"dipole"``)
+    weighting : the directional weighting of the subsurface radiance
+        (:data:`faceskin.model.bssrdf.WEIGHTINGS`; the paper's ``"paper"``)
     provenance : free-form dict (who made it, from what)
     """
 
@@ -241,6 +246,8 @@ class SkinModel:
     coeffs: np.ndarray
     basis: BRDFBasis
     eta: float = ETA_SKIN
+    subsurface: str = "dipole"
+    weighting: str = "paper"
     provenance: dict = field(default_factory=dict)
 
     @property
@@ -329,6 +336,9 @@ class SkinModel:
             problem = p.problem(value)
             if problem:
                 raise InputError(problem)
+        bssrdf.get(self.subsurface)  # InputError naming the choices
+        if self.weighting not in bssrdf.WEIGHTINGS:
+            raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {self.weighting!r}")
         self.basis.validate()
 
     # ----------------------------------------------------------- sampling ---
@@ -402,7 +412,11 @@ class SkinModel:
         return np.where(visible, surface_brdf(fs, wi_l[:, 2], self.eta), 0.0)
 
     def diffuse_brdf_term(self, uv, wi, wo, normal=None) -> np.ndarray:
-        """BRDF approximation of the subsurface term, ``Ft(eta, n.wi) Ft(eta, n.wo) Rd / pi`` (PAPER.md §3).
+        """BRDF approximation of the subsurface term, ``W(wi, wo) Rd`` (PAPER.md §3).
+
+        ``W`` is the model's directional weighting
+        (:func:`faceskin.model.bssrdf.directional_weight`; the paper's:
+        ``Ft(eta, n.wi) Ft(eta, n.wo) / pi``).
 
         Parameters
         ----------
@@ -425,10 +439,10 @@ class SkinModel:
         n = self._normals(uv, normal)
         cos_i = np.einsum("ij,ij->i", wi, n)
         cos_o = np.einsum("ij,ij->i", wo, n)
-        ft = fresnel_transmittance(cos_i, self.eta) * fresnel_transmittance(cos_o, self.eta)
-        ft = np.where((cos_i > 0.0) & (cos_o > 0.0), ft, 0.0)
+        w = bssrdf.directional_weight(np.clip(cos_i, 0.0, 1.0), np.clip(cos_o, 0.0, 1.0), self.eta, self.weighting)
+        w = np.where((cos_i > 0.0) & (cos_o > 0.0), w, 0.0)
         rd = sample_bilinear(self.albedo, uv)
-        return ft[:, None] * rd / math.pi
+        return w[:, None] * rd
 
 
 def _as_uv(uv) -> np.ndarray:

@@ -56,6 +56,7 @@ from faceskin.errors import GeometryError, InputError
 from faceskin.geometry.camera_rays import fixed_origin_constants, sample_positions, sample_ray_matrix
 from faceskin.geometry.raycast import RayCaster
 from faceskin.geometry.surfels import surfels_from_texture
+from faceskin.model import bssrdf
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.calibration import Camera, Light
 from faceskin.model.dipole import coefficients_from_rd_translucency
@@ -255,6 +256,14 @@ class Renderer:
             raise GeometryError(f"mesh '{model.mesh.name}' has no uvs: the model's maps cannot be looked up")
         self.caster = caster or RayCaster(model.mesh, n_threads=None)
         self.eta = float(model.eta)
+        # the model's subsurface option (model.bssrdf): its profile (texture mode) and directional weighting
+        self.profile = bssrdf.get(model.subsurface).name
+        if self.options.subsurface == "hierarchical" and self.profile != "dipole":
+            raise InputError(f"the 'hierarchical' integrator evaluates the dipole only; the model's subsurface is "
+                             f"{self.profile!r}: use RenderOptions(subsurface='texture')")
+        # the weighting relative to the paper's Ft Ft / pi, which the integrators and kernels apply
+        self.weighting_scale = float(bssrdf.directional_weight(1.0, 1.0, self.eta, model.weighting)
+                                     / bssrdf.directional_weight(1.0, 1.0, self.eta, "paper"))
         if self.options.surface:
             self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
         else:  # no surface term: no coefficient lookups
@@ -370,13 +379,19 @@ class Renderer:
         return where, value, np.array([s[0] == "point" for s in samples], dtype=bool)
 
     def transmitted_irradiance(self, emitters) -> np.ndarray:
-        """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed."""
+        """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed.
+
+        Times ``1 / (1 - F_dr,ext)`` for a model with the ``"normalized"``
+        weighting (:func:`faceskin.model.bssrdf.directional_weight`).
+        """
         irr = self.irradiance_points()
         s = irr["surfels"]
         e_t = np.zeros((len(s), 3))
         for sample in self._samples(emitters):
             _, dist, cos_i = self._light_terms(s.position, irr["normal"], s.normal, sample)
             e_t += fresnel_transmittance(cos_i, self.eta)[:, None] * self._irradiance(sample, dist, cos_i)
+        if self.weighting_scale != 1.0:
+            e_t *= self.weighting_scale
         return e_t
 
     # ........................................................ subsurface ...
@@ -408,7 +423,7 @@ class Renderer:
             tr[rows, cols] = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-2)
             coverage = np.zeros((size, size))
             coverage[rows, cols] = 1.0
-            table = default_sog_table(self.eta)
+            table = default_sog_table(self.eta, self.profile)
             weights = sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
             # checks, kernel widths and recurrence constants prepared once for all lights
             self._tex_state = TextureDiffusion(weights, stretch, coverage,
@@ -493,6 +508,8 @@ class Renderer:
                            np.ascontiguousarray(view.weights, dtype=np.float32), where, value, is_point,
                            *self._embree_args(), tables, cube, interp, eta, fresnel_surface, do_surface, surface,
                            brdf)
+        if self.weighting_scale != 1.0:
+            brdf *= self.weighting_scale
         if brdf_factor:
             brdf *= view.ft_o[:, None] * view.rd
         return surface, brdf

@@ -1,4 +1,4 @@
-"""Sum-of-Gaussians fits of the dipole diffusion profile (d'Eon & Luebke 2007, §14.4).
+"""Sum-of-Gaussians fits of a subsurface profile (d'Eon & Luebke 2007, §14.4): the dipole, or any model of :mod:`faceskin.model.bssrdf`.
 
 Texture-space diffusion (:mod:`faceskin.render.diffusion`) approximates the
 Jensen et al. 2001 dipole profile of every texel by a sum of Gaussians with
@@ -52,7 +52,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from faceskin.errors import InputError
-from faceskin.model import dipole
+from faceskin.model import bssrdf
 from faceskin.model.checks import as_real, broadcast, open_unit, positive
 from faceskin.model.fresnel import ETA_SKIN, A
 
@@ -142,9 +142,12 @@ class GaussianFit:
     energy_rescale: np.ndarray
 
 
-def _fit_one(rd: float, translucency: float, v: np.ndarray, eta: float, n_samples: int):
-    """NNLS fit of one profile: returns (weights, rel_l2, misplaced energy, rescale)."""
-    s, a = dipole.coefficients_from_rd_translucency(rd, translucency, eta)
+def _fit_one(rd: float, translucency: float, v: np.ndarray, eta: float, n_samples: int, model):
+    """NNLS fit of one profile of ``model`` (a :class:`faceskin.model.bssrdf.SubsurfaceModel`).
+
+    Returns (weights, rel_l2, misplaced energy, rescale).
+    """
+    s, a = model.coefficients_from_rd_translucency(rd, translucency, eta)
     s, a = float(s), float(a)
     zr = 1.0 / (s + a)
     zv = zr * (1.0 + (4.0 / 3.0) * float(A(eta)))
@@ -154,9 +157,13 @@ def _fit_one(rd: float, translucency: float, v: np.ndarray, eta: float, n_sample
     u = np.linspace(math.log(r_min), math.log(r_max), n_samples)
     r = np.exp(u)
     q = r * r * (u[1] - u[0])  # quadrature weights of r dr
-    prof = dipole.radial_profile(r, s, a, eta)
+    prof = model.profile(r, s, a, eta)
+    # A profile with a single-scattering core (~1/r near 0) is fitted in r^2 dr, else the core's divergent
+    # share of the r dr norm sets every weight (energy misplaced: 4.3 % against 8.8 % at Rd 0.25,
+    # 1/sigma_tr 0.65 mm); the dipole keeps r dr.
+    fit_q = q if model.name == "dipole" else q * r
+    sq = np.sqrt(fit_q)
     g = np.exp(-(r[:, None] ** 2) / (2.0 * v)) / (2.0 * np.pi * v)
-    sq = np.sqrt(q)
     w, _ = nnls(g * sq[:, None], prof * sq)
     total = float(w.sum())
     if total <= 0.0:
@@ -176,6 +183,7 @@ def fit_sum_of_gaussians(
     variances_mm2=DEFAULT_VARIANCES_MM2,
     eta=ETA_SKIN,
     n_samples: int = 400,
+    model: str = "dipole",
 ) -> GaussianFit:
     """Fit ``Rd(r) ~ sum_k w_k G_{v_k}(r)`` with fixed variances (d'Eon & Luebke 2007 §14.4.2).
 
@@ -186,7 +194,7 @@ def fit_sum_of_gaussians(
         ``eta`` it fixes ``alpha' = Rd^-1(rd)`` (Jensen et al. 2001 Eq. 5).
     translucency_mm : float or array_like, broadcast, mm
         ``1 / sigma_tr`` (> 0).  ``(rd, translucency)`` determine
-        ``(sigma_s', sigma_a)`` (:func:`faceskin.model.dipole.coefficients_from_rd_translucency`).
+        ``(sigma_s', sigma_a)`` (the ``model``'s ``coefficients_from_rd_translucency``).
     variances_mm2 : (K,) array_like, keyword-only, mm^2
         Strictly increasing Gaussian variances (default
         :data:`DEFAULT_VARIANCES_MM2`).
@@ -194,6 +202,10 @@ def fit_sum_of_gaussians(
         ``n_skin / n_air``.
     n_samples : int, keyword-only
         Log-spaced radii of the least-squares fit (>= 2 K).
+    model : str, keyword-only
+        The subsurface model whose profile is fitted, by name
+        (:func:`faceskin.model.bssrdf.names`; default the paper's ``"dipole"``):
+        it also turns ``(rd, translucency)`` into coefficients.
 
     Returns
     -------
@@ -220,13 +232,14 @@ def fit_sum_of_gaussians(
     if n < 2 * v.size:
         raise InputError(f"n_samples must be >= 2 x the number of variances ({2 * v.size}), got {n_samples!r}")
     e = float(eta)
+    m = bssrdf.get(model)
     shape = r.shape
     w = np.empty(shape + (v.size,))
     l2 = np.empty(shape)
     mis = np.empty(shape)
     res = np.empty(shape)
     for idx in np.ndindex(shape):
-        w[idx], l2[idx], mis[idx], res[idx] = _fit_one(float(r[idx]), float(t[idx]), v, e, n)
+        w[idx], l2[idx], mis[idx], res[idx] = _fit_one(float(r[idx]), float(t[idx]), v, e, n, m)
     return GaussianFit(w, v.copy(), l2, mis, res)
 
 
@@ -246,6 +259,8 @@ class SoGTable:
     rel_l2, misplaced_energy, energy_rescale : (n_rd, n_tr) ndarray
         The fit diagnostics of :class:`GaussianFit` at the grid nodes.
     eta : float
+    model : str
+        The subsurface model fitted (:mod:`faceskin.model.bssrdf`).
     """
 
     rd: np.ndarray
@@ -256,6 +271,7 @@ class SoGTable:
     misplaced_energy: np.ndarray
     energy_rescale: np.ndarray
     eta: float
+    model: str = "dipole"
 
     @property
     def n_gaussians(self) -> int:
@@ -271,6 +287,7 @@ def build_sog_table(
     variances_mm2=DEFAULT_VARIANCES_MM2,
     eta=ETA_SKIN,
     n_samples: int = 400,
+    model: str = "dipole",
 ) -> SoGTable:
     """Precompute the sum-of-Gaussians fits on a grid of ``(Rd, log 1/sigma_tr)``.
 
@@ -286,7 +303,7 @@ def build_sog_table(
         ``1/sigma_tr`` range (> 0), sampled log-uniformly.
     n_rd, n_translucency : int, keyword-only
         Grid sizes (>= 2).
-    variances_mm2, eta, n_samples : as in :func:`fit_sum_of_gaussians`
+    variances_mm2, eta, n_samples, model : as in :func:`fit_sum_of_gaussians`
 
     Returns
     -------
@@ -303,19 +320,20 @@ def build_sog_table(
     rd_axis = np.linspace(lo, hi, int(n_rd))
     lt_axis = np.linspace(math.log(tlo), math.log(thi), int(n_translucency))
     fit = fit_sum_of_gaussians(
-        rd_axis[:, None], np.exp(lt_axis)[None, :], variances_mm2=variances_mm2, eta=eta, n_samples=n_samples
+        rd_axis[:, None], np.exp(lt_axis)[None, :], variances_mm2=variances_mm2, eta=eta, n_samples=n_samples,
+        model=model,
     )
     fractions = fit.weights / rd_axis[:, None, None]
     return SoGTable(
         rd_axis, lt_axis, fractions, fit.variances_mm2, fit.rel_l2, fit.misplaced_energy,
-        fit.energy_rescale, float(eta),
+        fit.energy_rescale, float(eta), model,
     )
 
 
-@functools.lru_cache(maxsize=4)
-def default_sog_table(eta: float = ETA_SKIN) -> SoGTable:
-    """The default table (:func:`build_sog_table` defaults), computed once per ``eta`` (~1 s)."""
-    return build_sog_table(eta=eta)
+@functools.lru_cache(maxsize=8)
+def default_sog_table(eta: float = ETA_SKIN, model: str = "dipole") -> SoGTable:
+    """The default table (:func:`build_sog_table` defaults) of ``model``, computed once per ``eta`` (~1 s)."""
+    return build_sog_table(eta=eta, model=model)
 
 
 def sog_weights(rd, translucency_mm, *, table: SoGTable | None = None) -> np.ndarray:
