@@ -56,8 +56,8 @@ from pathlib import Path
 
 import numpy as np
 from scipy.integrate import quad
-from scipy.optimize import brentq
 
+from faceskin.model import bssrdf
 from faceskin.model.dipole import (
     coefficients_from_rd_translucency,
     radial_profile,
@@ -101,11 +101,7 @@ def transport_decay_rate(s: float, a: float) -> float:
     alpha = s / (s + a)
     if alpha <= 0.0:
         return np.inf
-    if alpha >= 1.0:
-        return 0.0
-    # with kappa = tanh(y): alpha y / tanh(y) = 1, y in (0, 1/alpha + 1)
-    y = brentq(lambda t: alpha * t / np.tanh(t) - 1.0, 1e-9, 1.0 / alpha + 1.0, xtol=1e-14)
-    return float(np.tanh(y)) * (s + a)
+    return float(bssrdf.transport_decay_rate(alpha)) * (s + a)
 
 
 def channel_spp(base: int, max_depth: int) -> int:

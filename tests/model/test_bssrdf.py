@@ -30,7 +30,7 @@ def _ring_integral(m, s, a, lo, hi, n=4000):
 
 
 def test_registry():
-    assert bssrdf.names()[0] == "dipole" and set(bssrdf.names()) == {"dipole", "pbd"}
+    assert bssrdf.names()[0] == "dipole" and set(bssrdf.names()) == {"dipole", "pbd", "transport"}
     for name in bssrdf.names():
         assert bssrdf.get(name).name == name
     with pytest.raises(InputError, match="choose one of"):
@@ -130,3 +130,27 @@ def test_against_transport(transport, channel, record_property):
     assert -0.30 < d_rings[0] < -0.10 and d_rings[1] > 0.15  # the dipole's near-source error
     assert 0.02 < p_total < 0.13 and np.all(np.abs(p_rings) < 0.20)
     assert np.max(np.abs(p_rings)) < np.max(np.abs(d_rings))
+
+
+@pytest.mark.parametrize("channel", [0, 1, 2])
+def test_tabulated_transport_reproduces_the_random_walk(transport, channel, record_property):
+    """Between its albedo nodes the shipped table gives the random walk's total and rings (cheek albedos).
+
+    The cheek's albedos fall between the table's nodes, and the walk here uses
+    other seeds: the differences are interpolation plus the two runs' noise.
+    Measured: totals -0.1 / +0.8 / -0.1 %, rings within 2 %; bounds 1.5 % and 5 %.
+    """
+    mc = transport[channel]
+    m = bssrdf.get("transport")
+    total = float(m.total_reflectance(mc.rho, ETA))
+    rings = _rings(m, channel)
+    print(f"ch{channel}: total {total / mc.total - 1:+.3%}, rings {np.round(100 * (rings / mc.ring_fraction - 1), 2)} %")
+    record_property("total_dev", total / mc.total - 1)
+    assert abs(total / mc.total - 1) < 0.015
+    np.testing.assert_allclose(rings[1:], mc.ring_fraction[1:], rtol=0.05)
+    assert abs(rings.sum() / mc.ring_fraction.sum() - 1) < 0.02
+
+
+def test_tabulated_transport_is_for_its_eta():
+    with pytest.raises(InputError, match="eta = 1.3"):
+        bssrdf.get("transport").total_reflectance(0.9, 1.4)

@@ -132,3 +132,25 @@ def test_bad_arguments(basis):
         make_subject({"age": 30}, seed=0, size=64, basis=basis)
     with pytest.raises(InputError, match="SkinModel or FaceLandmarks"):
         sensor_sites("forehead")
+
+
+def test_transport_subject_holds_the_true_diffuse_reflectance(subject, basis):
+    """``subsurface="transport"``: the same skin (coefficients), its light by transport, its albedo the true Rd."""
+    from faceskin.model import bssrdf, dipole
+
+    t = make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0,
+                     subsurface="transport")
+    assert (t.subsurface, t.weighting) == ("transport", "normalized") and t.provenance["subsurface"] == "transport"
+    assert (subject.subsurface, subject.weighting) == ("dipole", "paper")
+    np.testing.assert_array_equal(t.translucency, subject.translucency)
+    np.testing.assert_array_equal(t.coeffs, subject.coeffs)
+    ssp, sa = dipole.coefficients_from_rd_translucency(np.clip(subject.albedo, 0, 0.999), subject.translucency)
+    expect = bssrdf.get("transport").total_reflectance(ssp / (ssp + sa))
+    np.testing.assert_allclose(t.albedo, expect, rtol=1e-6)
+    # transport returns more red and less blue light than the dipole for the same skin (cheek: +1.9 / -1.2 / -4.9 %)
+    lit = subject.albedo > 0.05
+    ratio = [float(np.median((t.albedo / subject.albedo)[..., c][lit[..., c]])) for c in range(3)]
+    assert ratio[0] > 1.0 > ratio[1] > ratio[2]
+    t.validate()
+    with pytest.raises(InputError, match="subsurface"):
+        make_subject(Traits(31, "male", "caucasian"), size=16, basis=basis, resolution_mm=5.0, subsurface="pbd")

@@ -38,6 +38,9 @@ def subject(
     mesh: Path | None = typer.Option(None, "--mesh", help="A face mesh (PLY/OBJ) instead of the procedural face."),
     mesh_scale: float = typer.Option(1.0, "--mesh-scale", help="Multiply the mesh's coordinates to get mm."),
     color_map: Path | None = typer.Option(None, "--color-map", help="An sRGB colour texture seeding the albedo's large scale."),
+    subsurface: str = typer.Option("dipole", "--subsurface",
+                                   help="The subject's subsurface physics: dipole (the paper's model) or transport "
+                                        "(Monte Carlo, what the fit's model does not contain)."),
 ) -> None:
     """Make a synthetic subject and write it as a model bundle."""
     from faceskin.io.mesh import read_mesh
@@ -45,6 +48,7 @@ def subject(
     from faceskin.synth.subject import make_subject
 
     user_mesh = read_mesh(mesh, scale=mesh_scale) if mesh is not None else None
-    model = make_subject(parse_traits(traits), seed=seed, size=size, mesh=user_mesh, color_map=color_map)
+    model = make_subject(parse_traits(traits), seed=seed, size=size, mesh=user_mesh, color_map=color_map,
+                         subsurface=subsurface)
     write_model(out, model)
     Console().print(f"wrote subject {out} ({model.mesh.n_faces} triangles, {size}^2 maps)")

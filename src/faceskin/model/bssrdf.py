@@ -1,4 +1,4 @@
-"""Subsurface scattering models by name: the paper's dipole and photon beam diffusion.
+"""Subsurface scattering models by name: the paper's dipole, photon beam diffusion, tabulated transport.
 
 One place from which the renderer, the fit and the virtual dome take their
 subsurface term (issue "an honest virtual world"; PAPER.md §1). A model is a
@@ -24,6 +24,11 @@ boundary of relative index ``eta``:
   optical units (``sigma_t' = 1``) over the albedo ``rho = sigma_s' / sigma_t'``
   and the radius, ``Rd(r) = sigma_t'^2 Rd_1(rho, r sigma_t')``; its total is
   the quadrature of the table.
+* ``"transport"`` -- the transport solution itself for the same half-space,
+  tabulated once by Monte Carlo (:mod:`faceskin.synth.transport`, checked
+  against exact theory and Mitsuba's volpath) and shipped with faceskin
+  (``data/transport_eta1.3.npz``, eta = 1.3 only): what the virtual world's
+  subsurface light is made of.
 
 The directional weighting of the exitant radiance, ``L_o = W(wi, wo) ∫ Rd(r) E dA``:
 
@@ -37,7 +42,7 @@ The directional weighting of the exitant radiance, ``L_o = W(wi, wo) ∫ Rd(r) E
 Lengths are millimetres, coefficients mm^-1.
 
 >>> names()
-('dipole', 'pbd')
+('dipole', 'pbd', 'transport')
 >>> round(float(get("dipole").total_reflectance(0.5)), 6)
 0.074507
 """
@@ -47,12 +52,13 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numba
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from faceskin.errors import InputError
+from faceskin.errors import FileFormatError, InputError
 from faceskin.model import dipole
 from faceskin.model.checks import as_real, broadcast
 from faceskin.model.fresnel import (
@@ -70,9 +76,12 @@ __all__ = [
     "PhotonBeamDiffusion",
     "ProfileTable",
     "SubsurfaceModel",
+    "TRANSPORT_TABLE",
+    "TabulatedTransport",
     "directional_weight",
     "get",
     "names",
+    "transport_decay_rate",
 ]
 
 WEIGHTINGS = ("paper", "normalized")
@@ -253,9 +262,18 @@ def _pbd_tables(eta: float) -> tuple[ProfileTable, ProfileTable]:
             ProfileTable(rho, radius, ss, _integrate_log(radius, ss)))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row_value(table, i, j, fu):  # pragma: no cover - numba kernel
+    """Row ``i`` of the table between radii ``j`` and ``j + 1`` (fraction ``fu``), log-log where positive."""
+    y0, y1 = table[i, j], table[i, j + 1]
+    if y0 > 0.0 and y1 > 0.0:
+        return math.exp((1.0 - fu) * math.log(y0) + fu * math.log(y1))
+    return (1.0 - fu) * y0 + fu * y1
+
+
 @numba.njit(cache=True, nogil=True)
 def _lookup_kernel(rho_grid, log_r0, dlog_r, table, rho, r_opt, out):  # pragma: no cover - numba kernel
-    """``out[q] = Rd_1(rho[q], r_opt[q])``: linear in rho, log-log in r; 0 beyond the table, flat below it."""
+    """``out[q] = Rd_1(rho[q], r_opt[q])``: log-log in r, geometric in rho; 0 beyond the table, flat below it."""
     n_rho, n_r = table.shape
     for q in range(rho.shape[0]):
         p, x = rho[q], r_opt[q]
@@ -273,14 +291,12 @@ def _lookup_kernel(rho_grid, log_r0, dlog_r, table, rho, r_opt, out):  # pragma:
         i = min(max(i, 0), n_rho - 2)
         fr = (p - rho_grid[i]) / (rho_grid[i + 1] - rho_grid[i])
         fr = min(max(fr, 0.0), 1.0)
-        v = 0.0
-        for a in range(2):
-            y0, y1 = table[i + a, j], table[i + a, j + 1]
-            if y0 > 0.0 and y1 > 0.0:
-                y = math.exp((1.0 - fu) * math.log(y0) + fu * math.log(y1))
-            else:
-                y = (1.0 - fu) * y0 + fu * y1
-            v += (fr if a == 1 else 1.0 - fr) * y
+        ya = _row_value(table, i, j, fu)
+        yb = _row_value(table, i + 1, j, fu)
+        if ya > 0.0 and yb > 0.0:  # geometric in the albedo too: far tails change by decades between rows
+            v = math.exp((1.0 - fr) * math.log(ya) + fr * math.log(yb))
+        else:
+            v = (1.0 - fr) * ya + fr * yb
         out[q] = v
 
 
@@ -338,8 +354,130 @@ class PhotonBeamDiffusion(SubsurfaceModel):
         return f"PhotonBeamDiffusion(single_scattering={self.single_scattering})"
 
 
+# ------------------------------------------------------------------------------------------ tabulated transport ---
+def transport_decay_rate(alpha) -> np.ndarray:
+    """``kappa``: the far field of isotropic transport decays as ``exp(-kappa sigma_t r)`` (per ``sigma_t``).
+
+    The root in (0, 1) of ``(alpha / (2 kappa)) ln((1 + kappa) / (1 - kappa)) = 1``
+    (Case & Zweifel 1967, the discrete eigenvalue of isotropic scattering);
+    with ``kappa = tanh(y)``: ``alpha y / tanh(y) = 1``. ``kappa -> sqrt(3 (1 - alpha))``
+    (the classical diffusion's ``sigma_tr / sigma_t``) as ``alpha -> 1``.
+
+    >>> round(float(transport_decay_rate(0.99) / np.sqrt(3 * 0.01)), 4)
+    0.996
+    """
+    from scipy.optimize import brentq
+
+    al = as_real(alpha, "alpha")
+    if not (np.isfinite(al).all() and ((al > 0.0) & (al <= 1.0)).all()):
+        raise InputError("alpha must lie in (0, 1]")
+    out = np.empty(al.shape)
+    for idx, a in np.ndenumerate(al):
+        a = float(a)
+        out[idx] = 0.0 if a >= 1.0 else math.tanh(
+            brentq(lambda t: a * t / math.tanh(t) - 1.0, 1e-9, 1.0 / a + 1.0, xtol=1e-14))
+    return out
+
+
+_TAIL_MIN_COUNT = 100.0  # ring weight x paths below which a Monte Carlo ring is noisier than ~10 %
+_TAIL_FIT_RINGS = 3
+
+
+def _with_tail(rho: np.ndarray, centres: np.ndarray, rd: np.ndarray, ring_fraction: np.ndarray,
+               n_paths: float) -> np.ndarray:
+    """Rings beyond the well-sampled ones replaced by the far field ``C (1 + kappa r) exp(-kappa r) / r^3``.
+
+    The dipole's far-field shape with transport's exact decay rate ``kappa``
+    (:func:`transport_decay_rate`) in place of ``sigma_tr``;
+    ``C`` fitted (least squares in log) to the last ``_TAIL_FIT_RINGS``
+    well-sampled rings. Applied per albedo where the tally runs thin.
+    """
+    out = rd.copy()
+    kappa = transport_decay_rate(rho)
+    for i in range(rho.size):
+        good = np.flatnonzero(ring_fraction[i] * n_paths >= _TAIL_MIN_COUNT)
+        if good.size < _TAIL_FIT_RINGS or good[-1] == rd.shape[1] - 1:
+            continue
+        last = good[-1]
+        fit = np.arange(last - _TAIL_FIT_RINGS + 1, last + 1)
+        shape = np.log1p(kappa[i] * centres) - kappa[i] * centres - 3.0 * np.log(centres)
+        log_c = np.mean(np.log(rd[i, fit]) - shape[fit])
+        out[i, last + 1:] = np.exp(log_c + shape[last + 1:])
+    return out
+
+TRANSPORT_TABLE = Path(__file__).with_name("data") / "transport_eta1.3.npz"
+"""The shipped Monte Carlo table (``python -m faceskin.synth.transport`` writes it)."""
+
+
+@functools.lru_cache(maxsize=2)
+def _transport_table(path: str) -> tuple[ProfileTable, float]:
+    """The ring table as a :class:`ProfileTable` (ring averages at the rings' geometric centres) and its eta."""
+    try:
+        with np.load(path) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(path, f"not a readable transport table: {exc}") from None
+    try:
+        rho, edges, rings, total = d["rho"], d["radius_edges"], d["ring_fraction"], d["total"]
+        eta = float(d["eta"])
+    except KeyError as exc:
+        raise FileFormatError(path, f"transport table lacks {exc}") from None
+    if edges[0] != 0.0 or rings.shape != (rho.size, edges.size - 1) or total.shape != rho.shape:
+        raise FileFormatError(path, "transport table: inconsistent shapes")
+    lo, hi = edges[1:-1], edges[2:]  # the geometric rings (the first, [0, edges[1]), holds the core)
+    area = math.pi * (hi * hi - lo * lo)
+    centres = np.sqrt(lo * hi)
+    rd = _with_tail(rho, centres, rings[:, 1:] / area, rings[:, 1:], float(d.get("n_paths", 1e6)))
+    table = ProfileTable(rho=rho, radius=centres, rd=rd, total=total)
+    return table, eta
+
+
+class TabulatedTransport(SubsurfaceModel):
+    """The transport solution itself, tabulated by Monte Carlo (:mod:`faceskin.synth.transport`) and shipped.
+
+    A normal beam into a half-space with an isotropic phase function under a
+    smooth boundary, ``eta`` = 1.3: ring-averaged profiles over 80 geometric
+    rings from 0.002 to 200 mean free paths for 28 albedos from 0.3 to 0.999
+    (1M paths each); log-log in ``r`` and linear in the albedo between them;
+    the total through ``(0, 0)``, the table and ``(1, 1)`` by a monotone
+    cubic. What the virtual world's subsurface is made of; not one of the
+    fit's defaults.
+    """
+
+    name = "transport"
+    reference = "faceskin.synth.transport (analogue Monte Carlo; checked against Chandrasekhar's H and volpath)"
+
+    def __init__(self, path=TRANSPORT_TABLE):
+        self.path = str(path)
+
+    def _table(self, eta) -> ProfileTable:
+        table, table_eta = _transport_table(self.path)
+        e = _scalar_eta(eta)
+        if abs(e - table_eta) > 1e-9:
+            raise InputError(f"the transport table {self.path} is for eta = {table_eta}, not {e}")
+        return table
+
+    def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
+        ap = as_real(alpha_prime, "alpha_prime")
+        if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
+            raise InputError("alpha_prime must lie in [0, 1]")
+        t = self._table(eta)
+        return PchipInterpolator(np.r_[0.0, t.rho, 1.0], np.r_[0.0, t.total, 1.0])(ap)
+
+    def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
+        r = as_real(r_mm, "r_mm")
+        if not np.all(np.isfinite(r)) or np.any(r < 0.0):
+            raise InputError("r_mm must be finite and >= 0 (distance in mm)")
+        s, a = dipole.check_coefficients(sigma_s_prime, sigma_a)
+        r, s, a = broadcast(r_mm=r, sigma_s_prime=s, sigma_a=a)
+        st = s + a
+        t = self._table(eta)
+        return st * st * _lookup(t, s / st, r * st)
+
+
 # ------------------------------------------------------------------------------------------------ the registry ---
-_MODELS: dict[str, SubsurfaceModel] = {"dipole": ClassicalDipole(), "pbd": PhotonBeamDiffusion()}
+_MODELS: dict[str, SubsurfaceModel] = {"dipole": ClassicalDipole(), "pbd": PhotonBeamDiffusion(),
+                                       "transport": TabulatedTransport()}
 
 
 def names() -> tuple[str, ...]:

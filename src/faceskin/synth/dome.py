@@ -71,7 +71,8 @@ def contact_sensor_profiles(renderer: Renderer, sites: dict, *, rng: np.random.G
     out = []
     for name, (pos, _normal) in sites.items():
         p, n, rd, tr = _site_params(renderer, np.asarray(pos, dtype=np.float64))
-        values = contact_profile(rd, tr, eta=renderer.eta, rng=rng, noise=SENSOR_NOISE)
+        values = contact_profile(rd, tr, eta=renderer.eta, rng=rng, noise=SENSOR_NOISE,
+                                 subsurface=renderer.model.subsurface)
         out.append(SensorProfile(location=name, position=p, normal=n, distances_mm=FIBRE_DISTANCES_MM.copy(),
                                  values=values, source_radius_mm=FIBRE_CORE_MM / 2.0,
                                  metadata={"noise_relative": SENSOR_NOISE, "fibre_core_mm": FIBRE_CORE_MM}))

@@ -36,8 +36,8 @@ Contact sensor
 One source fibre and ``N_FIBRES = 28`` detector fibres in a line at
 distances ``FIBRE_DISTANCES_MM`` (0.6 to 7.62 mm, 0.26 mm pitch: the pitch of
 a 250 um fibre bundle; the paper gives the count, not the layout). The
-reading at a fibre is the dipole profile ``Rd(r)`` (mm^-2) of the skin under
-the sensor, averaged over the fibre's core (``FIBRE_CORE_MM`` diameter),
+reading at a fibre is the profile ``Rd(r)`` (mm^-2) of the skin under the
+sensor (the subject's subsurface model, :mod:`faceskin.model.bssrdf`), averaged over the fibre's core (``FIBRE_CORE_MM`` diameter),
 with multiplicative noise (HDR imaging of the fibre ends: 23 bracketed
 exposures in the paper, hence a small relative error) and an additive floor.
 """
@@ -52,7 +52,7 @@ import numpy as np
 from scipy import special
 
 from faceskin.errors import InputError
-from faceskin.model.dipole import coefficients_from_rd_translucency, radial_profile
+from faceskin.model import bssrdf
 from faceskin.model.fresnel import ETA_SKIN
 
 N_FIBRES = 28
@@ -259,8 +259,13 @@ def photograph(radiance: np.ndarray, imager: ImagerModel, rng: np.random.Generat
 
 def contact_profile(rd: np.ndarray, translucency_mm: np.ndarray, *, eta: float = ETA_SKIN,
                     distances_mm: np.ndarray = FIBRE_DISTANCES_MM, noise: float = 0.01,
-                    floor: float = 1e-6, rng: np.random.Generator | None = None) -> np.ndarray:
+                    floor: float = 1e-6, rng: np.random.Generator | None = None,
+                    subsurface: str = "dipole") -> np.ndarray:
     """Simulated contact-sensor reading (N_FIBRES, 3) of skin with albedo ``rd`` and translucency (RGB).
+
+    ``subsurface`` names the model (:mod:`faceskin.model.bssrdf`) whose maps
+    ``rd`` and ``translucency_mm`` are and whose profile the fibres read: the
+    subject's own (``"transport"`` for the virtual world's ground truth).
 
     The profile is averaged over each fibre's core (5-point Gauss-Legendre in
     the radial direction across the core diameter), then perturbed by
@@ -273,11 +278,12 @@ def contact_profile(rd: np.ndarray, translucency_mm: np.ndarray, *, eta: float =
     tr = np.asarray(translucency_mm, dtype=np.float64).reshape(3)
     if np.any(~np.isfinite(rd)) or np.any((rd <= 0) | (rd >= 1)) or np.any(tr <= 0):
         raise InputError(f"contact_profile needs 0 < Rd < 1 and translucency > 0, got {rd}, {tr}")
-    ssp, sa = coefficients_from_rd_translucency(rd, tr, eta)
+    model = bssrdf.get(subsurface)
+    ssp, sa = model.coefficients_from_rd_translucency(rd, tr, eta)
     x, w = np.polynomial.legendre.leggauss(5)
     r = np.asarray(distances_mm, dtype=np.float64)[:, None] + 0.5 * FIBRE_CORE_MM * x[None]
     prof = np.einsum("nk,nkc->nc", np.broadcast_to(w / 2.0, r.shape),
-                     radial_profile(r[..., None], ssp[None, None], sa[None, None], eta))
+                     model.profile(r[..., None], ssp[None, None], sa[None, None], eta))
     if rng is None:
         return prof
     return (prof * (1.0 + noise * rng.standard_normal(prof.shape))

@@ -30,6 +30,7 @@ from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.geometry.parameterize import parameterize
 from faceskin.geometry.topology import check_mesh
 from faceskin.io.basis_cache import cached_default_basis
+from faceskin.model import bssrdf, dipole
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact
 from faceskin.model.mesh import TriMesh
@@ -58,6 +59,7 @@ def make_subject(
     resolution_mm: float = 1.0,
     shape_params: dict | None = None,
     eta: float = ETA_SKIN,
+    subsurface: str = "dipole",
 ) -> SkinModel:
     """A synthetic subject: mesh, ground-truth maps and basis as a SkinModel.
 
@@ -87,6 +89,15 @@ def make_subject(
         Of the procedural face (ignored with ``mesh``).
     eta : float, optional
         Relative index of refraction of the skin (1.3).
+    subsurface : {"dipole", "transport"}, optional
+        The subsurface physics of the subject. ``"dipole"`` (default): the
+        maps are the paper's model (the fit's own forward model).
+        ``"transport"``: the skin is defined by its coefficients (``sigma_s'``,
+        ``sigma_a`` from the sampled albedo and translucency through the
+        dipole's relations, so that ``1/sigma_tr`` follows Table 2), its light
+        by transport (:class:`faceskin.model.bssrdf.TabulatedTransport`,
+        normalised weighting), and its albedo map holds the true diffuse
+        reflectance of those coefficients (what transport gives, not Eq. 5).
 
     Returns
     -------
@@ -118,6 +129,8 @@ def make_subject(
     eta = float(eta)
     if not (1.0 < eta < 2.0):
         raise InputError(f"eta must lie in (1, 2), got {eta}")
+    if subsurface not in ("dipole", "transport"):
+        raise InputError(f"subsurface must be 'dipole' or 'transport', got {subsurface!r}")
     face_rng, maps_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     distortion = None
     if mesh is None:
@@ -170,16 +183,34 @@ def make_subject(
     # by Fr(eta, 1) instead matches at normal incidence but makes grazing highlights ~3.6x too strong.)
     fr_mean = float(diffuse_fresnel_reflectance_exact(eta, inside=False))
     provenance["coefficient_scale"] = 1.0 / fr_mean
+    albedo, weighting = maps.albedo, "paper"
+    if subsurface == "transport":
+        albedo, weighting = _transport_albedo(maps.albedo, maps.translucency, eta), "normalized"
+    provenance["subsurface"] = subsurface
     return SkinModel(
         mesh=mesh,
-        albedo=maps.albedo,
+        albedo=albedo,
         translucency=maps.translucency,
         normal=maps.normal,
         coeffs=(maps.coeffs / np.float32(fr_mean)).astype(np.float32),
         basis=basis,
         eta=eta,
+        subsurface=subsurface,
+        weighting=weighting,
         provenance=provenance,
     )
+
+
+def _transport_albedo(rd_dipole: np.ndarray, translucency: np.ndarray, eta: float) -> np.ndarray:
+    """The true diffuse reflectance of the coefficients that ``(rd_dipole, translucency)`` define.
+
+    ``(sigma_s', sigma_a)`` by the dipole's relations (Jensen 2001 Eq. 5 and
+    ``sigma_tr = sqrt(3 sigma_a sigma_t')``); transport's total for their
+    ``alpha'``. The translucency map (``1/sigma_tr``) is the same for both.
+    """
+    ssp, sa = dipole.coefficients_from_rd_translucency(np.clip(rd_dipole, 0.0, 0.999), translucency, eta)
+    rd = bssrdf.get("transport").total_reflectance(ssp / (ssp + sa), eta)
+    return rd.astype(np.float32)
 
 
 def sensor_sites(model_or_landmarks) -> dict[str, tuple[np.ndarray, np.ndarray]]:

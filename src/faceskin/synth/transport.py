@@ -41,7 +41,7 @@ from faceskin._parallel import parallel_for, resolve_workers
 from faceskin.errors import InputError
 from faceskin.model.fresnel import ETA_SKIN, check_eta, fr_dielectric_scalar
 
-__all__ = ["ROULETTE_WEIGHT", "TransportTally", "simulate_beam"]
+__all__ = ["ROULETTE_WEIGHT", "TABLE_EDGES", "TABLE_RHO", "TransportTally", "simulate_beam", "tabulate_transport"]
 
 ROULETTE_WEIGHT = 1e-4
 """Below this weight a path plays Russian roulette (survives with probability 1/10, weight x10)."""
@@ -199,3 +199,61 @@ def simulate_beam(rho: float, eta=ETA_SKIN, *, cos_i: float = 1.0, n_paths: int 
         total_stderr=float(frac.std(ddof=1) / math.sqrt(n_batches)), radius_edges=edges,
         ring_fraction=radial.sum(0) / per.sum(), beyond=float(totals[:, 1].sum() / per.sum()),
         cos_edges=np.linspace(0.0, 1.0, n_cos + 1), angle_fraction=angular.sum(0) / per.sum())
+
+
+TABLE_RHO = 1.0 - np.geomspace(0.7, 1e-3, 28)
+"""Albedos of the shipped transport table: 0.3 ... 0.999, dense towards 1 (skin: alpha' 0.6-0.998)."""
+TABLE_EDGES = np.concatenate([[0.0], np.geomspace(2e-3, 200.0, 81)])
+"""Ring edges given to the walk, optical radii; the table's first ring is [0, 0.0023), then 79 geometric rings."""
+
+
+def tabulate_transport(eta=ETA_SKIN, *, rho=TABLE_RHO, radius_edges=TABLE_EDGES, n_paths: int = 1_000_000,
+                       seed: int = 0, workers=None, progress=None) -> dict[str, np.ndarray]:
+    """The radial profile and total of a normal beam for each albedo, by :func:`simulate_beam`.
+
+    Returns the arrays that :class:`faceskin.model.bssrdf.TabulatedTransport`
+    reads: ``rho`` (n,), ``radius_edges`` (m + 1,), ``ring_fraction`` (n, m)
+    (per unit entered power), ``total`` (n,), ``total_stderr`` (n,),
+    ``cos_edges`` and ``angle_fraction`` (n, k), ``eta`` and ``n_paths``.
+    ``progress(i, n)`` is called after each albedo.
+    """
+    rho = np.asarray(rho, np.float64)
+    edges = np.asarray(radius_edges, np.float64)
+    walk_edges = edges[1:] if edges[0] == 0.0 else edges  # simulate_beam's first ring holds r < edges[0]
+    rings, totals, errs, angles = [], [], [], []
+    for i, p in enumerate(rho):
+        t = simulate_beam(float(p), eta, n_paths=n_paths, seed=seed + i, radius_edges=walk_edges, workers=workers)
+        rings.append(t.ring_fraction)
+        totals.append(t.total)
+        errs.append(t.total_stderr)
+        angles.append(t.angle_fraction)
+        if progress is not None:
+            progress(i + 1, rho.size)
+    # the walk's first ring also holds r < walk_edges[0]: it is [0, walk_edges[1])
+    return {"rho": rho, "radius_edges": np.concatenate([[0.0], walk_edges[1:]]), "ring_fraction": np.array(rings),
+            "total": np.array(totals), "total_stderr": np.array(errs), "cos_edges": np.linspace(0.0, 1.0, 17),
+            "angle_fraction": np.array(angles), "eta": np.float64(float(check_eta(eta))),
+            "n_paths": np.int64(n_paths)}
+
+
+def main(argv=None) -> int:
+    """``python -m faceskin.synth.transport OUT.npz [--eta 1.3] [--paths N]``: write the shipped table."""
+    import argparse
+    import time
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("out")
+    ap.add_argument("--eta", type=float, default=ETA_SKIN)
+    ap.add_argument("--paths", type=int, default=1_000_000)
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    table = tabulate_transport(args.eta, n_paths=args.paths,
+                               progress=lambda i, n: print(f"  albedo {i}/{n}, {time.perf_counter() - t0:.0f} s",
+                                                           flush=True))
+    np.savez_compressed(args.out, **table)
+    print(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
