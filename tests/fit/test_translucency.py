@@ -129,3 +129,38 @@ def test_bad_inputs(capture):
         interpolate_translucency([], np.zeros((2, 2)))
     with pytest.raises(InputError, match="no sensor site"):
         interpolate_translucency([], np.zeros((2, 3)))
+
+
+def test_each_subsurface_model_fitted_to_transport_readings(record_property):
+    """Sensor readings made by transport (the virtual world's), fitted with each model: the paper's dipole is biased.
+
+    Cheek and forehead of Table 2 (coefficients from the dipole's relations;
+    readings by :class:`faceskin.model.bssrdf.TabulatedTransport`, 1 % noise,
+    seed 0). Measured translucency errors (R / G / B): dipole -0.6 / +4.7 /
+    +12.5 % and +0.7 / +8.6 / +16.9 % (the blue channel's far tail decays more
+    slowly than the dipole's ``sigma_tr`` says); photon beam diffusion within
+    -1.2 ... +0.9 %; the transport model itself within 0.15 % (the fitter
+    recovers the model that made the data). Bounds: about twice those.
+    """
+    from faceskin.io.capture_bundle import SensorProfile
+    from faceskin.model import bssrdf
+    from faceskin.synth.sensor import FIBRE_CORE_MM, FIBRE_DISTANCES_MM, contact_profile
+
+    rng = np.random.default_rng(0)
+    for site, rd_dipole, tr in (("cheek", (0.55, 0.35, 0.25), (1.8, 1.0, 0.65)),
+                                ("forehead", (0.5, 0.3, 0.2), (1.6, 0.9, 0.55))):
+        s, a = bssrdf.get("dipole").coefficients_from_rd_translucency(rd_dipole, tr)
+        rd_true = bssrdf.get("transport").total_reflectance(s / (s + a))
+        values = contact_profile(rd_true, tr, subsurface="transport", rng=rng, noise=0.01)
+        prof = SensorProfile(location=site, position=np.zeros(3), normal=np.array([0.0, 0.0, 1.0]),
+                             distances_mm=FIBRE_DISTANCES_MM.copy(), values=values,
+                             source_radius_mm=FIBRE_CORE_MM / 2, metadata={"fibre_core_mm": FIBRE_CORE_MM})
+        err = {}
+        for name in bssrdf.names():
+            fit, _ = fit_site(prof, subsurface=name)
+            err[name] = fit.translucency / np.asarray(tr) - 1.0
+            record_property(f"{site}_{name}", [float(x) for x in err[name]])
+            print(f"{site} {name}: translucency {np.round(100 * err[name], 2)} %")
+        assert np.all(np.abs(err["transport"]) < 0.005)
+        assert np.all(np.abs(err["pbd"]) < 0.03)
+        assert err["dipole"][2] > 0.08 and np.all(np.abs(err["dipole"][:1]) < 0.02)

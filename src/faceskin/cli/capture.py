@@ -14,7 +14,7 @@ def capture(
     image_size: int = typer.Option(512, "--image-size", help="Camera resolution (square)."),
     lights: int = typer.Option(150, "--lights", help="Number of dome LEDs."),
     cameras: int = typer.Option(16, "--cameras", help="Number of cameras."),
-    subsurface: str = typer.Option("texture", "--subsurface", help="texture (fast) | hierarchical | brdf"),
+    integrator: str = typer.Option("texture", "--integrator", help="texture (fast) | hierarchical | brdf"),
     seed: int = typer.Option(0, "--seed", help="Seeds the sensor noise."),
     half: bool = typer.Option(False, "--half", help="Store images as half floats."),
 ) -> None:
@@ -28,6 +28,6 @@ def capture(
     model = read_model(subject)
     rig = make_dome(lights, cameras, image_size)
     rep = virtual_capture(model, rig, out, sites=sensor_sites(model), seed=seed, half=half,
-                          options=RenderOptions(subsurface=subsurface))
+                          options=RenderOptions(subsurface=integrator))
     Console().print(f"wrote {rep.n_images} images to {out} in {rep.seconds:.0f} s "
                     f"({rep.n_saturated_pixels} saturated pixels)")

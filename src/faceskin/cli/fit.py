@@ -28,6 +28,10 @@ def fit(
         help="A lumitexel store estimated larger than this is kept on disk (next to OUT, or in --work-dir)."),
     work_dir: Path | None = typer.Option(None, "--work-dir", help="Folder for an on-disk lumitexel store "
                                                                    "(default: OUT's folder); removed afterwards."),
+    subsurface: str = typer.Option("dipole", "--subsurface",
+                                   help="Subsurface model fitted: dipole (the paper's) | pbd | transport"),
+    weighting: str = typer.Option("paper", "--weighting",
+                                  help="Directional weighting: paper (Ft Ft / pi) | normalized (pbrt's)"),
     scheduler: str | None = typer.Option(
         None, "--scheduler", metavar="ADDRESS",
         help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "
@@ -50,7 +54,7 @@ def fit(
     if not memory_gb > 0:
         raise InputError(f"--memory must be > 0 GB, got {memory_gb}")
     opts = FitOptions(size=size, n_nmf=k or None, space=space, full_basis=full_basis, nmf_points=nmf_points,
-                      memory_limit_bytes=int(memory_gb * 1e9))
+                      memory_limit_bytes=int(memory_gb * 1e9), subsurface=subsurface, weighting=weighting)
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
         b = load_basis(basis) if basis is not None else cached_default_basis()

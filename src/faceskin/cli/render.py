@@ -18,7 +18,12 @@ def render(
     camera: str | None = typer.Option(None, "--camera", help="RIG.json:INDEX, or x,y,z of the eye (looks at the face)."),
     light: list[str] = typer.Option([], "--light", help="x,y,z[:I] point light in mm (repeatable)."),
     env: Path | None = typer.Option(None, "--env", help="Lat-long environment map (EXR, linear RGB)."),
-    subsurface: str = typer.Option("hierarchical", "--subsurface", help="hierarchical | texture | brdf | none"),
+    integrator: str | None = typer.Option(None, "--integrator",
+                                          help="hierarchical | texture | brdf | none (default: hierarchical for "
+                                               "the dipole, texture for the other subsurface models)"),
+    subsurface: str | None = typer.Option(None, "--subsurface",
+                                          help="Subsurface model instead of the model's: dipole | pbd | transport"),
+    weighting: str | None = typer.Option(None, "--weighting", help="paper | normalized (default: the model's)"),
     spp: int = typer.Option(4, "--spp", help="Samples per pixel (a square number)."),
     components: bool = typer.Option(False, "--components", help="Also write surface / subsurface / brdf images."),
     exposure: float = typer.Option(1.0, "--exposure", help="PNG exposure multiplier."),
@@ -45,7 +50,10 @@ def render(
         lights.append(read_rgb(env).astype(np.float64))
     if not lights:
         lights = [light_from_text("300,250,700")]
-    res = Renderer(model, RenderOptions(subsurface=subsurface, spp=spp)).render(cam, lights)
+    profile = subsurface or model.subsurface
+    integrator = integrator or ("hierarchical" if profile == "dipole" else "texture")
+    res = Renderer(model, RenderOptions(subsurface=integrator, spp=spp, profile=subsurface,
+                                        weighting=weighting)).render(cam, lights)
     write_png(out, res.radiance, exposure=exposure)
     write_rgb(out.with_suffix(".exr"), res.radiance)
     if components:

@@ -65,6 +65,7 @@ from faceskin.fit.normals import estimate_normals, refine_normals
 from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_systems
 from faceskin.fit.translucency import estimate_translucency
 from faceskin.io.capture_bundle import CaptureBundle
+from faceskin.model import bssrdf
 from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel, surface_brdf
@@ -136,6 +137,13 @@ class FitOptions:
     memory_limit_bytes : a lumitexel store estimated larger than this goes to
         disk (a temporary directory under ``fit_capture``'s ``work_dir``)
         instead of memory (2 GiB)
+    subsurface : the subsurface model fitted (:func:`faceskin.model.bssrdf.names`;
+        default the paper's ``"dipole"``): its profile is fitted to the contact
+        sensor's readings, and the fitted model records it
+    weighting : the directional weighting of the subsurface radiance
+        (:data:`faceskin.model.bssrdf.WEIGHTINGS`; default the paper's). The
+        albedo estimate sees ``W Rd``; with ``"normalized"`` the albedo map is
+        ``(1 - F_dr,ext)`` times the paper's, the same photographs
     """
 
     size: int = 1024
@@ -160,6 +168,8 @@ class FitOptions:
     refine_normals: bool = True
     normal_fill: str = "scan"
     memory_limit_bytes: int = 2 << 30
+    subsurface: str = "dipole"
+    weighting: str = "paper"
 
 
 @dataclass
@@ -449,6 +459,9 @@ def _extract_store(capture, opts, progress, work_dir):
 def _check_options(opts: FitOptions) -> None:
     if opts.normal_fill not in NORMAL_FILLS:
         raise InputError(f"normal_fill must be one of {NORMAL_FILLS}, got {opts.normal_fill!r}")
+    bssrdf.get(opts.subsurface)  # InputError naming the choices
+    if opts.weighting not in bssrdf.WEIGHTINGS:
+        raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {opts.weighting!r}")
     if opts.full_basis not in FULL_BASIS:
         raise InputError(f"full_basis must be one of {FULL_BASIS}, got {opts.full_basis!r}")
     if isinstance(opts.nmf_points, bool) or int(opts.nmf_points) < 1:
@@ -611,7 +624,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
 
     with log.stage("translucency + bake"):
         tr = estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,
-                                   head_center=capture.rig.head_center)
+                                   head_center=capture.rig.head_center, subsurface=opts.subsurface)
         flags = flag_lumitexels(store)
         good = flags.good & albedo.valid
         layers = {"albedo": albedo.rd, "translucency": tr.translucency,
@@ -623,13 +636,21 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         maps = bake_maps(store, layers, size=opts.size, good=good).maps
         maps.update(bake_normals(store, normal_layers, good, size=opts.size, fill=opts.normal_fill))
 
+    # the albedo estimates see W Rd: under another weighting than the paper's the same light is another Rd
+    w_ratio = float(bssrdf.directional_weight(1.0, 1.0, eta, "paper")
+                    / bssrdf.directional_weight(1.0, 1.0, eta, opts.weighting))
+    for name in ("albedo", "albedo_stable"):
+        if name in maps and w_ratio != 1.0:
+            maps[name] = maps[name] * w_ratio
     common = dict(mesh=capture.mesh, albedo=np.clip(maps["albedo"], 1e-4, 0.999).astype(np.float32),
                   translucency=np.maximum(maps["translucency"], 1e-3).astype(np.float32),
-                  normal=maps["normal"].astype(np.float32), eta=eta)
+                  normal=maps["normal"].astype(np.float32), eta=eta, subsurface=opts.subsurface,
+                  weighting=opts.weighting)
     fit_warnings = [*store.warnings, *tr.warnings]  # bad input, counted (fit/lumitexels.py, fit/translucency.py)
     prov = {"fit": {"size": opts.size, "space": opts.space, "k": k, "full_basis": opts.full_basis,
                     "nmf_points": int(sample.size) if not everywhere else int(opts.nmf_points),
-                    "normal_method": opts.normal_method, "disk_solid_angle_sr": sa, "warnings": list(fit_warnings)}}
+                    "normal_method": opts.normal_method, "disk_solid_angle_sr": sa, "subsurface": opts.subsurface,
+                    "weighting": opts.weighting, "warnings": list(fit_warnings)}}
     model_space = basis.to_space(opts.space)
     by_k = {kk: SkinModel(coeffs=np.maximum(maps[f"coeffs_k{kk}"], 0).astype(np.float32),
                           basis=nmf_mod.nmf_basis(factors[kk].H, model_space), provenance=prov, **common)

@@ -2,8 +2,8 @@
 
 Per profile and RGB channel
 ---------------------------
-The dipole's radial profile ``Rd(r)`` (:func:`faceskin.model.dipole.radial_profile`)
-is fitted to the detector-fibre readings, in log space (the readings span
+The subsurface model's radial profile ``Rd(r)`` (by name, :mod:`faceskin.model.bssrdf`;
+the paper's dipole by default, :func:`faceskin.model.dipole.radial_profile`) is fitted to the detector-fibre readings, in log space (the readings span
 four to eight decades; the noise of an HDR reading is multiplicative):
 
     min  sum_i ( log m(r_i) - log v_i )^2,   m(r) = mean over the fibre core of Rd(r + x)
@@ -61,7 +61,7 @@ from scipy.optimize import least_squares
 
 from faceskin.errors import InputError
 from faceskin.io.capture_bundle import SensorProfile
-from faceskin.model.dipole import radial_profile, reduced_albedo_from_rd
+from faceskin.model import bssrdf
 from faceskin.model.fresnel import ETA_SKIN
 
 __all__ = [
@@ -146,13 +146,13 @@ class TranslucencyResult:
         return int(sum(len(s.dead_fibres) for s in self.sites))
 
 
-def _core_profile(r: np.ndarray, core_mm: float, s: np.ndarray, a: np.ndarray, eta: float) -> np.ndarray:
-    """(K, F) profile of K coefficient pairs at F fibres, averaged across the fibre core."""
+def _core_profile(r: np.ndarray, core_mm: float, s: np.ndarray, a: np.ndarray, eta: float, model) -> np.ndarray:
+    """(K, F) profile of ``model`` for K coefficient pairs at F fibres, averaged across the fibre core."""
     if core_mm > 0:
         rr = np.abs(r[:, None] + 0.5 * core_mm * _GL_X[None])  # (F, 5)
-        prof = radial_profile(rr[None], s[:, None, None], a[:, None, None], eta)
+        prof = model.profile(rr[None], s[:, None, None], a[:, None, None], eta)
         return np.einsum("kfg,g->kf", prof, _GL_W / 2.0)
-    return radial_profile(r[None], s[:, None], a[:, None], eta)
+    return model.profile(r[None], s[:, None], a[:, None], eta)
 
 
 def _coefficients(sigma_tr, one_minus_alpha):
@@ -162,7 +162,7 @@ def _coefficients(sigma_tr, one_minus_alpha):
     return sigma_t_prime - sigma_a, sigma_a
 
 
-def _fit_channel(r, v, core_mm, eta, one_minus_alpha_known):
+def _fit_channel(r, v, core_mm, eta, one_minus_alpha_known, model):
     """Grid + trust-region fit of one channel; returns (sigma_tr, 1 - alpha', rms log residual) or None."""
     log_v = np.log(v)
     known = one_minus_alpha_known is not None
@@ -170,7 +170,7 @@ def _fit_channel(r, v, core_mm, eta, one_minus_alpha_known):
     st, oma = np.meshgrid(_GRID_SIGMA_TR, oma_grid, indexing="ij")
     s, a = _coefficients(st.ravel(), oma.ravel())
     with np.errstate(divide="ignore"):
-        lm = np.log(_core_profile(r, core_mm, s, a, eta))
+        lm = np.log(_core_profile(r, core_mm, s, a, eta, model))
     cost = np.sum((lm - log_v[None]) ** 2, axis=1)
     cost = np.where(np.isfinite(cost), cost, np.inf)
     j = int(np.argmin(cost))
@@ -183,7 +183,7 @@ def _fit_channel(r, v, core_mm, eta, one_minus_alpha_known):
         o = one_minus_alpha_known if known else np.exp(x[1])
         ss, aa = _coefficients(np.array([s_tr]), np.array([o]))
         with np.errstate(divide="ignore"):
-            return np.log(_core_profile(r, core_mm, ss, aa, eta)[0]) - log_v
+            return np.log(_core_profile(r, core_mm, ss, aa, eta, model)[0]) - log_v
 
     lo = [np.log(1e-3)] + ([] if known else [np.log(1e-6)])
     hi = [np.log(1e3)] + ([] if known else [np.log(0.999)])
@@ -203,8 +203,9 @@ def fit_site(
     albedo: np.ndarray | None = None,
     floor_relative: float = FLOOR_RELATIVE,
     core_mm: float | None = None,
+    subsurface: str = "dipole",
 ) -> tuple[SiteFit, list[str]]:
-    """Fit the dipole to one contact-sensor profile, per RGB channel (PAPER.md §5).
+    """Fit the subsurface model's profile to one contact-sensor profile, per RGB channel (PAPER.md §5).
 
     Parameters
     ----------
@@ -216,6 +217,9 @@ def fit_site(
         Noise floor relative to the channel's largest reading (``FLOOR_RELATIVE``).
     core_mm : float, optional, keyword-only
         Detector-fibre core diameter; default ``profile.metadata["fibre_core_mm"]`` or 0.
+    subsurface : str, keyword-only
+        The model whose profile is fitted (:mod:`faceskin.model.bssrdf`;
+        default the paper's dipole).
 
     Returns
     -------
@@ -225,6 +229,7 @@ def fit_site(
     if not isinstance(profile, SensorProfile):
         raise InputError(f"fit_site needs a SensorProfile, got {type(profile).__name__}")
     where = f"sensor profile {profile.location!r}"
+    model = bssrdf.get(subsurface)
     r = np.asarray(profile.distances_mm, dtype=np.float64)
     v = np.asarray(profile.values, dtype=np.float64)
     if r.ndim != 1 or v.shape != (r.size, 3):
@@ -244,7 +249,7 @@ def fit_site(
         rd = np.asarray(albedo, dtype=np.float64).reshape(-1)
         if rd.shape != (3,) or not (np.isfinite(rd).all() and (rd > 0).all() and (rd < 1).all()):
             raise InputError(f"{where}: albedo must be 3 numbers in (0, 1), got {albedo!r}")
-        oma_known = 1.0 - reduced_albedo_from_rd(rd, eta)
+        oma_known = 1.0 - model.reduced_albedo_from_rd(rd, eta)
 
     out = {k: np.full(3, np.nan) for k in ("sigma_tr", "oma", "residual")}
     n_used = np.zeros(3, np.int64)
@@ -269,9 +274,11 @@ def fit_site(
         if n_used[c] < need:
             msgs.append(f"{where}: channel {'RGB'[c]} has {n_used[c]} usable fibres (need {need}); not fitted")
             continue
-        fit = _fit_channel(r[above], vc[above], core_mm, float(eta), None if oma_known is None else oma_known[c])
+        fit = _fit_channel(r[above], vc[above], core_mm, float(eta), None if oma_known is None else oma_known[c],
+                           model)
         if fit is None:
-            msgs.append(f"{where}: channel {'RGB'[c]}: the dipole cannot represent the profile; not fitted")
+            msgs.append(f"{where}: channel {'RGB'[c]}: the {model.name} model cannot represent the profile; "
+                        "not fitted")
             continue
         out["sigma_tr"][c], out["oma"][c], out["residual"][c] = fit
         success[c] = True
@@ -363,6 +370,7 @@ def estimate_translucency(
     mirror: bool = True,
     head_center: np.ndarray | None = None,
     warn: bool = False,
+    subsurface: str = "dipole",
 ) -> TranslucencyResult:
     """Fit every contact-sensor profile and interpolate ``1/sigma_tr`` over the face (PAPER.md §5).
 
@@ -371,7 +379,7 @@ def estimate_translucency(
     profiles : list of SensorProfile (e.g. ``capture.sensor``)
     points : (N, 3) array_like, optional
         Where to interpolate (e.g. the surfel positions); None: fits only.
-    eta, floor_relative : see :func:`fit_site`
+    eta, floor_relative, subsurface : see :func:`fit_site`
     albedo : dict location -> (3,) Rd, optional
         Known albedo per site (fixes ``alpha'`` there).
     power, softening_mm, mirror, head_center : see :func:`interpolate_translucency`
@@ -390,7 +398,7 @@ def estimate_translucency(
     sites, msgs = [], []
     for prof in profiles:
         site, m = fit_site(prof, eta=eta, albedo=albedo.get(getattr(prof, "location", None)),
-                           floor_relative=floor_relative)
+                           floor_relative=floor_relative, subsurface=subsurface)
         sites.append(site)
         msgs.extend(m)
     dense = None

@@ -103,6 +103,9 @@ class RenderOptions:
     diffusion_coarse_sigma : the "texture" mode's coarse grids
         (:data:`faceskin.render.diffusion.COARSE_SIGMA_TEXELS`, the default);
         None blurs every Gaussian on the full texture (2x slower at 1024^2).
+    profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
+        instead of the model's own ``subsurface`` (None: the model's)
+    weighting : the directional weighting instead of the model's (None: the model's)
     """
 
     subsurface: str = "hierarchical"
@@ -116,6 +119,8 @@ class RenderOptions:
     workers: int | None = None
     surface_fresnel: bool = True
     diffusion_coarse_sigma: float | None = COARSE_SIGMA_TEXELS
+    profile: str | None = None
+    weighting: str | None = None
 
     def __post_init__(self):
         if self.subsurface not in SUBSURFACE_MODES:
@@ -124,6 +129,10 @@ class RenderOptions:
             raise InputError(f"interpolation must be 'trilinear' or 'nearest', got {self.interpolation!r}")
         if int(self.spp) < 1:
             raise InputError(f"spp must be >= 1, got {self.spp}")
+        if self.profile is not None:
+            bssrdf.get(self.profile)
+        if self.weighting is not None and self.weighting not in bssrdf.WEIGHTINGS:
+            raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {self.weighting!r}")
 
 
 @dataclass(eq=False)
@@ -257,12 +266,13 @@ class Renderer:
         self.caster = caster or RayCaster(model.mesh, n_threads=None)
         self.eta = float(model.eta)
         # the model's subsurface option (model.bssrdf): its profile (texture mode) and directional weighting
-        self.profile = bssrdf.get(model.subsurface).name
+        self.profile = bssrdf.get(self.options.profile or model.subsurface).name
         if self.options.subsurface == "hierarchical" and self.profile != "dipole":
             raise InputError(f"the 'hierarchical' integrator evaluates the dipole only; the model's subsurface is "
                              f"{self.profile!r}: use RenderOptions(subsurface='texture')")
         # the weighting relative to the paper's Ft Ft / pi, which the integrators and kernels apply
-        self.weighting_scale = float(bssrdf.directional_weight(1.0, 1.0, self.eta, model.weighting)
+        self.weighting_scale = float(bssrdf.directional_weight(1.0, 1.0, self.eta,
+                                                               self.options.weighting or model.weighting)
                                      / bssrdf.directional_weight(1.0, 1.0, self.eta, "paper"))
         if self.options.surface:
             self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
