@@ -32,3 +32,23 @@ def test_the_demo_finds_the_head_scan_of_refdata(refdata):
 
     assert HEAD_DIR.resolve() == refdata / "heads" / "leeperrysmith"
     assert (HEAD_DIR / "LeePerrySmith_converted.obj").is_file()
+
+
+def test_compared_rows_pair_each_quantity():
+    import numpy as np
+
+    from faceskin.experiments.recovery import compared_rows
+
+    def rec(albedo, relight):
+        return {"normal_median_deg": 0.6, "normal_p95_deg": 3.5, "albedo_median_rel": np.array(albedo),
+                "sigma_tr_rel": {"cheek": np.array([0.01, 0.02, 0.03])}, "relight_lights": relight,
+                "relight_camera": 0.05, "relight_lights_truth": 0.016, "relight_camera_truth": 0.015,
+                "residual_full": 0.2, "residual_nmf": 0.21, "k": 4}
+
+    rows = compared_rows({"paper": rec([0.06, 0.06, 0.05], 0.05), "best": rec([0.01, 0.01, 0.01], 0.04)})
+    names = [r[0] for r in rows]
+    assert names.count("normal angular error, 95th percentile") == 1  # the same for both: once
+    assert [n for n in names if n.startswith("albedo")] == [
+        "albedo Rd median relative error (R / G / B) -- paper", "albedo Rd median relative error (R / G / B) -- best"]
+    assert any(n.endswith("-- best") and "held-out lights" in n for n in names)
+    assert sum("ground truth itself" in n for n in names) == 1

@@ -23,7 +23,8 @@ from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
 def fitted(capture, small_basis, capture_size, ground_truth):
     hold = holdout_split(capture.rig)
     train = subset_capture(capture, cameras=hold.train_cameras, lights=hold.train_lights)
-    res = fit_capture(train, small_basis, FitOptions(size=capture_size, n_nmf=3, nmf_ks=(1, 2, 3, 4), extra_ks=(1,)),
+    res = fit_capture(train, small_basis, FitOptions(size=capture_size, n_nmf=3, nmf_ks=(1, 2, 3, 4), extra_ks=(1,),
+                                                     extra_subsurface=(("pbd", "normalized"),)),
                       progress=False)
     rec = recovery(res, capture, ground_truth, hold)
     print({k: v for k, v in rec.items()}, res.counts["unphysical_nmf"], res.texels.shape[0])
@@ -118,3 +119,25 @@ def test_untrusted_normals_keep_the_scan_normal(lumitexels, normals, capture_siz
         bake_normals(lumitexels, {"normal": est[:-1]}, good, size=capture_size)
     with pytest.raises(InputError, match="normal_fill"):
         fit_capture(capture=None, basis=None, options=FitOptions(normal_fill="push-pull"))
+    with pytest.raises(InputError, match="choose one of"):
+        fit_capture(capture=None, basis=None, options=FitOptions(extra_subsurface=(("quantized", "paper"),)))
+    with pytest.raises(InputError, match="weighting"):
+        fit_capture(capture=None, basis=None, options=FitOptions(weighting="lambert"))
+
+
+def test_models_by_subsurface(fitted):
+    """The same surface fit under another subsurface option: its own translucency fit, the albedo rescaled."""
+    from faceskin.model.fresnel import diffuse_fresnel_reflectance_exact
+
+    res, _, _ = fitted
+    main = res.models_by_subsurface[("dipole", "paper")]
+    other = res.models_by_subsurface[("pbd", "normalized")]
+    assert main is res.model and (other.subsurface, other.weighting) == ("pbd", "normalized")
+    other.validate()
+    np.testing.assert_array_equal(other.coeffs, main.coeffs)
+    np.testing.assert_array_equal(other.normal, main.normal)
+    c = 1.0 - float(diffuse_fresnel_reflectance_exact(1.3, inside=False))
+    inside = (main.albedo > 1e-3) & (main.albedo < 0.9)
+    np.testing.assert_allclose(other.albedo[inside], c * main.albedo[inside], rtol=1e-5)
+    assert set(res.sites_by_subsurface) == {"dipole", "pbd"}
+    assert not np.array_equal(other.translucency, main.translucency)

@@ -37,7 +37,7 @@ from rich.table import Table
 
 from faceskin.analysis.basis_plot import plot_basis_sheet
 from faceskin.errors import MissingFileError
-from faceskin.experiments.recovery import holdout_split, recovery, recovery_rows, relighting_error
+from faceskin.experiments.recovery import compared_rows, holdout_split, recovery, relighting_error
 from faceskin.fit.basis import plot_error_curve
 from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
 from faceskin.io.basis_cache import cached_default_basis
@@ -76,6 +76,8 @@ class DemoConfig:
     head_cameras: int = 16
     head_size: int = 128
     face_resolution_mm: float = 1.0  # marching-cubes grid of the procedural face (then simplified to 40k triangles)
+    world: str = "transport"  # the subjects' subsurface physics (make_subject(subsurface=...)): not the fit's model
+    best: tuple = ("pbd", "normalized")  # faceskin's best subsurface option, reported beside the paper's
 
     @classmethod
     def quick(cls) -> DemoConfig:
@@ -300,19 +302,35 @@ def _print_recovery(console: Console, title: str, rows) -> None:
 
 def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, extra_ks=(), progress: bool = True,
                      seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24),
-                     extra_data_iters: int | None = None):
-    """Fit a virtual capture with held-out lights and camera; returns (FitResult, recovery dict, HoldOut, capture, truth)."""
+                     extra_data_iters: int | None = None, best: tuple | None = None):
+    """Fit a virtual capture with held-out lights and camera.
+
+    Returns (FitResult, recovery dicts ``{label: dict}``, HoldOut, capture,
+    truth): the paper's model first, then with ``best`` (a ``(subsurface,
+    weighting)`` pair) the same fit with that subsurface option (its model
+    bundle beside, ``OUT_DIR-faceskin``).
+    """
     cap = read_capture(capture_dir)
     truth = read_model(cap.ground_truth_path)
     hold = holdout_split(cap.rig)
     train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
     size = truth.albedo.shape[0]
     opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed,
-                      nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters)
+                      nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters,
+                      extra_subsurface=(tuple(best),) if best else ())
     res = fit_capture(train, basis, opts, progress=progress)
     write_model(out_dir, res.model)
-    rec = recovery(res, cap, truth, hold)
-    return res, rec, hold, cap, truth
+    recs = {"the paper's model": recovery(res, cap, truth, hold)}
+    if best:
+        other = res.models_by_subsurface[tuple(best)]
+        write_model(Path(f"{out_dir}-faceskin"), other)
+        recs[f"faceskin ({best[0]}, {best[1]} weighting)"] = recovery(res, cap, truth, hold, model=other)
+    return res, recs, hold, cap, truth
+
+
+def _integrator(model) -> str:
+    """The subsurface integrator for a model's renders: the exact hierarchy for the dipole, else texture space."""
+    return "hierarchical" if model.subsurface == "dipole" else "texture"
 
 
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
@@ -336,7 +354,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     traits = Traits(age=31, gender="male", skin_type="caucasian", condition="normal")
     with _stage(report, console, "subject"):
         subject = make_subject(traits, seed=cfg.seed, size=cfg.map_size, basis=basis,
-                               resolution_mm=cfg.face_resolution_mm)
+                               resolution_mm=cfg.face_resolution_mm, subsurface=cfg.world)
         write_model(out / "subject", subject)
     report.add("Synthetic subject", f"<p>Traits: {html.escape(json.dumps(traits.__dict__))}, seed {cfg.seed}, "
                f"{subject.mesh.n_faces} triangles, {cfg.map_size}<sup>2</sup> maps (model bundle "
@@ -355,7 +373,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     with _stage(report, console, "renders"):
         cam = default_camera(subject, cfg.render_size)
         key = light_from_text("250,200,650")
-        ren = Renderer(subject, RenderOptions(subsurface="hierarchical"))
+        ren = Renderer(subject, RenderOptions(subsurface=_integrator(subject)))
         res = ren.render(cam, [key])
         figs = []
         for name in ("radiance", "surface", "subsurface", "brdf"):
@@ -369,9 +387,9 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
             head_mesh = read_mesh(obj, scale=HEAD_SCALE_MM)
             head = make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
                                 seed=cfg.seed + 1, size=cfg.map_size, mesh=head_mesh, basis=basis,
-                                color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"))
+                                color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world)
             hcam = default_camera(head, cfg.render_size)
-            hres = Renderer(head, RenderOptions(subsurface="hierarchical")).render(hcam, [key])
+            hres = Renderer(head, RenderOptions(subsurface=_integrator(head))).render(hcam, [key])
             write_png(out / "head_render.png", hres.radiance, exposure=2.0)
             head_html = _img(out / "head_render.png", "real head scan (Lee Perry-Smith), another subject's traits",
                              out, 330)
@@ -380,10 +398,11 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
 
     with _stage(report, console, "fit"):
-        res, rec, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
-                                                      extra_ks=cfg.figure7_ks, seed=cfg.seed, nmf_ks=cfg.nmf_ks,
-                                                      extra_data_iters=cfg.figure7_data_iters)
-        rows = recovery_rows(rec)
+        res, recs, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
+                                                       extra_ks=cfg.figure7_ks, seed=cfg.seed, nmf_ks=cfg.nmf_ks,
+                                                       extra_data_iters=cfg.figure7_data_iters, best=cfg.best)
+        rec = recs["the paper's model"]
+        rows = compared_rows(recs)
         _print_recovery(console, "recovery: synthetic subject", rows)
         plot_error_curve(res.curve, out / "nmf_curve.png", chosen_k=cfg.n_nmf)
         show = [hold.light_pairs[0], hold.light_pairs[len(hold.light_pairs) // 2], hold.camera_pairs[1]]
@@ -425,12 +444,13 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         hrig = make_dome(cfg.head_lights, cfg.head_cameras, cfg.head_size)
         head_small = make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
                                   seed=cfg.seed + 1, size=cfg.head_size, mesh=head_mesh, basis=basis,
-                                  color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"))
+                                  color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world)
         virtual_capture(head_small, hrig, out / "head_capture", sites=sensor_sites(head_small), seed=cfg.seed + 1,
                         half=True)
-        hres, hrec, hhold, hcap, htruth = fit_and_evaluate(out / "head_capture", basis, out / "head_fit",
-                                                           n_nmf=cfg.n_nmf, seed=cfg.seed, curve=False)
-        hrows = recovery_rows(hrec)
+        hres, hrecs, hhold, hcap, htruth = fit_and_evaluate(out / "head_capture", basis, out / "head_fit",
+                                                            n_nmf=cfg.n_nmf, seed=cfg.seed, curve=False,
+                                                            best=cfg.best)
+        hrows = compared_rows(hrecs)
         _print_recovery(console, "recovery: real head scan", hrows)
         figure11(hcap, hres.model, [hhold.light_pairs[0], hhold.camera_pairs[1]], out / "head_figure11.png",
                  title="head scan: photographs and renders of the fitted model")

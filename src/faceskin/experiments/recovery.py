@@ -26,7 +26,7 @@ from faceskin.geometry.surfels import surfels_from_texture
 from faceskin.model.texture import sample_bilinear
 from faceskin.render.renderer import Renderer, RenderOptions
 
-__all__ = ["HoldOut", "holdout_split", "recovery", "relighting_error"]
+__all__ = ["HoldOut", "compared_rows", "holdout_split", "recovery", "recovery_rows", "relighting_error"]
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def _texel_values(model, texels: np.ndarray, size: int, name: str) -> np.ndarray
 
 
 def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, min_cameras: int = 3,
-             relight: bool = True) -> dict:
+             relight: bool = True, model=None) -> dict:
     """The recovery figures of a fit against the capture's ground truth (issue 4's table).
 
     Parameters
@@ -132,6 +132,9 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
         Normals are scored on texels whose estimate kept >= this many cameras.
     relight : bool, keyword-only
         Render the held-out pairs (the slow part).
+    model : SkinModel, optional, keyword-only
+        One of ``result.models_by_subsurface`` instead of ``result.model``
+        (its sensor fits are ``result.sites_by_subsurface[model.subsurface]``).
 
     Returns
     -------
@@ -144,7 +147,8 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
 
     if result.texels is None:
         raise InputError("recovery needs a fit on texture surfels (FitResult.texels is None)")
-    model = result.model
+    model = result.model if model is None else model
+    sites = result.sites_by_subsurface.get(model.subsurface, result.sites) if model is not result.model else result.sites
     size = model.albedo.shape[0]
     tx = result.texels
     good = result.good if result.good is not None else np.ones(tx.shape[0], bool)
@@ -165,15 +169,34 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     gs, gtx = surfels_from_texture(ground_truth.mesh, ground_truth.translucency.shape[0])
     gt_tr = ground_truth.translucency[gtx[:, 0], gtx[:, 1]].astype(np.float64)
     out["sigma_tr_rel"] = {}
-    for site in result.sites:
+    for site in sites:
         j = int(np.argmin(np.linalg.norm(gs.position - site.position, axis=1)))
         out["sigma_tr_rel"][site.location] = np.abs(site.sigma_tr * gt_tr[j] - 1.0)
     if holdout is not None and relight:
         for key, pairs in (("lights", holdout.light_pairs), ("camera", holdout.camera_pairs)):
             out[f"relight_{key}"] = relighting_error(model, capture, pairs)["rmse_rel"]
-            if result.full_model is not None:  # a fit with FitOptions.full_basis="everywhere"
+            if result.full_model is not None and model is result.model:  # a fit with FitOptions.full_basis="everywhere"
                 out[f"relight_{key}_full"] = relighting_error(result.full_model, capture, pairs)["rmse_rel"]
             out[f"relight_{key}_truth"] = relighting_error(ground_truth, capture, pairs)["rmse_rel"]
+    return out
+
+
+def compared_rows(recs: dict) -> list[tuple[str, str, str]]:
+    """:func:`recovery_rows` of several models, one row each per quantity: ``{label: recovery dict}``.
+
+    The rows of a quantity follow each other, each labelled ``quantity -- label``;
+    a quantity that is the same for all (the normals, the surface fit) or that
+    only one model has (the ground truth's relighting) stands once.
+    """
+    per = {label: recovery_rows(rec) for label, rec in recs.items()}
+    first = next(iter(per.values()))
+    out = []
+    for i, (quantity, _, target) in enumerate(first):
+        values = {label: rows[i][1] for label, rows in per.items() if i < len(rows) and rows[i][0] == quantity}
+        if "ground truth itself" in quantity or len(set(values.values())) == 1 and len(values) == len(per):
+            out.append((quantity, first[i][1], target))
+            continue
+        out += [(f"{quantity} -- {label}", v, target) for label, v in values.items()]
     return out
 
 

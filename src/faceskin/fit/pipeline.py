@@ -144,6 +144,9 @@ class FitOptions:
         (:data:`faceskin.model.bssrdf.WEIGHTINGS`; default the paper's). The
         albedo estimate sees ``W Rd``; with ``"normalized"`` the albedo map is
         ``(1 - F_dr,ext)`` times the paper's, the same photographs
+    extra_subsurface : further ``(subsurface, weighting)`` pairs to make models
+        for (``FitResult.models_by_subsurface``): the same surface fit and
+        normals, each with its own translucency fit and albedo scale
     """
 
     size: int = 1024
@@ -170,6 +173,7 @@ class FitOptions:
     memory_limit_bytes: int = 2 << 30
     subsurface: str = "dipole"
     weighting: str = "paper"
+    extra_subsurface: tuple = ()
 
 
 @dataclass
@@ -201,6 +205,8 @@ class FitResult:
     nmf_data_objective: np.ndarray | None = None  # fit/basis.DataRefit.objective of the data-space refit
     sample: np.ndarray | None = None        # (S,) lumitexels of the NMF sample
     sample_coeffs: np.ndarray | None = None  # (S, K) their full-basis coefficients
+    models_by_subsurface: dict = field(default_factory=dict)  # (subsurface, weighting) -> SkinModel, main one too
+    sites_by_subsurface: dict = field(default_factory=dict)  # subsurface -> its contact-sensor fits
 
 
 class _Remapped(Mapping):
@@ -459,9 +465,12 @@ def _extract_store(capture, opts, progress, work_dir):
 def _check_options(opts: FitOptions) -> None:
     if opts.normal_fill not in NORMAL_FILLS:
         raise InputError(f"normal_fill must be one of {NORMAL_FILLS}, got {opts.normal_fill!r}")
-    bssrdf.get(opts.subsurface)  # InputError naming the choices
-    if opts.weighting not in bssrdf.WEIGHTINGS:
-        raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {opts.weighting!r}")
+    for pair in ((opts.subsurface, opts.weighting), *opts.extra_subsurface):
+        if not (isinstance(pair, tuple) and len(pair) == 2):
+            raise InputError(f"extra_subsurface must hold (subsurface, weighting) pairs, got {pair!r}")
+        bssrdf.get(pair[0])  # InputError naming the choices
+        if pair[1] not in bssrdf.WEIGHTINGS:
+            raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {pair[1]!r}")
     if opts.full_basis not in FULL_BASIS:
         raise InputError(f"full_basis must be one of {FULL_BASIS}, got {opts.full_basis!r}")
     if isinstance(opts.nmf_points, bool) or int(opts.nmf_points) < 1:
@@ -625,9 +634,14 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
     with log.stage("translucency + bake"):
         tr = estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,
                                    head_center=capture.rig.head_center, subsurface=opts.subsurface)
+        other = {name for name, _ in opts.extra_subsurface} - {opts.subsurface}
+        tr_other = {name: estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,
+                                                head_center=capture.rig.head_center, subsurface=name)
+                    for name in sorted(other)}
         flags = flag_lumitexels(store)
         good = flags.good & albedo.valid
         layers = {"albedo": albedo.rd, "translucency": tr.translucency,
+                  **{f"translucency_{name}": t.translucency for name, t in tr_other.items()},
                   **{f"coeffs_k{kk}": c for kk, c in by_k_coeffs.items()}}
         normal_layers = {"normal": albedo.normal}
         if everywhere:
@@ -636,14 +650,19 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         maps = bake_maps(store, layers, size=opts.size, good=good).maps
         maps.update(bake_normals(store, normal_layers, good, size=opts.size, fill=opts.normal_fill))
 
-    # the albedo estimates see W Rd: under another weighting than the paper's the same light is another Rd
-    w_ratio = float(bssrdf.directional_weight(1.0, 1.0, eta, "paper")
-                    / bssrdf.directional_weight(1.0, 1.0, eta, opts.weighting))
-    for name in ("albedo", "albedo_stable"):
-        if name in maps and w_ratio != 1.0:
-            maps[name] = maps[name] * w_ratio
-    common = dict(mesh=capture.mesh, albedo=np.clip(maps["albedo"], 1e-4, 0.999).astype(np.float32),
-                  translucency=np.maximum(maps["translucency"], 1e-3).astype(np.float32),
+    def albedo_map(name: str, weighting: str) -> np.ndarray:
+        # the albedo estimates see W Rd: under another weighting than the paper's the same light is another Rd
+        w_ratio = float(bssrdf.directional_weight(1.0, 1.0, eta, "paper")
+                        / bssrdf.directional_weight(1.0, 1.0, eta, weighting))
+        a = maps[name] if w_ratio == 1.0 else maps[name] * w_ratio
+        return np.clip(a, 1e-4, 0.999).astype(np.float32)
+
+    def translucency_map(subsurface: str) -> np.ndarray:
+        key = "translucency" if subsurface == opts.subsurface else f"translucency_{subsurface}"
+        return np.maximum(maps[key], 1e-3).astype(np.float32)
+
+    common = dict(mesh=capture.mesh, albedo=albedo_map("albedo", opts.weighting),
+                  translucency=translucency_map(opts.subsurface),
                   normal=maps["normal"].astype(np.float32), eta=eta, subsurface=opts.subsurface,
                   weighting=opts.weighting)
     fit_warnings = [*store.warnings, *tr.warnings]  # bad input, counted (fit/lumitexels.py, fit/translucency.py)
@@ -660,8 +679,15 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
     if everywhere:  # the full-basis model keeps the albedo and normals its coefficients were fitted against
         full = SkinModel(coeffs=np.maximum(maps["coeffs_full"], 0).astype(np.float32), basis=model_space,
                          provenance=prov, **{**common,
-                                             "albedo": np.clip(maps["albedo_stable"], 1e-4, 0.999).astype(np.float32),
+                                             "albedo": albedo_map("albedo_stable", opts.weighting),
                                              "normal": maps["normal_stable"].astype(np.float32)})
+    by_subsurface = {(opts.subsurface, opts.weighting): model}
+    for name, weighting in opts.extra_subsurface:
+        if (name, weighting) not in by_subsurface:
+            p = {"fit": {**prov["fit"], "subsurface": name, "weighting": weighting}}
+            by_subsurface[(name, weighting)] = replace(
+                model, albedo=albedo_map("albedo", weighting), translucency=translucency_map(name),
+                subsurface=name, weighting=weighting, provenance=p)
     counts = {name: int(np.sum(v)) for name, v in vars(store.counts).items() if isinstance(v, np.ndarray)}
     counts["badly_conditioned"] = int((~seen).sum())
     counts["unphysical_full"] = int(unphysical.sum())
@@ -677,7 +703,9 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
     return FitResult(model=model, full_model=full, curve=curve, counts=counts, timings=dict(timings),
                      warnings=list(fit_warnings), residual_full=float(res_full), residual_nmf=float(res_nmf),
                      texels=store.texels, n_cameras=normals.n_cameras, good=good & seen, sites=list(tr.sites),
-                     models_by_k=dict(sorted(by_k.items())),
+                     models_by_k=dict(sorted(by_k.items())), models_by_subsurface=by_subsurface,
+                     sites_by_subsurface={opts.subsurface: list(tr.sites),
+                                          **{name: list(t.sites) for name, t in tr_other.items()}},
                      nmf_data_objective=None if data_refit is None else data_refit.objective,
                      sample=None if everywhere else sample, sample_coeffs=None if everywhere else coeffs)
 
