@@ -328,9 +328,15 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     return res, recs, hold, cap, truth
 
 
-def _integrator(model) -> str:
-    """The subsurface integrator for a model's renders: the exact hierarchy for the dipole, else texture space."""
-    return "hierarchical" if model.subsurface == "dipole" else "texture"
+def _render_options(model) -> RenderOptions:
+    """Options of the ground truth's renders: the exact hierarchy for the dipole, else texture space at 1024^2.
+
+    Texture-space diffusion at the maps' own resolution (the demo's: 256^2,
+    ~1 mm texels) draws the shadow edges of a 1024^2 image in texel steps.
+    """
+    if model.subsurface == "dipole":
+        return RenderOptions(subsurface="hierarchical")
+    return RenderOptions(subsurface="texture", irradiance_size=1024)
 
 
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
@@ -373,7 +379,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     with _stage(report, console, "renders"):
         cam = default_camera(subject, cfg.render_size)
         key = light_from_text("250,200,650")
-        ren = Renderer(subject, RenderOptions(subsurface=_integrator(subject)))
+        ren = Renderer(subject, _render_options(subject))
         res = ren.render(cam, [key])
         figs = []
         for name in ("radiance", "surface", "subsurface", "brdf"):
@@ -389,7 +395,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                                 seed=cfg.seed + 1, size=cfg.map_size, mesh=head_mesh, basis=basis,
                                 color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world)
             hcam = default_camera(head, cfg.render_size)
-            hres = Renderer(head, RenderOptions(subsurface=_integrator(head))).render(hcam, [key])
+            hres = Renderer(head, _render_options(head)).render(hcam, [key])
             write_png(out / "head_render.png", hres.radiance, exposure=2.0)
             head_html = _img(out / "head_render.png", "real head scan (Lee Perry-Smith), another subject's traits",
                              out, 330)
