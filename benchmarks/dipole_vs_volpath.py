@@ -35,6 +35,11 @@ Two measurements, both exact by reciprocity (``f(wi, wo) = f(wo, wi)``):
    r = 0.25 ... 16 mm and the ring-averaged profile ``<Rd>_[r1, r2]`` (what
    the contact sensor of Weyrich et al. §8 sees) ``<Rd> / <Rd>_v - 1``.
 
+Table 3 repeats the comparison for every subsurface option of
+:mod:`faceskin.model.bssrdf` (the dipole, photon beam diffusion, the
+random-walk table) with both directional weightings: total Rd, the radiance
+at the three view angles and the ring-averaged profile.
+
 Also printed per channel: the asymptotic decay rate of the exact transport
 solution for isotropic scattering, ``nu = kappa sigma_t`` with
 ``(alpha / (2 kappa)) ln((1 + kappa) / (1 - kappa)) = 1`` (Case & Zweifel
@@ -109,6 +114,30 @@ def channel_spp(base: int, max_depth: int) -> int:
     return int(base * int(np.clip(1000 // max(max_depth, 1), 1, 64)))
 
 
+def option_tail(model, r_mm: float, s: float, a: float) -> float:
+    """``T(r) = ∫_r^inf Rd 2 pi r' dr'`` of a subsurface model (model.bssrdf), Simpson's rule in ``ln r``."""
+    from scipy.integrate import simpson
+
+    x = np.geomspace(r_mm, r_mm + 200.0 / (s + a), 4000)
+    return float(simpson(2.0 * np.pi * x * x * model.profile(x, s, a, ETA), x=np.log(x)))
+
+
+def option_rows(name, channel, s, a, rd_v, ring_row, c_paper):
+    """Every model.bssrdf option with both weightings against volpath: total, radiance at the view angles, rings."""
+    alpha = s / (s + a)
+    out = []
+    for opt in bssrdf.names():
+        m = bssrdf.get(opt)
+        rd = float(m.total_reflectance(alpha, ETA))
+        rings = []
+        for r1, r2, _p_d, p_v, p_se in ring_row:
+            p_o = (option_tail(m, r1, s, a) - option_tail(m, r2, s, a)) / (np.pi * (r2 * r2 - r1 * r1))
+            rings.append(p_o / p_v - 1.0 if p_v > 3 * p_se else np.nan)
+        for weighting, cw in (("paper", c_paper), ("normalized", 1.0)):
+            out.append((name, channel, alpha, opt, weighting, rd / rd_v[0] - 1.0, cw * rd / rd_v - 1.0, rings))
+    return out
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--spp", type=int, default=65536, help="paths per render (x1-64 for low albedo)")
@@ -132,7 +161,7 @@ def main(argv=None) -> None:
     fr_v = fresnel_reflectance(cos_v, ETA)
     ft_v = 1.0 - fr_v
     t_start = time.time()
-    rows_total, rows_tail = [], []
+    rows_total, rows_tail, rows_opt = [], [], []
     for name, (sp, sa) in materials(args.materials).items():
         for c, channel in enumerate("RGB"):
             s, a = float(sp[c]), float(sa[c])
@@ -178,6 +207,7 @@ def main(argv=None) -> None:
                 ring_row.append((r1, r2, p_d, p_v, p_se))
             rows_tail.append((name, channel, s + a, float(sigma_tr(s, a)), transport_decay_rate(s, a),
                               tail_row, ring_row))
+            rows_opt += option_rows(name, channel, s, a, rd_v, ring_row, 1.0 - f_ext)
             print(f"  {name} {channel}: done ({time.time() - t_start:.0f} s)", flush=True)
 
     print(f"\nMitsuba {fm.load_mitsuba().__version__} scalar_rgb volpath, eta = {ETA}, slab "
@@ -217,6 +247,17 @@ def main(argv=None) -> None:
             else:
                 cells.append(f"n/a ({p_v:.1g})")
         print(f"| {name} | {ch} | " + " | ".join(cells) + " |")
+
+    print("\nTable 3. Every subsurface option (faceskin.model.bssrdf) and weighting against volpath: total Rd "
+          "dev, radiance dev at " + " / ".join(f"{t:g}" for t in VIEW_ANGLES_DEG) + " deg (uniform light), "
+          "ring-averaged profile dev\n")
+    print("| material | ch | alpha' | model | weighting | Rd dev | L dev | "
+          + " | ".join(f"<Rd>[{r1:g},{r2:g}]" for r1, r2 in ring_edges) + " |")
+    print("| --- | --- | ---: | --- | --- | ---: | ---: | " + " | ".join("---:" for _ in ring_edges) + " |")
+    for name, ch, alpha, opt, weighting, d_rd, d_l, rings in rows_opt:
+        print(f"| {name} | {ch} | {alpha:.3f} | {opt} | {weighting} | {100 * d_rd:+.1f} % | "
+              + " / ".join(f"{100 * x:+.1f}" for x in d_l) + " % | "
+              + " | ".join("n/a" if np.isnan(x) else f"{100 * x:+.1f} %" for x in rings) + " |")
 
     if args.plate_check:
         sp, sa = materials(["skin_cheek"])["skin_cheek"]
