@@ -41,6 +41,9 @@ def subject(
     subsurface: str = typer.Option("dipole", "--subsurface",
                                    help="The subject's subsurface physics: dipole (the paper's model) or transport "
                                         "(Monte Carlo, what the fit's model does not contain)."),
+    surface: str = typer.Option("basis", "--surface",
+                                help="The subject's surface: basis (the fit's own lobes) or oil (an analytic "
+                                     "oil layer outside the fit's basis)."),
 ) -> None:
     """Make a synthetic subject and write it as a model bundle."""
     from faceskin.io.mesh import read_mesh
@@ -49,6 +52,6 @@ def subject(
 
     user_mesh = read_mesh(mesh, scale=mesh_scale) if mesh is not None else None
     model = make_subject(parse_traits(traits), seed=seed, size=size, mesh=user_mesh, color_map=color_map,
-                         subsurface=subsurface)
+                         subsurface=subsurface, surface=surface)
     write_model(out, model)
     Console().print(f"wrote subject {out} ({model.mesh.n_faces} triangles, {size}^2 maps)")

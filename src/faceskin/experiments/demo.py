@@ -77,6 +77,7 @@ class DemoConfig:
     head_size: int = 128
     face_resolution_mm: float = 1.0  # marching-cubes grid of the procedural face (then simplified to 40k triangles)
     world: str = "transport"  # the subjects' subsurface physics (make_subject(subsurface=...)): not the fit's model
+    world_surface: str = "oil"  # the subjects' surface (make_subject(surface=...)): not the fit's basis
     best: tuple = ("pbd", "normalized")  # faceskin's best subsurface option, reported beside the paper's
 
     @classmethod
@@ -360,7 +361,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     traits = Traits(age=31, gender="male", skin_type="caucasian", condition="normal")
     with _stage(report, console, "subject"):
         subject = make_subject(traits, seed=cfg.seed, size=cfg.map_size, basis=basis,
-                               resolution_mm=cfg.face_resolution_mm, subsurface=cfg.world)
+                               resolution_mm=cfg.face_resolution_mm, subsurface=cfg.world,
+                               surface=cfg.world_surface)
         write_model(out / "subject", subject)
     report.add("Synthetic subject", f"<p>Traits: {html.escape(json.dumps(traits.__dict__))}, seed {cfg.seed}, "
                f"{subject.mesh.n_faces} triangles, {cfg.map_size}<sup>2</sup> maps (model bundle "
@@ -393,7 +395,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
             head_mesh = read_mesh(obj, scale=HEAD_SCALE_MM)
             head = make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
                                 seed=cfg.seed + 1, size=cfg.map_size, mesh=head_mesh, basis=basis,
-                                color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world)
+                                color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world,
+                                surface=cfg.world_surface)
             hcam = default_camera(head, cfg.render_size)
             hres = Renderer(head, _render_options(head)).render(hcam, [key])
             write_png(out / "head_render.png", hres.radiance, exposure=2.0)
@@ -450,7 +453,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         hrig = make_dome(cfg.head_lights, cfg.head_cameras, cfg.head_size)
         head_small = make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
                                   seed=cfg.seed + 1, size=cfg.head_size, mesh=head_mesh, basis=basis,
-                                  color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world)
+                                  color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world,
+                                  surface=cfg.world_surface)
         virtual_capture(head_small, hrig, out / "head_capture", sites=sensor_sites(head_small), seed=cfg.seed + 1,
                         half=True)
         hres, hrecs, hhold, hcap, htruth = fit_and_evaluate(out / "head_capture", basis, out / "head_fit",

@@ -36,6 +36,7 @@ from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import FaceLandmarks, find_landmarks, procedural_face
+from faceskin.synth.surface import oil_basis, oil_weights
 from faceskin.synth.maps import ground_truth_maps
 from faceskin.synth.traits import Traits
 
@@ -60,6 +61,7 @@ def make_subject(
     shape_params: dict | None = None,
     eta: float = ETA_SKIN,
     subsurface: str = "dipole",
+    surface: str = "basis",
 ) -> SkinModel:
     """A synthetic subject: mesh, ground-truth maps and basis as a SkinModel.
 
@@ -98,6 +100,13 @@ def make_subject(
         by transport (:class:`faceskin.model.bssrdf.TabulatedTransport`,
         normalised weighting), and its albedo map holds the true diffuse
         reflectance of those coefficients (what transport gives, not Eq. 5).
+    surface : {"basis", "oil"}, optional
+        The subject's surface reflection. ``"basis"`` (default): coefficients
+        over ``basis`` (the fit's own lobes). ``"oil"``: the analytic oil layer
+        of :mod:`faceskin.synth.surface` (GGX with its own Fresnel at eta 1.42
+        and forward scattering, energy-conserving, outside every basis the fit
+        uses) with the maps' roughness and coverage; the model's basis is then
+        :func:`faceskin.synth.surface.oil_basis`.
 
     Returns
     -------
@@ -131,6 +140,8 @@ def make_subject(
         raise InputError(f"eta must lie in (1, 2), got {eta}")
     if subsurface not in ("dipole", "transport"):
         raise InputError(f"subsurface must be 'dipole' or 'transport', got {subsurface!r}")
+    if surface not in ("basis", "oil"):
+        raise InputError(f"surface must be 'basis' or 'oil', got {surface!r}")
     face_rng, maps_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     distortion = None
     if mesh is None:
@@ -187,12 +198,19 @@ def make_subject(
     if subsurface == "transport":
         albedo, weighting = _transport_albedo(maps.albedo, maps.translucency, eta), "normalized"
     provenance["subsurface"] = subsurface
+    provenance["surface"] = surface
+    coeffs = (maps.coeffs / np.float32(fr_mean)).astype(np.float32)
+    if surface == "oil":
+        basis = oil_basis(eta)
+        coeffs = oil_weights(maps.surface.roughness, maps.surface.weight)
+        provenance["basis_names"] = list(basis.names)
+        provenance.pop("coefficient_scale")
     return SkinModel(
         mesh=mesh,
         albedo=albedo,
         translucency=maps.translucency,
         normal=maps.normal,
-        coeffs=(maps.coeffs / np.float32(fr_mean)).astype(np.float32),
+        coeffs=coeffs,
         basis=basis,
         eta=eta,
         subsurface=subsurface,
