@@ -101,6 +101,23 @@ def _scalar_eta(eta) -> float:
     return float(e)
 
 
+def _checked_alpha(alpha_prime) -> np.ndarray:
+    ap = as_real(alpha_prime, "alpha_prime")
+    if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
+        raise InputError("alpha_prime must lie in [0, 1]")
+    return ap
+
+
+def _profile_arguments(r_mm, sigma_s_prime, sigma_a):
+    """``(r, sigma_s', sigma_a, sigma_t')`` checked and broadcast (InputError naming the bad one)."""
+    r = as_real(r_mm, "r_mm")
+    if not np.all(np.isfinite(r)) or np.any(r < 0.0):
+        raise InputError("r_mm must be finite and >= 0 (distance in mm)")
+    s, a = dipole.check_coefficients(sigma_s_prime, sigma_a)
+    r, s, a = broadcast(r_mm=r, sigma_s_prime=s, sigma_a=a)
+    return r, s, a, s + a
+
+
 class SubsurfaceModel:
     """A radial profile and its total reflectance (module docstring); subclasses name one model."""
 
@@ -335,18 +352,11 @@ class PhotonBeamDiffusion(SubsurfaceModel):
         return (ms, ss) if self.single_scattering else (ms,)
 
     def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
-        ap = as_real(alpha_prime, "alpha_prime")
-        if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
-            raise InputError("alpha_prime must lie in [0, 1]")
+        ap = _checked_alpha(alpha_prime)
         return _total_of(self.single_scattering, _scalar_eta(eta))(ap)
 
     def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
-        r = as_real(r_mm, "r_mm")
-        if not np.all(np.isfinite(r)) or np.any(r < 0.0):
-            raise InputError("r_mm must be finite and >= 0 (distance in mm)")
-        s, a = dipole.check_coefficients(sigma_s_prime, sigma_a)
-        r, s, a = broadcast(r_mm=r, sigma_s_prime=s, sigma_a=a)
-        st = s + a
+        r, s, a, st = _profile_arguments(r_mm, sigma_s_prime, sigma_a)
         rho, r_opt = s / st, r * st
         return st * st * sum(_lookup(t, rho, r_opt) for t in self.tables(eta))
 
@@ -458,19 +468,12 @@ class TabulatedTransport(SubsurfaceModel):
         return table
 
     def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
-        ap = as_real(alpha_prime, "alpha_prime")
-        if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
-            raise InputError("alpha_prime must lie in [0, 1]")
+        ap = _checked_alpha(alpha_prime)
         t = self._table(eta)
         return PchipInterpolator(np.r_[0.0, t.rho, 1.0], np.r_[0.0, t.total, 1.0])(ap)
 
     def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
-        r = as_real(r_mm, "r_mm")
-        if not np.all(np.isfinite(r)) or np.any(r < 0.0):
-            raise InputError("r_mm must be finite and >= 0 (distance in mm)")
-        s, a = dipole.check_coefficients(sigma_s_prime, sigma_a)
-        r, s, a = broadcast(r_mm=r, sigma_s_prime=s, sigma_a=a)
-        st = s + a
+        r, s, a, st = _profile_arguments(r_mm, sigma_s_prime, sigma_a)
         t = self._table(eta)
         return st * st * _lookup(t, s / st, r * st)
 
