@@ -188,13 +188,13 @@ def test_the_subsurface_option_is_recorded(tmp_path, model):
     import dataclasses
 
     p = tmp_path / "m"
-    write_model(p, dataclasses.replace(model, subsurface="pbd", weighting="normalized"))
+    write_model(p, dataclasses.replace(model, subsurface="pbd", weighting="normalized", surface_fresnel=False))
     back = read_model(p, load_basis=False)
-    assert (back.subsurface, back.weighting) == ("pbd", "normalized")
+    assert (back.subsurface, back.weighting, back.surface_fresnel) == ("pbd", "normalized", False)
     assert json.loads((p / "model.json").read_text())["subsurface"] == {"model": "pbd", "weighting": "normalized"}
-    _edit_manifest(p, lambda d: d.pop("subsurface"))  # a bundle from before the option: the paper's model
+    _edit_manifest(p, lambda d: (d.pop("subsurface"), d.pop("surface_fresnel")))  # from before: the paper's model
     back = read_model(p, load_basis=False)
-    assert (back.subsurface, back.weighting) == ("dipole", "paper")
+    assert (back.subsurface, back.weighting, back.surface_fresnel) == ("dipole", "paper", True)
     _edit_manifest(p, lambda d: d.update(subsurface={"model": "quantized"}))
     with pytest.raises(FileFormatError, match="model.json: subsurface.model must be one of"):
         read_model(p)

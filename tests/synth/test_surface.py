@@ -1,5 +1,7 @@
 """The ground truth's oil-layer surface (faceskin.synth.surface): outside the fit's basis, energy-conserving."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -19,16 +21,25 @@ def test_no_oil_lobe_is_in_the_default_basis():
         assert (spec.family, spec.params) not in default and spec.name not in names
 
 
-def test_the_model_s_surface_term_of_the_oil_basis_is_the_lobe():
-    """``Fr(1.3, cos_i) x table`` at the bin centres is the analytic lobe (its own Fresnel at 1.42, masking)."""
+def test_the_oil_subject_s_surface_term_is_the_lobe_itself():
+    """``surface_fresnel=False``: the model's surface term at a texel is ``sum c_k lobe_k`` (own Fresnel, masking)."""
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, surface="oil")
+    assert m.surface_fresnel is False
     wi, wo = merl_bin_directions(0.0)
     rng = np.random.default_rng(3)
     rows = rng.choice(np.flatnonzero((wi[:, 2] > 0.05) & (wo[:, 2] > 0.05)), 2000, replace=False)
-    basis = oil_basis(1.3)
-    fr = fresnel_reflectance(wi[rows, 2], 1.3)
-    for k, spec in enumerate(oil_lobe_specs()):
-        ref = evaluate_lobe(spec, wi[rows], wo[rows])
-        np.testing.assert_allclose(fr * basis.tables[rows, k], ref, rtol=2e-6, atol=1e-7, err_msg=spec.name)
+    for k, spec in enumerate(oil_lobe_specs()):  # the tables are the analytic lobes
+        np.testing.assert_allclose(oil_basis().tables[rows, k], evaluate_lobe(spec, wi[rows], wo[rows]),
+                                   rtol=2e-6, atol=1e-7, err_msg=spec.name)
+    uv = np.array([[0.5, 0.5]])
+    n = m.normal[16, 16] / np.linalg.norm(m.normal[16, 16])
+    t = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    t /= np.linalg.norm(t)
+    d_i = 0.8 * n + 0.6 * t
+    d_o = 0.7 * n - np.sqrt(1 - 0.49) * t
+    got = m.surface_term(uv, d_i[None], d_o[None], normal=n[None])
+    with_fr = dataclasses.replace(m, surface_fresnel=True).surface_term(uv, d_i[None], d_o[None], normal=n[None])
+    np.testing.assert_allclose(with_fr, got * fresnel_reflectance(0.8, 1.3), rtol=1e-6)
 
 
 def test_weights_split_the_coverage_between_bracketing_roughnesses():

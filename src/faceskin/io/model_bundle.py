@@ -243,6 +243,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         "units": "mm",
         "eta": eta,
         "subsurface": {"model": model.subsurface, "weighting": model.weighting},
+        "surface_fresnel": bool(model.surface_fresnel),
         "fit_space": basis.space,
         "basis": {
             "file": BASIS_FILE,
@@ -412,6 +413,9 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
         f.fail(f"subsurface.model must be one of {bssrdf.names()}, got {subsurface!r}")
     if weighting not in bssrdf.WEIGHTINGS:
         f.fail(f"subsurface.weighting must be one of {bssrdf.WEIGHTINGS}, got {weighting!r}")
+    surface_fresnel = d.get("surface_fresnel", True)  # bundles before the field: the paper's Fr fs
+    if not isinstance(surface_fresnel, bool):
+        f.fail(f"surface_fresnel must be true or false, got {surface_fresnel!r}")
     space = f.string(d, "fit_space")
     if space not in SPACES:
         f.fail(f"fit_space must be one of {SPACES}, got {space!r}")
@@ -483,5 +487,6 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
         eta=eta,
         subsurface=subsurface,
         weighting=weighting,
+        surface_fresnel=surface_fresnel,
         provenance=provenance,
     )

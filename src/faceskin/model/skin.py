@@ -236,6 +236,9 @@ class SkinModel:
         to, by name (:func:`faceskin.model.bssrdf.names`; the paper's ``"dipole"``)
     weighting : the directional weighting of the subsurface radiance
         (:data:`faceskin.model.bssrdf.WEIGHTINGS`; the paper's ``"paper"``)
+    surface_fresnel : the surface term is ``Fr(eta, n.wi) fs`` (True, the
+        paper's model), or ``fs`` itself (False: BRDFs that carry their own
+        Fresnel, e.g. the virtual world's oil layer, :mod:`faceskin.synth.surface`)
     provenance : free-form dict (who made it, from what)
     """
 
@@ -248,6 +251,7 @@ class SkinModel:
     eta: float = ETA_SKIN
     subsurface: str = "dipole"
     weighting: str = "paper"
+    surface_fresnel: bool = True
     provenance: dict = field(default_factory=dict)
 
     @property
@@ -339,6 +343,8 @@ class SkinModel:
         bssrdf.get(self.subsurface)  # InputError naming the choices
         if self.weighting not in bssrdf.WEIGHTINGS:
             raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {self.weighting!r}")
+        if not isinstance(self.surface_fresnel, (bool, np.bool_)):
+            raise InputError(f"surface_fresnel must be True or False, got {self.surface_fresnel!r}")
         self.basis.validate()
 
     # ----------------------------------------------------------- sampling ---
@@ -409,7 +415,7 @@ class SkinModel:
         coeffs = sample_bilinear(self.coeffs, uv, dtype=np.float32)
         fs = self.basis.evaluate(coeffs, wi_l, wo_l, interpolation=interpolation, workers=workers)
         visible = (wi_l[:, 2] > 0.0) & (wo_l[:, 2] > 0.0)
-        return np.where(visible, surface_brdf(fs, wi_l[:, 2], self.eta), 0.0)
+        return np.where(visible, surface_brdf(fs, wi_l[:, 2], self.eta, fresnel=bool(self.surface_fresnel)), 0.0)
 
     def diffuse_brdf_term(self, uv, wi, wo, normal=None) -> np.ndarray:
         """BRDF approximation of the subsurface term, ``W(wi, wo) Rd`` (PAPER.md §3).

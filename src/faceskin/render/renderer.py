@@ -98,7 +98,8 @@ class RenderOptions:
     env_samples : directional samples of an environment map (median cut)
     workers : threads for the BRDF gathers (None: all cores)
     surface_fresnel : multiply the surface BRDF by ``Fr(eta, n . wi)`` as the skin
-        model defines (default). ``False`` renders the tabulated BRDF itself
+        model defines (default; a model with ``surface_fresnel=False`` is never
+        multiplied). ``False`` renders the tabulated BRDF itself
         (raw materials, comparisons with other renderers).
     diffusion_coarse_sigma : the "texture" mode's coarse grids
         (:data:`faceskin.render.diffusion.COARSE_SIGMA_TEXELS`, the default);
@@ -502,7 +503,7 @@ class Renderer:
     def _shading_args(self):
         opts = self.options
         return (self._tables.tables, self._tables.space == "cube-root", opts.interpolation == "trilinear", self.eta,
-                bool(opts.surface_fresnel), bool(opts.surface))
+                bool(opts.surface_fresnel and self.model.surface_fresnel), bool(opts.surface))
 
     def _direct(self, view: View, emitters, *, brdf_factor: bool = True):
         """Surface term and BRDF-approximation term at the view's samples, (N, 3) each.

@@ -106,7 +106,8 @@ def make_subject(
         of :mod:`faceskin.synth.surface` (GGX with its own Fresnel at eta 1.42
         and forward scattering, energy-conserving, outside every basis the fit
         uses) with the maps' roughness and coverage; the model's basis is then
-        :func:`faceskin.synth.surface.oil_basis`.
+        :func:`faceskin.synth.surface.oil_basis`, its ``surface_fresnel``
+        False (the lobes carry their own Fresnel).
 
     Returns
     -------
@@ -201,7 +202,7 @@ def make_subject(
     provenance["surface"] = surface
     coeffs = (maps.coeffs / np.float32(fr_mean)).astype(np.float32)
     if surface == "oil":
-        basis = oil_basis(eta)
+        basis = oil_basis()
         coeffs = oil_weights(maps.surface.roughness, maps.surface.weight)
         provenance["basis_names"] = list(basis.names)
         provenance.pop("coefficient_scale")
@@ -215,6 +216,7 @@ def make_subject(
         eta=eta,
         subsurface=subsurface,
         weighting=weighting,
+        surface_fresnel=surface != "oil",
         provenance=provenance,
     )
 

@@ -19,10 +19,11 @@ oily film):
 
 None of these lobes is in the default basis (its GGX lobes have other
 roughnesses and indices, its forward lobes other ``g``), so the fit meets a
-surface it cannot represent exactly. The SkinModel's surface term is
-``Fr(eta, n.wi) fs`` with the skin's ``eta`` (PAPER.md §1); the oil lobes carry
-their own Fresnel, so their tables are stored divided by that ``Fr`` and the
-renderer draws the lobes themselves.
+surface it cannot represent exactly. The paper's surface term is
+``Fr(eta, n.wi) fs`` (PAPER.md §1); the oil lobes carry their own Fresnel, so
+the ground truth's SkinModel has ``surface_fresnel=False``: its surface term is
+the lobes themselves. (Dividing the tables by ``Fr(n.wi)`` instead would break
+them: a MERL table stores one value for ``(wi, wo)`` and ``(wo, wi)``.)
 """
 
 from __future__ import annotations
@@ -33,8 +34,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis, directional_albedo
-from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance, fresnel_transmittance
-from faceskin.model.halfdiff import merl_bin_directions
+from faceskin.model.fresnel import ETA_SKIN, fresnel_transmittance
 from faceskin.model.library import LobeSpec, tabulate_lobes
 
 __all__ = ["FORWARD_G", "FORWARD_WEIGHT", "OIL_ETA", "OIL_ROUGHNESS", "oil_basis", "oil_lobe_specs",
@@ -48,7 +48,6 @@ FORWARD_G = 0.5
 """Henyey-Greenstein asymmetry of the forward-scattering lobe."""
 FORWARD_WEIGHT = 0.05
 """Weight of the forward-scattering lobe (its largest directional albedo is 0.9)."""
-_MIN_FR = 1e-3
 
 
 def oil_lobe_specs() -> tuple[LobeSpec, ...]:
@@ -63,20 +62,13 @@ def _lobe_tables(workers=None) -> np.ndarray:
     return np.asarray(tabulate_lobes(oil_lobe_specs(), workers=workers).tables)
 
 
-@functools.lru_cache(maxsize=4)
-def oil_basis(eta: float = ETA_SKIN) -> BRDFBasis:
-    """The oil lobes as a basis of the SkinModel: each table divided by ``Fr(eta, cos theta_i)`` of its bin.
-
-    Rendered as ``Fr(eta, n.wi) fs`` (the model's surface term), it gives the
-    lobes themselves, their own Fresnel and masking included.
-    """
-    wi, _ = merl_bin_directions(0.0)
-    fr = np.maximum(fresnel_reflectance(np.clip(wi[:, 2], 0.0, 1.0), eta), _MIN_FR)
-    tables = (_lobe_tables() / fr[:, None]).astype(np.float32)
+@functools.lru_cache(maxsize=1)
+def oil_basis() -> BRDFBasis:
+    """The oil lobes as a basis, their own Fresnel and masking in the tables (a model with ``surface_fresnel=False``)."""
     specs = oil_lobe_specs()
-    meta = {"generator": "faceskin.synth.surface", "divided_by_fresnel_eta": float(eta),
+    meta = {"generator": "faceskin.synth.surface",
             "lobes": [{"name": s.name, "family": s.family, "params": list(s.params)} for s in specs]}
-    return BRDFBasis(tables, tuple(s.name for s in specs), metadata=meta)
+    return BRDFBasis(_lobe_tables(), tuple(s.name for s in specs), metadata=meta)
 
 
 def oil_weights(roughness, weight, *, forward: float = FORWARD_WEIGHT) -> np.ndarray:
@@ -119,7 +111,7 @@ def whole_albedo(coeffs, rd, theta_i, *, eta: float = ETA_SKIN, weighting_scale:
     ``a_k`` is the lobes' own albedo (half-vector quadrature, 64 x 128).
     """
     theta = np.atleast_1d(np.asarray(theta_i, dtype=np.float64))
-    a = directional_albedo(BRDFBasis(_lobe_tables(), tuple(s.name for s in oil_lobe_specs())), theta, n=64)
+    a = directional_albedo(oil_basis(), theta, n=64)
     c = np.asarray(coeffs, dtype=np.float64)
     surface = np.einsum("mk,nk->mn", a.reshape(theta.size, -1), c)
     ft = fresnel_transmittance(np.cos(theta), eta)
