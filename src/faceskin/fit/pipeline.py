@@ -469,8 +469,7 @@ def _check_options(opts: FitOptions) -> None:
         if not (isinstance(pair, tuple) and len(pair) == 2):
             raise InputError(f"extra_subsurface must hold (subsurface, weighting) pairs, got {pair!r}")
         bssrdf.get(pair[0])  # InputError naming the choices
-        if pair[1] not in bssrdf.WEIGHTINGS:
-            raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {pair[1]!r}")
+        bssrdf.check_weighting(pair[1])
     if opts.full_basis not in FULL_BASIS:
         raise InputError(f"full_basis must be one of {FULL_BASIS}, got {opts.full_basis!r}")
     if isinstance(opts.nmf_points, bool) or int(opts.nmf_points) < 1:
@@ -652,9 +651,8 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
 
     def albedo_map(name: str, weighting: str) -> np.ndarray:
         # the albedo estimates see W Rd: under another weighting than the paper's the same light is another Rd
-        w_ratio = float(bssrdf.directional_weight(1.0, 1.0, eta, "paper")
-                        / bssrdf.directional_weight(1.0, 1.0, eta, weighting))
-        a = maps[name] if w_ratio == 1.0 else maps[name] * w_ratio
+        scale = bssrdf.weighting_scale(eta, weighting)
+        a = maps[name] if scale == 1.0 else maps[name] / scale
         return np.clip(a, 1e-4, 0.999).astype(np.float32)
 
     def translucency_map(subsurface: str) -> np.ndarray:

@@ -234,8 +234,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
     _check_maps(path, maps, k)
     eta = _check_eta(path / MODEL_MANIFEST, model.eta)
     bssrdf.get(model.subsurface)  # InputError naming the choices: never write a bundle that cannot be read
-    if model.weighting not in bssrdf.WEIGHTINGS:
-        raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {model.weighting!r}")
+    bssrdf.check_weighting(model.weighting)
     h, w = maps["albedo"].shape[:2]
     manifest = {
         "format": MODEL_FORMAT,

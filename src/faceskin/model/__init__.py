@@ -20,10 +20,10 @@ from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'brdf': ('BRDFBasis', 'INTERPOLATIONS', 'SPACES', 'as_directions', 'directional_albedo', 'disk_filter', 'halfvector_quadrature', 'hemisphere_quadrature'),
-    'bssrdf': ('ClassicalDipole', 'PhotonBeamDiffusion', 'ProfileTable', 'SubsurfaceModel', 'WEIGHTINGS', 'directional_weight'),
+    'bssrdf': ('ClassicalDipole', 'PhotonBeamDiffusion', 'ProfileTable', 'SubsurfaceModel', 'TRANSPORT_TABLE', 'TabulatedTransport', 'WEIGHTINGS', 'check_weighting', 'directional_weight', 'transport_decay_rate', 'weighting_scale'),
     'checks': ('as_real', 'broadcast', 'finite', 'nonnegative', 'nonnegative_scalar', 'open_unit', 'options_with', 'positive'),
     'color': ('REC709_LUMINANCE', 'luminance', 'srgb_decode', 'srgb_encode'),
-    'dipole': ('ProfileFit', 'coefficients_from_rd_translucency', 'fit_profile', 'radial_profile', 'rd_profile_scalar', 'rd_translucency_from_coefficients', 'reduced_albedo', 'reduced_albedo_from_rd', 'sigma_tr', 'total_diffuse_reflectance'),
+    'dipole': ('ProfileFit', 'check_alpha_prime', 'check_coefficients', 'check_distances', 'check_translucency', 'coefficients_from_alpha_translucency', 'coefficients_from_rd_translucency', 'fit_profile', 'radial_profile', 'rd_profile_scalar', 'rd_translucency_from_coefficients', 'reduced_albedo', 'reduced_albedo_from_rd', 'sigma_tr', 'total_diffuse_reflectance'),
     'dipole_kernels': ('I_ALPHA', 'I_SIGMA_TR', 'I_ZR', 'I_ZV', 'N_CONSTANTS', 'constants_from_coefficients', 'disk_integral', 'disk_integral_array', 'profile_array', 'profile_r2_derivatives'),
     'fresnel': ('A', 'ETA_SKIN', 'check_eta', 'diffuse_fresnel_reflectance', 'diffuse_fresnel_reflectance_exact', 'fr_dielectric_scalar', 'fresnel_moment', 'fresnel_reflectance', 'fresnel_reflectance_inside', 'fresnel_transmittance'),
     'halfdiff': ('N_PHI_D', 'N_SAMPLES', 'N_THETA_D', 'N_THETA_H', 'bins_from_merl_index', 'continuous_bins_one', 'directions_from_halfdiff', 'half_vector_one', 'halfdiff_from_directions', 'halfdiff_from_merl_bins', 'halfdiff_one', 'index_one', 'merl_bin_centers', 'merl_bin_directions', 'merl_bin_pair_one', 'merl_bins_from_halfdiff', 'merl_index', 'merl_index_from_bins'),

@@ -78,10 +78,12 @@ __all__ = [
     "SubsurfaceModel",
     "TRANSPORT_TABLE",
     "TabulatedTransport",
+    "check_weighting",
     "directional_weight",
     "get",
     "names",
     "transport_decay_rate",
+    "weighting_scale",
 ]
 
 WEIGHTINGS = ("paper", "normalized")
@@ -101,18 +103,9 @@ def _scalar_eta(eta) -> float:
     return float(e)
 
 
-def _checked_alpha(alpha_prime) -> np.ndarray:
-    ap = as_real(alpha_prime, "alpha_prime")
-    if not (np.isfinite(ap).all() and ((ap >= 0.0) & (ap <= 1.0)).all()):
-        raise InputError("alpha_prime must lie in [0, 1]")
-    return ap
-
-
 def _profile_arguments(r_mm, sigma_s_prime, sigma_a):
     """``(r, sigma_s', sigma_a, sigma_t')`` checked and broadcast (InputError naming the bad one)."""
-    r = as_real(r_mm, "r_mm")
-    if not np.all(np.isfinite(r)) or np.any(r < 0.0):
-        raise InputError("r_mm must be finite and >= 0 (distance in mm)")
+    r = dipole.check_distances(r_mm)
     s, a = dipole.check_coefficients(sigma_s_prime, sigma_a)
     r, s, a = broadcast(r_mm=r, sigma_s_prime=s, sigma_a=a)
     return r, s, a, s + a
@@ -144,20 +137,11 @@ class SubsurfaceModel:
     def coefficients_from_rd_translucency(self, rd, translucency_mm, eta=ETA_SKIN):
         """The model's maps to coefficients, ``(Rd, 1/sigma_tr) -> (sigma_s', sigma_a)`` mm^-1.
 
-        ``alpha'`` from this model's total reflectance, then (for every model
-        alike: the translucency map is ``1/sigma_tr`` of the classical
-        diffusion, Weyrich et al. §5) ``sigma_t' = sigma_tr / sqrt(3 (1 - alpha'))``,
-        ``sigma_s' = alpha' sigma_t'``, ``sigma_a = sigma_t' - sigma_s'``.
+        ``alpha'`` from this model's total reflectance, then the relations
+        every model's maps share (:func:`faceskin.model.dipole.coefficients_from_alpha_translucency`).
         """
-        t = as_real(translucency_mm, "translucency_mm")
-        if not np.all(np.isfinite(t)) or np.any(t <= 0.0):
-            raise InputError("translucency_mm (1/sigma_tr) must be finite and > 0 (mm)")
-        ap = self.reduced_albedo_from_rd(rd, eta)
-        if np.any(ap >= 1.0):
-            raise InputError("rd at the model's maximum means no absorption: sigma_s' is undetermined")
-        ap, t = np.broadcast_arrays(ap, t)
-        sigma_t = 1.0 / (t * np.sqrt(3.0 * (1.0 - ap)))
-        return ap * sigma_t, sigma_t - ap * sigma_t
+        dipole.check_translucency(translucency_mm)  # before the inversion, as the dipole's does
+        return dipole.coefficients_from_alpha_translucency(self.reduced_albedo_from_rd(rd, eta), translucency_mm)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
@@ -352,7 +336,7 @@ class PhotonBeamDiffusion(SubsurfaceModel):
         return (ms, ss) if self.single_scattering else (ms,)
 
     def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
-        ap = _checked_alpha(alpha_prime)
+        ap = dipole.check_alpha_prime(alpha_prime)
         return _total_of(self.single_scattering, _scalar_eta(eta))(ap)
 
     def profile(self, r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
@@ -468,7 +452,7 @@ class TabulatedTransport(SubsurfaceModel):
         return table
 
     def total_reflectance(self, alpha_prime, eta=ETA_SKIN) -> np.ndarray:
-        ap = _checked_alpha(alpha_prime)
+        ap = dipole.check_alpha_prime(alpha_prime)
         t = self._table(eta)
         return PchipInterpolator(np.r_[0.0, t.rho, 1.0], np.r_[0.0, t.total, 1.0])(ap)
 
@@ -496,6 +480,23 @@ def get(name: str) -> SubsurfaceModel:
         raise InputError(f"unknown subsurface model {name!r}; choose one of {names()}") from None
 
 
+def check_weighting(weighting) -> str:
+    """``weighting`` if it is one of :data:`WEIGHTINGS`; InputError naming the choices otherwise."""
+    if weighting not in WEIGHTINGS:
+        raise InputError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    return weighting
+
+
+def weighting_scale(eta=ETA_SKIN, weighting: str = "paper") -> float:
+    """``W / W_paper`` (:func:`directional_weight`, independent of the angles): 1, or ``1 / (1 - F_dr,ext)``.
+
+    What the integrators, which apply the paper's ``Ft Ft / pi``, multiply
+    the subsurface term by for ``weighting``; an albedo estimated under the
+    paper's weighting is divided by it.
+    """
+    return float(directional_weight(1.0, 1.0, eta, weighting) / directional_weight(1.0, 1.0, eta, "paper"))
+
+
 def directional_weight(cos_i, cos_o, eta=ETA_SKIN, weighting: str = "paper") -> np.ndarray:
     """``W(wi, wo)``, the factor of ``∫ Rd(r) E dA`` in the exitant radiance (module docstring), sr^-1.
 
@@ -504,8 +505,7 @@ def directional_weight(cos_i, cos_o, eta=ETA_SKIN, weighting: str = "paper") -> 
     exitant radiance is ``Ft(cos_o) Rd``: the light that entered leaves in the
     fraction ``Rd``, as the profile defines it.
     """
-    if weighting not in WEIGHTINGS:
-        raise InputError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    check_weighting(weighting)
     w = fresnel_transmittance(cos_i, eta) * fresnel_transmittance(cos_o, eta) / math.pi
     if weighting == "normalized":
         w = w / (1.0 - diffuse_fresnel_reflectance_exact(eta, inside=False))

@@ -46,6 +46,11 @@ from faceskin.model.fresnel import ETA_SKIN, A, check_eta
 
 __all__ = [
     "ProfileFit",
+    "check_alpha_prime",
+    "check_coefficients",
+    "check_distances",
+    "check_translucency",
+    "coefficients_from_alpha_translucency",
     "coefficients_from_rd_translucency",
     "fit_profile",
     "radial_profile",
@@ -77,11 +82,28 @@ def check_coefficients(sigma_s_prime, sigma_a) -> tuple[np.ndarray, np.ndarray]:
     return s, a
 
 
-def _check_alpha_prime(alpha_prime) -> np.ndarray:
+def check_alpha_prime(alpha_prime) -> np.ndarray:
+    """The reduced albedo as a float64 array in [0, 1]; InputError otherwise (NaN included)."""
     ap = as_real(alpha_prime, "alpha_prime")
     if np.any(np.isnan(ap)) or np.any(ap < 0.0) or np.any(ap > 1.0):
         raise InputError("alpha_prime (reduced albedo) must lie in [0, 1] and not be NaN")
     return ap
+
+
+def check_distances(r_mm) -> np.ndarray:
+    """Distances from the point of incidence as a float64 array, finite and >= 0 (mm); InputError otherwise."""
+    r = as_real(r_mm, "r_mm")
+    if not np.all(np.isfinite(r)) or np.any(r < 0.0):
+        raise InputError("r_mm must be finite and >= 0 (distance in mm)")
+    return r
+
+
+def check_translucency(translucency_mm) -> np.ndarray:
+    """The translucency ``1/sigma_tr`` as a float64 array, finite and > 0 (mm); InputError otherwise."""
+    t = as_real(translucency_mm, "translucency_mm")
+    if not np.all(np.isfinite(t)) or np.any(t <= 0.0):
+        raise InputError("translucency_mm (1/sigma_tr) must be finite and > 0 (mm)")
+    return t
 
 
 # ----------------------------------------------------------------------------
@@ -156,7 +178,7 @@ def total_diffuse_reflectance(alpha_prime, eta=ETA_SKIN) -> np.ndarray:
     >>> round(float(total_diffuse_reflectance(0.5)), 6)
     0.074507
     """
-    ap = _check_alpha_prime(alpha_prime)
+    ap = check_alpha_prime(alpha_prime)
     return _total_rd(ap, A(eta))
 
 
@@ -321,14 +343,25 @@ def coefficients_from_rd_translucency(rd, translucency_mm, eta=ETA_SKIN) -> tupl
         would be 0 and ``sigma_s'`` undetermined); translucency not finite
         and > 0.
     """
-    t = as_real(translucency_mm, "translucency_mm")
-    if not np.all(np.isfinite(t)) or np.any(t <= 0.0):
-        raise InputError("translucency_mm (1/sigma_tr) must be finite and > 0 (mm)")
-    alpha_prime = reduced_albedo_from_rd(rd, eta)
+    check_translucency(translucency_mm)  # before the inversion, as the docstring orders the errors
+    return coefficients_from_alpha_translucency(reduced_albedo_from_rd(rd, eta), translucency_mm)
+
+
+def coefficients_from_alpha_translucency(alpha_prime, translucency_mm) -> tuple[np.ndarray, np.ndarray]:
+    """``(alpha', 1/sigma_tr) -> (sigma_s', sigma_a)`` mm^-1, the relations of every subsurface model's maps.
+
+    ``sigma_t' = sigma_tr / sqrt(3 (1 - alpha'))``, ``sigma_s' = alpha' sigma_t'``,
+    ``sigma_a = sigma_t' - sigma_s'`` (PAPER.md §5: the translucency map is
+    ``1/sigma_tr`` of classical diffusion, whichever model maps ``Rd`` to
+    ``alpha'``). InputError for ``alpha' = 1`` (no absorption: ``sigma_s'``
+    undetermined) or a translucency not finite and > 0.
+    """
+    t = check_translucency(translucency_mm)
+    alpha_prime = check_alpha_prime(alpha_prime)
     if np.any(alpha_prime >= 1.0):
         raise InputError(
-            "rd = 1 means no absorption (sigma_a = 0, infinite translucency): sigma_s' is "
-            "undetermined; use rd < 1"
+            "rd at the model's largest value means no absorption (sigma_a = 0, infinite translucency): "
+            "sigma_s' is undetermined; use a smaller rd"
         )
     alpha_prime, t = np.broadcast_arrays(alpha_prime, t)
     s_tr = 1.0 / t
@@ -459,9 +492,7 @@ def radial_profile(r_mm, sigma_s_prime, sigma_a, eta=ETA_SKIN) -> np.ndarray:
     >>> radial_profile(r[:, None], [0.74, 0.88, 1.01], [0.032, 0.17, 0.48]).shape
     (3, 3)
     """
-    r = as_real(r_mm, "r_mm")
-    if not np.all(np.isfinite(r)) or np.any(r < 0.0):
-        raise InputError("r_mm must be finite and >= 0 (distance in mm)")
+    r = check_distances(r_mm)
     s, a = check_coefficients(sigma_s_prime, sigma_a)
     a_coef = A(eta)
     try:

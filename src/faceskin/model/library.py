@@ -641,14 +641,17 @@ def _generate(specs, workers) -> np.ndarray:
 
 
 def tabulate_lobes(specs, *, workers=None) -> BRDFBasis:
-    """A basis of some library lobes (``library_specs()`` entries), tabulated as in :func:`default_basis`.
+    """A basis of some lobes (``library_specs()`` entries or specs of their families), tabulated as in :func:`default_basis`.
 
-    Not cached; for small bases (tests, experiments) where building all 59 is not needed.
+    Not cached; for small bases (tests, experiments, the virtual world's own
+    lobes) where building all 59 is not needed. ``metadata["lobes"]`` records
+    each lobe's family and parameters, so :func:`lobe_specs_of` reads them back.
     """
     specs = tuple(specs)
     if not specs:
         raise InputError("tabulate_lobes needs at least one lobe spec")
-    return BRDFBasis(_generate(specs, workers), tuple(s.name for s in specs))
+    meta = {"lobes": [{"name": s.name, "family": s.family, "params": list(s.params)} for s in specs]}
+    return BRDFBasis(_generate(specs, workers), tuple(s.name for s in specs), metadata=meta)
 
 
 def default_basis(space: str = "linear", *, tables=None, workers=None) -> BRDFBasis:

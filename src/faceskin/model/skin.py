@@ -341,8 +341,7 @@ class SkinModel:
             if problem:
                 raise InputError(problem)
         bssrdf.get(self.subsurface)  # InputError naming the choices
-        if self.weighting not in bssrdf.WEIGHTINGS:
-            raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {self.weighting!r}")
+        bssrdf.check_weighting(self.weighting)
         if not isinstance(self.surface_fresnel, (bool, np.bool_)):
             raise InputError(f"surface_fresnel must be True or False, got {self.surface_fresnel!r}")
         self.basis.validate()

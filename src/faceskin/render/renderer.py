@@ -132,8 +132,8 @@ class RenderOptions:
             raise InputError(f"spp must be >= 1, got {self.spp}")
         if self.profile is not None:
             bssrdf.get(self.profile)
-        if self.weighting is not None and self.weighting not in bssrdf.WEIGHTINGS:
-            raise InputError(f"weighting must be one of {bssrdf.WEIGHTINGS}, got {self.weighting!r}")
+        if self.weighting is not None:
+            bssrdf.check_weighting(self.weighting)
 
 
 @dataclass(eq=False)
@@ -272,9 +272,7 @@ class Renderer:
             raise InputError(f"the 'hierarchical' integrator evaluates the dipole only; the model's subsurface is "
                              f"{self.profile!r}: use RenderOptions(subsurface='texture')")
         # the weighting relative to the paper's Ft Ft / pi, which the integrators and kernels apply
-        self.weighting_scale = float(bssrdf.directional_weight(1.0, 1.0, self.eta,
-                                                               self.options.weighting or model.weighting)
-                                     / bssrdf.directional_weight(1.0, 1.0, self.eta, "paper"))
+        self.weighting_scale = bssrdf.weighting_scale(self.eta, self.options.weighting or model.weighting)
         if self.options.surface:
             self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
         else:  # no surface term: no coefficient lookups

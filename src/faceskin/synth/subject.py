@@ -188,24 +188,24 @@ def make_subject(
     }
     if distortion is not None:
         provenance["uv_distortion"] = {k: float(v) for k, v in distortion.items()}
-    # The model's surface term is Fr(eta, n.wi) fs (PAPER.md §1) and the basis lobes carry their own
-    # Fresnel, so the maps' lobe weights (which target the lobes' own specular albedo, 0.02-0.08) are
-    # divided by the cosine-weighted hemispherical mean of Fr, F_dr,ext(eta) = 2 ∫ Fr(mu) mu dmu
-    # (0.061 at eta 1.3): averaged over incidence, Fr fs then has the lobes' specular albedo. (Dividing
-    # by Fr(eta, 1) instead matches at normal incidence but makes grazing highlights ~3.6x too strong.)
-    fr_mean = float(diffuse_fresnel_reflectance_exact(eta, inside=False))
-    provenance["coefficient_scale"] = 1.0 / fr_mean
-    albedo, weighting = maps.albedo, "paper"
-    if subsurface == "transport":
-        albedo, weighting = _transport_albedo(maps.albedo, maps.translucency, eta), "normalized"
-    provenance["subsurface"] = subsurface
-    provenance["surface"] = surface
-    coeffs = (maps.coeffs / np.float32(fr_mean)).astype(np.float32)
     if surface == "oil":
         basis = oil_basis()
         coeffs = oil_weights(maps.surface.roughness, maps.surface.weight)
         provenance["basis_names"] = list(basis.names)
-        provenance.pop("coefficient_scale")
+    else:
+        # The model's surface term is Fr(eta, n.wi) fs (PAPER.md §1) and the basis lobes carry their own
+        # Fresnel, so the maps' lobe weights (which target the lobes' own specular albedo, 0.02-0.08) are
+        # divided by the cosine-weighted hemispherical mean of Fr, F_dr,ext(eta) = 2 ∫ Fr(mu) mu dmu
+        # (0.061 at eta 1.3): averaged over incidence, Fr fs then has the lobes' specular albedo. (Dividing
+        # by Fr(eta, 1) instead matches at normal incidence but makes grazing highlights ~3.6x too strong.)
+        fr_mean = float(diffuse_fresnel_reflectance_exact(eta, inside=False))
+        provenance["coefficient_scale"] = 1.0 / fr_mean
+        coeffs = (maps.coeffs / np.float32(fr_mean)).astype(np.float32)
+    albedo, weighting = maps.albedo, "paper"
+    if subsurface == "transport":
+        albedo, weighting = _transport_albedo(maps.albedo, eta), "normalized"
+    provenance["subsurface"] = subsurface
+    provenance["surface"] = surface
     return SkinModel(
         mesh=mesh,
         albedo=albedo,
@@ -221,16 +221,15 @@ def make_subject(
     )
 
 
-def _transport_albedo(rd_dipole: np.ndarray, translucency: np.ndarray, eta: float) -> np.ndarray:
-    """The true diffuse reflectance of the coefficients that ``(rd_dipole, translucency)`` define.
+def _transport_albedo(rd_dipole: np.ndarray, eta: float) -> np.ndarray:
+    """The true diffuse reflectance of the skin whose dipole albedo is ``rd_dipole``.
 
-    ``(sigma_s', sigma_a)`` by the dipole's relations (Jensen 2001 Eq. 5 and
-    ``sigma_tr = sqrt(3 sigma_a sigma_t')``); transport's total for their
-    ``alpha'``. The translucency map (``1/sigma_tr``) is the same for both.
+    Its coefficients follow the dipole's relations (Jensen 2001 Eq. 5 gives
+    ``alpha'``; the translucency map, ``1/sigma_tr``, is the same for both and
+    fixes ``sigma_t'``); transport's total depends on ``alpha'`` alone.
     """
-    ssp, sa = dipole.coefficients_from_rd_translucency(np.clip(rd_dipole, 0.0, 0.999), translucency, eta)
-    rd = bssrdf.get("transport").total_reflectance(ssp / (ssp + sa), eta)
-    return rd.astype(np.float32)
+    alpha_prime = dipole.reduced_albedo_from_rd(np.clip(rd_dipole, 0.0, 0.999), eta)
+    return bssrdf.get("transport").total_reflectance(alpha_prime, eta).astype(np.float32)
 
 
 def sensor_sites(model_or_landmarks) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -57,18 +57,10 @@ def oil_lobe_specs() -> tuple[LobeSpec, ...]:
     return tuple(specs)
 
 
-@functools.lru_cache(maxsize=2)
-def _lobe_tables(workers=None) -> np.ndarray:
-    return np.asarray(tabulate_lobes(oil_lobe_specs(), workers=workers).tables)
-
-
 @functools.lru_cache(maxsize=1)
 def oil_basis() -> BRDFBasis:
     """The oil lobes as a basis, their own Fresnel and masking in the tables (a model with ``surface_fresnel=False``)."""
-    specs = oil_lobe_specs()
-    meta = {"generator": "faceskin.synth.surface",
-            "lobes": [{"name": s.name, "family": s.family, "params": list(s.params)} for s in specs]}
-    return BRDFBasis(_lobe_tables(), tuple(s.name for s in specs), metadata=meta)
+    return tabulate_lobes(oil_lobe_specs())
 
 
 def oil_weights(roughness, weight, *, forward: float = FORWARD_WEIGHT) -> np.ndarray:
