@@ -83,7 +83,7 @@ def _walk_kernel(rho, eta, cos_i, n_paths, seed, edges, n_cos, radial, angular, 
             y += s * dy
             z += s * dz
             w *= rho
-            if w < 1e-4:
+            if w < ROULETTE_WEIGHT:
                 if np.random.random() < 0.1:
                     w *= 10.0
                 else:
