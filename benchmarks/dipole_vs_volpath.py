@@ -37,8 +37,11 @@ Two measurements, both exact by reciprocity (``f(wi, wo) = f(wo, wi)``):
 
 Table 3 repeats the comparison for every subsurface option of
 :mod:`faceskin.model.bssrdf` (the dipole, photon beam diffusion, the
-random-walk table) with both directional weightings: total Rd, the radiance
-at the three view angles and the ring-averaged profile.
+random-walk table) with every directional weighting (the paper's, the
+normalised one, the angular one of :mod:`faceskin.model.angular`): total Rd,
+the radiance at the three view angles and the ring-averaged profile, for the
+cheek, forehead and neck of Weyrich et al. Table 2 (the cheek's albedo for all
+three) and Jensen et al.'s materials.
 
 Also printed per channel: the asymptotic decay rate of the exact transport
 solution for isotropic scattering, ``nu = kappa sigma_t`` with
@@ -62,7 +65,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import quad
 
-from faceskin.model import bssrdf
+from faceskin.model import angular, bssrdf
 from faceskin.model.dipole import (
     coefficients_from_rd_translucency,
     radial_profile,
@@ -75,6 +78,11 @@ ETA = 1.3
 REFDATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "refdata" / "dipole_reference.json"
 CHEEK_RD = (0.55, 0.35, 0.25)  # Weyrich et al. 2006 Table 2, cheek means (ARCHITECTURE.md / brief)
 CHEEK_TRANSLUCENCY_MM = (1.8, 1.0, 0.65)
+# 1 / sigma_tr of Weyrich et al. 2006 Table 2's forehead and neck means (PAPER.md §7); the paper gives no
+# albedo per region, so these two take the cheek's
+SKIN_TRANSLUCENCY_MM = {"skin_cheek": CHEEK_TRANSLUCENCY_MM,
+                        "skin_forehead": tuple(1.0 / np.array([0.5443, 0.9831, 1.5499])),
+                        "skin_neck": tuple(1.0 / np.array([0.6911, 1.2488, 1.9159]))}
 JENSEN_MATERIALS = ("Skin1", "Skimmilk", "Marble", "Ketchup")
 VIEW_ANGLES_DEG = (0.0, 45.0, 70.0)
 RING_RENDERS_MM = ((0.25, 0.5, 1.0), (1.0, 2.0, 4.0), (4.0, 8.0, 16.0))
@@ -85,8 +93,8 @@ def materials(names) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     table = json.loads(REFDATA.read_text())["materials_mm_inv"]
     out = {}
     for name in names:
-        if name == "skin_cheek":
-            out[name] = coefficients_from_rd_translucency(CHEEK_RD, CHEEK_TRANSLUCENCY_MM, ETA)
+        if name in SKIN_TRANSLUCENCY_MM:
+            out[name] = coefficients_from_rd_translucency(CHEEK_RD, SKIN_TRANSLUCENCY_MM[name], ETA)
         else:
             out[name] = (np.asarray(table[name]["sigma_s_prime"]), np.asarray(table[name]["sigma_a"]))
     return out
@@ -122,8 +130,22 @@ def option_tail(model, r_mm: float, s: float, a: float) -> float:
     return float(simpson(2.0 * np.pi * x * x * model.profile(x, s, a, ETA), x=np.log(x)))
 
 
-def option_rows(name, channel, s, a, rd_v, ring_row, c_paper):
-    """Every model.bssrdf option with both weightings against volpath: total, radiance at the view angles, rings."""
+def weighting_factor(weighting: str, alpha: float, cos_v: np.ndarray, c_paper: float) -> np.ndarray:
+    """The option's radiance under uniform light over ``Ft(theta) Rd``, per view cosine (module docstring).
+
+    Uniform light of radiance 1 transmits ``∫ Ft a mu dw = pi c a_mean``, so the
+    angular weighting sees ``Ft(theta) b(theta) a_mean Rd``; the normalised one
+    ``Ft Rd``, the paper's ``c Ft Rd``.
+    """
+    if weighting == "paper":
+        return np.full_like(cos_v, c_paper)
+    if weighting == "normalized":
+        return np.ones_like(cos_v)
+    return angular.exit_shape(alpha, cos_v, ETA) * angular.mean_incidence_gain(alpha, ETA)
+
+
+def option_rows(name, channel, s, a, rd_v, ring_row, c_paper, cos_v):
+    """Every model.bssrdf option and weighting against volpath: total, radiance at the view angles, rings."""
     alpha = s / (s + a)
     out = []
     for opt in bssrdf.names():
@@ -133,7 +155,8 @@ def option_rows(name, channel, s, a, rd_v, ring_row, c_paper):
         for r1, r2, _p_d, p_v, p_se in ring_row:
             p_o = (option_tail(m, r1, s, a) - option_tail(m, r2, s, a)) / (np.pi * (r2 * r2 - r1 * r1))
             rings.append(p_o / p_v - 1.0 if p_v > 3 * p_se else np.nan)
-        for weighting, cw in (("paper", c_paper), ("normalized", 1.0)):
+        for weighting in bssrdf.WEIGHTINGS:
+            cw = weighting_factor(weighting, alpha, cos_v, c_paper)
             out.append((name, channel, alpha, opt, weighting, rd / rd_v[0] - 1.0, cw * rd / rd_v - 1.0, rings))
     return out
 
@@ -142,7 +165,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--spp", type=int, default=65536, help="paths per render (x1-64 for low albedo)")
     parser.add_argument("--batches", type=int, default=8, help="batches per render, for the standard errors")
-    parser.add_argument("--materials", nargs="+", default=["skin_cheek", *JENSEN_MATERIALS])
+    parser.add_argument("--materials", nargs="+", default=[*SKIN_TRANSLUCENCY_MM, *JENSEN_MATERIALS])
     parser.add_argument("--threads", type=int, default=0, help="Mitsuba threads (0: all cores)")
     parser.add_argument("--plate-check", action="store_true",
                         help="also render the skin's green channel with plates at 0.005 / 0.01 / 0.02 mm")
@@ -207,7 +230,7 @@ def main(argv=None) -> None:
                 ring_row.append((r1, r2, p_d, p_v, p_se))
             rows_tail.append((name, channel, s + a, float(sigma_tr(s, a)), transport_decay_rate(s, a),
                               tail_row, ring_row))
-            rows_opt += option_rows(name, channel, s, a, rd_v, ring_row, 1.0 - f_ext)
+            rows_opt += option_rows(name, channel, s, a, rd_v, ring_row, 1.0 - f_ext, cos_v)
             print(f"  {name} {channel}: done ({time.time() - t_start:.0f} s)", flush=True)
 
     print(f"\nMitsuba {fm.load_mitsuba().__version__} scalar_rgb volpath, eta = {ETA}, slab "

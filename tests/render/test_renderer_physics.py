@@ -68,26 +68,37 @@ def test_uniformly_lit_slab_gives_rd_e_over_pi(mode):
     np.testing.assert_allclose(res.brdf.reshape(-1, 3)[view.pixel], expect, rtol=1e-6)
 
 
-@pytest.mark.parametrize(("subsurface", "weighting"), [("pbd", "paper"), ("dipole", "normalized"),
-                                                      ("pbd", "normalized")])
-def test_every_subsurface_option_conserves_the_slab_identity(subsurface, weighting):
-    """Uniform light on a slab: ``L = Ft(wo) Rd Ft(wi) E / (c pi)`` whatever the profile (its total is Rd).
+@pytest.mark.parametrize(("subsurface", "weighting", "sun_deg"),
+                         [("pbd", "paper", 0.0), ("dipole", "normalized", 0.0), ("pbd", "normalized", 0.0),
+                          ("transport", "angular", 0.0), ("transport", "angular", 70.0), ("pbd", "angular", 60.0)])
+def test_every_subsurface_option_conserves_the_slab_identity(subsurface, weighting, sun_deg):
+    """Uniform light on a slab: ``L = W(wi, wo) Rd E_perp cos_i`` whatever the profile (its total is Rd).
 
-    ``c = 1`` for the paper's weighting, ``1 - F_dr,ext`` for the normalised
-    one (model.bssrdf). Texture-space diffusion, as the virtual dome renders.
+    ``W`` of :func:`faceskin.model.bssrdf.directional_weight`: ``c = 1`` for
+    the paper's weighting, ``1 - F_dr,ext`` for the normalised one, and the
+    angular one's incidence gain and exit shape at the slab's reduced albedo
+    per channel. Texture-space diffusion, as the virtual dome renders. The
+    BRDF approximation is the same identity, exactly, except that the angular
+    weighting's gain is its hemispherical mean there.
     """
-    from faceskin.model.bssrdf import directional_weight
+    from faceskin.model import angular
+    from faceskin.model.bssrdf import directional_weight, get
 
     v, f, uv = _grid(121, 60.0)
     model = _model(TriMesh(v, f, uv), 256, subsurface=subsurface, weighting=weighting)
     ren = Renderer(model, RenderOptions(subsurface="texture", surface=False, irradiance_size=256))
     cam = _down_camera(400.0, 32, 6.0)
-    sun = DirectionalSamples(np.array([[0.0, 0.0, 1.0]]), np.array([[2.0, 2.0, 2.0]]))
+    th = np.radians(sun_deg)
+    sun = DirectionalSamples(np.array([[np.sin(th), 0.0, np.cos(th)]]), np.array([[2.0, 2.0, 2.0]]))
     view = ren.view(cam)
     res = ren.shade(view, [sun])
     cos_o = view.wo[:, 2]
-    expect = directional_weight(1.0, cos_o, 1.3, weighting)[:, None] * RD * 2.0
+    alpha = get(subsurface).reduced_albedo_from_rd(RD) if weighting == "angular" else None
+    w = directional_weight(np.cos(th), cos_o[:, None], 1.3, weighting, alpha_prime=alpha)
+    expect = w * RD * 2.0 * np.cos(th)
     np.testing.assert_allclose(res.subsurface.reshape(-1, 3)[view.pixel], expect, rtol=0.01)
+    if weighting == "angular":
+        expect = expect * angular.mean_incidence_gain(alpha) / angular.incidence_gain(alpha, np.cos(th))
     np.testing.assert_allclose(res.brdf.reshape(-1, 3)[view.pixel], expect, rtol=1e-6)
 
 

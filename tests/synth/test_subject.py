@@ -140,7 +140,7 @@ def test_transport_subject_holds_the_true_diffuse_reflectance(subject, basis):
 
     t = make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0,
                      subsurface="transport")
-    assert (t.subsurface, t.weighting) == ("transport", "normalized") and t.provenance["subsurface"] == "transport"
+    assert (t.subsurface, t.weighting) == ("transport", "angular") and t.provenance["subsurface"] == "transport"
     assert (subject.subsurface, subject.weighting) == ("dipole", "paper")
     np.testing.assert_array_equal(t.translucency, subject.translucency)
     np.testing.assert_array_equal(t.coeffs, subject.coeffs)

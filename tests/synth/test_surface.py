@@ -57,17 +57,20 @@ def test_weights_split_the_coverage_between_bracketing_roughnesses():
 
 
 def test_every_texel_conserves_energy_at_every_incidence():
-    """Oil layer + subsurface of every texel of a subject: directional albedo <= 1 (measured max 0.62 at ~65°).
+    """Oil layer + subsurface of every texel of a subject: directional albedo <= 1 (measured max 0.63).
 
     The lobes' albedo by half-vector quadrature (64 x 128) at 40 incidences up to 89.5°; the
-    subsurface term ``Ft Rd`` with the subject's true diffuse reflectance (normalised weighting).
+    subsurface term ``Ft a Rd`` with the subject's true diffuse reflectance and its weighting's
+    incidence gain (the angular weighting: the light that enters at grazing re-emerges more).
     """
     m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=64, resolution_mm=3.0, subsurface="transport",
                      surface="oil")
     m.validate()
     assert m.basis.names == tuple(s.name for s in oil_lobe_specs()) and m.provenance["surface"] == "oil"
     skin = m.albedo[..., 0] > 0.02
-    a = whole_albedo(m.coeffs[skin], m.albedo[skin], np.radians(np.linspace(0.0, 89.5, 40)))
+    assert m.weighting == "angular"
+    alpha = m.reduced_albedo(m.albedo[skin])
+    a = whole_albedo(m.coeffs[skin], m.albedo[skin], np.radians(np.linspace(0.0, 89.5, 40)), alpha_prime=alpha)
     print(f"largest whole albedo {a.max():.3f} over {skin.sum()} texels")
     assert a.max() <= 1.0
     assert a.max() > 0.3  # not vacuous: bright skin and a grazing oil film

@@ -31,7 +31,8 @@ def fit(
     subsurface: str = typer.Option("dipole", "--subsurface",
                                    help="Subsurface model fitted: dipole (the paper's) | pbd | transport"),
     weighting: str = typer.Option("paper", "--weighting",
-                                  help="Directional weighting: paper (Ft Ft / pi) | normalized (pbrt's)"),
+                                  help="Directional weighting: paper (Ft Ft / pi) | normalized (pbrt's) | "
+                                       "angular (transport's incidence gain and exit shape)"),
     scheduler: str | None = typer.Option(
         None, "--scheduler", metavar="ADDRESS",
         help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "

@@ -23,7 +23,7 @@ def render(
                                                "the dipole, texture for the other subsurface models)"),
     subsurface: str | None = typer.Option(None, "--subsurface",
                                           help="Subsurface model instead of the model's: dipole | pbd | transport"),
-    weighting: str | None = typer.Option(None, "--weighting", help="paper | normalized (default: the model's)"),
+    weighting: str | None = typer.Option(None, "--weighting", help="paper | normalized | angular (default: the model's)"),
     spp: int = typer.Option(4, "--spp", help="Samples per pixel (a square number)."),
     components: bool = typer.Option(False, "--components", help="Also write surface / subsurface / brdf images."),
     exposure: float = typer.Option(1.0, "--exposure", help="PNG exposure multiplier."),

@@ -37,7 +37,8 @@ from rich.table import Table
 
 from faceskin.analysis.basis_plot import plot_basis_sheet
 from faceskin.errors import MissingFileError
-from faceskin.experiments.recovery import compared_rows, holdout_split, recovery, relighting_error
+from faceskin.experiments.recovery import (compared_rows, gap_by_component, holdout_split, recovery,
+                                          relighting_error)
 from faceskin.fit.basis import plot_error_curve
 from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
 from faceskin.io.basis_cache import cached_default_basis
@@ -78,7 +79,9 @@ class DemoConfig:
     face_resolution_mm: float = 1.0  # marching-cubes grid of the procedural face (then simplified to 40k triangles)
     world: str = "transport"  # the subjects' subsurface physics (make_subject(subsurface=...)): not the fit's model
     world_surface: str = "oil"  # the subjects' surface (make_subject(surface=...)): not the fit's basis
-    best: tuple = ("pbd", "normalized")  # faceskin's best subsurface option, reported beside the paper's
+    # faceskin's subsurface options reported beside the paper's, (subsurface, weighting) each: photon beam
+    # diffusion (physics independent of the world's), and the transport table (the world's own subsurface)
+    best: tuple = (("pbd", "angular"), ("transport", "angular"))
 
     @classmethod
     def quick(cls) -> DemoConfig:
@@ -292,6 +295,15 @@ def _recovery_html(rows) -> str:
     return f"<table><tr><th>quantity</th><th>measured</th><th>target</th></tr>{body}</table>"
 
 
+GAP_STRIDE = 5  # every 5th held-out pair for the gap by component (7 variants x 2 models of renders)
+
+
+def _gap_html(rows, models) -> str:
+    head = "".join(f"<th>{html.escape(m)}</th>" for m in models)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><tr><th>variant</th>{head}</tr>{body}</table>"
+
+
 def _print_recovery(console: Console, title: str, rows) -> None:
     t = Table(title=title)
     for col in ("quantity", "measured", "target"):
@@ -303,13 +315,13 @@ def _print_recovery(console: Console, title: str, rows) -> None:
 
 def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, extra_ks=(), progress: bool = True,
                      seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24),
-                     extra_data_iters: int | None = None, best: tuple | None = None):
+                     extra_data_iters: int | None = None, best: tuple = ()):
     """Fit a virtual capture with held-out lights and camera.
 
     Returns (FitResult, recovery dicts ``{label: dict}``, HoldOut, capture,
-    truth): the paper's model first, then with ``best`` (a ``(subsurface,
-    weighting)`` pair) the same fit with that subsurface option (its model
-    bundle beside, ``OUT_DIR-faceskin``).
+    truth): the paper's model first, then for each ``(subsurface, weighting)``
+    pair of ``best`` the same fit with that subsurface option (its model
+    bundle beside, ``OUT_DIR-SUBSURFACE-WEIGHTING``).
     """
     cap = read_capture(capture_dir)
     truth = read_model(cap.ground_truth_path)
@@ -318,14 +330,14 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     size = truth.albedo.shape[0]
     opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed,
                       nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters,
-                      extra_subsurface=(tuple(best),) if best else ())
+                      extra_subsurface=tuple(tuple(b) for b in best))
     res = fit_capture(train, basis, opts, progress=progress)
     write_model(out_dir, res.model)
     recs = {"the paper's model": recovery(res, cap, truth, hold)}
-    if best:
-        other = res.models_by_subsurface[tuple(best)]
-        write_model(Path(f"{out_dir}-faceskin"), other)
-        recs[f"faceskin ({best[0]}, {best[1]} weighting)"] = recovery(res, cap, truth, hold, model=other)
+    for name, weighting in best:
+        other = res.models_by_subsurface[(name, weighting)]
+        write_model(Path(f"{out_dir}-{name}-{weighting}"), other)
+        recs[f"faceskin ({name}, {weighting} weighting)"] = recovery(res, cap, truth, hold, model=other)
     return res, recs, hold, cap, truth
 
 
@@ -429,6 +441,19 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                 title=f"Figure 7: the fitted model with {_and_list(sorted(res.models_by_k))} NMF basis BRDFs "
                       "(relit: held-out lights / held-out camera)", errors=k_errors)
         figure_maps(res.model, truth, out / "maps.png", title="fitted maps and ground truth")
+    with _stage(report, console, "gap by component"):
+        gap_pairs = hold.light_pairs[::GAP_STRIDE] + hold.camera_pairs[::GAP_STRIDE]
+        gaps = {label: gap_by_component(res.models_by_subsurface.get(key, res.model), truth, cap, gap_pairs)
+                for label, key in zip(recs, (None, *map(tuple, cfg.best)))}
+        gap_rows = [(variant, *(f"{100 * g[variant]:.2f} %" for g in gaps.values())) for variant in
+                    next(iter(gaps.values()))]
+        t = Table(title=f"relighting error by component ({len(gap_pairs)} held-out pairs, every "
+                        f"{GAP_STRIDE}th): maps swapped between the fit and the ground truth")
+        for col in ("variant", *gaps):
+            t.add_column(col)
+        for r in gap_rows:
+            t.add_row(*r)
+        console.print(t)
     warn = "".join(f"<li>{html.escape(w)}</li>" for w in res.warnings)
     timing = timing_summary(res.timings)
     report.add("Fit of the virtual capture (held-out lights and camera)",
@@ -443,6 +468,8 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                "push-pull from their neighbours (in the normal map: the scan's own normal).</p>"
                + (f"<p>Warnings:</p><ul>{warn}</ul>" if warn else "")
                + "<h3>Recovery against the ground truth</h3>" + _recovery_html(rows)
+               + f"<h3>Relighting error by component ({len(gap_pairs)} of the held-out pairs)</h3>"
+               + _gap_html(gap_rows, list(gaps))
                + _img(out / "figure11.png", "Figure 11", out) + _img(out / "figure12.png", "Figure 12", out)
                + _img(out / "figure7.png", "Figure 7 (the models share the main model's albedo and normal maps: "
                       "only the surface term differs)", out)

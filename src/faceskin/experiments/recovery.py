@@ -17,7 +17,7 @@ the face, unsaturated, lit (non-zero render).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,7 +26,8 @@ from faceskin.geometry.surfels import surfels_from_texture
 from faceskin.model.texture import sample_bilinear
 from faceskin.render.renderer import Renderer, RenderOptions
 
-__all__ = ["HoldOut", "compared_rows", "holdout_split", "recovery", "recovery_rows", "relighting_error"]
+__all__ = ["HoldOut", "compared_rows", "gap_by_component", "holdout_split", "recovery", "recovery_rows",
+           "relighting_error"]
 
 
 @dataclass(frozen=True)
@@ -224,3 +225,42 @@ def recovery_rows(rec: dict) -> list[tuple[str, str, str]]:
     rows.append(("NMF fit residual / full-basis fit residual (median relative, NMF sample)",
                  f"{rec['residual_nmf']:.4f} / {rec['residual_full']:.4f} = {ratio:.3f}", "<= 1.10"))
     return rows
+
+
+def _resampled(tex: np.ndarray, size: int) -> np.ndarray:
+    """A map at ``size`` x ``size`` (bilinear at the texel centres; itself when the size matches)."""
+    if tex.shape[0] == size and tex.shape[1] == size:
+        return tex
+    c = (np.arange(size) + 0.5) / size
+    uu, vv = np.meshgrid(c, c)
+    uv = np.stack([uu.ravel(), vv.ravel()], axis=1)
+    return np.asarray(sample_bilinear(tex, uv), dtype=tex.dtype).reshape(size, size, -1)
+
+
+def gap_by_component(model, ground_truth, capture, pairs, *, subsurface: str = "texture") -> dict:
+    """Where a fitted model's relighting error comes from: maps swapped between the fit and the ground truth.
+
+    Each variant is rendered against the photographs of ``pairs`` (as
+    :func:`relighting_error`): the fit; the fit with the true normal map; with
+    the true albedo and translucency; with all three true (only its surface
+    term fitted); the truth with the fit's surface term (its coefficients,
+    basis and Fresnel factor); the truth with the fit's subsurface option and
+    weighting (its maps kept); and the truth itself (the sensor's noise
+    floor). Returns ``{label: rmse_rel}`` in that order.
+    """
+    size = model.albedo.shape[0]
+    gt = {name: _resampled(getattr(ground_truth, name), size) for name in ("normal", "albedo", "translucency")}
+    gt_size = ground_truth.albedo.shape[0]
+    variants = {
+        "fit": model,
+        "fit, true normals": replace(model, normal=gt["normal"]),
+        "fit, true albedo + translucency": replace(model, albedo=gt["albedo"], translucency=gt["translucency"]),
+        "fit, true normals + albedo + translucency": replace(model, **gt),
+        "truth, fitted surface term": replace(ground_truth, coeffs=_resampled(model.coeffs, gt_size),
+                                              basis=model.basis, surface_fresnel=model.surface_fresnel),
+        "truth, the fit's subsurface option": replace(ground_truth, subsurface=model.subsurface,
+                                                      weighting=model.weighting),
+        "truth itself (noise floor)": ground_truth,
+    }
+    return {label: relighting_error(m, capture, pairs, subsurface=subsurface)["rmse_rel"]
+            for label, m in variants.items()}

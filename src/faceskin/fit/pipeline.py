@@ -116,8 +116,8 @@ class FitOptions:
     max_albedo : lumitexels whose fitted surface term has a larger directional
         albedo (``∫ Fr fs cos`` at 0, 60, 80°, :func:`faceskin.fit.bake.surface_albedo`)
         are extrapolating: flagged, filled by the interpolation. Energy
-        conservation says 1; 1.5 leaves room for the default basis's own
-        grazing excess (lobes that carry their own Fresnel)
+        conservation says 1 (every default-basis lobe's ``∫ Fr fs cos`` is at
+        most 0.93 at every incidence, ``tests/model/test_library.py``)
     extra_ks : further numbers of NMF bases to fit models for (the paper's
         Figure 7: 1, 2, 4 and 24 bases), in ``FitResult.models_by_k``; fitted
         in the main model's last pass, their bases refitted in the data space
@@ -164,7 +164,7 @@ class FitOptions:
     min_samples: int = 20
     refine_albedo: bool = True
     extra_ks: tuple = ()
-    max_albedo: float = 1.5
+    max_albedo: float = 1.0
     nmf_data_iters: int = 50
     extra_data_iters: int | None = None
     nmf_data_points: int | None = 4000
@@ -649,17 +649,19 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         maps = bake_maps(store, layers, size=opts.size, good=good).maps
         maps.update(bake_normals(store, normal_layers, good, size=opts.size, fill=opts.normal_fill))
 
-    def albedo_map(name: str, weighting: str) -> np.ndarray:
+    def albedo_map(name: str, weighting: str, subsurface: str) -> np.ndarray:
         # the albedo estimates see W Rd: under another weighting than the paper's the same light is another Rd
         scale = bssrdf.weighting_scale(eta, weighting)
         a = maps[name] if scale == 1.0 else maps[name] / scale
+        if weighting == "angular":  # and the dome's lights raise it by the incidence gain's mean, to first order
+            a = bssrdf.angular_albedo(a, subsurface, eta)
         return np.clip(a, 1e-4, 0.999).astype(np.float32)
 
     def translucency_map(subsurface: str) -> np.ndarray:
         key = "translucency" if subsurface == opts.subsurface else f"translucency_{subsurface}"
         return np.maximum(maps[key], 1e-3).astype(np.float32)
 
-    common = dict(mesh=capture.mesh, albedo=albedo_map("albedo", opts.weighting),
+    common = dict(mesh=capture.mesh, albedo=albedo_map("albedo", opts.weighting, opts.subsurface),
                   translucency=translucency_map(opts.subsurface),
                   normal=maps["normal"].astype(np.float32), eta=eta, subsurface=opts.subsurface,
                   weighting=opts.weighting)
@@ -677,14 +679,14 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
     if everywhere:  # the full-basis model keeps the albedo and normals its coefficients were fitted against
         full = SkinModel(coeffs=np.maximum(maps["coeffs_full"], 0).astype(np.float32), basis=model_space,
                          provenance=prov, **{**common,
-                                             "albedo": albedo_map("albedo_stable", opts.weighting),
+                                             "albedo": albedo_map("albedo_stable", opts.weighting, opts.subsurface),
                                              "normal": maps["normal_stable"].astype(np.float32)})
     by_subsurface = {(opts.subsurface, opts.weighting): model}
     for name, weighting in opts.extra_subsurface:
         if (name, weighting) not in by_subsurface:
             p = {"fit": {**prov["fit"], "subsurface": name, "weighting": weighting}}
             by_subsurface[(name, weighting)] = replace(
-                model, albedo=albedo_map("albedo", weighting), translucency=translucency_map(name),
+                model, albedo=albedo_map("albedo", weighting, name), translucency=translucency_map(name),
                 subsurface=name, weighting=weighting, provenance=p)
     counts = {name: int(np.sum(v)) for name, v in vars(store.counts).items() if isinstance(v, np.ndarray)}
     counts["badly_conditioned"] = int((~seen).sum())

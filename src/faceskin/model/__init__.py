@@ -2,6 +2,7 @@
 
 Modules with public names (imported on first use):
 
+* :mod:`~faceskin.model.angular`
 * :mod:`~faceskin.model.brdf`
 * :mod:`~faceskin.model.bssrdf`
 * :mod:`~faceskin.model.checks`
@@ -19,8 +20,9 @@ Modules with public names (imported on first use):
 from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    'angular': ('ANGULAR_TABLE', 'AngularTable', 'exit_shape', 'incidence_gain', 'load_table', 'mean_incidence_gain'),
     'brdf': ('BRDFBasis', 'INTERPOLATIONS', 'SPACES', 'as_directions', 'directional_albedo', 'disk_filter', 'halfvector_quadrature', 'hemisphere_quadrature'),
-    'bssrdf': ('ClassicalDipole', 'PhotonBeamDiffusion', 'ProfileTable', 'SubsurfaceModel', 'TRANSPORT_TABLE', 'TabulatedTransport', 'WEIGHTINGS', 'check_weighting', 'directional_weight', 'transport_decay_rate', 'weighting_scale'),
+    'bssrdf': ('ClassicalDipole', 'PhotonBeamDiffusion', 'ProfileTable', 'SubsurfaceModel', 'TRANSPORT_TABLE', 'TabulatedTransport', 'WEIGHTINGS', 'angular_albedo', 'check_weighting', 'directional_weight', 'transport_decay_rate', 'weighting_scale'),
     'checks': ('as_real', 'broadcast', 'finite', 'nonnegative', 'nonnegative_scalar', 'open_unit', 'options_with', 'positive'),
     'color': ('REC709_LUMINANCE', 'luminance', 'srgb_decode', 'srgb_encode'),
     'dipole': ('ProfileFit', 'check_alpha_prime', 'check_coefficients', 'check_distances', 'check_translucency', 'coefficients_from_alpha_translucency', 'coefficients_from_rd_translucency', 'fit_profile', 'radial_profile', 'rd_profile_scalar', 'rd_translucency_from_coefficients', 'reduced_albedo', 'reduced_albedo_from_rd', 'sigma_tr', 'total_diffuse_reflectance'),

@@ -37,7 +37,12 @@ The directional weighting of the exitant radiance, ``L_o = W(wi, wo) ∫ Rd(r) E
   ``c = 1 - F_dr,ext(eta)`` (pbrt's ``SeparableBSSRDF::Sw``): ``∫ Ft cos / (c pi) dω = 1``,
   so that ``Rd`` is the fraction of the entered light that leaves. The paper's
   form loses that fraction ``1 - c`` (6 % at eta = 1.3) a second time
-  (``benchmarks/dipole_vs_volpath.py``).
+  (``benchmarks/dipole_vs_volpath.py``);
+* ``"angular"`` -- the normalised form times the incidence gain and exit shape
+  of transport (:mod:`faceskin.model.angular`, a shipped Monte Carlo table,
+  eta = 1.3 only), ``a(alpha'_i, mu_i) b(alpha'_o, mu_o)``: the light that
+  enters at a grazing angle re-emerges more, and it leaves less nearly as
+  ``Ft(wo)`` than diffusion says. What the virtual world renders with.
 
 Lengths are millimetres, coefficients mm^-1.
 
@@ -59,7 +64,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from faceskin.errors import FileFormatError, InputError
-from faceskin.model import dipole
+from faceskin.model import angular, dipole
 from faceskin.model.checks import as_real, broadcast
 from faceskin.model.fresnel import (
     ETA_SKIN,
@@ -73,6 +78,7 @@ from faceskin.model.fresnel import (
 __all__ = [
     "WEIGHTINGS",
     "ClassicalDipole",
+    "angular_albedo",
     "PhotonBeamDiffusion",
     "ProfileTable",
     "SubsurfaceModel",
@@ -86,7 +92,7 @@ __all__ = [
     "weighting_scale",
 ]
 
-WEIGHTINGS = ("paper", "normalized")
+WEIGHTINGS = ("paper", "normalized", "angular")
 """Directional weightings of the subsurface radiance (module docstring), the paper's first."""
 
 _N_RHO = 128
@@ -379,11 +385,14 @@ _TAIL_FIT_RINGS = 3
 
 def _with_tail(rho: np.ndarray, centres: np.ndarray, rd: np.ndarray, ring_fraction: np.ndarray,
                n_paths: float) -> np.ndarray:
-    """Rings beyond the well-sampled ones replaced by the far field ``C (1 + kappa r) exp(-kappa r) / r^3``.
+    """Rings beyond the well-sampled ones replaced by the far field ``C exp(-kappa r) / r^(3/2)``.
 
-    The dipole's far-field shape with transport's exact decay rate ``kappa``
-    (:func:`transport_decay_rate`) in place of ``sigma_tr``;
-    ``C`` fitted (least squares in log) to the last ``_TAIL_FIT_RINGS``
+    Transport's exact decay rate ``kappa`` (:func:`transport_decay_rate`); the
+    power of ``r`` is what 8M-path walks show beyond ~5 mean free paths once
+    ``exp(-kappa r)`` is divided out (local slopes -1.1 to -1.7 for albedos
+    0.84-0.95; the dipole's far-field shape ``(1 + kappa r) / r^3`` falls
+    faster and left the table's rings at 12-24 mean free paths 10-50 % dark).
+    ``C`` is fitted (least squares in log) to the last ``_TAIL_FIT_RINGS``
     well-sampled rings. Applied per albedo where the tally runs thin.
     """
     out = rd.copy()
@@ -394,7 +403,7 @@ def _with_tail(rho: np.ndarray, centres: np.ndarray, rd: np.ndarray, ring_fracti
             continue
         last = good[-1]
         fit = np.arange(last - _TAIL_FIT_RINGS + 1, last + 1)
-        shape = np.log1p(kappa[i] * centres) - kappa[i] * centres - 3.0 * np.log(centres)
+        shape = -kappa[i] * centres - 1.5 * np.log(centres)
         log_c = np.mean(np.log(rd[i, fit]) - shape[fit])
         out[i, last + 1:] = np.exp(log_c + shape[last + 1:])
     return out
@@ -488,25 +497,50 @@ def check_weighting(weighting) -> str:
 
 
 def weighting_scale(eta=ETA_SKIN, weighting: str = "paper") -> float:
-    """``W / W_paper`` (:func:`directional_weight`, independent of the angles): 1, or ``1 / (1 - F_dr,ext)``.
+    """The angle-free part of ``W / W_paper`` (:func:`directional_weight`): 1, or ``1 / (1 - F_dr,ext)``.
 
     What the integrators, which apply the paper's ``Ft Ft / pi``, multiply
     the subsurface term by for ``weighting``; an albedo estimated under the
-    paper's weighting is divided by it.
+    paper's weighting is divided by it. The ``"angular"`` weighting's factors
+    ``a`` and ``b`` (:mod:`faceskin.model.angular`) come on top.
     """
-    return float(directional_weight(1.0, 1.0, eta, weighting) / directional_weight(1.0, 1.0, eta, "paper"))
+    check_weighting(weighting)
+    return 1.0 if weighting == "paper" else 1.0 / (1.0 - diffuse_fresnel_reflectance_exact(eta, inside=False))
 
 
-def directional_weight(cos_i, cos_o, eta=ETA_SKIN, weighting: str = "paper") -> np.ndarray:
+def directional_weight(cos_i, cos_o, eta=ETA_SKIN, weighting: str = "paper", alpha_prime=None) -> np.ndarray:
     """``W(wi, wo)``, the factor of ``∫ Rd(r) E dA`` in the exitant radiance (module docstring), sr^-1.
 
     ``"paper"``: ``Ft(cos_i) Ft(cos_o) / pi``; ``"normalized"``: the same over
     ``c = 1 - F_dr,ext(eta)``, so that under uniform light of radiance 1 the
     exitant radiance is ``Ft(cos_o) Rd``: the light that entered leaves in the
-    fraction ``Rd``, as the profile defines it.
+    fraction ``Rd``, as the profile defines it; ``"angular"``: the normalised
+    form times ``a(alpha', cos_i) b(alpha', cos_o)`` (:mod:`faceskin.model.angular`),
+    which needs ``alpha_prime`` (broadcast against the cosines).
     """
     check_weighting(weighting)
-    w = fresnel_transmittance(cos_i, eta) * fresnel_transmittance(cos_o, eta) / math.pi
-    if weighting == "normalized":
-        w = w / (1.0 - diffuse_fresnel_reflectance_exact(eta, inside=False))
+    w = fresnel_transmittance(cos_i, eta) * fresnel_transmittance(cos_o, eta) / math.pi * weighting_scale(eta, weighting)
+    if weighting == "angular":
+        if alpha_prime is None:
+            raise InputError("the 'angular' weighting needs alpha_prime (the reduced albedo)")
+        w = w * angular.incidence_gain(alpha_prime, cos_i, eta) * angular.exit_shape(alpha_prime, cos_o, eta)
     return w
+
+
+def angular_albedo(estimate, subsurface: str, eta=ETA_SKIN, *, iterations: int = 4) -> np.ndarray:
+    """The diffuse reflectance ``Rd`` under the ``"angular"`` weighting of an albedo ``estimate`` made without it.
+
+    An albedo estimated from a dome's lights under the normalised weighting
+    sees ``Rd`` times the incidence gain averaged over the lights; to first
+    order (lights uniform over the hemisphere) ``Rd a_mean(alpha'(Rd))`` with
+    :func:`faceskin.model.angular.mean_incidence_gain`. Solved by fixed-point
+    iteration (the gain's mean varies slowly with ``Rd``: 4 steps reach 1e-5).
+    """
+    model = get(subsurface)
+    a = as_real(estimate, "estimate")
+    top = 0.999 * float(model.total_reflectance(1.0, eta))
+    rd = np.clip(a, 0.0, top)
+    for _ in range(int(iterations)):
+        gain = angular.mean_incidence_gain(model.reduced_albedo_from_rd(np.clip(rd, 0.0, top), eta), eta)
+        rd = np.clip(a / gain, 0.0, top)
+    return rd

@@ -444,10 +444,18 @@ class SkinModel:
         n = self._normals(uv, normal)
         cos_i = np.einsum("ij,ij->i", wi, n)
         cos_o = np.einsum("ij,ij->i", wo, n)
-        w = bssrdf.directional_weight(np.clip(cos_i, 0.0, 1.0), np.clip(cos_o, 0.0, 1.0), self.eta, self.weighting)
-        w = np.where((cos_i > 0.0) & (cos_o > 0.0), w, 0.0)
         rd = sample_bilinear(self.albedo, uv)
-        return w[:, None] * rd
+        ci, co = np.clip(cos_i, 0.0, 1.0)[:, None], np.clip(cos_o, 0.0, 1.0)[:, None]
+        alpha = self.reduced_albedo(rd) if self.weighting == "angular" else None
+        w = bssrdf.directional_weight(ci, co, self.eta, self.weighting, alpha_prime=alpha)
+        w = np.where(((cos_i > 0.0) & (cos_o > 0.0))[:, None], w, 0.0)
+        return w * rd
+
+    def reduced_albedo(self, rd) -> np.ndarray:
+        """``alpha'`` of diffuse reflectance ``rd`` under the model's subsurface option (clipped to its range)."""
+        model = bssrdf.get(self.subsurface)
+        top = 0.999 * float(model.total_reflectance(1.0, self.eta))
+        return model.reduced_albedo_from_rd(np.clip(rd, 0.0, top), self.eta)
 
 
 def _as_uv(uv) -> np.ndarray:

@@ -56,7 +56,7 @@ from faceskin.errors import GeometryError, InputError
 from faceskin.geometry.camera_rays import fixed_origin_constants, sample_positions, sample_ray_matrix
 from faceskin.geometry.raycast import RayCaster
 from faceskin.geometry.surfels import surfels_from_texture
-from faceskin.model import bssrdf
+from faceskin.model import angular, bssrdf
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.calibration import Camera, Light
 from faceskin.model.dipole import coefficients_from_rd_translucency
@@ -106,7 +106,11 @@ class RenderOptions:
         None blurs every Gaussian on the full texture (2x slower at 1024^2).
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
-    weighting : the directional weighting instead of the model's (None: the model's)
+    weighting : the directional weighting instead of the model's (None: the model's).
+        ``"angular"`` multiplies the transmitted irradiance by the incidence
+        gain and the subsurface radiance by the exit shape
+        (:mod:`faceskin.model.angular`), each at its point's reduced albedo;
+        the BRDF approximation takes the gain's hemispherical mean.
     """
 
     subsurface: str = "hierarchical"
@@ -272,7 +276,9 @@ class Renderer:
             raise InputError(f"the 'hierarchical' integrator evaluates the dipole only; the model's subsurface is "
                              f"{self.profile!r}: use RenderOptions(subsurface='texture')")
         # the weighting relative to the paper's Ft Ft / pi, which the integrators and kernels apply
-        self.weighting_scale = bssrdf.weighting_scale(self.eta, self.options.weighting or model.weighting)
+        self.weighting = self.options.weighting or model.weighting
+        self.weighting_scale = bssrdf.weighting_scale(self.eta, self.weighting)
+        self._subsurface_model = bssrdf.get(self.profile)
         if self.options.surface:
             self._weights, self._tables = compress_coefficients(model.coeffs, model.basis)
         else:  # no surface term: no coefficient lookups
@@ -350,6 +356,26 @@ class Renderer:
             self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size)}
         return self._irr
 
+    def reduced_albedo(self, rd: np.ndarray) -> np.ndarray:
+        """``alpha'`` of diffuse reflectance ``rd`` under the rendered subsurface model (clipped to its range)."""
+        model = self._subsurface_model
+        top = 0.999 * float(model.total_reflectance(1.0, self.eta))
+        return model.reduced_albedo_from_rd(np.clip(rd, 0.0, top), self.eta)
+
+    def _surfel_alpha(self) -> np.ndarray:
+        """``alpha'`` (N, 3) at the texture surfels (the ``"angular"`` weighting's incidence gain)."""
+        irr = self.irradiance_points()
+        if "alpha" not in irr:
+            irr["alpha"] = self.reduced_albedo(sample_bilinear(self.model.albedo, irr["surfels"].uv))
+        return irr["alpha"]
+
+    def exit_factor(self, view: View) -> np.ndarray | None:
+        """The ``"angular"`` weighting's exit shape ``b(alpha', n.wo)`` (N, 3) at the view's samples; None otherwise."""
+        if self.weighting != "angular":
+            return None
+        cos_o = np.clip(np.einsum("ij,ij->i", view.normal, view.wo), 0.0, 1.0)
+        return angular.exit_shape(self.reduced_albedo(view.rd), cos_o[:, None], self.eta)
+
     def _light_terms(self, points, normals, gnormals, sample):
         """One light sample: unit ``wi`` (N, 3), distance (N,), ``cos_i`` (N,, 0 where unlit or shadowed)."""
         kind, where, _ = sample
@@ -390,15 +416,20 @@ class Renderer:
     def transmitted_irradiance(self, emitters) -> np.ndarray:
         """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed.
 
-        Times ``1 / (1 - F_dr,ext)`` for a model with the ``"normalized"``
-        weighting (:func:`faceskin.model.bssrdf.directional_weight`).
+        Times ``1 / (1 - F_dr,ext)`` for the ``"normalized"`` and ``"angular"``
+        weightings (:func:`faceskin.model.bssrdf.directional_weight`), and for
+        the latter the incidence gain ``a(alpha', cos_i)`` per channel.
         """
         irr = self.irradiance_points()
         s = irr["surfels"]
         e_t = np.zeros((len(s), 3))
+        alpha = self._surfel_alpha() if self.weighting == "angular" else None
         for sample in self._samples(emitters):
             _, dist, cos_i = self._light_terms(s.position, irr["normal"], s.normal, sample)
-            e_t += fresnel_transmittance(cos_i, self.eta)[:, None] * self._irradiance(sample, dist, cos_i)
+            t = fresnel_transmittance(cos_i, self.eta)[:, None]
+            if alpha is not None:
+                t = t * angular.incidence_gain(alpha, cos_i[:, None], self.eta)
+            e_t += t * self._irradiance(sample, dist, cos_i)
         if self.weighting_scale != 1.0:
             e_t *= self.weighting_scale
         return e_t
@@ -461,6 +492,9 @@ class Renderer:
             surface, brdf = self._direct(view, emitters)
             if m is not None:
                 sss = view.ft_o[:, None] * m[k]
+                exit_shape = self.exit_factor(view)
+                if exit_shape is not None:
+                    sss *= exit_shape
             elif mode == "brdf":
                 sss = brdf
             else:
@@ -479,12 +513,16 @@ class Renderer:
         if mode not in ("hierarchical", "texture"):
             return [r.radiance for r in self.shade_views(views, lights)]
         emitters = emitter_samples(lights, self.options)
-        if mode == "texture":
+        if mode == "texture" and self.weighting != "angular":
             m_tex = np.ascontiguousarray(self._texture_diffusion(self.transmitted_irradiance(emitters)))
             m_list = [None] * len(views)
-        else:
+        else:  # per-sample exitances: the hierarchical integral, or the angular weighting's exit shape
             m_tex = np.zeros((1, 1, 3))
             m_list = self.subsurface_exitance(views, emitters)
+            for k, view in enumerate(views):
+                exit_shape = self.exit_factor(view)
+                if exit_shape is not None:
+                    m_list[k] = m_list[k] * exit_shape
         out = []
         for view, m in zip(views, m_list):
             surface, _ = self._direct(view, emitters, brdf_factor=False)
@@ -521,6 +559,9 @@ class Renderer:
             brdf *= self.weighting_scale
         if brdf_factor:
             brdf *= view.ft_o[:, None] * view.rd
+            if self.weighting == "angular":  # the exit shape, and the incidence gain's hemispherical mean
+                alpha = self.reduced_albedo(view.rd)
+                brdf *= self.exit_factor(view) * angular.mean_incidence_gain(alpha, self.eta)
         return surface, brdf
 
     def to_images(self, view: View, surface, subsurface, brdf) -> RenderResult:

@@ -97,8 +97,9 @@ def make_subject(
         ``"transport"``: the skin is defined by its coefficients (``sigma_s'``,
         ``sigma_a`` from the sampled albedo and translucency through the
         dipole's relations, so that ``1/sigma_tr`` follows Table 2), its light
-        by transport (:class:`faceskin.model.bssrdf.TabulatedTransport`,
-        normalised weighting), and its albedo map holds the true diffuse
+        by transport (:class:`faceskin.model.bssrdf.TabulatedTransport`, with
+        transport's incidence gain and exit shape: the ``"angular"``
+        weighting of :mod:`faceskin.model.angular`), and its albedo map holds the true diffuse
         reflectance of those coefficients (what transport gives, not Eq. 5).
     surface : {"basis", "oil"}, optional
         The subject's surface reflection. ``"basis"`` (default): coefficients
@@ -203,7 +204,7 @@ def make_subject(
         coeffs = (maps.coeffs / np.float32(fr_mean)).astype(np.float32)
     albedo, weighting = maps.albedo, "paper"
     if subsurface == "transport":
-        albedo, weighting = _transport_albedo(maps.albedo, eta), "normalized"
+        albedo, weighting = _transport_albedo(maps.albedo, eta), "angular"
     provenance["subsurface"] = subsurface
     provenance["surface"] = surface
     return SkinModel(

@@ -33,6 +33,7 @@ import functools
 import numpy as np
 
 from faceskin.errors import InputError
+from faceskin.model.angular import incidence_gain
 from faceskin.model.brdf import BRDFBasis, directional_albedo
 from faceskin.model.fresnel import ETA_SKIN, fresnel_transmittance
 from faceskin.model.library import LobeSpec, tabulate_lobes
@@ -93,19 +94,24 @@ def oil_weights(roughness, weight, *, forward: float = FORWARD_WEIGHT) -> np.nda
     return out
 
 
-def whole_albedo(coeffs, rd, theta_i, *, eta: float = ETA_SKIN, weighting_scale: float = 1.0) -> np.ndarray:
+def whole_albedo(coeffs, rd, theta_i, *, eta: float = ETA_SKIN, weighting_scale: float = 1.0,
+                 alpha_prime=None) -> np.ndarray:
     """Directional albedo of a texel's whole reflectance: the oil layer plus the subsurface term.
 
     ``coeffs`` (N, 6) over :func:`oil_basis`, ``rd`` (N, 3) the true diffuse
     reflectance; at incidences ``theta_i`` (M,) radians: ``(M, N, 3)`` of
-    ``sum_k c_k a_k(theta_i) + Ft(eta, theta_i) Rd`` (the subsurface term under
-    the normalised weighting, ``weighting_scale`` times that under another).
-    ``a_k`` is the lobes' own albedo (half-vector quadrature, 64 x 128).
+    ``sum_k c_k a_k(theta_i) + Ft(eta, theta_i) a(alpha', theta_i) Rd``: the
+    subsurface term under the normalised weighting (``weighting_scale``
+    times that under another), with the angular weighting's incidence gain
+    ``a`` (:func:`faceskin.model.angular.incidence_gain`) where
+    ``alpha_prime`` (N, 3) is given. ``a_k`` is the lobes' own albedo
+    (half-vector quadrature, 64 x 128).
     """
     theta = np.atleast_1d(np.asarray(theta_i, dtype=np.float64))
     a = directional_albedo(oil_basis(), theta, n=64)
     c = np.asarray(coeffs, dtype=np.float64)
     surface = np.einsum("mk,nk->mn", a.reshape(theta.size, -1), c)
-    ft = fresnel_transmittance(np.cos(theta), eta)
-    return surface[..., None] + weighting_scale * ft[:, None, None] * np.asarray(rd, np.float64)[None]
-
+    ft = fresnel_transmittance(np.cos(theta), eta)[:, None, None]
+    if alpha_prime is not None:
+        ft = ft * incidence_gain(np.asarray(alpha_prime)[None], np.cos(theta)[:, None, None], eta)
+    return surface[..., None] + weighting_scale * ft * np.asarray(rd, np.float64)[None]

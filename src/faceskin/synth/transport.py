@@ -41,7 +41,8 @@ from faceskin._parallel import parallel_for, resolve_workers
 from faceskin.errors import InputError
 from faceskin.model.fresnel import ETA_SKIN, check_eta, fr_dielectric_scalar
 
-__all__ = ["ROULETTE_WEIGHT", "TABLE_EDGES", "TABLE_RHO", "TransportTally", "simulate_beam", "tabulate_transport"]
+__all__ = ["ANGULAR_COS", "ROULETTE_WEIGHT", "TABLE_EDGES", "TABLE_RHO", "TransportTally", "simulate_beam",
+           "tabulate_angular", "tabulate_transport"]
 
 ROULETTE_WEIGHT = 1e-4
 """Below this weight a path plays Russian roulette (survives with probability 1/10, weight x10)."""
@@ -236,20 +237,66 @@ def tabulate_transport(eta=ETA_SKIN, *, rho=TABLE_RHO, radius_edges=TABLE_EDGES,
             "n_paths": np.int64(n_paths)}
 
 
+ANGULAR_COS = np.array([0.05, 0.12, 0.2, 0.3, 0.42, 0.56, 0.72, 0.87, 1.0])
+"""Incidence cosines of the shipped angular table (85 deg ... normal)."""
+
+
+def tabulate_angular(eta=ETA_SKIN, *, rho=TABLE_RHO, cos_i=ANGULAR_COS, n_paths: int = 400_000, n_cos: int = 32,
+                     seed: int = 0, workers=None, progress=None) -> dict[str, np.ndarray]:
+    """How the subsurface light depends on the directions, by :func:`simulate_beam`, for each albedo.
+
+    Two tallies a medium: the total of the light that entered at each
+    incidence cosine in ``cos_i`` (its ratio to normal incidence is the
+    incidence gain of :func:`faceskin.model.bssrdf.incidence_gain`), and the
+    exit-angle distribution of a normal beam over ``n_cos`` bins of ``cos_o``
+    (the exit shape of :func:`faceskin.model.bssrdf.exit_shape`). Returns
+    ``rho`` (n,), ``cos_i`` (m,), ``total`` and ``total_stderr`` (n, m),
+    ``cos_edges`` (n_cos + 1,), ``angle_fraction`` (n, n_cos), ``eta``, ``n_paths``.
+    """
+    rho = np.asarray(rho, np.float64)
+    cos_i = np.asarray(cos_i, np.float64)
+    if cos_i.ndim != 1 or cos_i[-1] != 1.0 or np.any(np.diff(cos_i) <= 0):
+        raise InputError("cos_i must be increasing incidence cosines ending at 1 (normal incidence)")
+    totals = np.zeros((rho.size, cos_i.size))
+    errs = np.zeros_like(totals)
+    angles = np.zeros((rho.size, n_cos))
+    for i, p in enumerate(rho):
+        for j, c in enumerate(cos_i):
+            t = simulate_beam(float(p), eta, cos_i=float(c), n_paths=n_paths, seed=seed + 1000 * i + j,
+                              n_cos=n_cos, workers=workers)
+            totals[i, j], errs[i, j] = t.total, t.total_stderr
+        angles[i] = t.angle_fraction  # the last cosine is normal incidence
+        if progress is not None:
+            progress(i + 1, rho.size)
+    return {"rho": rho, "cos_i": cos_i, "total": totals, "total_stderr": errs,
+            "cos_edges": np.linspace(0.0, 1.0, n_cos + 1), "angle_fraction": angles,
+            "eta": np.float64(float(check_eta(eta))), "n_paths": np.int64(n_paths)}
+
+
 def main(argv=None) -> int:
-    """``python -m faceskin.synth.transport OUT.npz [--eta 1.3] [--paths N]``: write the shipped table."""
+    """``python -m faceskin.synth.transport OUT.npz [--eta 1.3] [--paths N] [--angular]``: write a shipped table.
+
+    Without ``--angular`` the radial table (:func:`tabulate_transport`), with
+    it the angular one (:func:`tabulate_angular`).
+    """
     import argparse
     import time
 
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("out")
     ap.add_argument("--eta", type=float, default=ETA_SKIN)
-    ap.add_argument("--paths", type=int, default=1_000_000)
+    ap.add_argument("--paths", type=int, default=None, help="paths a medium (default 1e6; angular 4e5)")
+    ap.add_argument("--angular", action="store_true", help="the angular table instead of the radial one")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    table = tabulate_transport(args.eta, n_paths=args.paths,
-                               progress=lambda i, n: print(f"  albedo {i}/{n}, {time.perf_counter() - t0:.0f} s",
-                                                           flush=True))
+
+    def progress(i, n):
+        print(f"  albedo {i}/{n}, {time.perf_counter() - t0:.0f} s", flush=True)
+
+    if args.angular:
+        table = tabulate_angular(args.eta, n_paths=args.paths or 400_000, progress=progress)
+    else:
+        table = tabulate_transport(args.eta, n_paths=args.paths or 1_000_000, progress=progress)
     np.savez_compressed(args.out, **table)
     print(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
     return 0
