@@ -178,3 +178,46 @@ def test_refine_albedo_is_exact_with_the_true_surface_term(make_tile):
         refine_albedo(tile, start, surface[:-1])
     with pytest.raises(InputError, match="NaN"):
         refine_albedo(tile, start, np.full_like(surface, np.nan))
+
+
+def test_angular_weighting_is_fitted_in_its_own_units(make_tile):
+    """Skin whose diffuse term has transport's angular shape: the factor makes the refined Rd exact.
+
+    ``fr_cos = W_angular(wi, wo) Rd cos_i + Fr fs cos_i`` (model.bssrdf); the
+    refinement with :func:`diffuse_factor` returns ``Rd`` to 1e-5, the paper's
+    form misses it by the shape and the normalisation (measured 5-10 %).
+    """
+    from dataclasses import replace
+
+    from faceskin.fit.diffuse import diffuse_factor, refine_albedo
+    from faceskin.model import bssrdf
+
+    alpha = bssrdf.get("pbd").reduced_albedo_from_rd(RD)
+
+    def fr_cos(wi, wo, n, *_):
+        ci = np.einsum("ij,ij->i", wi, n)
+        co = np.einsum("ij,ij->i", wo, n)
+        w = bssrdf.directional_weight(np.clip(ci, 0, 1)[:, None], np.clip(co, 0, 1)[:, None], 1.3, "angular",
+                                      alpha_prime=alpha)
+        r = 2 * ci[:, None] * n - wi
+        fs = 1.5 * np.clip(np.einsum("ij,ij->i", r, wo), 0, None) ** 40
+        return w * RD * ci[:, None] + (fresnel_reflectance(ci, 1.3) * fs * ci)[:, None]
+
+    n_true = _normals(12, 25)
+    tile = make_tile(n_true, None, fr_cos)
+    start = replace(albedo_from_tile(tile, normals=n_true, discard=0.25), rd=np.broadcast_to(RD, (12, 3)).copy())
+    wi, wo, n = tile.wi, tile.wo, n_true[tile.sample_surfel]
+    ci = np.einsum("ij,ij->i", wi, n)
+    r = 2 * ci[:, None] * n - wi
+    surface = fresnel_reflectance(ci) * 1.5 * np.clip(np.einsum("ij,ij->i", r, wo), 0, None) ** 40 * ci
+    g = diffuse_factor(tile, start, "pbd", "angular")
+    rd = refine_albedo(tile, start, surface, diffuse_factor=g)
+    np.testing.assert_allclose(rd, np.broadcast_to(RD, rd.shape), rtol=1e-5)
+    paper = refine_albedo(tile, start, surface)
+    assert np.abs(paper / RD - 1).min() > 0.03
+    assert diffuse_factor(tile, start, "pbd", "paper") is None
+    # the interface reflection under the same factor is the surface term alone (to the float32 data)
+    ir = interface_reflection(tile, start, diffuse_factor=g)
+    np.testing.assert_allclose(ir.r_cos_rgb[ir.valid], np.repeat(surface[ir.valid, None], 3, 1), atol=5e-8)
+    with pytest.raises(InputError, match="diffuse_factor"):
+        interface_reflection(tile, start, diffuse_factor=g[:-1])

@@ -28,7 +28,7 @@ from __future__ import annotations
 import html
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +82,8 @@ class DemoConfig:
     # faceskin's subsurface options reported beside the paper's, (subsurface, weighting) each: photon beam
     # diffusion (physics independent of the world's), and the transport table (the world's own subsurface)
     best: tuple = (("pbd", "angular"), ("transport", "angular"))
+    # faceskin's surface term: fs alone (the lobes' own Fresnel), not the paper's Fr(n.wi) fs
+    best_surface_fresnel: bool = False
 
     @classmethod
     def quick(cls) -> DemoConfig:
@@ -315,13 +317,16 @@ def _print_recovery(console: Console, title: str, rows) -> None:
 
 def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, extra_ks=(), progress: bool = True,
                      seed: int = 0, curve: bool = True, nmf_ks=(1, 2, 3, 4, 6, 8, 12, 16, 24),
-                     extra_data_iters: int | None = None, best: tuple = ()):
-    """Fit a virtual capture with held-out lights and camera.
+                     extra_data_iters: int | None = None, best: tuple = (), best_surface_fresnel: bool = False):
+    """Fit a virtual capture with held-out lights and camera: the paper's model, and faceskin's options.
 
-    Returns (FitResult, recovery dicts ``{label: dict}``, HoldOut, capture,
-    truth): the paper's model first, then for each ``(subsurface, weighting)``
-    pair of ``best`` the same fit with that subsurface option (its model
-    bundle beside, ``OUT_DIR-SUBSURFACE-WEIGHTING``).
+    Returns (FitResult of the paper's model, recovery dicts ``{label: dict}``,
+    HoldOut, capture, truth, ``{label: SkinModel}``): the paper's model
+    first, then a second fit with faceskin's options, its surface term
+    ``Fr fs`` or ``fs`` (``best_surface_fresnel``) and the first
+    ``(subsurface, weighting)`` pair of ``best``, and a model for each pair of
+    ``best`` (the same surface fit; model bundles beside,
+    ``OUT_DIR-SUBSURFACE-WEIGHTING``).
     """
     cap = read_capture(capture_dir)
     truth = read_model(cap.ground_truth_path)
@@ -329,16 +334,23 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
     size = truth.albedo.shape[0]
     opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed,
-                      nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters,
-                      extra_subsurface=tuple(tuple(b) for b in best))
+                      nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters)
     res = fit_capture(train, basis, opts, progress=progress)
     write_model(out_dir, res.model)
     recs = {"the paper's model": recovery(res, cap, truth, hold)}
-    for name, weighting in best:
-        other = res.models_by_subsurface[(name, weighting)]
-        write_model(Path(f"{out_dir}-{name}-{weighting}"), other)
-        recs[f"faceskin ({name}, {weighting} weighting)"] = recovery(res, cap, truth, hold, model=other)
-    return res, recs, hold, cap, truth
+    models = {"the paper's model": res.model}
+    if best:
+        bopts = replace(opts, subsurface=best[0][0], weighting=best[0][1], surface_fresnel=best_surface_fresnel,
+                        extra_subsurface=tuple(tuple(b) for b in best[1:]), nmf_ks=(), extra_ks=())
+        bres = fit_capture(train, basis, bopts, progress=progress)
+        surface = "Fr fs" if best_surface_fresnel else "fs"
+        for name, weighting in best:
+            other = bres.models_by_subsurface[(name, weighting)]
+            write_model(Path(f"{out_dir}-{name}-{weighting}"), other)
+            label = f"faceskin ({name}, {weighting} weighting, surface {surface})"
+            recs[label] = recovery(bres, cap, truth, hold, model=other)
+            models[label] = other
+    return res, recs, hold, cap, truth, models
 
 
 def _render_options(model) -> RenderOptions:
@@ -419,9 +431,10 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
 
     with _stage(report, console, "fit"):
-        res, recs, hold, cap, truth = fit_and_evaluate(out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf,
-                                                       extra_ks=cfg.figure7_ks, seed=cfg.seed, nmf_ks=cfg.nmf_ks,
-                                                       extra_data_iters=cfg.figure7_data_iters, best=cfg.best)
+        res, recs, hold, cap, truth, models = fit_and_evaluate(
+            out / "capture", basis, out / "fit", n_nmf=cfg.n_nmf, extra_ks=cfg.figure7_ks, seed=cfg.seed,
+            nmf_ks=cfg.nmf_ks, extra_data_iters=cfg.figure7_data_iters, best=cfg.best,
+            best_surface_fresnel=cfg.best_surface_fresnel)
         rec = recs["the paper's model"]
         rows = compared_rows(recs)
         _print_recovery(console, "recovery: synthetic subject", rows)
@@ -443,8 +456,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         figure_maps(res.model, truth, out / "maps.png", title="fitted maps and ground truth")
     with _stage(report, console, "gap by component"):
         gap_pairs = hold.light_pairs[::GAP_STRIDE] + hold.camera_pairs[::GAP_STRIDE]
-        gaps = {label: gap_by_component(res.models_by_subsurface.get(key, res.model), truth, cap, gap_pairs)
-                for label, key in zip(recs, (None, *map(tuple, cfg.best)))}
+        gaps = {label: gap_by_component(m, truth, cap, gap_pairs) for label, m in models.items()}
         gap_rows = [(variant, *(f"{100 * g[variant]:.2f} %" for g in gaps.values())) for variant in
                     next(iter(gaps.values()))]
         t = Table(title=f"relighting error by component ({len(gap_pairs)} held-out pairs, every "
@@ -484,9 +496,9 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                                   surface=cfg.world_surface)
         virtual_capture(head_small, hrig, out / "head_capture", sites=sensor_sites(head_small), seed=cfg.seed + 1,
                         half=True)
-        hres, hrecs, hhold, hcap, htruth = fit_and_evaluate(out / "head_capture", basis, out / "head_fit",
-                                                            n_nmf=cfg.n_nmf, seed=cfg.seed, curve=False,
-                                                            best=cfg.best)
+        hres, hrecs, hhold, hcap, htruth, _ = fit_and_evaluate(
+            out / "head_capture", basis, out / "head_fit", n_nmf=cfg.n_nmf, seed=cfg.seed, curve=False,
+            best=cfg.best, best_surface_fresnel=cfg.best_surface_fresnel)
         hrows = compared_rows(hrecs)
         _print_recovery(console, "recovery: real head scan", hrows)
         figure11(hcap, hres.model, [hhold.light_pairs[0], hhold.camera_pairs[1]], out / "head_figure11.png",

@@ -76,6 +76,7 @@ from faceskin._parallel import parallel_for
 from faceskin.errors import InputError
 from faceskin.io.lumitexel_store import LumitexelStore
 from faceskin.model.checks import options_with
+from faceskin.model import angular, bssrdf
 from faceskin.model.fresnel import ETA_SKIN, fr_dielectric_scalar, fresnel_transmittance
 from faceskin.model.lumitexel import LumitexelTile
 from faceskin.model.skin import local_frame
@@ -87,6 +88,7 @@ __all__ = [
     "AlbedoResult",
     "InterfaceReflection",
     "albedo_from_tile",
+    "diffuse_factor",
     "estimate_albedo",
     "interface_reflection",
     "refine_albedo",
@@ -349,6 +351,7 @@ def interface_reflection(
     albedo: AlbedoResult,
     *,
     reduce: str = "mean",
+    diffuse_factor=None,
 ) -> InterfaceReflection:
     """The interface reflection ``R_i`` of every sample of a tile (PAPER.md §4).
 
@@ -361,6 +364,9 @@ def interface_reflection(
     reduce : {"mean", "min", "red", "green", "blue"}, keyword-only
         How the RGB residual becomes the monochrome value (default the mean:
         the surface term is white, the mean has the lowest noise).
+    diffuse_factor : (M, 3) array_like, optional, keyword-only
+        Per sample and channel, the model's directional weighting over the
+        paper's ``Ft Ft / pi`` (:func:`diffuse_factor`); default 1.
 
     Returns
     -------
@@ -382,12 +388,13 @@ def interface_reflection(
     rd = np.ascontiguousarray(albedo.rd[sl], dtype=np.float64)
     t, s, n = (np.ascontiguousarray(v) for v in local_frame(albedo.normal[sl]))
     m = tile.n_total
+    g = _check_factor(diffuse_factor, m)
     wi_l, wo_l, r_rgb = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
     r, valid = np.empty(m), np.empty(m, dtype=np.bool_)
     if m:
         parallel_for(_interface_kernel, tile.n_surfels,
                      (np.ascontiguousarray(tile.offsets, dtype=np.int64), np.ascontiguousarray(tile.wi),
-                      np.ascontiguousarray(tile.wo), t, s, n, np.ascontiguousarray(tile.fr_cos), rd,
+                      np.ascontiguousarray(tile.wo), t, s, n, np.ascontiguousarray(tile.fr_cos), rd, g,
                       float(albedo.eta), _REDUCE.index(reduce), wi_l, wo_l, r_rgb, r, valid), None, min_items=256)
     ci = wi_l[:, 2]
     js = tile.sample_surfel
@@ -396,8 +403,8 @@ def interface_reflection(
 
 
 @numba.njit(cache=True, nogil=True)
-def _interface_kernel(offsets, wi, wo, t, s, n, fr_cos, rd, eta, reduce, wi_l, wo_l, r_rgb, r, valid, start, stop):  # pragma: no cover
-    """Local directions, ``R_cos = fr_cos - (Rd / pi) Ft Ft cos_i`` and its reduction, surfels ``start:stop``.
+def _interface_kernel(offsets, wi, wo, t, s, n, fr_cos, rd, g, eta, reduce, wi_l, wo_l, r_rgb, r, valid, start, stop):  # pragma: no cover
+    """Local directions, ``R_cos = fr_cos - g (Rd / pi) Ft Ft cos_i`` and its reduction, surfels ``start:stop``.
 
     ``reduce``: index into ``_REDUCE`` ("mean", "min", "red", "green", "blue").
     """
@@ -413,7 +420,7 @@ def _interface_kernel(offsets, wi, wo, t, s, n, fr_cos, rd, eta, reduce, wi_l, w
             ft = (1.0 - fr_dielectric_scalar(ci, eta)) * (1.0 - fr_dielectric_scalar(co, eta))
             w = ft * max(ci, 0.0)
             for k in range(3):
-                r_rgb[q, k] = fr_cos[q, k] - rd[j, k] / np.pi * w
+                r_rgb[q, k] = fr_cos[q, k] - rd[j, k] / np.pi * w * g[q, k]
             valid[q] = ci > 0.0 and co > 0.0 and has_rd
             if reduce == 0:
                 r[q] = (r_rgb[q, 0] + r_rgb[q, 1] + r_rgb[q, 2]) / 3.0
@@ -431,6 +438,7 @@ def refine_albedo(
     min_cos: float | None = None,
     max_surface: float = 0.5,
     min_samples: int = 4,
+    diffuse_factor=None,
 ) -> np.ndarray:
     """Least-squares ``Rd`` of a tile's surfels with a fitted surface term removed (module docstring).
 
@@ -450,6 +458,9 @@ def refine_albedo(
         diffuse term are left out (0.5).
     min_samples : int, keyword-only
         Surfels with fewer usable samples keep their current ``rd`` (4).
+    diffuse_factor : (M, 3) array_like, optional, keyword-only
+        As in :func:`interface_reflection`: the ``Rd`` returned is then the
+        model's under its own weighting.
 
     Returns
     -------
@@ -477,16 +488,58 @@ def refine_albedo(
     # D = Ft(cos_i) Ft(cos_o) cos_i / pi: the diffuse term per unit Rd (PAPER.md §3)
     d = fresnel_transmittance(np.clip(ci, 0, 1), albedo.eta) * fresnel_transmittance(np.clip(co, 0, 1), albedo.eta) \
         * np.clip(ci, 0, None) / np.pi
-    diffuse_now = d * rd0.mean(axis=1)[js]
+    g = _check_factor(diffuse_factor, tile.fr_cos.shape[0])
+    diffuse_now = d * np.mean(rd0[js] * g, axis=1)
     use = (ci > min_cos) & (co > min_cos) & np.isfinite(diffuse_now) & (s_cos <= max_surface * diffuse_now)
     n = tile.n_surfels
-    w = np.where(use, d, 0.0)
-    den = np.bincount(js, weights=w * d, minlength=n)
     count = np.bincount(js, weights=use.astype(np.float64), minlength=n)
     fr = np.asarray(tile.fr_cos, dtype=np.float64)
     out = rd0.copy()
-    ok = (count >= min_samples) & (den > 0) & np.isfinite(rd0).all(axis=1)
+    good = (count >= min_samples) & np.isfinite(rd0).all(axis=1)
     for ch in range(3):
+        dc = d * g[:, ch]
+        w = np.where(use, dc, 0.0)
+        den = np.bincount(js, weights=w * dc, minlength=n)
         num = np.bincount(js, weights=np.where(use, w * (fr[:, ch] - s_cos), 0.0), minlength=n)
+        ok = good & (den > 0)
         out[ok, ch] = np.maximum(num[ok] / den[ok], 0.0)
     return out
+
+
+def _check_factor(diffuse_factor, m: int) -> np.ndarray:
+    if diffuse_factor is None:
+        return np.ones((m, 3))
+    g = np.ascontiguousarray(diffuse_factor, dtype=np.float64)
+    if g.shape != (m, 3) or not (np.isfinite(g).all() and (g >= 0).all()):
+        raise InputError(f"diffuse_factor must be finite, non-negative, of shape ({m}, 3), got {g.shape}")
+    return g
+
+
+def diffuse_factor(tile: LumitexelTile, albedo: AlbedoResult, subsurface: str, weighting: str) -> np.ndarray | None:
+    """``W / W_paper`` of every sample of a tile (M, 3): the model's weighting over ``Ft Ft / pi``.
+
+    ``albedo.rd`` in the model's units (its ``Rd``); None for the paper's
+    weighting (a factor of 1). The ``"angular"`` weighting's incidence gain
+    and exit shape are taken at each surfel's ``alpha'`` under ``subsurface``
+    (:func:`faceskin.model.bssrdf.directional_weight`).
+    """
+    if weighting == "paper":
+        return None
+    eta = albedo.eta
+    scale = bssrdf.weighting_scale(eta, weighting)
+    m = tile.fr_cos.shape[0]
+    if weighting != "angular":
+        return np.full((m, 3), scale)
+    n_all = albedo.rd.shape[0]
+    sl = slice(0, n_all) if n_all == tile.n_surfels else slice(tile.start, tile.stop)
+    rd, nrm = albedo.rd[sl], albedo.normal[sl]
+    model = bssrdf.get(subsurface)
+    top = 0.999 * float(model.total_reflectance(1.0, eta))
+    finite = np.isfinite(rd).all(axis=1)
+    alpha = np.full(rd.shape, 0.9)
+    alpha[finite] = model.reduced_albedo_from_rd(np.clip(rd[finite], 0.0, top), eta)
+    js = tile.sample_surfel
+    ci = np.clip(np.einsum("ij,ij->i", tile.wi, nrm[js]), 0.0, 1.0)
+    co = np.clip(np.einsum("ij,ij->i", tile.wo, nrm[js]), 0.0, 1.0)
+    a = alpha[js]
+    return scale * angular.incidence_gain(a, ci[:, None], eta) * angular.exit_shape(a, co[:, None], eta)

@@ -57,7 +57,7 @@ from faceskin._progress import StageLog
 from faceskin.errors import InputError
 from faceskin.fit import basis as nmf_mod
 from faceskin.fit.bake import bake_maps, flag_lumitexels, surface_albedo
-from faceskin.fit.diffuse import estimate_albedo, interface_reflection, refine_albedo
+from faceskin.fit.diffuse import diffuse_factor, estimate_albedo, interface_reflection, refine_albedo
 from faceskin.fit.distributed import map_tiles
 from faceskin.fit.lumitexels import extract_lumitexels, texture_surfels
 from faceskin.model.lumitexel import LumitexelTile
@@ -65,7 +65,7 @@ from faceskin.fit.normals import estimate_normals, refine_normals
 from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_systems
 from faceskin.fit.translucency import estimate_translucency
 from faceskin.io.capture_bundle import CaptureBundle
-from faceskin.model import bssrdf
+from faceskin.model import angular, bssrdf
 from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel, surface_brdf
@@ -147,6 +147,12 @@ class FitOptions:
     extra_subsurface : further ``(subsurface, weighting)`` pairs to make models
         for (``FitResult.models_by_subsurface``): the same surface fit and
         normals, each with its own translucency fit and albedo scale
+    surface_fresnel : the surface term is ``Fr(eta, n.wi) fs`` (True, the
+        paper's, PAPER.md §1) or ``fs`` alone (False: the basis lobes' own
+        Fresnel ``F(wi.h)`` is the only one, and the term is reciprocal; an
+        oil layer's reflection is then within 1-3 % of a mix of the default
+        basis's lobes, against 39-59 % with the paper's extra ``Fr(n.wi)``,
+        ``docs/experiments.md``). The fitted model records it.
     """
 
     size: int = 1024
@@ -174,6 +180,12 @@ class FitOptions:
     subsurface: str = "dipole"
     weighting: str = "paper"
     extra_subsurface: tuple = ()
+    surface_fresnel: bool = True
+
+
+def _surface_eta(opts: FitOptions, eta: float) -> float | None:
+    """The ``eta`` of the surface term's ``Fr(eta, n.wi)`` factor, None without one (``FitOptions.surface_fresnel``)."""
+    return eta if opts.surface_fresnel else None
 
 
 @dataclass
@@ -295,10 +307,51 @@ def _parts(tile, albedo, opts):
         yield part, _albedo_rows(albedo, s_), s_
 
 
+def _model_albedo(alb, opts, eta):
+    """The albedo in the ``"angular"`` model's units (its ``Rd``) from the paper's, which the estimates are in.
+
+    The inverse of :func:`_paper_units`; other weightings: ``alb`` itself
+    (their factor is a constant, which the albedo map absorbs at the end).
+    """
+    if opts.weighting != "angular":
+        return alb
+    rd = np.array(alb.rd, dtype=np.float64) / bssrdf.weighting_scale(eta, opts.weighting)
+    finite = np.isfinite(rd).all(axis=1)
+    rd[finite] = bssrdf.angular_albedo(rd[finite], opts.subsurface, eta)
+    return replace(alb, rd=rd)
+
+
+def _paper_units(rd, opts, eta):
+    """An ``"angular"`` model's ``Rd`` as the paper's weighting would see it (first order; :func:`_model_albedo`)."""
+    out = np.array(rd, dtype=np.float64)
+    finite = np.isfinite(out).all(axis=1)
+    model = bssrdf.get(opts.subsurface)
+    top = 0.999 * float(model.total_reflectance(1.0, eta))
+    alpha = model.reduced_albedo_from_rd(np.clip(out[finite], 0.0, top), eta)
+    out[finite] *= angular.mean_incidence_gain(alpha, eta) * bssrdf.weighting_scale(eta, opts.weighting)
+    return out
+
+
+def _interface(part, alb, opts, eta):
+    """The interface reflection of a tile under the fitted model's weighting: ``(ir, albedo, factor)``.
+
+    The paper's and the normalised weighting subtract ``(Rd / pi) Ft Ft cos_i``
+    with ``alb`` as estimated; the ``"angular"`` one subtracts its own
+    diffuse term (:func:`faceskin.fit.diffuse.diffuse_factor`), with ``alb``
+    in its units (returned, with the factor, for :func:`refine_albedo`).
+    """
+    if opts.weighting != "angular":
+        return interface_reflection(part, alb), alb, None
+    alb_m = _model_albedo(alb, opts, eta)
+    g = diffuse_factor(part, alb_m, opts.subsurface, opts.weighting)
+    return interface_reflection(part, alb_m, diffuse_factor=g), alb_m, g
+
+
 def _fit_system(ir, fit_basis, opts, eta, gram=False):
     """The NNLS of the interface reflection ``ir`` over ``fit_basis`` (PAPER.md §4; :func:`fit_lumitexels_csr`)."""
     return fit_lumitexels_csr(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, fit_basis, valid=ir.valid,
-                              space=opts.space, interpolation=opts.interpolation, eta=eta, cosine_in_data=True,
+                              space=opts.space, interpolation=opts.interpolation, eta=_surface_eta(opts, eta),
+                              cosine_in_data=True,
                               chunk_size=opts.chunk_size, gram=gram)
 
 
@@ -315,7 +368,7 @@ def _fit_summary(fit: LumitexelFit):
 
 def _full_basis_tile(tile, albedo, fit_basis, opts, eta):
     """One tile's full-basis NNLS: coeffs (n, K), relative residual, condition, samples."""
-    fits = [_fit_system(interface_reflection(part, alb), fit_basis, opts, eta)
+    fits = [_fit_system(_interface(part, alb, opts, eta)[0], fit_basis, opts, eta)
             for part, alb, _ in _parts(tile, albedo, opts)]
     return _fit_summary(LumitexelFit.concatenate(fits))
 
@@ -350,13 +403,13 @@ def _sample_tile(tile, albedo, rows, fit_basis, opts, eta, solve=True):
     alb = _albedo_rows(albedo, rows)
     fits, grams = [], []
     for part, alb_p, _ in _parts(sub, alb, opts):
-        ir = interface_reflection(part, alb_p)
+        ir = _interface(part, alb_p, opts, eta)[0]
         if solve:
             fit, g = _fit_system(ir, fit_basis, opts, eta, gram=True)
             fits.append(fit)
         else:
             g = lumitexel_systems(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, fit_basis, valid=ir.valid,
-                                  space=opts.space, interpolation=opts.interpolation, eta=eta,
+                                  space=opts.space, interpolation=opts.interpolation, eta=_surface_eta(opts, eta),
                                   cosine_in_data=True).gram()
         grams.append(g)
     gram = tuple(np.concatenate([g[i] for g in grams]) for i in range(3))
@@ -378,10 +431,10 @@ def _nmf_tile(tile, albedo, nmf_set, opts, eta, refine=False):
     rd_out = albedo.rd.copy() if refine else None
     n_out = albedo.normal.copy() if refine and opts.refine_normals else None
     for part, alb, s_ in _parts(tile, albedo, opts):
-        ir = interface_reflection(part, alb)
+        ir, alb_m, g = _interface(part, alb, opts, eta)
         systems = lumitexel_systems(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, combined, valid=ir.valid,
-                                    space=opts.space, interpolation=opts.interpolation, eta=eta,
-                                    cosine_in_data=True)
+                                    space=opts.space, interpolation=opts.interpolation,
+                                    eta=_surface_eta(opts, eta), cosine_in_data=True)
         fits = [systems.solve(g) for g in groups]
         for acc, fit in zip(per_basis, fits):
             acc.append(fit)
@@ -389,12 +442,17 @@ def _nmf_tile(tile, albedo, nmf_set, opts, eta, refine=False):
             continue
         ci = np.clip(ir.cos_i[systems.rows], 0.0, 1.0)
         s_cos = np.zeros(ir.r_cos.size)
-        s_cos[systems.rows] = surface_brdf(systems.surface(fits[0].coeffs, groups[0]), ci, eta) * ci
+        s_cos[systems.rows] = surface_brdf(systems.surface(fits[0].coeffs, groups[0]), ci, eta,
+                                           fresnel=opts.surface_fresnel) * ci
         if opts.refine_normals:
             nrm = refine_normals(part, alb.normal, s_cos, eta=eta)
             n_out[s_] = nrm
-            alb = replace(alb, normal=nrm)
-        rd_out[s_] = refine_albedo(part, alb, s_cos)
+            alb, alb_m = replace(alb, normal=nrm), replace(alb_m, normal=nrm)
+        if g is None:
+            rd_out[s_] = refine_albedo(part, alb, s_cos)
+        else:  # in the model's units under its own weighting, kept in the paper's as the pipeline's maps are
+            g = diffuse_factor(part, alb_m, opts.subsurface, opts.weighting)
+            rd_out[s_] = _paper_units(refine_albedo(part, alb_m, s_cos, diffuse_factor=g), opts, eta)
     return [_fit_summary(LumitexelFit.concatenate(acc)) for acc in per_basis], rd_out, n_out
 
 
@@ -536,7 +594,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         trusted = _trusted(resid, cond, n_samp, opts)
         coeffs[~trusted] = np.nan  # badly conditioned: filled by the bake's interpolation
         # energy: a surface term reflecting more than it receives extrapolates (fit/bake.surface_albedo)
-        unphysical = trusted & ~(surface_albedo(coeffs, fit_basis, eta=eta) <= opts.max_albedo)
+        unphysical = trusted & ~(surface_albedo(coeffs, fit_basis, eta=_surface_eta(opts, eta)) <= opts.max_albedo)
         trusted &= ~unphysical
         coeffs[unphysical] = np.nan
 
@@ -606,7 +664,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
             seen = _trusted(resid_nmf, cond_k, samp_k, opts)
         nmf_coeffs[~seen] = np.nan
         resid_nmf[~seen] = np.nan
-        unphysical_nmf = _drop_unphysical(nmf_coeffs, fit_bases[k], eta, opts.max_albedo)
+        unphysical_nmf = _drop_unphysical(nmf_coeffs, fit_bases[k], _surface_eta(opts, eta), opts.max_albedo)
     stable_albedo = albedo
     by_k_coeffs = {k: nmf_coeffs}
     if opts.refine_albedo:
@@ -621,14 +679,14 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
                 s_ = slice(tile.start, tile.stop)
                 for kk, f in zip(all_k, fits):
                     by_k_coeffs[kk][s_] = np.where(seen[s_, None], f[0], np.nan)
-            unphysical_nmf = _drop_unphysical(by_k_coeffs[k], fit_bases[k], eta, opts.max_albedo)
+            unphysical_nmf = _drop_unphysical(by_k_coeffs[k], fit_bases[k], _surface_eta(opts, eta), opts.max_albedo)
             for kk in all_k[1:]:
-                _drop_unphysical(by_k_coeffs[kk], fit_bases[kk], eta, opts.max_albedo)
+                _drop_unphysical(by_k_coeffs[kk], fit_bases[kk], _surface_eta(opts, eta), opts.max_albedo)
     else:
         by_k_coeffs.update(extra_c)
         for kk in all_k[1:]:
             by_k_coeffs[kk][~seen] = np.nan
-            _drop_unphysical(by_k_coeffs[kk], fit_bases[kk], eta, opts.max_albedo)
+            _drop_unphysical(by_k_coeffs[kk], fit_bases[kk], _surface_eta(opts, eta), opts.max_albedo)
 
     with log.stage("translucency + bake"):
         tr = estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,
@@ -664,12 +722,13 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
     common = dict(mesh=capture.mesh, albedo=albedo_map("albedo", opts.weighting, opts.subsurface),
                   translucency=translucency_map(opts.subsurface),
                   normal=maps["normal"].astype(np.float32), eta=eta, subsurface=opts.subsurface,
-                  weighting=opts.weighting)
+                  weighting=opts.weighting, surface_fresnel=opts.surface_fresnel)
     fit_warnings = [*store.warnings, *tr.warnings]  # bad input, counted (fit/lumitexels.py, fit/translucency.py)
     prov = {"fit": {"size": opts.size, "space": opts.space, "k": k, "full_basis": opts.full_basis,
                     "nmf_points": int(sample.size) if not everywhere else int(opts.nmf_points),
                     "normal_method": opts.normal_method, "disk_solid_angle_sr": sa, "subsurface": opts.subsurface,
-                    "weighting": opts.weighting, "warnings": list(fit_warnings)}}
+                    "weighting": opts.weighting, "surface_fresnel": opts.surface_fresnel,
+                    "warnings": list(fit_warnings)}}
     model_space = basis.to_space(opts.space)
     by_k = {kk: SkinModel(coeffs=np.maximum(maps[f"coeffs_k{kk}"], 0).astype(np.float32),
                           basis=nmf_mod.nmf_basis(factors[kk].H, model_space), provenance=prov, **common)
