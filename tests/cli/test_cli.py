@@ -126,3 +126,8 @@ def test_info_on_a_model_bundle_lists_its_parameters(tmp_path, capsys):
     for p in model.parameters():
         assert p.name in out and p.interval in out
     assert f"{model.albedo.reshape(-1, 3).mean(axis=0)[0]:.4g}" in out
+
+
+def test_fit_refuses_an_unknown_surface_term(tmp_path, capsys):
+    code, _, err = _run(["fit", str(tmp_path / "capture"), str(tmp_path / "out"), "--surface", "shiny"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "--surface" in err and "shiny" in err

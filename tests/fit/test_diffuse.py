@@ -114,16 +114,20 @@ def test_interface_reflection_is_the_surface_term(make_tile):
 
 
 def test_albedo_on_the_virtual_capture(lumitexels, normals, gt_texels):
-    """Measured (defaults, chromatic normals): median relative error (+0.3, +0.7, +1.1) %, 95th pct |error| ~8 %."""
+    """Measured (defaults, chromatic normals): median relative error (-1.7, -2.0, -2.2) %, 95th pct |error| 12.9 %.
+
+    The subject's surface term is capped at a directional albedo of 0.9 (``synth.subject.ENERGY_CAP``);
+    before the cap its stronger highlights biased the stable minimum up ((+0.3, +0.7, +1.1) %, 8 %).
+    """
     seen3 = lumitexels.counts.n_cameras >= 3
     r = estimate_albedo(lumitexels, normals=normals)
     ok = seen3 & r.valid
     assert ok.sum() > 0.99 * seen3.sum()
     rel = r.rd[ok] / gt_texels["albedo"][ok] - 1.0
     med = np.median(rel, axis=0)
-    assert (np.abs(med) < 0.025).all(), med
-    assert (np.median(np.abs(rel), axis=0) < 0.03).all()
-    assert (np.percentile(np.abs(rel), 95, axis=0) < 0.12).all()
+    assert (np.abs(med) < 0.045).all(), med
+    assert (np.median(np.abs(rel), axis=0) < 0.05).all()
+    assert (np.percentile(np.abs(rel), 95, axis=0) < 0.2).all()
     # the literal minimum (and a median) are measurably worse: the stable minimum is a real choice
     plain = estimate_albedo(lumitexels, normals=normals, discard=0, min_cos=0.3)
     p95_plain = np.percentile(np.abs(plain.rd[ok] / gt_texels["albedo"][ok] - 1.0), 95, axis=0)
@@ -221,3 +225,15 @@ def test_angular_weighting_is_fitted_in_its_own_units(make_tile):
     np.testing.assert_allclose(ir.r_cos_rgb[ir.valid], np.repeat(surface[ir.valid, None], 3, 1), atol=5e-8)
     with pytest.raises(InputError, match="diffuse_factor"):
         interface_reflection(tile, start, diffuse_factor=g[:-1])
+
+
+@pytest.mark.parametrize("weighting", ["paper", "normalized", "angular"])
+def test_model_and_paper_units_invert_each_other(weighting):
+    from faceskin.fit.diffuse import model_units, paper_units
+
+    rd = np.array([[0.55, 0.35, 0.25], [0.3, 0.1, 0.05], [np.nan, np.nan, np.nan]])
+    back = paper_units(model_units(rd, "pbd", weighting), "pbd", weighting)
+    np.testing.assert_allclose(back[:2], rd[:2], rtol=1e-5)
+    assert np.isnan(back[2]).all()
+    if weighting != "paper":  # the other weightings return more light per unit Rd: the same light is less Rd
+        assert (model_units(rd[:2], "pbd", weighting) < rd[:2]).all()

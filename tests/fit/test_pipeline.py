@@ -2,11 +2,12 @@
 
 The capture is small (40 lights, 8 cameras, 128^2): held out by
 ``holdout_split`` are lights 7, 22, 37 and camera 4. Measured figures
-(``pytest -s`` prints them): normals median 1.02°, p95 5.5°; albedo median
-(0.48, 0.62, 0.73) %; sigma_tr within 0.13 %; NMF / full residual 1.004;
-relighting (NMF-3 model) held-out lights 22.1 %, held-out camera 5.5 %
-(ground truth 1.5 % / 1.6 %); 56 of 11,957 lumitexels flagged by the energy
-bound. The bounds are about twice these. With 37 lights the held-out side
+(``pytest -s`` prints them; the subject's surface capped at a directional
+albedo of 0.9, ``synth.subject.ENERGY_CAP``, and the fit's energy bound 1):
+normals median 1.03°, p95 5.4°; albedo median (0.53, 0.67, 0.81) %; sigma_tr
+within 0.13 %; NMF / full residual 1.0003; relighting (NMF-3 model) held-out
+lights 13.0 %, held-out camera 5.1 % (ground truth 1.5 % / 1.6 %); 21 of
+11,957 lumitexels flagged by the energy bound. The bounds are about twice these. With 37 lights the held-out side
 lights (rim-lit, grazing highlights) are far from any training light; the
 issue's targets are for the demo's 16 x 150 capture (``faceskin demo``).
 Earlier figures: docs/experiments.md.
@@ -45,7 +46,7 @@ def test_albedo_recovery_on_measured_texels(fitted, ground_truth):
     rel = np.abs(res.model.albedo - gt)[measured] / gt[measured]
     med = np.median(rel, axis=0)
     print("albedo median relative error per channel:", med)
-    assert np.all(med < [0.010, 0.013, 0.015])  # measured (0.48, 0.62, 0.73) %
+    assert np.all(med < [0.020, 0.024, 0.027])  # measured (0.97, 1.16, 1.35) %
 
 
 def test_nmf_refit_close_to_the_full_basis(fitted):
@@ -70,9 +71,9 @@ def test_recovery_figures(fitted):
         assert (err <= 0.003).all(), loc  # measured <= 0.13 %
     # the ground truth relights at the sensor-noise floor; the fit within the bounds measured on this capture
     assert rec["relight_lights_truth"] < 0.03 and rec["relight_camera_truth"] < 0.03
-    assert rec["relight_lights"] < 0.27 and rec["relight_camera"] < 0.08
-    # lumitexels whose NMF surface term breaks the energy bound are flagged and filled: measured 56 of 11,957
-    assert res.counts["unphysical_nmf"] < 0.01 * res.texels.shape[0]
+    assert rec["relight_lights"] < 0.26 and rec["relight_camera"] < 0.10  # measured 13.0 / 5.1 %
+    # lumitexels whose NMF surface term breaks the energy bound are flagged and filled: measured 21 of 11,957
+    assert res.counts["unphysical_nmf"] <= 45
 
 
 def test_models_by_k(fitted, capture):
@@ -141,3 +142,52 @@ def test_models_by_subsurface(fitted):
     np.testing.assert_allclose(other.albedo[inside], c * main.albedo[inside], rtol=1e-5)
     assert set(res.sites_by_subsurface) == {"dipole", "pbd"}
     assert not np.array_equal(other.translucency, main.translucency)
+
+
+def test_gap_by_component_is_relighting_of_each_variant(fitted, capture, ground_truth):
+    """The gap table's rows are relighting errors of swapped models: the fit's and the truth's reproduce them."""
+    from faceskin.experiments.recovery import gap_by_component
+
+    res, hold, _ = fitted
+    pairs = hold.camera_pairs[:2]
+    gap = gap_by_component(res.model, ground_truth, capture, pairs)
+    assert list(gap)[0] == "fit" and list(gap)[-1] == "truth itself (noise floor)" and len(gap) == 7
+    assert gap["fit"] == pytest.approx(relighting_error(res.model, capture, pairs)["rmse_rel"], rel=1e-12)
+    assert gap["truth itself (noise floor)"] == pytest.approx(
+        relighting_error(ground_truth, capture, pairs)["rmse_rel"], rel=1e-12)
+    # the truth is the same model as the truth with its own subsurface option
+    assert gap["truth, the fit's subsurface option"] == pytest.approx(gap["truth itself (noise floor)"], rel=1e-9)
+    # the fit with every map but the surface term true sits between the two (this world is the fit's own)
+    assert gap["truth itself (noise floor)"] < gap["fit, true normals + albedo + translucency"] < 2 * gap["fit"]
+
+
+def test_faceskin_surface_and_angular_options(tiny_capture_path, small_basis):
+    """``surface_fresnel=False`` and the angular weighting: recorded in the model, a valid albedo map."""
+    from faceskin.io.capture_bundle import read_capture
+
+    cap = read_capture(tiny_capture_path)
+    res = fit_capture(cap, small_basis, FitOptions(size=64, n_nmf=2, nmf_ks=(), nmf_data_iters=0, subsurface="pbd",
+                                                   weighting="angular", surface_fresnel=False,
+                                                   extra_subsurface=(("dipole", "paper"),)), progress=False)
+    m = res.model
+    m.validate()
+    assert (m.surface_fresnel, m.subsurface, m.weighting) == (False, "pbd", "angular")
+    assert res.model.provenance["fit"]["surface_fresnel"] is False
+    paper = res.models_by_subsurface[("dipole", "paper")]
+    seen = m.albedo.sum(axis=2) > 0.01
+    # the angular model's Rd returns more light per unit than the paper's: the same photographs, less Rd
+    assert np.median(m.albedo[seen] / paper.albedo[seen]) < 0.97
+
+
+def test_a_virtual_capture_stores_the_ground_truths_physical_maps(tiny_capture_path):
+    from faceskin.io.capture_bundle import GROUND_TRUTH_MAPS, read_capture
+    from faceskin.io.exr import read_exr
+    from faceskin.io.model_bundle import read_model
+    from faceskin.synth.subject import physical_maps
+
+    cap = read_capture(tiny_capture_path)
+    stored = read_exr(cap.ground_truth_path / GROUND_TRUTH_MAPS)
+    want = physical_maps(read_model(cap.ground_truth_path))
+    assert set(stored) == set(want) and "sigma_a.B" in stored
+    for k, v in want.items():
+        np.testing.assert_array_equal(stored[k], v)

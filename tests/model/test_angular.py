@@ -90,3 +90,16 @@ def test_a_damaged_table_names_the_file(tmp_path):
     np.savez(bad, rho=np.array([0.5]))
     with pytest.raises(FileFormatError, match="bad.npz"):
         angular.load_table(bad)
+
+
+def test_sample_factors_are_gain_times_exit_shape():
+    rng = np.random.default_rng(4)
+    alpha = rng.uniform(0.5, 0.999, (7, 3))
+    index = rng.integers(0, 7, 500)
+    ci, co = rng.uniform(-0.1, 1.0, 500), rng.uniform(-0.1, 1.0, 500)
+    got = angular.sample_factors(alpha, index, ci, co)
+    a = alpha[index]
+    want = angular.incidence_gain(a, np.clip(ci, 0, 1)[:, None]) * angular.exit_shape(a, np.clip(co, 0, 1)[:, None])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    with pytest.raises(InputError, match="index"):
+        angular.sample_factors(alpha, index + 7, ci, co)

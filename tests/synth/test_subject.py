@@ -154,3 +154,39 @@ def test_transport_subject_holds_the_true_diffuse_reflectance(subject, basis):
     t.validate()
     with pytest.raises(InputError, match="subsurface"):
         make_subject(Traits(31, "male", "caucasian"), size=16, basis=basis, resolution_mm=5.0, subsurface="pbd")
+
+
+def test_physical_maps_of_the_honest_world():
+    """The transport subject's coefficients reproduce its maps; the oil maps invert ``oil_weights``."""
+    from faceskin.model import bssrdf
+    from faceskin.synth.subject import physical_maps
+    from faceskin.synth.surface import oil_weights
+
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, subsurface="transport",
+                     surface="oil")
+    p = physical_maps(m)
+    chart = m.albedo[..., 0] > 0
+    ssp = np.stack([p[f"sigma_s_prime.{c}"] for c in "RGB"], -1)[chart].astype(np.float64)
+    sa = np.stack([p[f"sigma_a.{c}"] for c in "RGB"], -1)[chart].astype(np.float64)
+    # transport's total of those coefficients is the albedo map; 1 / sigma_tr the translucency map
+    rd = bssrdf.get("transport").total_reflectance(ssp / (ssp + sa))
+    np.testing.assert_allclose(rd, m.albedo[chart], rtol=2e-4)
+    np.testing.assert_allclose(1.0 / np.sqrt(3 * sa * (sa + ssp)), m.translucency[chart], rtol=2e-4)
+    back = oil_weights(p["oil.roughness"][chart], -np.log1p(-p["oil.coverage"][chart]))
+    np.testing.assert_allclose(back, m.coeffs[chart], atol=2e-6)
+
+
+def test_a_basis_surface_subject_conserves_energy_at_every_incidence():
+    """``max_theta Fr(theta) sum_k c_k a_k(theta) <= ENERGY_CAP`` on every texel (finer quadrature than the cap's)."""
+    from faceskin.model.brdf import directional_albedo
+    from faceskin.model.fresnel import fresnel_reflectance
+    from faceskin.synth.subject import ENERGY_CAP
+
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0)
+    theta = np.radians(np.concatenate([np.linspace(0.0, 85.0, 18), [87.0, 88.0, 89.0, 89.5]]))
+    a = directional_albedo(m.basis, theta, n=64)
+    flat = m.coeffs.reshape(-1, m.basis.n_basis).astype(np.float64)
+    albedo = fresnel_reflectance(np.cos(theta), m.eta)[None] * (flat @ a.T)
+    print(f"largest surface albedo {albedo.max():.3f}; capped texels {m.provenance['energy_capped_texels']}")
+    assert albedo.max() <= 0.95  # measured 0.899 with this finer quadrature
+    assert albedo.max() > 0.8 and m.provenance["energy_capped_texels"] > 0

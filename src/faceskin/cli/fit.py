@@ -33,6 +33,9 @@ def fit(
     weighting: str = typer.Option("paper", "--weighting",
                                   help="Directional weighting: paper (Ft Ft / pi) | normalized (pbrt's) | "
                                        "angular (transport's incidence gain and exit shape)"),
+    surface: str = typer.Option("fr-fs", "--surface",
+                                help="Surface term: fr-fs (the paper's Fr(n.wi) fs) | fs (the basis lobes' own "
+                                     "Fresnel only; faceskin's option)"),
     scheduler: str | None = typer.Option(
         None, "--scheduler", metavar="ADDRESS",
         help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "
@@ -54,8 +57,11 @@ def fit(
 
     if not memory_gb > 0:
         raise InputError(f"--memory must be > 0 GB, got {memory_gb}")
+    if surface not in ("fr-fs", "fs"):
+        raise InputError(f"--surface must be fr-fs or fs, got {surface!r}")
     opts = FitOptions(size=size, n_nmf=k or None, space=space, full_basis=full_basis, nmf_points=nmf_points,
-                      memory_limit_bytes=int(memory_gb * 1e9), subsurface=subsurface, weighting=weighting)
+                      memory_limit_bytes=int(memory_gb * 1e9), subsurface=subsurface, weighting=weighting,
+                      surface_fresnel=surface == "fr-fs")
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
         b = load_basis(basis) if basis is not None else cached_default_basis()

@@ -441,7 +441,12 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
         plot_error_curve(res.curve, out / "nmf_curve.png", chosen_k=cfg.n_nmf)
         show = [hold.light_pairs[0], hold.light_pairs[len(hold.light_pairs) // 2], hold.camera_pairs[1]]
         figure11(cap, res.model, show, out / "figure11.png",
-                 title="Figure 11: photographs (held-out lights / camera) and renders of the fitted model")
+                 title="Figure 11: photographs (held-out lights / camera) and renders of the fitted model "
+                       "(the paper's)")
+        best_label = list(models)[1] if len(models) > 1 else None
+        if best_label:
+            figure11(cap, models[best_label], show, out / "figure11_faceskin.png",
+                     title=f"Figure 11 again: {best_label}")
         c0, l0 = hold.camera_pairs[2]
         figure_components(res.model, cap.rig.cameras[c0], cap.rig.lights[l0], out / "figure12.png",
                           title="Figure 12: components of the fitted model (held-out camera)")
@@ -482,7 +487,9 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                + "<h3>Recovery against the ground truth</h3>" + _recovery_html(rows)
                + f"<h3>Relighting error by component ({len(gap_pairs)} of the held-out pairs)</h3>"
                + _gap_html(gap_rows, list(gaps))
-               + _img(out / "figure11.png", "Figure 11", out) + _img(out / "figure12.png", "Figure 12", out)
+               + _img(out / "figure11.png", "Figure 11", out)
+               + (_img(out / "figure11_faceskin.png", "Figure 11, faceskin's option", out) if best_label else "")
+               + _img(out / "figure12.png", "Figure 12", out)
                + _img(out / "figure7.png", "Figure 7 (the models share the main model's albedo and normal maps: "
                       "only the surface term differs)", out)
                + _img(out / "nmf_curve.png", "Figure 15: NMF reconstruction error against k", out, 520)

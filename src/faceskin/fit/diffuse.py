@@ -91,6 +91,8 @@ __all__ = [
     "diffuse_factor",
     "estimate_albedo",
     "interface_reflection",
+    "model_units",
+    "paper_units",
     "refine_albedo",
 ]
 
@@ -539,7 +541,34 @@ def diffuse_factor(tile: LumitexelTile, albedo: AlbedoResult, subsurface: str, w
     alpha = np.full(rd.shape, 0.9)
     alpha[finite] = model.reduced_albedo_from_rd(np.clip(rd[finite], 0.0, top), eta)
     js = tile.sample_surfel
-    ci = np.clip(np.einsum("ij,ij->i", tile.wi, nrm[js]), 0.0, 1.0)
-    co = np.clip(np.einsum("ij,ij->i", tile.wo, nrm[js]), 0.0, 1.0)
-    a = alpha[js]
-    return scale * angular.incidence_gain(a, ci[:, None], eta) * angular.exit_shape(a, co[:, None], eta)
+    ci = np.einsum("ij,ij->i", tile.wi, nrm[js])
+    co = np.einsum("ij,ij->i", tile.wo, nrm[js])
+    return scale * angular.sample_factors(alpha, js, ci, co, eta)
+
+
+def model_units(rd, subsurface: str, weighting: str, eta: float = ETA_SKIN) -> np.ndarray:
+    """The ``Rd`` of a model with ``weighting`` from an estimate under the paper's (the albedo estimates' units).
+
+    The estimates see ``W Rd`` with the paper's ``W = Ft Ft / pi``: under the
+    normalised weighting the same light is ``(1 - F_dr,ext)`` times the
+    ``Rd``; under the angular one also the incidence gain's hemispherical
+    mean, to first order (:func:`faceskin.model.bssrdf.angular_albedo`).
+    Non-finite rows stay so. The inverse of :func:`paper_units`.
+    """
+    out = np.array(rd, dtype=np.float64) / bssrdf.weighting_scale(eta, weighting)
+    if weighting == "angular":
+        finite = np.isfinite(out).all(axis=-1)
+        out[finite] = bssrdf.angular_albedo(out[finite], subsurface, eta)
+    return out
+
+
+def paper_units(rd, subsurface: str, weighting: str, eta: float = ETA_SKIN) -> np.ndarray:
+    """A model's ``Rd`` as the paper's weighting sees the same light (the inverse of :func:`model_units`)."""
+    out = np.array(rd, dtype=np.float64) * bssrdf.weighting_scale(eta, weighting)
+    if weighting == "angular":
+        finite = np.isfinite(out).all(axis=-1)
+        model = bssrdf.get(subsurface)
+        top = 0.999 * float(model.total_reflectance(1.0, eta))
+        rd_m = np.clip(np.asarray(rd, dtype=np.float64)[finite], 0.0, top)
+        out[finite] *= angular.mean_incidence_gain(model.reduced_albedo_from_rd(rd_m, eta), eta)
+    return out

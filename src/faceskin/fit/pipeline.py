@@ -57,7 +57,8 @@ from faceskin._progress import StageLog
 from faceskin.errors import InputError
 from faceskin.fit import basis as nmf_mod
 from faceskin.fit.bake import bake_maps, flag_lumitexels, surface_albedo
-from faceskin.fit.diffuse import diffuse_factor, estimate_albedo, interface_reflection, refine_albedo
+from faceskin.fit.diffuse import (diffuse_factor, estimate_albedo, interface_reflection, model_units, paper_units,
+                                  refine_albedo)
 from faceskin.fit.distributed import map_tiles
 from faceskin.fit.lumitexels import extract_lumitexels, texture_surfels
 from faceskin.model.lumitexel import LumitexelTile
@@ -65,7 +66,7 @@ from faceskin.fit.normals import estimate_normals, refine_normals
 from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_systems
 from faceskin.fit.translucency import estimate_translucency
 from faceskin.io.capture_bundle import CaptureBundle
-from faceskin.model import angular, bssrdf
+from faceskin.model import bssrdf
 from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel, surface_brdf
@@ -307,31 +308,6 @@ def _parts(tile, albedo, opts):
         yield part, _albedo_rows(albedo, s_), s_
 
 
-def _model_albedo(alb, opts, eta):
-    """The albedo in the ``"angular"`` model's units (its ``Rd``) from the paper's, which the estimates are in.
-
-    The inverse of :func:`_paper_units`; other weightings: ``alb`` itself
-    (their factor is a constant, which the albedo map absorbs at the end).
-    """
-    if opts.weighting != "angular":
-        return alb
-    rd = np.array(alb.rd, dtype=np.float64) / bssrdf.weighting_scale(eta, opts.weighting)
-    finite = np.isfinite(rd).all(axis=1)
-    rd[finite] = bssrdf.angular_albedo(rd[finite], opts.subsurface, eta)
-    return replace(alb, rd=rd)
-
-
-def _paper_units(rd, opts, eta):
-    """An ``"angular"`` model's ``Rd`` as the paper's weighting would see it (first order; :func:`_model_albedo`)."""
-    out = np.array(rd, dtype=np.float64)
-    finite = np.isfinite(out).all(axis=1)
-    model = bssrdf.get(opts.subsurface)
-    top = 0.999 * float(model.total_reflectance(1.0, eta))
-    alpha = model.reduced_albedo_from_rd(np.clip(out[finite], 0.0, top), eta)
-    out[finite] *= angular.mean_incidence_gain(alpha, eta) * bssrdf.weighting_scale(eta, opts.weighting)
-    return out
-
-
 def _interface(part, alb, opts, eta):
     """The interface reflection of a tile under the fitted model's weighting: ``(ir, albedo, factor)``.
 
@@ -342,7 +318,7 @@ def _interface(part, alb, opts, eta):
     """
     if opts.weighting != "angular":
         return interface_reflection(part, alb), alb, None
-    alb_m = _model_albedo(alb, opts, eta)
+    alb_m = replace(alb, rd=model_units(alb.rd, opts.subsurface, opts.weighting, eta))
     g = diffuse_factor(part, alb_m, opts.subsurface, opts.weighting)
     return interface_reflection(part, alb_m, diffuse_factor=g), alb_m, g
 
@@ -452,7 +428,8 @@ def _nmf_tile(tile, albedo, nmf_set, opts, eta, refine=False):
             rd_out[s_] = refine_albedo(part, alb, s_cos)
         else:  # in the model's units under its own weighting, kept in the paper's as the pipeline's maps are
             g = diffuse_factor(part, alb_m, opts.subsurface, opts.weighting)
-            rd_out[s_] = _paper_units(refine_albedo(part, alb_m, s_cos, diffuse_factor=g), opts, eta)
+            rd_out[s_] = paper_units(refine_albedo(part, alb_m, s_cos, diffuse_factor=g), opts.subsurface,
+                                     opts.weighting, eta)
     return [_fit_summary(LumitexelFit.concatenate(acc)) for acc in per_basis], rd_out, n_out
 
 
@@ -709,11 +686,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
 
     def albedo_map(name: str, weighting: str, subsurface: str) -> np.ndarray:
         # the albedo estimates see W Rd: under another weighting than the paper's the same light is another Rd
-        scale = bssrdf.weighting_scale(eta, weighting)
-        a = maps[name] if scale == 1.0 else maps[name] / scale
-        if weighting == "angular":  # and the dome's lights raise it by the incidence gain's mean, to first order
-            a = bssrdf.angular_albedo(a, subsurface, eta)
-        return np.clip(a, 1e-4, 0.999).astype(np.float32)
+        return np.clip(model_units(maps[name], subsurface, weighting, eta), 1e-4, 0.999).astype(np.float32)
 
     def translucency_map(subsurface: str) -> np.ndarray:
         key = "translucency" if subsurface == opts.subsurface else f"translucency_{subsurface}"

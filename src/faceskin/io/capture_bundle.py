@@ -11,7 +11,10 @@ Layout (ARCHITECTURE.md "On-disk bundles")::
                                   more digits beyond 99 / 999), channels R, G, B
       sensor.json                 contact-sensor profiles (below)
       ground_truth/               synthetic captures only: the SkinModel bundle
-                                  that made it (faceskin.io.model_bundle)
+                                  that made it (faceskin.io.model_bundle), and
+        physical.exr              its physical parameter maps, named channels
+                                  (``ground_truth_maps``: e.g. sigma_s_prime.R,
+                                  sigma_a.G in mm^-1, oil.roughness)
 
 ``sensor.json``::
 
@@ -50,7 +53,7 @@ import numpy as np
 from faceskin.errors import CalibrationError, FileFormatError, InputError, MissingFileError
 from faceskin.io.atomic import atomic_dir, is_temp_name, recover
 from faceskin.io.manifest import ManifestFields, check_schema, read_json, write_json
-from faceskin.io.exr import EXR_COMPRESSIONS, read_exr_info, read_rgb, write_rgb
+from faceskin.io.exr import EXR_COMPRESSIONS, read_exr_info, read_rgb, write_exr, write_rgb
 from faceskin.io.mesh import read_mesh, write_mesh
 from faceskin.io.model_bundle import MODEL_MANIFEST, write_model
 from faceskin.io.rig_json import rig_from_dict, rig_json_text, validate_rig
@@ -59,6 +62,7 @@ from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 
 __all__ = [
+    "GROUND_TRUTH_MAPS",
     "SENSOR_LOCATIONS",
     "SensorProfile",
     "CaptureBundle",
@@ -76,6 +80,7 @@ MESH_FILE = "mesh.ply"
 SENSOR_FILE = "sensor.json"
 IMAGES_DIR = "images"
 GROUND_TRUTH_DIR = "ground_truth"
+GROUND_TRUTH_MAPS = "physical.exr"
 SENSOR_FORMAT = "faceskin.sensor"
 SENSOR_SCHEMA_VERSION = 1
 SENSOR_LOCATIONS = ("forehead", "cheek", "chin")  # where the paper measures (PAPER.md §5)
@@ -418,6 +423,8 @@ class CaptureWriter:
     sensor : sequence of SensorProfile, keyword-only
     ground_truth : SkinModel or path of a model bundle, optional, keyword-only
         Written (a SkinModel) or copied (a bundle directory) to ``ground_truth/``.
+    ground_truth_maps : dict of (H, W) arrays, optional, keyword-only
+        Named maps written beside it as ``ground_truth/physical.exr`` (float32).
     metadata : dict, keyword-only
         The capture's metadata (stored in rig.json under ``capture``).
     half : bool, keyword-only
@@ -443,6 +450,7 @@ class CaptureWriter:
         *,
         sensor: Sequence[SensorProfile] = (),
         ground_truth: SkinModel | str | os.PathLike | None = None,
+        ground_truth_maps: dict | None = None,
         metadata: dict | None = None,
         half: bool = False,
         compression: str = "piz",
@@ -472,6 +480,9 @@ class CaptureWriter:
                 raise MissingFileError(gt / MODEL_MANIFEST, "ground truth is not a complete model bundle")
             ground_truth = gt
         self.ground_truth = ground_truth
+        self.ground_truth_maps = dict(ground_truth_maps or {})
+        if self.ground_truth_maps and ground_truth is None:
+            raise InputError(f"{self.path}: ground_truth_maps need a ground truth")
         self.half = bool(half)
         self.durable = bool(durable)
         self._cm = None
@@ -490,6 +501,9 @@ class CaptureWriter:
                 write_model(self._tmp / GROUND_TRUTH_DIR, self.ground_truth)
             elif self.ground_truth is not None:
                 shutil.copytree(self.ground_truth, self._tmp / GROUND_TRUTH_DIR, symlinks=False)
+            if self.ground_truth_maps:
+                write_exr(self._tmp / GROUND_TRUTH_DIR / GROUND_TRUTH_MAPS,
+                          {k: np.asarray(v, dtype=np.float32) for k, v in self.ground_truth_maps.items()})
         except BaseException as exc:
             self._cm.__exit__(type(exc), exc, exc.__traceback__)
             self._tmp = None

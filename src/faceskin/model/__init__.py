@@ -20,7 +20,7 @@ Modules with public names (imported on first use):
 from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    'angular': ('ANGULAR_TABLE', 'AngularTable', 'exit_shape', 'incidence_gain', 'load_table', 'mean_incidence_gain'),
+    'angular': ('ANGULAR_TABLE', 'AngularTable', 'exit_shape', 'incidence_gain', 'load_table', 'mean_incidence_gain', 'sample_factors'),
     'brdf': ('BRDFBasis', 'INTERPOLATIONS', 'SPACES', 'as_directions', 'directional_albedo', 'disk_filter', 'halfvector_quadrature', 'hemisphere_quadrature'),
     'bssrdf': ('ClassicalDipole', 'PhotonBeamDiffusion', 'ProfileTable', 'SubsurfaceModel', 'TRANSPORT_TABLE', 'TabulatedTransport', 'WEIGHTINGS', 'angular_albedo', 'check_weighting', 'directional_weight', 'transport_decay_rate', 'weighting_scale'),
     'checks': ('as_real', 'broadcast', 'finite', 'nonnegative', 'nonnegative_scalar', 'open_unit', 'options_with', 'positive'),

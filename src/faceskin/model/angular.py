@@ -42,6 +42,7 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from faceskin.errors import FileFormatError, InputError
@@ -49,7 +50,8 @@ from faceskin.model import dipole
 from faceskin.model.checks import as_real
 from faceskin.model.fresnel import ETA_SKIN, fresnel_transmittance
 
-__all__ = ["ANGULAR_TABLE", "AngularTable", "exit_shape", "incidence_gain", "load_table", "mean_incidence_gain"]
+__all__ = ["ANGULAR_TABLE", "AngularTable", "exit_shape", "incidence_gain", "load_table", "mean_incidence_gain",
+           "sample_factors"]
 
 ANGULAR_TABLE = Path(__file__).with_name("data") / "transport_angular_eta1.3.npz"
 """The shipped angular Monte Carlo table (``python -m faceskin.synth.transport OUT --angular`` writes it)."""
@@ -185,3 +187,48 @@ def mean_incidence_gain(alpha_prime, eta=ETA_SKIN) -> np.ndarray:
     t = _table(eta)
     r0, r1, f = _albedo_weights(t, ap)
     return (1.0 - f) * t.mean_gain[r0] + f * t.mean_gain[r1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _factors_kernel(gain_rows, exit_rows, cos_nodes, index, cos_i, cos_o, out):  # pragma: no cover - numba kernel
+    """``out[q, k] = a_jk(cos_i[q]) b_jk(cos_o[q])``, ``j = index[q]``: the rows already interpolated in albedo."""
+    m = cos_nodes.shape[0]
+    for q in range(index.shape[0]):
+        j = index[q]
+        mu = min(max(cos_i[q], cos_nodes[0]), 1.0)
+        t = 0
+        while t < m - 2 and cos_nodes[t + 1] < mu:
+            t += 1
+        u = (mu - cos_nodes[t]) / (cos_nodes[t + 1] - cos_nodes[t])
+        mo = min(max(cos_o[q], 0.0), 1.0)
+        for k in range(3):
+            a = (1.0 - u) * gain_rows[j, k, t] + u * gain_rows[j, k, t + 1]
+            b = exit_rows[j, k, 0] + mo * (exit_rows[j, k, 1] + mo * exit_rows[j, k, 2])
+            out[q, k] = a * b
+
+
+def sample_factors(alpha_prime, index, cos_i, cos_o, eta=ETA_SKIN) -> np.ndarray:
+    """``a(alpha'_j, cos_i) b(alpha'_j, cos_o)`` (M, 3) for samples ``q`` of points ``j = index[q]``.
+
+    ``alpha_prime`` (n, 3) per point and channel; the same values as
+    :func:`incidence_gain` times :func:`exit_shape`, with the albedo
+    interpolation done once per point (a lumitexel's many samples share it).
+    """
+    ap = dipole.check_alpha_prime(alpha_prime)
+    if ap.ndim != 2 or ap.shape[1] != 3:
+        raise InputError(f"alpha_prime must have shape (n, 3), got {ap.shape}")
+    idx = np.ascontiguousarray(index, dtype=np.int64)
+    ci = np.ascontiguousarray(cos_i, dtype=np.float64)
+    co = np.ascontiguousarray(cos_o, dtype=np.float64)
+    if not (idx.shape == ci.shape == co.shape and idx.ndim == 1):
+        raise InputError("index, cos_i and cos_o must be one-dimensional and of one length")
+    if idx.size and (idx.min() < 0 or idx.max() >= ap.shape[0]):
+        raise InputError(f"index must lie in [0, {ap.shape[0]})")
+    t = _table(eta)
+    r0, r1, f = _albedo_weights(t, ap)
+    gain_rows = (1.0 - f)[..., None] * t.gain[r0] + f[..., None] * t.gain[r1]
+    exit_rows = (1.0 - f)[..., None] * t.exit_coeffs[r0] + f[..., None] * t.exit_coeffs[r1]
+    out = np.empty((idx.size, 3))
+    _factors_kernel(np.ascontiguousarray(gain_rows), np.ascontiguousarray(exit_rows),
+                    np.ascontiguousarray(t.cos_i), idx, ci, co, out)
+    return out

@@ -37,6 +37,7 @@ from faceskin.model.calibration import Rig
 from faceskin.model.skin import SkinModel
 from faceskin.model.texture import sample_bilinear
 from faceskin.render.renderer import Renderer, RenderOptions
+from faceskin.synth.subject import physical_maps
 from faceskin.synth.sensor import FIBRE_CORE_MM, FIBRE_DISTANCES_MM, ImagerModel, contact_profile, photograph
 
 SENSOR_NOISE = 0.01  # relative, per fibre reading (HDR of 23 bracketed exposures)
@@ -105,7 +106,8 @@ def virtual_capture(
     Parameters
     ----------
     model : SkinModel
-        Ground truth (written to ``ground_truth/``).
+        Ground truth (written to ``ground_truth/``, with its physical parameter maps,
+        :func:`faceskin.synth.subject.physical_maps`).
     rig : Rig
         Cameras and lights (mm). ``rig.full_well`` is set to the imager's
         saturation radiance and ``rig.exposures`` to its exposures.
@@ -142,7 +144,8 @@ def virtual_capture(
     imager_meta["exposures"] = list(imager.exposures)
     meta = {"seed": int(seed), "subsurface": options.subsurface, "imager": imager_meta}
     n_workers = max(1, min(4, os.cpu_count() or 1))
-    with CaptureWriter(out, rig, model.mesh, sensor=profiles, ground_truth=model, metadata=meta, half=half) as writer:
+    with CaptureWriter(out, rig, model.mesh, sensor=profiles, ground_truth=model, ground_truth_maps=physical_maps(model),
+                       metadata=meta, half=half) as writer:
         with progress_bar("capture: lights", len(rig.lights), progress) as bar:
 
             def develop(ci, li, radiance):

@@ -31,16 +31,16 @@ from faceskin.geometry.parameterize import parameterize
 from faceskin.geometry.topology import check_mesh
 from faceskin.io.basis_cache import cached_default_basis
 from faceskin.model import bssrdf, dipole
-from faceskin.model.brdf import BRDFBasis
-from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact
+from faceskin.model.brdf import BRDFBasis, directional_albedo
+from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact, fresnel_reflectance
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import FaceLandmarks, find_landmarks, procedural_face
-from faceskin.synth.surface import oil_basis, oil_weights
+from faceskin.synth.surface import OIL_ROUGHNESS, oil_basis, oil_weights
 from faceskin.synth.maps import ground_truth_maps
 from faceskin.synth.traits import Traits
 
-__all__ = ["SENSOR_SITES", "make_subject", "read_color_map", "sensor_sites"]
+__all__ = ["ENERGY_CAP", "SENSOR_SITES", "make_subject", "physical_maps", "read_color_map", "sensor_sites"]
 
 SENSOR_SITES = {"forehead": "forehead", "cheek": "cheek_left", "below_chin": "below_chin"}
 """Contact-sensor sites (PAPER.md §5) and the landmark each sits on (the subject's left cheek)."""
@@ -201,7 +201,8 @@ def make_subject(
         # by Fr(eta, 1) instead matches at normal incidence but makes grazing highlights ~3.6x too strong.)
         fr_mean = float(diffuse_fresnel_reflectance_exact(eta, inside=False))
         provenance["coefficient_scale"] = 1.0 / fr_mean
-        coeffs = (maps.coeffs / np.float32(fr_mean)).astype(np.float32)
+        coeffs, n_capped = _energy_capped(maps.coeffs / np.float32(fr_mean), basis, eta)
+        provenance["energy_capped_texels"] = n_capped
     albedo, weighting = maps.albedo, "paper"
     if subsurface == "transport":
         albedo, weighting = _transport_albedo(maps.albedo, eta), "angular"
@@ -222,6 +223,27 @@ def make_subject(
     )
 
 
+ENERGY_CAP = 0.9
+"""Largest directional albedo ``max_theta ∫ Fr fs cos`` of a basis-surface subject's texel (the fit's bound is 1)."""
+
+
+def _energy_capped(coeffs: np.ndarray, basis: BRDFBasis, eta: float) -> tuple[np.ndarray, int]:
+    """The coefficients scaled per texel so that ``Fr fs`` reflects at most :data:`ENERGY_CAP` at every incidence.
+
+    ``∫ Fr(eta, n.wi) fs cos dω_o = Fr(theta_i) sum_k c_k a_k(theta_i)`` with the
+    lobes' directional albedos ``a_k`` (half-vector quadrature, 48 x 96, at 25
+    incidences up to 89.5°). Returns the coefficients (float32) and how many
+    texels were scaled down.
+    """
+    theta = np.radians(np.concatenate([np.linspace(0.0, 88.0, 23), [89.0, 89.5]]))
+    a = directional_albedo(basis, theta, n=48)  # (25, K)
+    flat = coeffs.reshape(-1, coeffs.shape[-1]).astype(np.float64)
+    peak = (fresnel_reflectance(np.cos(theta), eta)[None] * (flat @ a.T)).max(axis=1)
+    scale = np.where(peak > ENERGY_CAP, ENERGY_CAP / np.maximum(peak, 1e-30), 1.0)
+    out = (flat * scale[:, None]).reshape(coeffs.shape).astype(np.float32)
+    return out, int((scale < 1.0).sum())
+
+
 def _transport_albedo(rd_dipole: np.ndarray, eta: float) -> np.ndarray:
     """The true diffuse reflectance of the skin whose dipole albedo is ``rd_dipole``.
 
@@ -231,6 +253,37 @@ def _transport_albedo(rd_dipole: np.ndarray, eta: float) -> np.ndarray:
     """
     alpha_prime = dipole.reduced_albedo_from_rd(np.clip(rd_dipole, 0.0, 0.999), eta)
     return bssrdf.get("transport").total_reflectance(alpha_prime, eta).astype(np.float32)
+
+
+def physical_maps(model: SkinModel) -> dict[str, np.ndarray]:
+    """A subject's physical parameter maps, as named (H, W) float32 channels (``ground_truth/physical.exr``).
+
+    ``sigma_s_prime.R/G/B`` and ``sigma_a.R/G/B`` (mm^-1): the coefficients its
+    albedo and translucency maps stand for under its own subsurface model
+    (:meth:`faceskin.model.bssrdf.SubsurfaceModel.coefficients_from_rd_translucency`;
+    0 outside the chart). With the oil surface also ``oil.roughness`` (GGX
+    ``alpha``), ``oil.coverage`` (the film's fraction) and ``oil.forward`` (the
+    forward lobe's weight), from its coefficients over
+    :func:`faceskin.synth.surface.oil_basis`.
+    """
+    rd, tr = model.albedo.astype(np.float64), model.translucency.astype(np.float64)
+    chart = (rd > 0).all(axis=2) & (tr > 0).all(axis=2)
+    ssp, sa = np.zeros_like(rd), np.zeros_like(rd)
+    sub = bssrdf.get(model.subsurface)
+    top = 0.999 * float(sub.total_reflectance(1.0, model.eta))
+    ssp[chart], sa[chart] = sub.coefficients_from_rd_translucency(np.clip(rd[chart], 1e-6, top), tr[chart], model.eta)
+    out = {f"{name}.{ch}": a[..., k].astype(np.float32) for name, a in (("sigma_s_prime", ssp), ("sigma_a", sa))
+           for k, ch in enumerate("RGB")}
+    if tuple(model.basis.names) == tuple(oil_basis().names):
+        c = model.coeffs.astype(np.float64)
+        ggx = c[..., :len(OIL_ROUGHNESS)]
+        coverage = ggx.sum(axis=2)
+        log_a = np.log(np.asarray(OIL_ROUGHNESS))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rough = np.exp(np.where(coverage > 0, (ggx * log_a).sum(axis=2) / coverage, log_a[0]))
+        out.update({"oil.roughness": rough.astype(np.float32), "oil.coverage": coverage.astype(np.float32),
+                    "oil.forward": c[..., -1].astype(np.float32)})
+    return out
 
 
 def sensor_sites(model_or_landmarks) -> dict[str, tuple[np.ndarray, np.ndarray]]:
