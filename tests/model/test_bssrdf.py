@@ -154,3 +154,16 @@ def test_tabulated_transport_reproduces_the_random_walk(transport, channel, reco
 def test_tabulated_transport_is_for_its_eta():
     with pytest.raises(InputError, match="eta = 1.3"):
         bssrdf.get("transport").total_reflectance(0.9, 1.4)
+
+
+@pytest.mark.parametrize("rho", [0.861, 0.93])
+def test_tabulated_transport_far_field_matches_a_fresh_walk(rho):
+    """The table's far field (rings beyond its well-sampled ones) against 4M new paths, 12-24 mean free paths.
+
+    Measured: within -1 to +6.5 % (the new walk's ring holds ~400 paths' weight); tolerance 15 %. The
+    dipole's far-field shape, used before, left it 17-25 % low here.
+    """
+    t = simulate_beam(rho, n_paths=4_000_000, seed=33, radius_edges=np.array([6.0, 12.0, 24.0]))
+    x = np.geomspace(12.0, 24.0, 2000)
+    table = simpson(2 * np.pi * x * x * bssrdf.get("transport").profile(x, rho, 1.0 - rho), x=np.log(x))
+    assert table == pytest.approx(t.ring_fraction[1], rel=0.15)

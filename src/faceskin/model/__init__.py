@@ -15,6 +15,7 @@ Modules with public names (imported on first use):
 * :mod:`~faceskin.model.lumitexel`
 * :mod:`~faceskin.model.skin`
 * :mod:`~faceskin.model.surfels`
+* :mod:`~faceskin.model.tables`
 """
 
 from faceskin._lazy import lazy_exports
@@ -33,4 +34,5 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'lumitexel': ('COUNT_FIELDS', 'LumitexelCounts', 'LumitexelTile'),
     'skin': ('MapSamples', 'Parameter', 'SCHEMA_VERSION', 'SkinModel', 'local_frame', 'surface_brdf', 'surface_brdf_scalar', 'to_local'),
     'surfels': ('SurfelSet', 'Surfels'),
+    'tables': ('read_table',),
 })

@@ -49,6 +49,7 @@ from faceskin.errors import FileFormatError, InputError
 from faceskin.model import dipole
 from faceskin.model.checks import as_real
 from faceskin.model.fresnel import ETA_SKIN, fresnel_transmittance
+from faceskin.model.tables import read_table
 
 __all__ = ["ANGULAR_TABLE", "AngularTable", "exit_shape", "incidence_gain", "load_table", "mean_incidence_gain",
            "sample_factors"]
@@ -103,16 +104,9 @@ def _exit_coefficients(edges: np.ndarray, fraction: np.ndarray, eta: float) -> n
 def load_table(path=ANGULAR_TABLE) -> AngularTable:
     """The angular table at ``path``; FileFormatError naming the file if it is not one."""
     path = str(path)
-    try:
-        with np.load(path) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(path, f"not a readable angular transport table: {exc}") from None
-    try:
-        rho, cos_i, total, edges, frac = d["rho"], d["cos_i"], d["total"], d["cos_edges"], d["angle_fraction"]
-        eta = float(d["eta"])
-    except KeyError as exc:
-        raise FileFormatError(path, f"angular transport table lacks {exc}") from None
+    d = read_table(path, "angular transport table", ("rho", "cos_i", "total", "cos_edges", "angle_fraction", "eta"))
+    rho, cos_i, total, edges, frac = d["rho"], d["cos_i"], d["total"], d["cos_edges"], d["angle_fraction"]
+    eta = float(d["eta"])
     if (total.shape != (rho.size, cos_i.size) or frac.shape != (rho.size, edges.size - 1) or cos_i[-1] != 1.0
             or np.any(np.diff(rho) <= 0) or np.any(np.diff(cos_i) <= 0) or not np.all(total > 0)):
         raise FileFormatError(path, "angular transport table: inconsistent shapes or values")

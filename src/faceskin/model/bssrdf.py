@@ -74,6 +74,7 @@ from faceskin.model.fresnel import (
     fresnel_moment,
     fresnel_transmittance,
 )
+from faceskin.model.tables import read_table
 
 __all__ = [
     "WEIGHTINGS",
@@ -384,7 +385,7 @@ _TAIL_FIT_RINGS = 3
 
 
 def _with_tail(rho: np.ndarray, centres: np.ndarray, rd: np.ndarray, ring_fraction: np.ndarray,
-               n_paths: float) -> np.ndarray:
+               n_paths) -> np.ndarray:
     """Rings beyond the well-sampled ones replaced by the far field ``C exp(-kappa r) / r^(3/2)``.
 
     Transport's exact decay rate ``kappa`` (:func:`transport_decay_rate`); the
@@ -398,7 +399,7 @@ def _with_tail(rho: np.ndarray, centres: np.ndarray, rd: np.ndarray, ring_fracti
     out = rd.copy()
     kappa = transport_decay_rate(rho)
     for i in range(rho.size):
-        good = np.flatnonzero(ring_fraction[i] * n_paths >= _TAIL_MIN_COUNT)
+        good = np.flatnonzero(ring_fraction[i] * n_paths[i] >= _TAIL_MIN_COUNT)
         if good.size < _TAIL_FIT_RINGS or good[-1] == rd.shape[1] - 1:
             continue
         last = good[-1]
@@ -415,22 +416,16 @@ TRANSPORT_TABLE = Path(__file__).with_name("data") / "transport_eta1.3.npz"
 @functools.lru_cache(maxsize=2)
 def _transport_table(path: str) -> tuple[ProfileTable, float]:
     """The ring table as a :class:`ProfileTable` (ring averages at the rings' geometric centres) and its eta."""
-    try:
-        with np.load(path) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(path, f"not a readable transport table: {exc}") from None
-    try:
-        rho, edges, rings, total = d["rho"], d["radius_edges"], d["ring_fraction"], d["total"]
-        eta = float(d["eta"])
-    except KeyError as exc:
-        raise FileFormatError(path, f"transport table lacks {exc}") from None
+    d = read_table(path, "transport table", ("rho", "radius_edges", "ring_fraction", "total", "eta"))
+    rho, edges, rings, total = d["rho"], d["radius_edges"], d["ring_fraction"], d["total"]
+    eta = float(d["eta"])
     if edges[0] != 0.0 or rings.shape != (rho.size, edges.size - 1) or total.shape != rho.shape:
         raise FileFormatError(path, "transport table: inconsistent shapes")
     lo, hi = edges[1:-1], edges[2:]  # the geometric rings (the first, [0, edges[1]), holds the core)
     area = math.pi * (hi * hi - lo * lo)
     centres = np.sqrt(lo * hi)
-    rd = _with_tail(rho, centres, rings[:, 1:] / area, rings[:, 1:], float(d.get("n_paths", 1e6)))
+    n_paths = np.broadcast_to(np.asarray(d.get("n_paths", 1e6), dtype=np.float64), rho.shape)  # per albedo
+    rd = _with_tail(rho, centres, rings[:, 1:] / area, rings[:, 1:], n_paths)
     table = ProfileTable(rho=rho, radius=centres, rd=rd, total=total)
     return table, eta
 

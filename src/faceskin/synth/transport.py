@@ -42,7 +42,7 @@ from faceskin.errors import InputError
 from faceskin.model.fresnel import ETA_SKIN, check_eta, fr_dielectric_scalar
 
 __all__ = ["ANGULAR_COS", "ROULETTE_WEIGHT", "TABLE_EDGES", "TABLE_RHO", "TransportTally", "simulate_beam",
-           "tabulate_angular", "tabulate_transport"]
+           "table_paths", "tabulate_angular", "tabulate_transport"]
 
 ROULETTE_WEIGHT = 1e-4
 """Below this weight a path plays Russian roulette (survives with probability 1/10, weight x10)."""
@@ -208,6 +208,15 @@ TABLE_EDGES = np.concatenate([[0.0], np.geomspace(2e-3, 200.0, 81)])
 """Ring edges given to the walk, optical radii; the table's first ring is [0, 0.0023), then 79 geometric rings."""
 
 
+def table_paths(rho, n_paths: int) -> np.ndarray:
+    """Paths per albedo of the radial table: ``n_paths``, up to 16x more below ``rho`` = 0.98.
+
+    A path of a low albedo is short (about ``1 / (1 - rho)`` scatterings), and
+    its far rings are the thinnest: ``n_paths * clip((1 - rho) / 0.02, 1, 16)``.
+    """
+    return (int(n_paths) * np.clip((1.0 - np.asarray(rho, np.float64)) / 0.02, 1.0, 16.0)).astype(np.int64)
+
+
 def tabulate_transport(eta=ETA_SKIN, *, rho=TABLE_RHO, radius_edges=TABLE_EDGES, n_paths: int = 1_000_000,
                        seed: int = 0, workers=None, progress=None) -> dict[str, np.ndarray]:
     """The radial profile and total of a normal beam for each albedo, by :func:`simulate_beam`.
@@ -215,15 +224,17 @@ def tabulate_transport(eta=ETA_SKIN, *, rho=TABLE_RHO, radius_edges=TABLE_EDGES,
     Returns the arrays that :class:`faceskin.model.bssrdf.TabulatedTransport`
     reads: ``rho`` (n,), ``radius_edges`` (m + 1,), ``ring_fraction`` (n, m)
     (per unit entered power), ``total`` (n,), ``total_stderr`` (n,),
-    ``cos_edges`` and ``angle_fraction`` (n, k), ``eta`` and ``n_paths``.
-    ``progress(i, n)`` is called after each albedo.
+    ``cos_edges`` and ``angle_fraction`` (n, k), ``eta`` and ``n_paths`` (n,:
+    :func:`table_paths`). ``progress(i, n)`` is called after each albedo.
     """
     rho = np.asarray(rho, np.float64)
     edges = np.asarray(radius_edges, np.float64)
     walk_edges = edges[1:] if edges[0] == 0.0 else edges  # simulate_beam's first ring holds r < edges[0]
+    paths = table_paths(rho, n_paths)
     rings, totals, errs, angles = [], [], [], []
     for i, p in enumerate(rho):
-        t = simulate_beam(float(p), eta, n_paths=n_paths, seed=seed + i, radius_edges=walk_edges, workers=workers)
+        t = simulate_beam(float(p), eta, n_paths=int(paths[i]), seed=seed + i, radius_edges=walk_edges,
+                          workers=workers)
         rings.append(t.ring_fraction)
         totals.append(t.total)
         errs.append(t.total_stderr)
@@ -234,7 +245,7 @@ def tabulate_transport(eta=ETA_SKIN, *, rho=TABLE_RHO, radius_edges=TABLE_EDGES,
     return {"rho": rho, "radius_edges": np.concatenate([[0.0], walk_edges[1:]]), "ring_fraction": np.array(rings),
             "total": np.array(totals), "total_stderr": np.array(errs), "cos_edges": np.linspace(0.0, 1.0, 17),
             "angle_fraction": np.array(angles), "eta": np.float64(float(check_eta(eta))),
-            "n_paths": np.int64(n_paths)}
+            "n_paths": paths}
 
 
 ANGULAR_COS = np.array([0.05, 0.12, 0.2, 0.3, 0.42, 0.56, 0.72, 0.87, 1.0])
