@@ -15,6 +15,7 @@ Modules with public names (imported on first use):
 * :mod:`~faceskin.fit.normal_equations`
 * :mod:`~faceskin.fit.normals`
 * :mod:`~faceskin.fit.pipeline`
+* :mod:`~faceskin.fit.tiles`
 * :mod:`~faceskin.fit.specular`
 * :mod:`~faceskin.fit.translucency`
 """
@@ -35,6 +36,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'normal_equations': ('COND_MAX', 'DEP_TOL', 'chol_append', 'chol_rebuild', 'chol_solve', 'condition_estimate', 'csne_step', 'dot', 'gram', 'residual_gradient'),
     'normals': ('METHODS', 'NormalOptions', 'NormalResult', 'OUTLIER_DEG', 'angular_error_deg', 'estimate_normals', 'normals_from_tile', 'refine_normals'),
     'pipeline': ('FULL_BASIS', 'FitOptions', 'FitResult', 'NORMAL_FILLS', 'bake_normals', 'fit_capture', 'subset_capture'),
+    'tiles': ('albedo_rows', 'albedo_slice', 'drop_unphysical', 'fit_summary', 'fit_system', 'full_basis_tile', 'nmf_set', 'nmf_tile', 'parts', 'sample_tile', 'sub_tile', 'surface_eta', 'weighted_interface'),
     'specular': ('LumitexelFit', 'LumitexelSystems', 'fit_lumitexels', 'fit_lumitexels_csr', 'gram_systems', 'iter_fit_lumitexels', 'lumitexel_systems'),
     'translucency': ('FLOOR_RELATIVE', 'SiteFit', 'TranslucencyResult', 'estimate_translucency', 'fit_site', 'interpolate_translucency'),
 })

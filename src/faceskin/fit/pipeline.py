@@ -57,19 +57,18 @@ from faceskin._progress import StageLog
 from faceskin.errors import InputError
 from faceskin.fit import basis as nmf_mod
 from faceskin.fit.bake import bake_maps, flag_lumitexels, surface_albedo
-from faceskin.fit.diffuse import (diffuse_factor, estimate_albedo, interface_reflection, model_units, paper_units,
-                                  refine_albedo)
+from faceskin.fit.diffuse import estimate_albedo, model_units
+from faceskin.fit.tiles import (albedo_slice, drop_unphysical, full_basis_tile, nmf_set, nmf_tile, sample_tile,
+                                surface_eta)
 from faceskin.fit.distributed import map_tiles
 from faceskin.fit.lumitexels import extract_lumitexels, texture_surfels
-from faceskin.model.lumitexel import LumitexelTile
-from faceskin.fit.normals import estimate_normals, refine_normals
-from faceskin.fit.specular import LumitexelFit, fit_lumitexels_csr, lumitexel_systems
+from faceskin.fit.normals import estimate_normals
 from faceskin.fit.translucency import estimate_translucency
 from faceskin.io.capture_bundle import CaptureBundle
 from faceskin.model import bssrdf
 from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
-from faceskin.model.skin import SkinModel, surface_brdf
+from faceskin.model.skin import SkinModel
 
 __all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "subset_capture"]
 
@@ -184,11 +183,6 @@ class FitOptions:
     surface_fresnel: bool = True
 
 
-def _surface_eta(opts: FitOptions, eta: float) -> float | None:
-    """The ``eta`` of the surface term's ``Fr(eta, n.wi)`` factor, None without one (``FitOptions.surface_fresnel``)."""
-    return eta if opts.surface_fresnel else None
-
-
 @dataclass
 class FitResult:
     """What :func:`fit_capture` returns.
@@ -288,164 +282,6 @@ def _fit_basis(basis: BRDFBasis, space: str, solid_angle: float) -> BRDFBasis:
 
 
 
-# ------------------------------------------------------------------ per tile ---
-# These run wherever map_tiles sends a tile (this process or a Dask worker): module-level, picklable.
-
-def _albedo_rows(albedo, rows):
-    """The AlbedoResult of some surfels (a slice or an index array into the albedo's rows)."""
-    return replace(albedo, rd=albedo.rd[rows], n_used=albedo.n_used[rows], normal=albedo.normal[rows])
-
-
-def _albedo_slice(albedo, tile):
-    """The AlbedoResult of one tile's surfels (what a worker needs of the whole store's)."""
-    return _albedo_rows(albedo, slice(tile.start, tile.stop))
-
-
-def _parts(tile, albedo, opts):
-    """``(part, its albedo, local slice)`` of a tile in parts of ``chunk_size`` lumitexels (bounded memory)."""
-    for part in tile.parts(opts.chunk_size):
-        s_ = slice(part.start - tile.start, part.stop - tile.start)
-        yield part, _albedo_rows(albedo, s_), s_
-
-
-def _interface(part, alb, opts, eta):
-    """The interface reflection of a tile under the fitted model's weighting: ``(ir, albedo, factor)``.
-
-    The paper's and the normalised weighting subtract ``(Rd / pi) Ft Ft cos_i``
-    with ``alb`` as estimated; the ``"angular"`` one subtracts its own
-    diffuse term (:func:`faceskin.fit.diffuse.diffuse_factor`), with ``alb``
-    in its units (returned, with the factor, for :func:`refine_albedo`).
-    """
-    if opts.weighting != "angular":
-        return interface_reflection(part, alb), alb, None
-    alb_m = replace(alb, rd=model_units(alb.rd, opts.subsurface, opts.weighting, eta))
-    g = diffuse_factor(part, alb_m, opts.subsurface, opts.weighting)
-    return interface_reflection(part, alb_m, diffuse_factor=g), alb_m, g
-
-
-def _fit_system(ir, fit_basis, opts, eta, gram=False):
-    """The NNLS of the interface reflection ``ir`` over ``fit_basis`` (PAPER.md §4; :func:`fit_lumitexels_csr`)."""
-    return fit_lumitexels_csr(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, fit_basis, valid=ir.valid,
-                              space=opts.space, interpolation=opts.interpolation, eta=_surface_eta(opts, eta),
-                              cosine_in_data=True,
-                              chunk_size=opts.chunk_size, gram=gram)
-
-
-def _drop_unphysical(c, fit_basis, eta, max_albedo):
-    """Set rows whose surface term's directional albedo exceeds ``max_albedo`` to NaN (in place); returns them."""
-    bad = np.isfinite(c).all(axis=1) & ~(surface_albedo(c, fit_basis, eta=eta) <= max_albedo)
-    c[bad] = np.nan
-    return bad
-
-
-def _fit_summary(fit: LumitexelFit):
-    return fit.coeffs, fit.relative_residual, fit.condition, fit.n_samples
-
-
-def _full_basis_tile(tile, albedo, fit_basis, opts, eta):
-    """One tile's full-basis NNLS: coeffs (n, K), relative residual, condition, samples."""
-    fits = [_fit_system(_interface(part, alb, opts, eta)[0], fit_basis, opts, eta)
-            for part, alb, _ in _parts(tile, albedo, opts)]
-    return _fit_summary(LumitexelFit.concatenate(fits))
-
-
-def _sub_tile(tile, rows):
-    """The lumitexels of some of a tile's surfels (local ``rows``, in that order) as a tile of their own."""
-    lo, hi = tile.offsets[rows], tile.offsets[rows + 1]
-    counts = hi - lo
-    q = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(int(counts.sum()))
-    off = np.zeros(rows.size + 1, np.int64)
-    np.cumsum(counts, out=off[1:])
-    return LumitexelTile(start=0, stop=int(rows.size), offsets=off, camera=np.asarray(tile.camera)[q],
-                         light=np.asarray(tile.light)[q], fr_cos=np.asarray(tile.fr_cos)[q],
-                         position=tile.position[rows], normal=tile.normal[rows],
-                         light_position=tile.light_position, camera_center=tile.camera_center)
-
-
-def _sample_tile(tile, albedo, rows, fit_basis, opts, eta, solve=True):
-    """Some of a tile's lumitexels (local ``rows``): their full-basis NNLS and their systems' normal equations.
-
-    The system of :func:`faceskin.fit.specular.fit_lumitexels_csr`
-    (``A_p = diag(s) T``, ``s = cbrt(cos_i Fr(eta, cos_i))``, ``y = cbrt(R_cos)``
-    in cube-root space). Returns ``(coeffs, relative residual, condition,
-    samples)`` (None without ``solve``) and ``(G (m, K, K), b (m, K), ||y||^2 (m,))``.
-    """
-    rows = np.asarray(rows, dtype=np.int64)
-    K = fit_basis.n_basis
-    if rows.size == 0:
-        fit = (np.zeros((0, K)), np.zeros(0), np.zeros(0), np.zeros(0, np.int32)) if solve else None
-        return fit, (np.zeros((0, K, K)), np.zeros((0, K)), np.zeros(0))
-    sub = _sub_tile(tile, rows)
-    alb = _albedo_rows(albedo, rows)
-    fits, grams = [], []
-    for part, alb_p, _ in _parts(sub, alb, opts):
-        ir = _interface(part, alb_p, opts, eta)[0]
-        if solve:
-            fit, g = _fit_system(ir, fit_basis, opts, eta, gram=True)
-            fits.append(fit)
-        else:
-            g = lumitexel_systems(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, fit_basis, valid=ir.valid,
-                                  space=opts.space, interpolation=opts.interpolation, eta=_surface_eta(opts, eta),
-                                  cosine_in_data=True).gram()
-        grams.append(g)
-    gram = tuple(np.concatenate([g[i] for g in grams]) for i in range(3))
-    return (_fit_summary(LumitexelFit.concatenate(fits)) if solve else None), gram
-
-
-def _nmf_tile(tile, albedo, nmf_set, opts, eta, refine=False):
-    """One tile's k-basis NNLS for each basis of ``nmf_set`` (first: the main model's), and the refinements.
-
-    ``nmf_set`` is ``(basis, groups)``: one table holding every NMF basis's
-    columns (gathered once per sample) and each basis's column range
-    (:func:`_nmf_set`). Returns ``([(coeffs, relative residual, condition,
-    samples) per basis], refined rd or None, refined normals or None)``; the
-    refinements (``refine``) are against the first basis's fitted surface term
-    ``Fr(eta, cos_i) fs cos_i`` (PAPER.md §1).
-    """
-    combined, groups = nmf_set
-    per_basis = [[] for _ in groups]
-    rd_out = albedo.rd.copy() if refine else None
-    n_out = albedo.normal.copy() if refine and opts.refine_normals else None
-    for part, alb, s_ in _parts(tile, albedo, opts):
-        ir, alb_m, g = _interface(part, alb, opts, eta)
-        systems = lumitexel_systems(ir.wi_local, ir.wo_local, ir.r_cos, ir.offsets, combined, valid=ir.valid,
-                                    space=opts.space, interpolation=opts.interpolation,
-                                    eta=_surface_eta(opts, eta), cosine_in_data=True)
-        fits = [systems.solve(g) for g in groups]
-        for acc, fit in zip(per_basis, fits):
-            acc.append(fit)
-        if not refine:
-            continue
-        ci = np.clip(ir.cos_i[systems.rows], 0.0, 1.0)
-        s_cos = np.zeros(ir.r_cos.size)
-        s_cos[systems.rows] = surface_brdf(systems.surface(fits[0].coeffs, groups[0]), ci, eta,
-                                           fresnel=opts.surface_fresnel) * ci
-        if opts.refine_normals:
-            nrm = refine_normals(part, alb.normal, s_cos, eta=eta)
-            n_out[s_] = nrm
-            alb, alb_m = replace(alb, normal=nrm), replace(alb_m, normal=nrm)
-        if g is None:
-            rd_out[s_] = refine_albedo(part, alb, s_cos)
-        else:  # in the model's units under its own weighting, kept in the paper's as the pipeline's maps are
-            g = diffuse_factor(part, alb_m, opts.subsurface, opts.weighting)
-            rd_out[s_] = paper_units(refine_albedo(part, alb_m, s_cos, diffuse_factor=g), opts.subsurface,
-                                     opts.weighting, eta)
-    return [_fit_summary(LumitexelFit.concatenate(acc)) for acc in per_basis], rd_out, n_out
-
-
-def _nmf_set(fit_bases: list) -> tuple:
-    """``(one BRDFBasis holding every basis's columns, [(c0, c1) per basis])`` for :func:`_nmf_tile`."""
-    if len(fit_bases) == 1:
-        return fit_bases[0], [(0, fit_bases[0].n_basis)]
-    groups, c0 = [], 0
-    for b in fit_bases:
-        groups.append((c0, c0 + b.n_basis))
-        c0 += b.n_basis
-    names = [f"b{i}_{name}" for i, b in enumerate(fit_bases) for name in b.names]
-    tables = np.concatenate([b.tables for b in fit_bases], axis=1)
-    return BRDFBasis(tables=tables, names=names, space=fit_bases[0].space), groups
-
-
 # ------------------------------------------------------------------ the passes ---
 
 def _rows_in(points, tile):
@@ -462,8 +298,8 @@ def _sample_pass(store, albedo, points, fit_basis, opts, eta, scheduler, progres
     n_samp = np.zeros(m, np.int64)
     G, b, yy = np.zeros((m, K, K)), np.zeros((m, K)), np.zeros(m)
     label = "full-basis NNLS (NMF sample)" if solve else "NMF basis data tiles"
-    for tile, (fit, gram) in map_tiles(_sample_tile, store.tiles(), fit_basis, opts, eta, solve,
-                                       scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t), _rows_in(points, t)),
+    for tile, (fit, gram) in map_tiles(sample_tile, store.tiles(), fit_basis, opts, eta, solve,
+                                       scheduler=scheduler, extra=lambda t: (albedo_slice(albedo, t), _rows_in(points, t)),
                                        progress=progress, label=label, total=store.n_tiles):
         lo, hi = np.searchsorted(points, [tile.start, tile.stop])
         G[lo:hi], b[lo:hi], yy[lo:hi] = gram
@@ -554,8 +390,8 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         if everywhere:
             coeffs = np.zeros((n, K))
             resid, cond, n_samp = np.full(n, np.nan), np.full(n, np.inf), np.zeros(n, dtype=np.int64)
-            for tile, out in map_tiles(_full_basis_tile, store.tiles(), fit_basis, opts, eta, scheduler=scheduler,
-                                       extra=lambda t: (_albedo_slice(albedo, t),), progress=progress,
+            for tile, out in map_tiles(full_basis_tile, store.tiles(), fit_basis, opts, eta, scheduler=scheduler,
+                                       extra=lambda t: (albedo_slice(albedo, t),), progress=progress,
                                        label="NNLS tiles", total=store.n_tiles):
                 s_ = slice(tile.start, tile.stop)
                 coeffs[s_], resid[s_], cond[s_], n_samp[s_] = out
@@ -571,7 +407,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         trusted = _trusted(resid, cond, n_samp, opts)
         coeffs[~trusted] = np.nan  # badly conditioned: filled by the bake's interpolation
         # energy: a surface term reflecting more than it receives extrapolates (fit/bake.surface_albedo)
-        unphysical = trusted & ~(surface_albedo(coeffs, fit_basis, eta=_surface_eta(opts, eta)) <= opts.max_albedo)
+        unphysical = trusted & ~(surface_albedo(coeffs, fit_basis, eta=surface_eta(opts, eta)) <= opts.max_albedo)
         trusted &= ~unphysical
         coeffs[unphysical] = np.nan
 
@@ -622,10 +458,10 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         samp_k = np.zeros(n, np.int64)
         rd_refined = albedo.rd.copy()
         n_refined = albedo.normal.copy()
-        first = _nmf_set([fit_bases[k]] if opts.refine_albedo else [fit_bases[kk] for kk in all_k])
+        first = nmf_set([fit_bases[k]] if opts.refine_albedo else [fit_bases[kk] for kk in all_k])
         extra_c = {} if opts.refine_albedo else {kk: np.full((n, kk), np.nan) for kk in all_k[1:]}
-        for tile, (fits, rd_, n_) in map_tiles(_nmf_tile, store.tiles(), first, opts, eta, opts.refine_albedo,
-                                               scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t),),
+        for tile, (fits, rd_, n_) in map_tiles(nmf_tile, store.tiles(), first, opts, eta, opts.refine_albedo,
+                                               scheduler=scheduler, extra=lambda t: (albedo_slice(albedo, t),),
                                                progress=progress, label=f"NNLS k={k} tiles", total=store.n_tiles):
             s_ = slice(tile.start, tile.stop)
             nmf_coeffs[s_], resid_nmf[s_], cond_k[s_], samp_k[s_] = fits[0]
@@ -641,7 +477,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
             seen = _trusted(resid_nmf, cond_k, samp_k, opts)
         nmf_coeffs[~seen] = np.nan
         resid_nmf[~seen] = np.nan
-        unphysical_nmf = _drop_unphysical(nmf_coeffs, fit_bases[k], _surface_eta(opts, eta), opts.max_albedo)
+        unphysical_nmf = drop_unphysical(nmf_coeffs, fit_bases[k], surface_eta(opts, eta), opts.max_albedo)
     stable_albedo = albedo
     by_k_coeffs = {k: nmf_coeffs}
     if opts.refine_albedo:
@@ -649,21 +485,21 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         with log.stage("albedo refinement + NNLS again" + (f" (k = {', '.join(map(str, all_k))})" if len(all_k) > 1 else "")):
             albedo = replace(albedo, rd=rd_refined, normal=n_refined)
             by_k_coeffs = {kk: np.full((n, kk), np.nan) for kk in all_k}
-            for tile, (fits, _, _) in map_tiles(_nmf_tile, store.tiles(), _nmf_set([fit_bases[kk] for kk in all_k]), opts, eta,
-                                                scheduler=scheduler, extra=lambda t: (_albedo_slice(albedo, t),),
+            for tile, (fits, _, _) in map_tiles(nmf_tile, store.tiles(), nmf_set([fit_bases[kk] for kk in all_k]), opts, eta,
+                                                scheduler=scheduler, extra=lambda t: (albedo_slice(albedo, t),),
                                                 progress=progress, label="NNLS tiles (refined albedo)",
                                                 total=store.n_tiles):
                 s_ = slice(tile.start, tile.stop)
                 for kk, f in zip(all_k, fits):
                     by_k_coeffs[kk][s_] = np.where(seen[s_, None], f[0], np.nan)
-            unphysical_nmf = _drop_unphysical(by_k_coeffs[k], fit_bases[k], _surface_eta(opts, eta), opts.max_albedo)
+            unphysical_nmf = drop_unphysical(by_k_coeffs[k], fit_bases[k], surface_eta(opts, eta), opts.max_albedo)
             for kk in all_k[1:]:
-                _drop_unphysical(by_k_coeffs[kk], fit_bases[kk], _surface_eta(opts, eta), opts.max_albedo)
+                drop_unphysical(by_k_coeffs[kk], fit_bases[kk], surface_eta(opts, eta), opts.max_albedo)
     else:
         by_k_coeffs.update(extra_c)
         for kk in all_k[1:]:
             by_k_coeffs[kk][~seen] = np.nan
-            _drop_unphysical(by_k_coeffs[kk], fit_bases[kk], _surface_eta(opts, eta), opts.max_albedo)
+            drop_unphysical(by_k_coeffs[kk], fit_bases[kk], surface_eta(opts, eta), opts.max_albedo)
 
     with log.stage("translucency + bake"):
         tr = estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,
