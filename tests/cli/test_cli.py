@@ -126,6 +126,7 @@ def test_info_on_a_model_bundle_lists_its_parameters(tmp_path, capsys):
     for p in model.parameters():
         assert p.name in out and p.interval in out
     assert f"{model.albedo.reshape(-1, 3).mean(axis=0)[0]:.4g}" in out
+    assert "dipole, paper weighting" in out and "Fr(eta, n.wi) fs" in out
 
 
 def test_fit_refuses_an_unknown_surface_term(tmp_path, capsys):

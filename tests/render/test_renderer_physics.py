@@ -70,15 +70,16 @@ def test_uniformly_lit_slab_gives_rd_e_over_pi(mode):
 
 @pytest.mark.parametrize(("subsurface", "weighting", "sun_deg"),
                          [("pbd", "paper", 0.0), ("dipole", "normalized", 0.0), ("pbd", "normalized", 0.0),
-                          ("transport", "angular", 0.0), ("transport", "angular", 70.0), ("pbd", "angular", 60.0)])
+                          ("transport", "angular", 0.0), ("transport", "angular", 70.0), ("pbd", "angular", 60.0),
+                          ("dipole", "angular", 50.0)])
 def test_every_subsurface_option_conserves_the_slab_identity(subsurface, weighting, sun_deg):
     """Uniform light on a slab: ``L = W(wi, wo) Rd E_perp cos_i`` whatever the profile (its total is Rd).
 
     ``W`` of :func:`faceskin.model.bssrdf.directional_weight`: ``c = 1`` for
     the paper's weighting, ``1 - F_dr,ext`` for the normalised one, and the
     angular one's incidence gain and exit shape at the slab's reduced albedo
-    per channel. Texture-space diffusion, as the virtual dome renders. The
-    BRDF approximation is the same identity, exactly, except that the angular
+    per channel. Texture-space diffusion, as the virtual dome renders (the
+    hierarchical integrator for the dipole). The BRDF approximation is the same identity, exactly, except that the angular
     weighting's gain is its hemispherical mean there.
     """
     from faceskin.model import angular
@@ -86,7 +87,8 @@ def test_every_subsurface_option_conserves_the_slab_identity(subsurface, weighti
 
     v, f, uv = _grid(121, 60.0)
     model = _model(TriMesh(v, f, uv), 256, subsurface=subsurface, weighting=weighting)
-    ren = Renderer(model, RenderOptions(subsurface="texture", surface=False, irradiance_size=256))
+    mode = "hierarchical" if subsurface == "dipole" else "texture"  # the hierarchy evaluates the dipole only
+    ren = Renderer(model, RenderOptions(subsurface=mode, surface=False, irradiance_size=256))
     cam = _down_camera(400.0, 32, 6.0)
     th = np.radians(sun_deg)
     sun = DirectionalSamples(np.array([[np.sin(th), 0.0, np.cos(th)]]), np.array([[2.0, 2.0, 2.0]]))

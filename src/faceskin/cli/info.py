@@ -28,6 +28,9 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
         table.add_row("mesh", f"{model.mesh.n_vertices} vertices, {model.mesh.n_faces} faces")
         table.add_row("maps", f"{model.albedo.shape[1]}x{model.albedo.shape[0]}")
         table.add_row("fit space", model.fit_space)
+        table.add_row("subsurface", f"{model.subsurface}, {model.weighting} weighting, eta {model.eta:g}")
+        table.add_row("surface term", "Fr(eta, n.wi) fs (the paper's)" if model.surface_fresnel
+                      else "fs (the basis BRDFs' own Fresnel)")
         table.add_row("basis", f"{model.basis.n_basis} BRDFs: {', '.join(model.basis.names[:6])}{' ...' if model.basis.n_basis > 6 else ''}")
         console.print(table)
         params = Table(title="parameters (SkinModel.parameters())")

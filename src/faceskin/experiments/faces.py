@@ -11,8 +11,10 @@ process, on a ``LocalCluster`` (``"processes"``), or on a Dask scheduler.
 Each face is seeded by its own :attr:`FaceSpec.seed` only, so where it runs
 changes no byte of its bundle (tested).
 
-Layout under ``root``::
+Layout under ``root`` (a face database, :mod:`faceskin.io.database`)::
 
+    database.json         one record per face built (traits, seed, made via "capture")
+    bases/<sha256>.npz    each basis once (the fitted faces' NMF bases, the truths' default basis)
     faces/<face_id>/      the fitted model bundle (what the analysis reads)
     truth/<face_id>/      the subject (ground truth), with keep_truth=True
     captures/<face_id>/   the capture, with keep_capture=True
@@ -37,6 +39,7 @@ from faceskin.fit.distributed import map_tiles
 from faceskin.fit.pipeline import FitOptions, fit_capture
 from faceskin.io.basis_cache import cached_default_basis
 from faceskin.io.capture_bundle import read_capture
+from faceskin.io.database import BASES_DIR, open_database
 from faceskin.io.model_bundle import write_model
 from faceskin.rig.dome import make_dome
 from faceskin.synth.dome import virtual_capture
@@ -136,7 +139,7 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
     subject = make_subject(spec.traits, seed=spec.seed, size=opts.subject_size,
                            resolution_mm=float(opts.face_resolution_mm))
     if opts.keep_truth:
-        write_model(root / "truth" / spec.face_id, subject)
+        write_model(root / "truth" / spec.face_id, subject, basis_store=root / BASES_DIR)
     timings["subject"] = time.perf_counter() - t
 
     work = None
@@ -159,7 +162,7 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
                               nmf_ks=())
         res = fit_capture(read_capture(cap_dir), cached_default_basis(), fit_opts, progress=progress,
                           work_dir=work or root)
-        write_model(bundle, res.model)
+        write_model(bundle, res.model, basis_store=root / BASES_DIR)
         timings["fit"] = time.perf_counter() - t
     finally:
         if work is not None:
@@ -188,8 +191,17 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
         seen.add(s.face_id)
     opts = options or FaceBuildOptions()
     root = Path(root).resolve()  # workers may run elsewhere: an absolute path (a shared file system)
-    return [rec for _, rec in map_tiles(_build_task, specs, str(root), opts, scheduler=scheduler,
-                                        progress=progress, label="faces", total=len(specs))]
+    db = open_database(root, create=True)
+    by_id = {s.face_id: s for s in specs}
+    out = []
+    for _, rec in map_tiles(_build_task, specs, str(root), opts, scheduler=scheduler, progress=progress,
+                            label="faces", total=len(specs)):
+        # the workers write the bundles; this process alone writes database.json, a face at a time
+        if not (rec.resumed and rec.face_id in db):
+            db.record_face(rec.face_id, traits=by_id[rec.face_id].traits.to_dict(), via="capture",
+                           seeds={"face": by_id[rec.face_id].seed})
+        out.append(rec)
+    return out
 
 
 def _build_task(spec: FaceSpec, root: str, options: FaceBuildOptions) -> FaceRecord:

@@ -22,6 +22,12 @@ Layout (ARCHITECTURE.md "On-disk bundles")::
      "mesh": {"file": "mesh.ply", "n_vertices": V, "n_faces": F},
      "provenance": {...}, "writer": {"faceskin": "0.1.0"}}
 
+A bundle of a face database (:mod:`faceskin.io.database`) shares its basis:
+``"basis": {"ref": "../../bases/<sha256>.npz", "sha256": "<sha256>", ...}``
+in place of ``"file"`` (``write_model(..., basis_store=DIR)``), and no
+``basis.npz`` of its own; the digest (:func:`basis_digest`) is checked when
+the tables are loaded.
+
 Round trip: maps are float32 EXR FLOAT (lossless), the mesh is float64 PLY
 (uvs exact, see :mod:`faceskin.io.mesh`), the basis is an uncompressed
 ``.npz``; ``read_model(write_model(m))`` is bit-exact.
@@ -42,6 +48,8 @@ leaves the previous bundle intact, and its temporary directory is never read.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import struct
 import zipfile
@@ -63,7 +71,7 @@ from faceskin.model.halfdiff import N_SAMPLES
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SCHEMA_VERSION, SkinModel
 
-__all__ = ["read_model", "write_model", "MissingMapError", "MODEL_MANIFEST"]
+__all__ = ["read_model", "write_model", "basis_digest", "MissingMapError", "MODEL_MANIFEST"]
 
 MODEL_MANIFEST = "model.json"
 MODEL_FORMAT = "faceskin.model"
@@ -187,7 +195,7 @@ def _check_eta(file: Path, eta: float) -> float:
 # --- write -------------------------------------------------------------------------
 
 
-def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = False) -> None:
+def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = False, basis_store=None) -> None:
     """Write a SkinModel bundle directory, atomically.
 
     Parameters
@@ -199,6 +207,11 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         conversion); the basis tables must be float32 ``[1458000, K]``.
     durable : bool
         Also ``fsync`` before the commit (see :mod:`faceskin.io.atomic`).
+    basis_store : str or os.PathLike, optional
+        A folder of content-addressed bases (a database's ``bases/``): the
+        basis goes there once, as ``<sha256>.npz`` (:func:`basis_digest`), and
+        ``model.json`` refers to it by relative path and digest, checked on
+        read. Default: the bundle holds its own ``basis.npz``.
 
     Raises
     ------
@@ -245,7 +258,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         "surface_fresnel": bool(model.surface_fresnel),
         "fit_space": basis.space,
         "basis": {
-            "file": BASIS_FILE,
+            **_basis_location(path, tables, names, basis.space, basis_store),
             "names": list(names),
             "n_basis": k,
             "n_samples": N_SAMPLES,
@@ -264,8 +277,32 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         write_mesh(tmp / MESH_FILE, model.mesh)
         for spec in _MAPS:
             write_channels(tmp / spec.file, maps[spec.name], _channels(spec, k))
-        _write_basis(tmp / BASIS_FILE, tables, names, basis.space)
+        if basis_store is None:
+            _write_basis(tmp / BASIS_FILE, tables, names, basis.space)
         write_json(tmp / MODEL_MANIFEST, manifest)  # LAST: its presence makes the bundle complete
+
+
+def basis_digest(tables: np.ndarray, names, space: str) -> str:
+    """SHA-256 (hex) of a basis's content: its float32 tables, names and fit space (not of its file's bytes)."""
+    h = hashlib.sha256()
+    h.update(json.dumps({"names": list(names), "space": space, "shape": list(tables.shape)}).encode())
+    t = np.ascontiguousarray(tables, dtype=np.float32)
+    for r0 in range(0, t.shape[0], _ROW_BLOCK):
+        h.update(t[r0:r0 + _ROW_BLOCK].tobytes())
+    return h.hexdigest()
+
+
+def _basis_location(path: Path, tables, names, space: str, store) -> dict:
+    """The manifest's basis entry: the bundle's own file, or a digest in ``store`` (written there if new)."""
+    if store is None:
+        return {"file": BASIS_FILE}
+    store = Path(store)
+    digest = basis_digest(tables, names, space)
+    file = store / f"{digest}.npz"
+    if not file.is_file():
+        store.mkdir(parents=True, exist_ok=True)
+        _write_basis(file, tables, names, space)
+    return {"ref": os.path.relpath(file.resolve(), path.resolve()), "sha256": digest}
 
 
 def _write_basis(file: Path, tables: np.ndarray, names: tuple, space: str) -> None:
@@ -421,8 +458,13 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
     bmeta = f.mapping(d, "basis")
     json_names = f.items(bmeta, "names", "basis.")
     k = len(json_names)
-    if f.string(bmeta, "file", "basis.") != BASIS_FILE:
-        f.fail(f"basis.file must be {BASIS_FILE!r}")
+    if "ref" in bmeta:  # a database's bundle: the basis is shared, content-addressed
+        bfile = path / f.string(bmeta, "ref", "basis.")
+        digest = f.string(bmeta, "sha256", "basis.")
+    else:
+        if f.string(bmeta, "file", "basis.") != BASIS_FILE:
+            f.fail(f"basis.file must be {BASIS_FILE!r}")
+        bfile, digest = path / BASIS_FILE, None
     basis_metadata = f.mapping(bmeta, "metadata", "basis.", default={})
     provenance = f.mapping(d, "provenance", default={})
 
@@ -453,8 +495,10 @@ def read_model(path: str | os.PathLike, *, load_basis: bool = True) -> SkinModel
         maps[spec.name] = read_channels(file, want)
     _check_maps(path, maps, k)
 
-    bfile = path / BASIS_FILE
     tables, names, npz_space = _read_basis(bfile, load=load_basis)
+    if digest is not None and load_basis and basis_digest(tables, names, npz_space) != digest:
+        raise FileFormatError(bfile, f"the shared basis's content is not the sha256 {digest[:12]}... that "
+                                     f"{mfile} refers to: it was changed or damaged")
     if npz_space != space:
         raise FileFormatError(bfile, f"fit space {npz_space!r} disagrees with model.json's {space!r}")
     _check_basis(bfile, tables, names, space, maps["coeffs"].shape[2], values=load_basis)
