@@ -11,8 +11,8 @@ form of :func:`faceskin.model.bssrdf.directional_weight`). Transport is not:
   +4 % at 70 deg for ``alpha' = 0.99``, +16 % for 0.7);
 * the exit shape ``b(rho, mu_o)``: the exitant radiance relative to
   ``Ft(mu_o)``, normalised so that ``2 ∫ Ft(mu) b(mu) mu dmu = 1 - F_dr,ext``
-  (the light leaves in the same total): 3-7 % above 1 at 70 deg and a few
-  per cent below it at normal exit for skin's albedos
+  (the light leaves in the same total): 1-6 % above 1 at 70 deg and 1-7 %
+  below it at normal exit for skin's albedos (0.995-0.7)
   (``benchmarks/dipole_vs_volpath.py`` measured the same against Mitsuba's volpath).
 
 The ``"angular"`` weighting is their product,
@@ -21,8 +21,9 @@ taken with the reduced albedo ``rho = alpha'`` where the light enters or
 leaves: it gives the exact total at every incidence and the exact exit
 distribution of a normal beam, for a homogeneous half-space with an
 isotropic phase function and ``eta`` = 1.3. The product form is not exactly
-reciprocal: the Monte Carlo incidence gain exceeds the exit shape's ratio
-``b(mu) / b(1)`` by 1-4 % at 70-80 deg, which a separable factor cannot hold.
+reciprocal: at 70 deg the Monte Carlo incidence gain exceeds the exit
+shape's ratio ``b(mu) / b(1)`` by 0.1 % (``alpha'`` 0.99) to 4 % (0.7),
+which a symmetric separable factor cannot hold.
 
 Both factors come from one shipped table (``data/transport_angular_eta1.3.npz``,
 28 albedos from 0.3 to 0.999, nine incidence cosines, 4e5 paths each):
