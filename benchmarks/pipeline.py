@@ -1,6 +1,6 @@
 """Benchmark: the whole fit, and the default commands end to end (time and peak memory).
 
-Two parts:
+Three parts:
 
 (a) ``--demo``: the demo's capture (16 cameras x 150 lights at 256^2, the
     synthetic subject of ``faceskin demo``; made first in ``--work`` if it is
@@ -15,10 +15,16 @@ Two parts:
     ``faceskin fit`` as a new user runs them (their defaults unless
     ``--image-size`` / ``--size`` say otherwise), each under
     ``/usr/bin/time -v``: elapsed time and maximum resident set size.
+(c) ``--options``: the demo capture fitted with the paper's model and with
+    faceskin's options (surface term ``fs``, the angular weighting and photon
+    beam diffusion: the angular diffuse term inside the fit), k = 4 without
+    Figure 7's bases or the curve, in the same run: wall time, peak RSS and
+    held-out relighting of each.
 
 Usage::
 
     python benchmarks/pipeline.py --demo                       # (a)
+    python benchmarks/pipeline.py --options                    # (c)
     python benchmarks/pipeline.py --cli                        # (b) at the CLI defaults (512^2 capture, 1024^2 maps)
     python benchmarks/pipeline.py --cli --image-size 1024 --size 2048   # (b) at the paper's scale
 """
@@ -55,7 +61,8 @@ def _demo_capture(work: Path) -> Path:
     cfg = DemoConfig()
     t0 = time.perf_counter()
     subject = make_subject(Traits(age=31, gender="male", skin_type="caucasian", condition="normal"), seed=cfg.seed,
-                           size=cfg.map_size, basis=cached_default_basis(), resolution_mm=cfg.face_resolution_mm)
+                           size=cfg.map_size, basis=cached_default_basis(), resolution_mm=cfg.face_resolution_mm,
+                           subsurface=cfg.world, surface=cfg.world_surface)
     write_model(work / "subject", subject)
     virtual_capture(subject, make_dome(cfg.n_lights, cfg.n_cameras, cfg.image_size), cap,
                     sites=sensor_sites(subject), seed=cfg.seed, half=True)
@@ -113,6 +120,50 @@ def part_a(work: Path, modes) -> None:
     print()
 
 
+def part_c(work: Path) -> None:
+    """The paper's model and faceskin's options fitted to the demo capture, one after the other."""
+    from faceskin.experiments.demo import DemoConfig
+    from faceskin.experiments.recovery import holdout_split, recovery
+    from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
+    from faceskin.io.basis_cache import cached_default_basis
+    from faceskin.io.capture_bundle import read_capture
+    from faceskin.io.model_bundle import read_model
+
+    cap_dir = _demo_capture(work)
+    cfg = DemoConfig()
+    cap = read_capture(cap_dir)
+    truth = read_model(cap.ground_truth_path)
+    hold = holdout_split(cap.rig)
+    train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
+    basis = cached_default_basis()
+    base = FitOptions(size=truth.albedo.shape[0], n_nmf=cfg.n_nmf, seed=cfg.seed, nmf_ks=())
+    runs = {"the paper's model (dipole, paper, Fr fs)": base,
+            "faceskin's options (pbd, angular, fs)": FitOptions(**{**base.__dict__, "subsurface": "pbd",
+                                                                    "weighting": "angular",
+                                                                    "surface_fresnel": False})}
+    out = {}
+    for label, opts in runs.items():
+        print(f"(c) fit of the demo capture: {label}", flush=True)
+        t0 = time.perf_counter()
+        res = fit_capture(train, basis, opts, progress=True)
+        wall = time.perf_counter() - t0
+        rec = recovery(res, cap, truth, hold)
+        out[label] = (wall, _peak_gib(), rec)
+    labels = list(out)
+    print()
+    print("| fit of the demo capture (16 x 150 at 256^2, k = 4) | " + " | ".join(labels) + " |")
+    print("|---|" + "---:|" * len(labels))
+    print("| wall time | " + " | ".join(f"{out[k][0]:.1f} s" for k in labels) + " |")
+    print(f"| ratio | 1.00 | {out[labels[1]][0] / out[labels[0]][0]:.2f} |")
+    print("| peak RSS of the process so far | " + " | ".join(f"{out[k][1]:.2f} GiB" for k in labels) + " |")
+    for w in ("lights", "camera"):
+        print(f"| held-out relighting, {w} | " + " | ".join(f"{100 * out[k][2][f'relight_{w}']:.2f} %"
+                                                         for k in labels) + " |")
+    print("| albedo median (R / G / B) | " + " | ".join(
+        " / ".join(f"{100 * x:.2f} %" for x in out[k][2]["albedo_median_rel"]) for k in labels) + " |")
+    print()
+
+
 _TIME_FIELDS = {"Elapsed (wall clock) time": "wall", "Maximum resident set size": "rss_kb"}
 
 
@@ -159,18 +210,21 @@ def main(argv=None) -> None:
     ap.add_argument("--demo", action="store_true", help="part (a): the demo capture's fit, both modes")
     ap.add_argument("--modes", default="sample,everywhere", help="part (a): FitOptions.full_basis values")
     ap.add_argument("--cli", action="store_true", help="part (b): synth, capture, fit through the CLI")
+    ap.add_argument("--options", action="store_true", help="part (c): the paper's model vs faceskin's options")
     ap.add_argument("--image-size", type=int, default=None, help="part (b): capture image size (CLI default 512)")
     ap.add_argument("--size", type=int, default=None, help="part (b): fit map size (CLI default 1024)")
     ap.add_argument("--seed", type=int, default=4242)
     ap.add_argument("--work", type=Path, default=Path("bench-pipeline"), help="working folder (kept)")
     args = ap.parse_args(argv)
-    if not (args.demo or args.cli):
-        ap.error("say --demo and/or --cli")
+    if not (args.demo or args.cli or args.options):
+        ap.error("say --demo, --cli and/or --options")
     args.work.mkdir(parents=True, exist_ok=True)
     if args.demo:
         part_a(args.work, [m.strip() for m in args.modes.split(",") if m.strip()])
     if args.cli:
         part_b(args.work, args.image_size, args.size, args.seed)
+    if args.options:
+        part_c(args.work)
     np.seterr(all="ignore")
 
 
