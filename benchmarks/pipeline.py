@@ -70,22 +70,29 @@ def _demo_capture(work: Path) -> Path:
     return cap
 
 
-def part_a(work: Path, modes) -> None:
-    """The demo capture's fit in each mode, one after the other in this process."""
-    from faceskin.experiments.demo import DemoConfig
-    from faceskin.experiments.recovery import holdout_split, recovery, recovery_rows
-    from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
+def _demo_fit_inputs(work: Path):
+    """``(capture, ground truth, held-out split, training capture, default basis)`` of the demo's capture."""
+    from faceskin.experiments.recovery import holdout_split
+    from faceskin.fit.pipeline import subset_capture
+    from faceskin.io.basis_cache import cached_default_basis
     from faceskin.io.capture_bundle import read_capture
     from faceskin.io.model_bundle import read_model
-    from faceskin.io.basis_cache import cached_default_basis
 
-    cap_dir = _demo_capture(work)
-    cfg = DemoConfig()
-    cap = read_capture(cap_dir)
+    cap = read_capture(_demo_capture(work))
     truth = read_model(cap.ground_truth_path)
     hold = holdout_split(cap.rig)
     train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
-    basis = cached_default_basis()
+    return cap, truth, hold, train, cached_default_basis()
+
+
+def part_a(work: Path, modes) -> None:
+    """The demo capture's fit in each mode, one after the other in this process."""
+    from faceskin.experiments.demo import DemoConfig
+    from faceskin.experiments.recovery import recovery, recovery_rows
+    from faceskin.fit.pipeline import FitOptions, fit_capture
+
+    cfg = DemoConfig()
+    cap, truth, hold, train, basis = _demo_fit_inputs(work)
     rows, times = {}, {}
     for mode in modes:
         opts = FitOptions(size=truth.albedo.shape[0], n_nmf=cfg.n_nmf, extra_ks=cfg.figure7_ks, seed=cfg.seed,
@@ -122,25 +129,18 @@ def part_a(work: Path, modes) -> None:
 
 def part_c(work: Path) -> None:
     """The paper's model and faceskin's options fitted to the demo capture, one after the other."""
-    from faceskin.experiments.demo import DemoConfig
-    from faceskin.experiments.recovery import holdout_split, recovery
-    from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
-    from faceskin.io.basis_cache import cached_default_basis
-    from faceskin.io.capture_bundle import read_capture
-    from faceskin.io.model_bundle import read_model
+    from dataclasses import replace
 
-    cap_dir = _demo_capture(work)
+    from faceskin.experiments.demo import DemoConfig
+    from faceskin.experiments.recovery import recovery
+    from faceskin.fit.pipeline import FitOptions, fit_capture
+
     cfg = DemoConfig()
-    cap = read_capture(cap_dir)
-    truth = read_model(cap.ground_truth_path)
-    hold = holdout_split(cap.rig)
-    train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
-    basis = cached_default_basis()
+    cap, truth, hold, train, basis = _demo_fit_inputs(work)
     base = FitOptions(size=truth.albedo.shape[0], n_nmf=cfg.n_nmf, seed=cfg.seed, nmf_ks=())
     runs = {"the paper's model (dipole, paper, Fr fs)": base,
-            "faceskin's options (pbd, angular, fs)": FitOptions(**{**base.__dict__, "subsurface": "pbd",
-                                                                    "weighting": "angular",
-                                                                    "surface_fresnel": False})}
+            "faceskin's options (pbd, angular, fs)": replace(base, subsurface="pbd", weighting="angular",
+                                                              surface_fresnel=False)}
     out = {}
     for label, opts in runs.items():
         print(f"(c) fit of the demo capture: {label}", flush=True)

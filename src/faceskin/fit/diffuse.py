@@ -535,11 +535,9 @@ def diffuse_factor(tile: LumitexelTile, albedo: AlbedoResult, subsurface: str, w
     n_all = albedo.rd.shape[0]
     sl = slice(0, n_all) if n_all == tile.n_surfels else slice(tile.start, tile.stop)
     rd, nrm = albedo.rd[sl], albedo.normal[sl]
-    model = bssrdf.get(subsurface)
-    top = 0.999 * float(model.total_reflectance(1.0, eta))
     finite = np.isfinite(rd).all(axis=1)
     alpha = np.full(rd.shape, 0.9)
-    alpha[finite] = model.reduced_albedo_from_rd(np.clip(rd[finite], 0.0, top), eta)
+    alpha[finite] = bssrdf.get(subsurface).reduced_albedo_clipped(rd[finite], eta)
     js = tile.sample_surfel
     ci = np.einsum("ij,ij->i", tile.wi, nrm[js])
     co = np.einsum("ij,ij->i", tile.wo, nrm[js])
@@ -567,8 +565,6 @@ def paper_units(rd, subsurface: str, weighting: str, eta: float = ETA_SKIN) -> n
     out = np.array(rd, dtype=np.float64) * bssrdf.weighting_scale(eta, weighting)
     if weighting == "angular":
         finite = np.isfinite(out).all(axis=-1)
-        model = bssrdf.get(subsurface)
-        top = 0.999 * float(model.total_reflectance(1.0, eta))
-        rd_m = np.clip(np.asarray(rd, dtype=np.float64)[finite], 0.0, top)
-        out[finite] *= angular.mean_incidence_gain(model.reduced_albedo_from_rd(rd_m, eta), eta)
+        alpha = bssrdf.get(subsurface).reduced_albedo_clipped(np.asarray(rd, dtype=np.float64)[finite], eta)
+        out[finite] *= angular.mean_incidence_gain(alpha, eta)
     return out

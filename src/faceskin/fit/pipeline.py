@@ -378,6 +378,7 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
 
 def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> FitResult:
     timings = log.timings
+    s_eta = surface_eta(opts, eta)  # the surface term's Fr factor (None: fs alone)
     with log.stage("normals + albedo"):
         normals = estimate_normals(store, method=opts.normal_method, eta=eta)
         albedo = estimate_albedo(store, normals=normals.normal, eta=eta)
@@ -407,7 +408,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         trusted = _trusted(resid, cond, n_samp, opts)
         coeffs[~trusted] = np.nan  # badly conditioned: filled by the bake's interpolation
         # energy: a surface term reflecting more than it receives extrapolates (fit/bake.surface_albedo)
-        unphysical = trusted & ~(surface_albedo(coeffs, fit_basis, eta=surface_eta(opts, eta)) <= opts.max_albedo)
+        unphysical = trusted & ~(surface_albedo(coeffs, fit_basis, eta=s_eta) <= opts.max_albedo)
         trusted &= ~unphysical
         coeffs[unphysical] = np.nan
 
@@ -477,7 +478,7 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
             seen = _trusted(resid_nmf, cond_k, samp_k, opts)
         nmf_coeffs[~seen] = np.nan
         resid_nmf[~seen] = np.nan
-        unphysical_nmf = drop_unphysical(nmf_coeffs, fit_bases[k], surface_eta(opts, eta), opts.max_albedo)
+        unphysical_nmf = drop_unphysical(nmf_coeffs, fit_bases[k], s_eta, opts.max_albedo)
     stable_albedo = albedo
     by_k_coeffs = {k: nmf_coeffs}
     if opts.refine_albedo:
@@ -492,14 +493,14 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
                 s_ = slice(tile.start, tile.stop)
                 for kk, f in zip(all_k, fits):
                     by_k_coeffs[kk][s_] = np.where(seen[s_, None], f[0], np.nan)
-            unphysical_nmf = drop_unphysical(by_k_coeffs[k], fit_bases[k], surface_eta(opts, eta), opts.max_albedo)
+            unphysical_nmf = drop_unphysical(by_k_coeffs[k], fit_bases[k], s_eta, opts.max_albedo)
             for kk in all_k[1:]:
-                drop_unphysical(by_k_coeffs[kk], fit_bases[kk], surface_eta(opts, eta), opts.max_albedo)
+                drop_unphysical(by_k_coeffs[kk], fit_bases[kk], s_eta, opts.max_albedo)
     else:
         by_k_coeffs.update(extra_c)
         for kk in all_k[1:]:
             by_k_coeffs[kk][~seen] = np.nan
-            drop_unphysical(by_k_coeffs[kk], fit_bases[kk], surface_eta(opts, eta), opts.max_albedo)
+            drop_unphysical(by_k_coeffs[kk], fit_bases[kk], s_eta, opts.max_albedo)
 
     with log.stage("translucency + bake"):
         tr = estimate_translucency(capture.sensor, store.surfel_set.surfels.position, eta=eta,

@@ -141,6 +141,19 @@ class SubsurfaceModel:
             raise InputError(f"rd must lie in [0, {top:.4g}] for the {self.name!r} model")
         return inverse(r)
 
+    def largest_rd(self, eta=ETA_SKIN) -> float:
+        """``0.999 Rd(alpha' = 1)``: the largest diffuse reflectance :meth:`reduced_albedo_clipped` inverts."""
+        return 0.999 * float(self.total_reflectance(1.0, eta))
+
+    def reduced_albedo_clipped(self, rd, eta=ETA_SKIN) -> np.ndarray:
+        """:meth:`reduced_albedo_from_rd` of ``rd`` clipped to ``[0, largest_rd]``.
+
+        For maps and estimates that may stray past what the model can reflect
+        (an albedo the dipole never reaches, fitted noise): they take the
+        nearest invertible value instead of an error.
+        """
+        return self.reduced_albedo_from_rd(np.clip(rd, 0.0, self.largest_rd(eta)), eta)
+
     def coefficients_from_rd_translucency(self, rd, translucency_mm, eta=ETA_SKIN):
         """The model's maps to coefficients, ``(Rd, 1/sigma_tr) -> (sigma_s', sigma_a)`` mm^-1.
 
@@ -392,7 +405,7 @@ def _with_tail(rho: np.ndarray, centres: np.ndarray, rd: np.ndarray, ring_fracti
     power of ``r`` is what 8M-path walks show beyond ~5 mean free paths once
     ``exp(-kappa r)`` is divided out (local slopes -1.1 to -1.7 for albedos
     0.84-0.95; the dipole's far-field shape ``(1 + kappa r) / r^3`` falls
-    faster and left the table's rings at 12-24 mean free paths 10-50 % dark).
+    faster than that, ``docs/experiments.md``).
     ``C`` is fitted (least squares in log) to the last ``_TAIL_FIT_RINGS``
     well-sampled rings. Applied per albedo where the tally runs thin.
     """
@@ -533,9 +546,9 @@ def angular_albedo(estimate, subsurface: str, eta=ETA_SKIN, *, iterations: int =
     """
     model = get(subsurface)
     a = as_real(estimate, "estimate")
-    top = 0.999 * float(model.total_reflectance(1.0, eta))
+    top = model.largest_rd(eta)
     rd = np.clip(a, 0.0, top)
     for _ in range(int(iterations)):
-        gain = angular.mean_incidence_gain(model.reduced_albedo_from_rd(np.clip(rd, 0.0, top), eta), eta)
+        gain = angular.mean_incidence_gain(model.reduced_albedo_clipped(rd, eta), eta)
         rd = np.clip(a / gain, 0.0, top)
     return rd

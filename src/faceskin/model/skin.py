@@ -453,9 +453,7 @@ class SkinModel:
 
     def reduced_albedo(self, rd) -> np.ndarray:
         """``alpha'`` of diffuse reflectance ``rd`` under the model's subsurface option (clipped to its range)."""
-        model = bssrdf.get(self.subsurface)
-        top = 0.999 * float(model.total_reflectance(1.0, self.eta))
-        return model.reduced_albedo_from_rd(np.clip(rd, 0.0, top), self.eta)
+        return bssrdf.get(self.subsurface).reduced_albedo_clipped(rd, self.eta)
 
 
 def _as_uv(uv) -> np.ndarray:

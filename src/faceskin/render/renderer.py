@@ -358,9 +358,7 @@ class Renderer:
 
     def reduced_albedo(self, rd: np.ndarray) -> np.ndarray:
         """``alpha'`` of diffuse reflectance ``rd`` under the rendered subsurface model (clipped to its range)."""
-        model = self._subsurface_model
-        top = 0.999 * float(model.total_reflectance(1.0, self.eta))
-        return model.reduced_albedo_from_rd(np.clip(rd, 0.0, top), self.eta)
+        return self._subsurface_model.reduced_albedo_clipped(rd, self.eta)
 
     def _surfel_alpha(self) -> np.ndarray:
         """``alpha'`` (N, 3) at the texture surfels (the ``"angular"`` weighting's incidence gain)."""
@@ -371,10 +369,20 @@ class Renderer:
 
     def exit_factor(self, view: View) -> np.ndarray | None:
         """The ``"angular"`` weighting's exit shape ``b(alpha', n.wo)`` (N, 3) at the view's samples; None otherwise."""
+        factors = self._angular_view(view)
+        return None if factors is None else factors[0]
+
+    def _angular_view(self, view: View):
+        """``(exit shape b, the incidence gain's hemispherical mean)`` (N, 3) each at a view's samples, or None.
+
+        Both at the samples' ``alpha'``, found once; the mean gain is the BRDF
+        approximation's incidence factor.
+        """
         if self.weighting != "angular":
             return None
+        alpha = self.reduced_albedo(view.rd)
         cos_o = np.clip(np.einsum("ij,ij->i", view.normal, view.wo), 0.0, 1.0)
-        return angular.exit_shape(self.reduced_albedo(view.rd), cos_o[:, None], self.eta)
+        return angular.exit_shape(alpha, cos_o[:, None], self.eta), angular.mean_incidence_gain(alpha, self.eta)
 
     def _light_terms(self, points, normals, gnormals, sample):
         """One light sample: unit ``wi`` (N, 3), distance (N,), ``cos_i`` (N,, 0 where unlit or shadowed)."""
@@ -489,12 +497,12 @@ class Renderer:
         m = self.subsurface_exitance(views, emitters) if mode in ("hierarchical", "texture") else None
         out = []
         for k, view in enumerate(views):
-            surface, brdf = self._direct(view, emitters)
+            factors = self._angular_view(view)
+            surface, brdf = self._direct(view, emitters, angular_factors=factors)
             if m is not None:
                 sss = view.ft_o[:, None] * m[k]
-                exit_shape = self.exit_factor(view)
-                if exit_shape is not None:
-                    sss *= exit_shape
+                if factors is not None:
+                    sss *= factors[0]
             elif mode == "brdf":
                 sss = brdf
             else:
@@ -541,10 +549,11 @@ class Renderer:
         return (self._tables.tables, self._tables.space == "cube-root", opts.interpolation == "trilinear", self.eta,
                 bool(opts.surface_fresnel and self.model.surface_fresnel), bool(opts.surface))
 
-    def _direct(self, view: View, emitters, *, brdf_factor: bool = True):
+    def _direct(self, view: View, emitters, *, brdf_factor: bool = True, angular_factors=None):
         """Surface term and BRDF-approximation term at the view's samples, (N, 3) each.
 
         Without ``brdf_factor`` the second is the irradiance sum ``sum Ft(wi) E / pi``, not yet times ``Ft(wo) Rd``.
+        ``angular_factors``: the view's :meth:`_angular_view`, if already at hand.
         """
         n = view.n
         surface = np.zeros((n, 3))
@@ -560,8 +569,8 @@ class Renderer:
         if brdf_factor:
             brdf *= view.ft_o[:, None] * view.rd
             if self.weighting == "angular":  # the exit shape, and the incidence gain's hemispherical mean
-                alpha = self.reduced_albedo(view.rd)
-                brdf *= self.exit_factor(view) * angular.mean_incidence_gain(alpha, self.eta)
+                exit_shape, mean_gain = angular_factors or self._angular_view(view)
+                brdf *= exit_shape * mean_gain
         return surface, brdf
 
     def to_images(self, view: View, surface, subsurface, brdf) -> RenderResult:

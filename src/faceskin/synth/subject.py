@@ -270,8 +270,8 @@ def physical_maps(model: SkinModel) -> dict[str, np.ndarray]:
     chart = (rd > 0).all(axis=2) & (tr > 0).all(axis=2)
     ssp, sa = np.zeros_like(rd), np.zeros_like(rd)
     sub = bssrdf.get(model.subsurface)
-    top = 0.999 * float(sub.total_reflectance(1.0, model.eta))
-    ssp[chart], sa[chart] = sub.coefficients_from_rd_translucency(np.clip(rd[chart], 1e-6, top), tr[chart], model.eta)
+    rd_chart = np.clip(rd[chart], 1e-6, sub.largest_rd(model.eta))
+    ssp[chart], sa[chart] = sub.coefficients_from_rd_translucency(rd_chart, tr[chart], model.eta)
     out = {f"{name}.{ch}": a[..., k].astype(np.float32) for name, a in (("sigma_s_prime", ssp), ("sigma_a", sa))
            for k, ch in enumerate("RGB")}
     if tuple(model.basis.names) == tuple(oil_basis().names):
