@@ -36,7 +36,7 @@ def test_faces_are_byte_identical_here_and_on_a_local_cluster(tmp_path):
         assert m.basis.n_basis == 2 and m.albedo.shape == (64, 64, 3)
     # two seeds, two faces; no capture or work folder is left behind
     assert not filecmp.cmp(tmp_path / "here/faces/f0/albedo.exr", tmp_path / "here/faces/f1/albedo.exr", shallow=False)
-    assert sorted(p.name for p in (tmp_path / "here").iterdir()) == ["bases", "database.json", "faces"]
+    assert sorted(p.name for p in (tmp_path / "here").iterdir()) == ["bases", "database.json", "faces", "samples"]
     # a database: the faces recorded, and their NMF bases (one per face) stored once each
     db = open_database(tmp_path / "there")
     assert [r.id for r in db.records] == [s.face_id for s in SPECS] and db.records[0].made["via"] == "capture"

@@ -39,7 +39,7 @@ def _small_basis() -> BRDFBasis:
 def tiny_capture_path(tmp_path_factory, small_basis):
     """A tiny capture (64^2 maps and images, 16 lights, 4 cameras; ~5 s). Shared: copy it before altering it."""
     model = make_subject(Traits(31, "male", "caucasian"), seed=3, size=TINY_SIZE, basis=small_basis,
-                         resolution_mm=4.0)
+                         resolution_mm=4.0, shape="procedural")
     out = tmp_path_factory.mktemp("tiny_capture") / "capture"
     virtual_capture(model, make_dome(TINY_LIGHTS, TINY_CAMERAS, TINY_SIZE), out, sites=sensor_sites(model), seed=0,
                     progress=False)
@@ -50,7 +50,7 @@ def tiny_capture_path(tmp_path_factory, small_basis):
 def capture_path(tmp_path_factory):
     """Directory of the session's virtual capture bundle (with ground_truth/)."""
     model = make_subject(Traits(31, "male", "caucasian"), seed=3, size=CAPTURE_SIZE, basis=_small_basis(),
-                         resolution_mm=4.0)
+                         resolution_mm=4.0, shape="procedural")
     rig = make_dome(CAPTURE_LIGHTS, CAPTURE_CAMERAS, CAPTURE_SIZE)
     out = tmp_path_factory.mktemp("fit_capture") / "capture"
     virtual_capture(model, rig, out, sites=sensor_sites(model), seed=0, progress=False)

@@ -19,7 +19,7 @@ from faceskin.synth.traits import Traits
 def small_model():
     rng = np.random.default_rng(5)
     basis = BRDFBasis(rng.uniform(0.0, 1.0, (N_SAMPLES, 2)).astype(np.float32), ("a", "b"))
-    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=16, resolution_mm=5.0, surface="oil")
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=16, resolution_mm=5.0, shape="procedural", surface="oil")
     return dataclasses.replace(m, basis=basis, coeffs=np.ascontiguousarray(m.coeffs[..., :2]))
 
 

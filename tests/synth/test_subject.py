@@ -29,7 +29,7 @@ def basis():
 
 @pytest.fixture(scope="module")
 def subject(basis):
-    return make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0)
+    return make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0, shape="procedural")
 
 
 @pytest.fixture(scope="module")
@@ -54,11 +54,11 @@ def test_procedural_subject_is_a_skin_model(subject, basis):
 
 
 def test_same_seed_same_bytes(subject, basis):
-    again = make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0)
+    again = make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0, shape="procedural")
     assert again.mesh.vertices.tobytes() == subject.mesh.vertices.tobytes()
     for name in ("albedo", "translucency", "normal", "coeffs"):
         assert getattr(again, name).tobytes() == getattr(subject, name).tobytes()
-    other = make_subject(Traits(31, "male", "caucasian"), seed=12, size=SIZE, basis=basis, resolution_mm=4.0)
+    other = make_subject(Traits(31, "male", "caucasian"), seed=12, size=SIZE, basis=basis, resolution_mm=4.0, shape="procedural")
     assert not np.array_equal(other.albedo, subject.albedo)
 
 
@@ -138,7 +138,7 @@ def test_transport_subject_holds_the_true_diffuse_reflectance(subject, basis):
     """``subsurface="transport"``: the same skin (coefficients), its light by transport, its albedo the true Rd."""
     from faceskin.model import bssrdf, dipole
 
-    t = make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0,
+    t = make_subject(Traits(31, "male", "caucasian"), seed=11, size=SIZE, basis=basis, resolution_mm=4.0, shape="procedural",
                      subsurface="transport")
     assert (t.subsurface, t.weighting) == ("transport", "angular") and t.provenance["subsurface"] == "transport"
     assert (subject.subsurface, subject.weighting) == ("dipole", "paper")
@@ -153,7 +153,7 @@ def test_transport_subject_holds_the_true_diffuse_reflectance(subject, basis):
     assert ratio[0] > 1.0 > ratio[1] > ratio[2]
     t.validate()
     with pytest.raises(InputError, match="subsurface"):
-        make_subject(Traits(31, "male", "caucasian"), size=16, basis=basis, resolution_mm=5.0, subsurface="pbd")
+        make_subject(Traits(31, "male", "caucasian"), size=16, basis=basis, resolution_mm=5.0, shape="procedural", subsurface="pbd")
 
 
 def test_physical_maps_of_the_honest_world():
@@ -162,7 +162,7 @@ def test_physical_maps_of_the_honest_world():
     from faceskin.synth.subject import physical_maps
     from faceskin.synth.surface import oil_weights
 
-    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, subsurface="transport",
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, shape="procedural", subsurface="transport",
                      surface="oil")
     p = physical_maps(m)
     chart = m.albedo[..., 0] > 0
@@ -182,7 +182,7 @@ def test_a_basis_surface_subject_conserves_energy_at_every_incidence():
     from faceskin.model.fresnel import fresnel_reflectance
     from faceskin.synth.subject import ENERGY_CAP
 
-    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0)
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, shape="procedural")
     theta = np.radians(np.concatenate([np.linspace(0.0, 85.0, 18), [87.0, 88.0, 89.0, 89.5]]))
     a = directional_albedo(m.basis, theta, n=64)
     flat = m.coeffs.reshape(-1, m.basis.n_basis).astype(np.float64)

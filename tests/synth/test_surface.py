@@ -23,7 +23,7 @@ def test_no_oil_lobe_is_in_the_default_basis():
 
 def test_the_oil_subject_s_surface_term_is_the_lobe_itself():
     """``surface_fresnel=False``: the model's surface term at a texel is ``sum c_k lobe_k`` (own Fresnel, masking)."""
-    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, surface="oil")
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=32, resolution_mm=4.0, shape="procedural", surface="oil")
     assert m.surface_fresnel is False
     wi, wo = merl_bin_directions(0.0)
     rng = np.random.default_rng(3)
@@ -63,7 +63,7 @@ def test_every_texel_conserves_energy_at_every_incidence():
     subsurface term ``Ft a Rd`` with the subject's true diffuse reflectance and its weighting's
     incidence gain (the angular weighting: the light that enters at grazing re-emerges more).
     """
-    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=64, resolution_mm=3.0, subsurface="transport",
+    m = make_subject(Traits(31, "male", "caucasian"), seed=0, size=64, resolution_mm=3.0, shape="procedural", subsurface="transport",
                      surface="oil")
     m.validate()
     assert m.basis.names == tuple(s.name for s in oil_lobe_specs()) and m.provenance["surface"] == "oil"

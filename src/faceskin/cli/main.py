@@ -24,6 +24,7 @@ from faceskin.cli import fit as _fit
 from faceskin.cli import render as _render
 from faceskin.cli import synth as _synth
 from faceskin.cli import info as _info
+from faceskin.cli import population as _population
 from faceskin.errors import FaceskinError
 
 app = typer.Typer(
@@ -40,6 +41,7 @@ app.command("capture")(_capture.capture)
 app.command("render")(_render.render)
 app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
+app.add_typer(_population.app, name="population")
 
 EXIT_USER_ERROR = 2
 EXIT_OS_ERROR = 1

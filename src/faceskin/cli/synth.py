@@ -31,11 +31,14 @@ def parse_traits(text: str):
 def subject(
     out: Path = typer.Argument(..., help="Model bundle directory to write."),
     traits: str = typer.Option("age=31,gender=male,skin=caucasian,condition=normal", "--traits",
-                               help="age=13..74, gender=male|female, skin=I..VI|caucasian|asian|asian-subcontinental, "
+                               help="age=13..80, gender=male|female, skin=I..VI|caucasian|asian|asian-subcontinental, "
                                     "condition=normal|cold|hot|sweat|lotion|makeup|powder"),
     seed: int = typer.Option(0, "--seed", help="Same seed, same bytes."),
     size: int = typer.Option(1024, "--size", help="Texture resolution."),
-    mesh: Path | None = typer.Option(None, "--mesh", help="A face mesh (PLY/OBJ) instead of the procedural face."),
+    shape: str = typer.Option("ict", "--shape",
+                              help="The face: ict (an ICT Face Model identity drawn from the seed), ict:SEED "
+                                   "(that identity), or procedural (the procedural face mask)."),
+    mesh: Path | None = typer.Option(None, "--mesh", help="A face mesh (PLY/OBJ) instead of --shape."),
     mesh_scale: float = typer.Option(1.0, "--mesh-scale", help="Multiply the mesh's coordinates to get mm."),
     color_map: Path | None = typer.Option(None, "--color-map", help="An sRGB colour texture seeding the albedo's large scale."),
     subsurface: str = typer.Option("dipole", "--subsurface",
@@ -52,6 +55,6 @@ def subject(
 
     user_mesh = read_mesh(mesh, scale=mesh_scale) if mesh is not None else None
     model = make_subject(parse_traits(traits), seed=seed, size=size, mesh=user_mesh, color_map=color_map,
-                         subsurface=subsurface, surface=surface)
+                         subsurface=subsurface, surface=surface, shape=shape)
     write_model(out, model)
     Console().print(f"wrote subject {out} ({model.mesh.n_faces} triangles, {size}^2 maps)")

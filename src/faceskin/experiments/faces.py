@@ -15,6 +15,7 @@ Layout under ``root`` (a face database, :mod:`faceskin.io.database`)::
 
     database.json         one record per face built (traits, seed, made via "capture")
     bases/<sha256>.npz    each basis once (the fitted faces' NMF bases, the truths' default basis)
+    samples/<face_id>.npz a fitted face's NMF sample: full-basis coefficients (:func:`write_nmf_sample`)
     faces/<face_id>/      the fitted model bundle (what the analysis reads)
     truth/<face_id>/      the subject (ground truth), with keep_truth=True
     captures/<face_id>/   the capture, with keep_capture=True
@@ -34,19 +35,26 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from faceskin.errors import InputError
+import numpy as np
+
+from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.fit.distributed import map_tiles
 from faceskin.fit.pipeline import FitOptions, fit_capture
 from faceskin.io.basis_cache import cached_default_basis
+from faceskin.io.atomic import atomic_file
 from faceskin.io.capture_bundle import read_capture
-from faceskin.io.database import BASES_DIR, open_database
+from faceskin.io.database import BASES_DIR, VIA, open_database
 from faceskin.io.model_bundle import write_model
 from faceskin.rig.dome import make_dome
 from faceskin.synth.dome import virtual_capture
-from faceskin.synth.subject import make_subject, sensor_sites
+from faceskin.synth.subject import make_subject, parse_shape, sensor_sites
 from faceskin.synth.traits import Traits
 
-__all__ = ["FaceBuildOptions", "FaceRecord", "FaceSpec", "build_face", "build_faces"]
+__all__ = ["SAMPLES_DIR", "FaceBuildOptions", "FaceRecord", "FaceSpec", "build_face", "build_faces",
+           "read_nmf_sample", "write_nmf_sample"]
+
+SAMPLES_DIR = "samples"
+"""``samples/<face_id>.npz``: a fitted face's NMF sample, its full-basis coefficients (for the analysis)."""
 
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -69,13 +77,23 @@ class FaceSpec:
 class FaceBuildOptions:
     """The path's settings, one set for every face of a build.
 
-    The defaults are the population build's: 1024^2 ground-truth maps on the
-    procedural face meshed at 1 mm (``face_resolution_mm``), the 16 x 150
+    The defaults are the population build's: 1024^2 ground-truth maps on an
+    ICT identity drawn from the face's seed (``shape``, as
+    :func:`faceskin.synth.subject.make_subject` takes it; the procedural face
+    is meshed at ``face_resolution_mm``), the 16 x 150
     dome at 256^2, maps fitted at 256^2 (the capture resolves about
-    that many texels), k = 4, the paper's fit order.
+    that many texels), k = 4, the paper's fit order. The faces are made of
+    the honest world (``world``: transport's subsurface, ``world_surface``:
+    the oil layer, physics the fit does not contain) and fitted with
+    faceskin's options (``fit_subsurface`` photon beam diffusion,
+    ``fit_weighting`` angular, ``fit_surface_fresnel`` False: the lobes'
+    own Fresnel), the combination whose maps come back within a few per cent
+    on the demo (README, "What is measured"); the paper's model is
+    ``fit_subsurface="dipole", fit_weighting="paper", fit_surface_fresnel=True``.
     """
 
     subject_size: int = 1024
+    shape: str = "ict"
     face_resolution_mm: float = 1.0
     image_size: int = 256
     n_cameras: int = 16
@@ -87,6 +105,12 @@ class FaceBuildOptions:
     keep_capture: bool = False
     keep_truth: bool = False
     resume: bool = True
+    via: str = "capture"
+    world: str = "transport"
+    world_surface: str = "oil"
+    fit_subsurface: str = "pbd"
+    fit_weighting: str = "angular"
+    fit_surface_fresnel: bool = False
 
     def __post_init__(self):
         for name in ("subject_size", "image_size", "n_cameras", "n_lights", "fit_size", "n_nmf", "nmf_points"):
@@ -96,6 +120,9 @@ class FaceBuildOptions:
         if not (isinstance(self.face_resolution_mm, (int, float)) and 0.1 <= self.face_resolution_mm <= 5.0):
             raise InputError(f"FaceBuildOptions.face_resolution_mm must be in [0.1, 5] mm, "
                              f"got {self.face_resolution_mm!r}")
+        parse_shape(self.shape)
+        if self.via not in VIA:
+            raise InputError(f"FaceBuildOptions.via must be one of {VIA}, got {self.via!r}")
 
 
 @dataclass
@@ -114,6 +141,10 @@ class FaceRecord:
 def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOptions | None = None, *,
                progress: bool = False) -> FaceRecord:
     """Synthesise, photograph and fit one face; write its model bundle to ``root/faces/<face_id>``.
+
+    With ``options.via == "ground-truth"`` the synthetic subject itself is
+    the face's bundle (no capture, no fit: the fast path of a population
+    build, and the truth a fitted build is compared with).
 
     Parameters
     ----------
@@ -136,8 +167,13 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
     root.mkdir(parents=True, exist_ok=True)
     timings = {}
     t = time.perf_counter()
-    subject = make_subject(spec.traits, seed=spec.seed, size=opts.subject_size,
-                           resolution_mm=float(opts.face_resolution_mm))
+    subject = make_subject(spec.traits, seed=spec.seed, size=opts.subject_size, shape=opts.shape,
+                           resolution_mm=float(opts.face_resolution_mm), subsurface=opts.world,
+                           surface=opts.world_surface)
+    if opts.via == "ground-truth":
+        write_model(bundle, subject, basis_store=root / BASES_DIR)
+        timings["subject"] = time.perf_counter() - t
+        return FaceRecord(spec.face_id, spec.traits, spec.seed, bundle, timings)
     if opts.keep_truth:
         write_model(root / "truth" / spec.face_id, subject, basis_store=root / BASES_DIR)
     timings["subject"] = time.perf_counter() - t
@@ -159,15 +195,56 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
 
         t = time.perf_counter()
         fit_opts = FitOptions(size=opts.fit_size, n_nmf=opts.n_nmf, nmf_points=opts.nmf_points, seed=spec.seed,
-                              nmf_ks=())
+                              nmf_ks=(), subsurface=opts.fit_subsurface, weighting=opts.fit_weighting,
+                              surface_fresnel=opts.fit_surface_fresnel)
         res = fit_capture(read_capture(cap_dir), cached_default_basis(), fit_opts, progress=progress,
                           work_dir=work or root)
+        write_nmf_sample(root / SAMPLES_DIR / f"{spec.face_id}.npz", res)
         write_model(bundle, res.model, basis_store=root / BASES_DIR)
         timings["fit"] = time.perf_counter() - t
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)
     return FaceRecord(spec.face_id, spec.traits, spec.seed, bundle, timings, dict(res.counts))
+
+
+def write_nmf_sample(path: str | os.PathLike, result) -> Path:
+    """Write a fit's NMF sample (atomic): the full-basis coefficients the paper's analysis reads (§10.1).
+
+    ``coeffs`` (S, K) float32: the full basis's NNLS coefficients of the
+    sample's trusted lumitexels (the fit's ``sample_coeffs``; untrusted
+    ones dropped); ``texels`` (S, 2) int64: their texel (row, col) at the
+    model's map size; ``basis_names`` (K,): the full basis's BRDF names, in
+    order (the default basis of :func:`faceskin.io.basis_cache.cached_default_basis`).
+    """
+    path = Path(path)
+    if result.sample is None or result.sample_coeffs is None:
+        raise InputError(f"{path}: the fit kept no NMF sample (full_basis='everywhere')")
+    c = np.asarray(result.sample_coeffs, dtype=np.float32)
+    keep = np.isfinite(c).all(axis=1)
+    texels = np.asarray(result.texels)[np.asarray(result.sample)[keep]].astype(np.int64)
+    names = np.array(cached_default_basis().names)
+    with atomic_file(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, coeffs=c[keep], texels=texels, basis_names=names)
+    return path
+
+
+def read_nmf_sample(path: str | os.PathLike) -> dict:
+    """``{"coeffs", "texels", "basis_names"}`` of :func:`write_nmf_sample` (FileFormatError naming a bad file)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "no NMF sample for this face")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: np.asarray(z[k]) for k in ("coeffs", "texels", "basis_names")}
+    except (OSError, ValueError, KeyError) as exc:
+        raise FileFormatError(path, f"not an NMF sample file: {exc}") from None
+    c = out["coeffs"]
+    if c.ndim != 2 or c.shape[1] != out["basis_names"].shape[0] or out["texels"].shape != (c.shape[0], 2) \
+            or not np.isfinite(c).all() or (c < 0).any():
+        raise FileFormatError(path, "coeffs must be finite, non-negative (S, K) with (S, 2) texels and K names")
+    return out
 
 
 def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None = None, *, scheduler=None,
@@ -194,14 +271,29 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
     db = open_database(root, create=True)
     by_id = {s.face_id: s for s in specs}
     out = []
-    for _, rec in map_tiles(_build_task, specs, str(root), opts, scheduler=scheduler, progress=progress,
-                            label="faces", total=len(specs)):
+    if scheduler is None:  # here, face after face: each face's own bars (capture, fit), a line per face
+        results = ((s, _announce(s, i, len(specs), progress) or build_face(s, root, opts, progress=progress))
+                   for i, s in enumerate(specs))
+    else:
+        results = map_tiles(_build_task, specs, str(root), opts, scheduler=scheduler, progress=progress,
+                            label="faces", total=len(specs))
+    for _, rec in results:
         # the workers write the bundles; this process alone writes database.json, a face at a time
+        if rec.resumed and progress:
+            print(f"  {rec.face_id}: already built, skipped", flush=True)
         if not (rec.resumed and rec.face_id in db):
-            db.record_face(rec.face_id, traits=by_id[rec.face_id].traits.to_dict(), via="capture",
+            db.record_face(rec.face_id, traits=by_id[rec.face_id].traits.to_dict(), via=opts.via,
                            seeds={"face": by_id[rec.face_id].seed})
         out.append(rec)
     return out
+
+
+def _announce(spec: FaceSpec, index: int, total: int, enabled: bool) -> None:
+    """The whole build's progress, in process: ``[faces] 3/24 b003 (...)`` before each face."""
+    if enabled:
+        t = spec.traits
+        print(f"[faces] {index + 1}/{total} {spec.face_id} ({t.age}, {t.gender}, {t.skin_type}, {t.condition})",
+              flush=True)
 
 
 def _build_task(spec: FaceSpec, root: str, options: FaceBuildOptions) -> FaceRecord:

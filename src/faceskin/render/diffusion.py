@@ -555,6 +555,22 @@ class TextureDiffusion:
             identity = coarse_sigma_texels is not None and all(float(t[1].max()) < 2.0 ** -60 for t in taps)
             self.passes.append(None if identity else tuple(taps))
 
+    def gutter_filled(self, values: np.ndarray) -> np.ndarray:
+        """``values`` (H, W, ...) with each uncovered texel set to its nearest covered texel's value.
+
+        A bilinear lookup near a chart's edge or a uv seam reads texels whose
+        centres lie just outside the chart; with 0 there (what
+        :meth:`__call__` returns) the seam renders as a dark line. Filled, the
+        lookup sees the chart's own values (the EDT's nearest-texel indices are
+        found once and reused for every light).
+        """
+        if not self.uncovered.any():
+            return values
+        if getattr(self, "_nearest", None) is None:
+            _, self._nearest = ndimage.distance_transform_edt(self.uncovered, return_indices=True)
+        ii, jj = self._nearest
+        return values[ii, jj]
+
     def __call__(self, irradiance_tex) -> np.ndarray:
         """``M_tex`` (H, W, 3) float64 of one irradiance texture (see :func:`diffuse_texture`)."""
         e = as_real(irradiance_tex, "irradiance_tex")

@@ -455,6 +455,7 @@ class Renderer:
             kw = {} if self.options.eps is None else {"eps": self.options.eps}
             return [integrate(tree, v.position, constants=v.constants, **kw) for v in views]
         m_tex = self._texture_diffusion(e_t)
+        m_tex = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
         return [sample_bilinear(m_tex, v.uv) for v in views]
 
     def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:

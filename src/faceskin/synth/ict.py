@@ -32,8 +32,9 @@ from scipy.spatial import cKDTree
 from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.io.mesh import read_mesh
 from faceskin.model.mesh import TriMesh
+from faceskin.synth.face import FaceLandmarks, snap_landmarks
 
-__all__ = ["ATLAS", "ICT_DIR", "N_IDENTITY_MODES", "ICTModel", "ict_face", "identity_weights", "load_ict"]
+__all__ = ["ATLAS", "ICT_DIR", "N_IDENTITY_MODES", "ICTModel", "ict_face", "ict_landmarks", "identity_weights", "load_ict"]
 
 ICT_DIR = Path(__file__).resolve().parents[3] / ".." / "shared" / "refdata" / "heads" / "ict-facekit"
 """Where the model is read from by default (the repository's ``../shared/refdata``)."""
@@ -153,3 +154,57 @@ def ict_face(weights=None, *, seed: int | None = None, root=ICT_DIR, name: str |
     vertices = model.neutral + (offset[model.source_index] if w.size else 0.0)
     label = name or ("ict-neutral" if not w.size else f"ict-seed{seed}" if seed is not None else "ict")
     return TriMesh(vertices, model.faces.copy(), model.uvs.copy(), name=label)
+
+
+def ict_landmarks(mesh: TriMesh, root=ICT_DIR) -> FaceLandmarks:
+    """The :class:`~faceskin.synth.face.FaceLandmarks` of an ICT face, from its 68 Multi-PIE landmarks.
+
+    ``mesh`` is :func:`ict_face` (or its Loop subdivision, whose first
+    vertices are the original ones). Multi-PIE indices, 0-based: 8 menton,
+    30 nose tip, 36-41 / 42-47 the subject's right / left eye, 48 / 54 the
+    right / left mouth corner, 51 / 57 the upper / lower lip's middle. From
+    them, with the anthropometric placements of
+    :func:`~faceskin.synth.face.find_landmarks` (Farkas 1994):
+
+    * ``eye_*``: on the upper lid (mean of the lid's two middle points, 37-38
+      / 43-44), 2 mm above it -- the model has no eyeballs, so the pupil's
+      position is a hole;
+    * ``mouth_*``: 48 / 54; ``chin`` (pogonion): on the midline 35 % of the
+      way from the menton up to the lower lip;
+    * ``forehead``: on the midline ``0.5 (y_eye - y_mouth)`` above the eyes;
+      ``cheek_*``: ``1.3`` x half the inter-eye distance beside the midline,
+      at the nose tip's height;
+    * ``below_chin``: where a ray rising at 30 degrees towards the point
+      ``10 s`` below the menton and ``25 s`` behind the chin meets the
+      skin (``s`` = nose-to-chin height / 70 mm).
+
+    All are projected onto the surface (:func:`~faceskin.synth.face.snap_landmarks`),
+    so a landmark sits on the same part of every identity's face, and on the
+    same texels of the common uv space to within a few texels.
+    """
+    model = load_ict(root)
+    idx = model.split_vertices(model.landmarks["multi_pie_68"])
+    if idx.max() >= mesh.n_vertices:
+        raise InputError(f"mesh '{mesh.name}' is not an ICT face ({mesh.n_vertices} vertices)")
+    p = mesh.vertices[idx]
+    eye_r = 0.5 * (p[37] + p[38]) + [0.0, 2.0, 0.0]
+    eye_l = 0.5 * (p[43] + p[44]) + [0.0, 2.0, 0.0]
+    mid_x = 0.5 * (eye_l[0] + eye_r[0])
+    y_eye = 0.5 * (eye_l[1] + eye_r[1])
+    y_mouth = 0.5 * (p[48, 1] + p[54, 1])
+    half_ipd = 0.5 * abs(eye_l[0] - eye_r[0])
+    nose = p[30]
+    y_chin = p[8, 1] + 0.35 * (p[57, 1] - p[8, 1])
+    s = (nose[1] - y_chin) / 70.0
+    z0 = float(mesh.vertices[:, 2].max()) + 50.0
+    points = {
+        "nose_tip": nose,
+        "eye_left": eye_l, "eye_right": eye_r,
+        "mouth_left": p[54], "mouth_right": p[48],
+        "chin": (p[8, 0], y_chin, z0),
+        "forehead": (mid_x, y_eye + 0.5 * (y_eye - y_mouth), z0),
+        "cheek_left": (mid_x + 1.3 * half_ipd, nose[1], z0),
+        "cheek_right": (mid_x - 1.3 * half_ipd, nose[1], z0),
+        "below_chin": (p[8, 0], p[8, 1] - 10.0 * s, p[8, 2] - 25.0 * s),
+    }
+    return snap_landmarks(mesh, points, snap_nose_tip=True)

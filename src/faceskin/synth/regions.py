@@ -29,7 +29,8 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     ``S(t) = 1 / (1 + exp(-t))``:
 
     ========  ==================================================================
-    forehead  ``S((y - y_eye - 14k) / 4k) exp(-(x - x_mid)^2 / (2 (45k)^2))``
+    forehead  ``S((y - y_eye - 14k) / 4k) exp(-(x - x_mid)^2 / (2 (45k)^2)) S((z - z_eye + 30k) / 6k)``
+              (the last factor keeps it to the front of a whole head)
     nose      ``g(d_seg, 11k)``, ``d_seg`` the 3D distance to the segment from the
               nose tip to the nasion estimate ``(x_mid, y_eye - 4k, z_tip - 22k)``
     cheeks    ``max_side g(|p - cheek|, 24k)``
@@ -41,7 +42,8 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     beard     ``S((y_top(x) - y) / 4k) S((y - y_menton + 45k) / 4k) (1 - lips) (1 - nose)``
               with ``dx = |x - x_mid|``, ``y_top = y_tip - 14k - 20k clip((dx - 18k) / 14k, 0, 1)
               + 1.2 max(dx - 50k, 0)`` (moustache, down to the mouth on the cheeks, up
-              the sideburns); the beard *geometry* -- the traits decide whether it grows
+              the sideburns), times ``S((z - z_mouth + 60k) / 6k)`` (in front of the ears); the
+              beard *geometry* -- the traits decide whether it grows
     ========  ==================================================================
 
     Parameters
@@ -68,7 +70,11 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     def sig(t):
         return 0.5 * (1.0 + np.tanh(0.5 * t))  # logistic, overflow-free
 
+    z = p[:, 2]
+    eye_z = 0.5 * (lm.eye_left[2] + lm.eye_right[2])
+    mouth_z = 0.5 * (lm.mouth_left[2] + lm.mouth_right[2])
     forehead = sig((y - eye_y - 14.0 * k) / (4.0 * k)) * np.exp(-((x - mid_x) ** 2) / (2.0 * (45.0 * k) ** 2))
+    forehead *= sig((z - eye_z + 30.0 * k) / (6.0 * k))  # the front of the head only (not the crown or the back)
     tip = lm.nose_tip
     nasion = np.array([mid_x, eye_y - 4.0 * k, tip[2] - 22.0 * k])
     nose = g(_segment_distance(p, tip, nasion), 11.0 * k)
@@ -87,6 +93,7 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     y_top = (tip[1] - 14.0 * k - 20.0 * k * np.clip((dx - 18.0 * k) / (14.0 * k), 0.0, 1.0)
              + 1.2 * np.maximum(dx - 50.0 * k, 0.0))
     beard = sig((y_top - y) / (4.0 * k)) * sig((y - y_menton + 45.0 * k) / (4.0 * k)) * (1.0 - lips) * (1.0 - nose)
+    beard *= sig((z - mouth_z + 60.0 * k) / (6.0 * k))  # in front of the ears: not the nape of a whole head
     return {"forehead": forehead, "nose": nose, "cheeks": cheeks, "lips": lips, "chin": chin,
             "eyes": eyes, "neck": neck, "beard": beard}
 

@@ -1,8 +1,11 @@
 """Synthetic subjects: a face mesh plus ground-truth maps as a :class:`SkinModel`.
 
 :func:`make_subject` is the ground truth the fitting pipeline is tested
-against (ARCHITECTURE.md, data flow): by default a procedural face
-(:func:`faceskin.synth.face.procedural_face`), or any user mesh in the world
+against (ARCHITECTURE.md, data flow): by default an identity of the ICT
+Face Model Light (:mod:`faceskin.synth.ict`: a whole head in the common uv
+space, every face's maps texel for texel in correspondence), or the
+procedural face mask (:func:`faceskin.synth.face.procedural_face`,
+``shape="procedural"``), or any user mesh in the world
 frame (mm, +y up, looking towards +z) -- with uvs, which are kept exactly,
 or without, in which case the mesh must be disk-like and is parameterised
 (:func:`faceskin.geometry.parameterize.parameterize`). Landmarks of a user
@@ -35,12 +38,14 @@ from faceskin.model.brdf import BRDFBasis, directional_albedo
 from faceskin.model.fresnel import ETA_SKIN, diffuse_fresnel_reflectance_exact, fresnel_reflectance
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
+from faceskin.geometry.subdivision import loop_subdivide
 from faceskin.synth.face import FaceLandmarks, find_landmarks, procedural_face
+from faceskin.synth.ict import N_IDENTITY_MODES, ict_face, ict_landmarks, identity_weights
 from faceskin.synth.surface import OIL_ROUGHNESS, oil_basis, oil_weights
 from faceskin.synth.maps import ground_truth_maps
 from faceskin.synth.traits import Traits
 
-__all__ = ["ENERGY_CAP", "SENSOR_SITES", "make_subject", "physical_maps", "read_color_map", "sensor_sites"]
+__all__ = ["ENERGY_CAP", "SENSOR_SITES", "SHAPES", "ict_subdivisions", "make_subject", "parse_shape", "physical_maps", "read_color_map", "sensor_sites"]
 
 SENSOR_SITES = {"forehead": "forehead", "cheek": "cheek_left", "below_chin": "below_chin"}
 """Contact-sensor sites (PAPER.md §5) and the landmark each sits on (the subject's left cheek)."""
@@ -59,6 +64,7 @@ def make_subject(
     color_map=None,
     resolution_mm: float = 1.0,
     shape_params: dict | None = None,
+    shape: str = "ict",
     eta: float = ETA_SKIN,
     subsurface: str = "dipole",
     surface: str = "basis",
@@ -89,6 +95,16 @@ def make_subject(
         whose low-passed variation modulates the melanin and haemoglobin maps.
     resolution_mm, shape_params : optional
         Of the procedural face (ignored with ``mesh``).
+    shape : str, optional
+        The face when no ``mesh`` is given (:func:`parse_shape`). ``"ict"``
+        (default): an identity of the ICT Face Model Light (a whole head and
+        neck in the common uv space, :mod:`faceskin.synth.ict`) whose 100
+        identity weights are drawn from N(0, 1) off the subject's seed;
+        ``"ict:N"``: the identity of seed ``N`` (the same head whatever the
+        subject's seed); ``"procedural"``: the procedural face mask of
+        :func:`faceskin.synth.face.procedural_face`. ICT faces are Loop
+        subdivided (:func:`ict_subdivisions`) and their landmarks come from
+        the model's 68 (:func:`faceskin.synth.ict.ict_landmarks`).
     eta : float, optional
         Relative index of refraction of the skin (1.3).
     subsurface : {"dipole", "transport"}, optional
@@ -146,7 +162,18 @@ def make_subject(
         raise InputError(f"surface must be 'basis' or 'oil', got {surface!r}")
     face_rng, maps_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     distortion = None
-    if mesh is None:
+    kind, identity_seed = parse_shape(shape)
+    if mesh is None and kind == "ict":
+        weights = identity_weights(identity_seed) if identity_seed is not None else \
+            face_rng.standard_normal(N_IDENTITY_MODES)
+        levels = ict_subdivisions(int(size))
+        mesh = ict_face(weights, name="ict" if identity_seed is None else f"ict-seed{identity_seed}")
+        for _ in range(levels):
+            mesh = loop_subdivide(mesh)
+        source = {"kind": "ict", "identity_seed": identity_seed, "subdivisions": levels,
+                  "identity_weights": [float(w) for w in weights]}
+        landmarks = ict_landmarks(mesh) if landmarks is None else landmarks
+    elif mesh is None:
         mesh, found, distortion = procedural_face(resolution_mm=resolution_mm, seed=face_rng,
                                                   shape_params=shape_params, return_distortion=True)
         source = {"kind": "procedural", "resolution_mm": float(resolution_mm),
@@ -221,6 +248,36 @@ def make_subject(
         surface_fresnel=surface != "oil",
         provenance=provenance,
     )
+
+
+SHAPES = ("ict", "procedural")
+"""The faces :func:`make_subject` makes without a mesh (``"ict"`` also as ``"ict:SEED"``)."""
+
+
+def ict_subdivisions(size: int) -> int:
+    """Loop subdivisions of an ICT face for maps of ``size``: 1 up to 1024^2 (face edges ~1.2 mm), else 2.
+
+    The model's face edges are about 2.3 mm long, its head's 6.3 mm: one
+    level takes silhouettes and shadow edges below the detail of a 1024^2
+    map; the maps' normals carry everything finer.
+    """
+    return 1 if size <= 1024 else 2
+
+
+def parse_shape(shape) -> tuple[str, int | None]:
+    """``"ict"`` -> ("ict", None), ``"ict:7"`` -> ("ict", 7), ``"procedural"`` -> ("procedural", None).
+
+    Raises
+    ------
+    InputError
+        Anything else (the message lists the forms).
+    """
+    text = shape.strip() if isinstance(shape, str) else None
+    if text in SHAPES:
+        return text, None
+    if text and text.startswith("ict:") and text[4:].strip().isdigit():
+        return "ict", int(text[4:].strip())
+    raise InputError(f"shape must be 'ict', 'ict:SEED' (SEED a non-negative integer) or 'procedural', got {shape!r}")
 
 
 ENERGY_CAP = 0.9

@@ -79,8 +79,8 @@ __all__ = [
     "appearance_parameters",
 ]
 
-AGE_RANGE = (13, 74)
-"""Ages of the paper's database (Table 1)."""
+AGE_RANGE = (13, 80)
+"""Ages a subject may have: the paper's database spans 13-74 (Table 1); faceskin's inclusive dataset 13-80."""
 GENDERS = ("male", "female")
 CONDITIONS = ("normal", "cold", "hot", "sweat", "lotion", "makeup", "powder")
 SKIN_TYPES = ("I", "II", "III", "IV", "V", "VI")
@@ -118,7 +118,7 @@ class Traits:
     Parameters
     ----------
     age : int
-        Years, in [13, 74].
+        Years, in :data:`AGE_RANGE` ([13, 80]).
     gender : {"male", "female"}
     skin_type : str or int
         Fitzpatrick type ("I".."VI" or 1..6) or one of the paper's groups
