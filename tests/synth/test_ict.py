@@ -50,3 +50,31 @@ def test_bad_input(tmp_path):
         identity_weights(0, 101)
     with pytest.raises(MissingFileError, match="neutral.obj"):
         load_ict(tmp_path)
+
+
+def _uv_of(mesh, point):
+    """The uv of the mesh vertex nearest ``point`` (landmarks lie on the surface)."""
+    return mesh.uvs[int(np.argmin(np.linalg.norm(mesh.vertices - point, axis=1)))]
+
+
+def test_landmarks_are_anatomical_and_sit_on_the_same_texels_for_every_identity():
+    from faceskin.geometry.subdivision import loop_subdivide
+    from faceskin.synth.face import LANDMARK_NAMES
+    from faceskin.synth.ict import ict_face, ict_landmarks
+
+    uvs = []
+    for seed in (0, 3, 7, 11):
+        mesh = loop_subdivide(ict_face(seed=seed))
+        lm = ict_landmarks(mesh)
+        assert lm.nose_tip[2] >= mesh.vertices[:, 2].max() - 1e-9  # the frontmost point
+        assert lm.eye_left[0] > 15 and lm.eye_right[0] < -15  # the subject's left is +x
+        assert lm.mouth_left[0] > 10 and lm.mouth_right[0] < -10
+        assert lm.forehead[1] > lm.eye_left[1] + 20 > lm.nose_tip[1] + 20 > lm.mouth_left[1] + 20
+        assert lm.chin[1] < lm.mouth_left[1] - 10 and lm.below_chin[1] < lm.chin[1]
+        assert lm.below_chin[2] < lm.chin[2] - 20  # under the jaw, behind the chin
+        assert all(n in lm.normals for n in LANDMARK_NAMES)
+        uvs.append(np.array([_uv_of(mesh, getattr(lm, n)) for n in LANDMARK_NAMES]))
+    # one uv space: each landmark lands on nearly the same texel whatever the identity
+    # (measured over these four: <= 0.017 of the atlas below the chin, where a ray finds it; <= 0.0095 elsewhere)
+    spread = np.max([np.abs(u - uvs[0]) for u in uvs[1:]], axis=(0, 2))
+    assert spread.max() < 0.035 and np.delete(spread, LANDMARK_NAMES.index("below_chin")).max() < 0.02, spread

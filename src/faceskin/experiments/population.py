@@ -25,9 +25,9 @@ Weyrich et al. 2006 §10 analyse two datasets (PAPER.md §7, Table 1 of
 
   Ages are drawn uniformly (integers) within a row's range; a row's
   "lotion / makeup" faces alternate between the two. ``n_faces`` below 87
-  takes a stratified subset: each row keeps its share by the largest
-  remainder (Hamilton) rule, every row at least one face when
-  ``n_faces >= 6``.
+  takes a stratified subset: each row its share ``n_faces * count / 87`` by
+  the largest remainder (Hamilton) rule, every row at least one face when
+  ``n_faces >= 6`` (24 faces: 14, 1, 2, 5, 1, 1).
 * **inclusive** -- beyond the paper, which had no dark skin: Fitzpatrick
   types I-VI in equal numbers (``n_faces`` a multiple of 6 is exact; the
   remainder goes to the first types), genders alternating within a type,
@@ -128,18 +128,21 @@ def dataset_specs(dataset: str, n_faces: int | None = None, *, seed: int = 0) ->
 
 
 def _stratified(counts: list[int], n: int) -> list[int]:
-    """``n`` split over rows of ``counts`` by the largest remainder, each row >= 1 when ``n >= len(counts)``."""
+    """``n`` split over rows of ``counts`` in proportion (largest remainder), each row >= 1 when ``n >= len(counts)``."""
     total = sum(counts)
     if n >= total:
         return list(counts)
-    base = [1 if n >= len(counts) else 0 for _ in counts]
-    left = n - sum(base)
-    quota = [left * c / total for c in counts]
+    quota = [n * c / total for c in counts]
     take = [int(q) for q in quota]
     order = sorted(range(len(counts)), key=lambda i: (-(quota[i] - take[i]), i))
-    for i in order[:left - sum(take)]:
+    for i in order[:n - sum(take)]:
         take[i] += 1
-    return [min(b + t, c) for b, t, c in zip(base, take, counts)]
+    if n >= len(counts):  # an empty row borrows a face from the row with the most
+        for i in range(len(counts)):
+            if take[i] == 0:
+                take[max(range(len(counts)), key=lambda j: (take[j], -j))] -= 1
+                take[i] = 1
+    return take
 
 
 def build_population(root: str | os.PathLike, dataset: str, *, n_faces: int | None = None,
