@@ -9,10 +9,20 @@
 * :mod:`~faceskin.geometry.parameterize` -- disk uv maps (SLIM, LSCM, Tutte).
 * :mod:`~faceskin.geometry.pushpull` -- splatting and pull-push hole filling.
 * :mod:`~faceskin.geometry.topology` -- welding seams, edges, components.
+* :mod:`~faceskin.geometry.register` -- feature-point registration: similarity, thin-plate warp, closest points, map transfer.
 """
 
 from faceskin.geometry.parameterize import ParamResult, check_disk, distortion, parameterize
 from faceskin.geometry.pushpull import fill_holes, push_pull, splat
+from faceskin.geometry.register import (
+    LandmarkWarp,
+    SurfacePoints,
+    TexelCorrespondence,
+    closest_points,
+    resample_map,
+    similarity_transform,
+    texel_correspondence,
+)
 from faceskin.geometry.raycast import DEFAULT_EPSILON_MM, RayCaster, RayHits, interpolate
 from faceskin.geometry.subdivision import loop_subdivide, subdivide_to
 from faceskin.geometry.surfels import surfels_from_mesh, surfels_from_texture
@@ -28,6 +38,13 @@ from faceskin.geometry.uv_raster import rasterize_uv
 
 __all__ = [
     "DEFAULT_EPSILON_MM",
+    "LandmarkWarp",
+    "SurfacePoints",
+    "TexelCorrespondence",
+    "closest_points",
+    "resample_map",
+    "similarity_transform",
+    "texel_correspondence",
     "ParamResult",
     "RayCaster",
     "RayHits",
