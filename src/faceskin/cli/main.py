@@ -21,6 +21,7 @@ from faceskin.cli import basis as _basis
 from faceskin.cli import capture as _capture
 from faceskin.cli import demo as _demo
 from faceskin.cli import fit as _fit
+from faceskin.cli import register as _register
 from faceskin.cli import render as _render
 from faceskin.cli import synth as _synth
 from faceskin.cli import info as _info
@@ -40,6 +41,7 @@ app.command("capture")(_capture.capture)
 app.command("render")(_render.render)
 app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
+app.command("register")(_register.register)
 
 EXIT_USER_ERROR = 2
 EXIT_OS_ERROR = 1

@@ -1,0 +1,40 @@
+"""``faceskin register MODEL OUT --landmarks L.json``: a model bundle made on a scan, brought into the ICT atlas.
+
+The paper's registration into a common uv space (20 feature points and a
+thin-plate RBF warp, PAPER.md §7): :func:`faceskin.synth.ict_register.register_model`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+
+def register(
+    model: Path = typer.Argument(..., help="SkinModel bundle made on a scan with its own uvs."),
+    out: Path = typer.Argument(..., help="Model bundle directory to write (ICT topology, ICT atlas uvs)."),
+    landmarks: Path = typer.Option(..., "--landmarks",
+                                   help='JSON {"points": {name: vertex index or [x, y, z] mm}} with the 20 names of '
+                                        "faceskin.synth.ict_register.FEATURE_POINTS."),
+    modes: int = typer.Option(20, "--modes", help="ICT identity modes fitted to the points before the warp (0: similarity only)."),
+    smoothing: float = typer.Option(0.0, "--smoothing", help="Thin-plate smoothing (0: exact at the points)."),
+    refine: int = typer.Option(0, "--refine", help="ICP iterations of the identity fit against the whole scan (0: the paper's way)."),
+    max_distance: float = typer.Option(10.0, "--max-distance", help="mm; texels farther from the scan are outside the chart."),
+    size: int | None = typer.Option(None, "--size", help="Side of the output maps (default: the model's)."),
+) -> None:
+    """Register a model bundle made on a scan into faceskin's common uv space (the ICT atlas)."""
+    from faceskin.io.model_bundle import read_model, write_model
+    from faceskin.synth.ict_register import read_feature_points, register_model
+
+    skin = read_model(model)
+    points = read_feature_points(landmarks, skin.mesh)
+    registered, report = register_model(skin, points, n_modes=modes, smoothing=smoothing, refine_iterations=refine,
+                                        max_distance_mm=max_distance, size=size, source=str(landmarks))
+    write_model(out, registered)
+    d = report.as_dict()
+    Console().print(f"wrote {out}: residuals at the 20 points {d['rms_fit_residual_mm']:.2f} mm after the identity fit, "
+                    f"{d['rms_projected_residual_mm']:.2f} mm after warp and projection; RMS projection "
+                    f"{d['rms_projection_mm']:.2f} mm; face island {100 * d['face_coverage']:.1f} % covered, "
+                    f"atlas {100 * d['atlas_coverage']:.1f} %")
