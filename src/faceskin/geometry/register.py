@@ -67,12 +67,15 @@ def _points(x, name: str, n: int | None = None) -> np.ndarray:
     return p
 
 
-def similarity_transform(src, dst, *, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
+def similarity_transform(src, dst, *, weights=None, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
     """Least-squares ``(s, R, t)`` with ``dst ~ s R src + t`` (Umeyama 1991; module docstring, step 1).
 
     Parameters
     ----------
     src, dst : (N, 3) array_like, N >= 3 points not all on one line
+    weights : (N,) array_like, optional
+        Non-negative weight of each pair (the means, covariances and variance
+        become weighted ones); default all 1.
     with_scale : bool
         False: a rigid motion (``s = 1``).
 
@@ -92,14 +95,18 @@ def similarity_transform(src, dst, *, with_scale: bool = True) -> tuple[float, n
     """
     x = _points(src, "src")
     y = _points(dst, "dst", x.shape[0])
-    if x.shape[0] < 3:
-        raise InputError(f"a similarity needs at least 3 point pairs, got {x.shape[0]}")
-    xm, ym = x.mean(axis=0), y.mean(axis=0)
+    w = np.ones(x.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    if w.shape != (x.shape[0],) or not (np.isfinite(w).all() and (w >= 0).all()):
+        raise InputError(f"weights must be {x.shape[0]} finite values >= 0")
+    if np.count_nonzero(w) < 3:
+        raise InputError(f"a similarity needs at least 3 point pairs of weight > 0, got {np.count_nonzero(w)}")
+    w = w / w.sum()
+    xm, ym = w @ x, w @ y
     xc, yc = x - xm, y - ym
-    var_x = (xc ** 2).sum() / x.shape[0]
+    var_x = float(w @ (xc ** 2).sum(axis=1))
     if var_x <= 0:
         raise InputError("src points coincide: no similarity is defined")
-    u, sv, vt = np.linalg.svd(yc.T @ xc / x.shape[0])
+    u, sv, vt = np.linalg.svd((yc * w[:, None]).T @ xc)
     d = np.ones(3)
     if np.linalg.det(u) * np.linalg.det(vt) < 0:
         d[2] = -1.0

@@ -243,8 +243,7 @@ def fit_identity(targets, model_vertices, *, n_modes: int = 20, sigma_mm: float 
     sw = np.sqrt(np.repeat(pw, 3))[:, None]
     for _ in range(max(1, int(iterations)) if n else 1):
         x = base + (a @ w).reshape(-1, 3)
-        keep = pw > 0
-        s, rot, t = _weighted_similarity(x[keep], y[keep], pw[keep])
+        s, rot, t = similarity_transform(x, y, weights=pw)
         if not n:
             break
         back = (y - t) @ rot / s  # targets in the model's frame
@@ -252,14 +251,6 @@ def fit_identity(targets, model_vertices, *, n_modes: int = 20, sigma_mm: float 
         aw = a * sw
         w = np.linalg.solve(aw.T @ aw + (sigma_mm / s) ** 2 * np.eye(n), aw.T @ (rhs * sw[:, 0]))
     return IdentityFit(w, float(s), rot, t)
-
-
-def _weighted_similarity(x, y, w):
-    if np.allclose(w, w[0]):
-        return similarity_transform(x, y)
-    rep = np.maximum(np.round(w / w.max() * 4).astype(int), 0)  # coarse weighting by repetition: cheap, robust
-    keep = rep > 0
-    return similarity_transform(np.repeat(x[keep], rep[keep], axis=0), np.repeat(y[keep], rep[keep], axis=0))
 
 
 def fit_identity_to_surface(mesh: TriMesh, start: IdentityFit, *, n_modes: int = 40, sigma_mm: float = 2.0,
