@@ -46,7 +46,7 @@ def test_register_writes_an_atlas_bundle(bundle, capsys):
     assert model.size == 48 and np.array_equal(model.mesh.uvs.astype(np.float32), load_ict().uvs.astype(np.float32))
     reg = model.provenance["registration"]
     assert reg["feature_points"].endswith("l.json") and reg["face_coverage"] > 0.9
-    assert reg["rms_projected_residual_mm"] < 0.05
+    assert reg["rms_projected_residual_mm"] < 2.0 and reg["n_identity_modes"] == 40
     assert np.abs(model.albedo - 0.4).max() < 1e-3  # a constant map stays constant (push-pull outside too)
 
 

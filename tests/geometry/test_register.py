@@ -104,22 +104,23 @@ def ict_pair():
 def test_an_ict_face_registered_onto_another_identity_returns_its_maps(ict_pair):
     ict, mesh, y = ict_pair
     truth = painted(SIZE)
-    out, rep = register_model(model_on(mesh, truth), y, n_modes=20)
+    out, rep = register_model(model_on(mesh, truth), y)  # the defaults: 40 modes, sigma 1 mm, smoothing 1e4
     out.validate()
     assert out.mesh.n_vertices == ict.neutral.shape[0] and np.array_equal(out.mesh.uvs, ict.uvs)
-    # measured: fit residual RMS 1.09 mm, 0 after the warp and the projection; face island 98.4 % covered
+    # measured: fit residual RMS 0.70 mm, 0.45 (max 0.95) after the smoothed warp and the projection;
+    # RMS projection 1.29 mm; face island 98.9 % covered
     d = rep.as_dict()
-    assert d["rms_fit_residual_mm"] < 2.2 and rep.projected_residual.max() < 0.05
-    assert rep.face_coverage > 0.96 and rep.rms_projection_mm < 3.5
-    # true correspondence (shared topology): face vertices land 1.57 mm RMS from their own (max 9.4)
+    assert d["rms_fit_residual_mm"] < 1.4 and rep.projected_residual.max() < 2.0
+    assert rep.face_coverage > 0.978 and rep.rms_projection_mm < 2.6
+    # true correspondence (shared topology): face vertices land 1.19 mm RMS from their own (max 6.7)
     face_v = ict.source_index <= ict.landmarks["regions"]["face_full"][1]
     err_v = np.linalg.norm(out.mesh.vertices - mesh.vertices, axis=1)[face_v]
-    assert np.sqrt(np.mean(err_v ** 2)) < 3.2
-    # the painted map comes back: per-texel max channel error median 0.0037, 95th percentile 0.030
+    assert np.sqrt(np.mean(err_v ** 2)) < 2.4
+    # the painted map comes back: per-texel max channel error median 0.0033, 95th percentile 0.029
     face, _, _ = rasterize_uv(ict_face(), SIZE)
     m = face_island_mask(SIZE) & (face >= 0)
     err = np.abs(out.albedo - truth)[m].max(axis=1)
-    assert np.median(err) < 0.008 and np.percentile(err, 95) < 0.06
+    assert np.median(err) < 0.007 and np.percentile(err, 95) < 0.06
     assert np.abs(np.linalg.norm(out.normal, axis=2) - 1).max() < 1e-3
     assert out.provenance["source"] == {"made_by": "test_register"}
     json.dumps(out.provenance)
@@ -129,10 +130,10 @@ def test_the_identity_fit_makes_the_warp_better(ict_pair):
     ict, mesh, y = ict_pair
     face_v = ict.source_index <= ict.landmarks["regions"]["face_full"][1]
     rms = {}
-    for n in (0, 20):
+    for n in (0, 40):
         out, _ = register_model(model_on(mesh, painted(32)), y, n_modes=n)
         rms[n] = np.sqrt(np.mean(np.linalg.norm(out.mesh.vertices - mesh.vertices, axis=1)[face_v] ** 2))
-    assert rms[20] < 0.9 * rms[0]  # measured 1.57 against 1.97 mm
+    assert rms[40] < 0.75 * rms[0]  # measured 1.19 against 2.26 mm
 
 
 # ------------------------------------------------------ Lee Perry-Smith ---
@@ -151,16 +152,16 @@ def test_the_lee_perry_smith_scan_registers_from_its_shipped_points(lps):
     y = read_feature_points(DATA / "leeperrysmith_landmarks.json", lps)
     colour = (imread(LPS / "Map-COL.jpg").astype(np.float32) / 255) ** 2.2
     albedo = (resize(colour, (128, 128), anti_aliasing=True) * 0.95).astype(np.float32)
-    out, rep = register_model(model_on(lps, albedo), y, n_modes=20)
+    out, rep = register_model(model_on(lps, albedo), y)
     out.validate()
-    # measured: fit residual RMS 2.52 mm (chin 6.4 mm the worst), 0 after the projection (vertex-index points),
-    # RMS projection 2.72 mm, face island 89.4-89.6 % covered, atlas 82.2 %
+    # measured: fit residual RMS 2.12 mm (max 5.8), 1.76 (max 4.95) after the smoothed warp and the projection,
+    # RMS projection 2.57 mm, face island 92.4 % covered, atlas 84.0 %
     d = rep.as_dict()
-    assert d["rms_fit_residual_mm"] < 5.0 and rep.fit_residual.max() < 13.0
-    assert rep.projected_residual.max() < 0.05
-    assert rep.rms_projection_mm < 5.5 and rep.face_coverage > 0.78 and rep.atlas_coverage > 0.64
+    assert d["rms_fit_residual_mm"] < 4.3 and rep.fit_residual.max() < 12.0
+    assert d["rms_projected_residual_mm"] < 3.5 and rep.projected_residual.max() < 10.0
+    assert rep.rms_projection_mm < 5.2 and rep.face_coverage > 0.85 and rep.atlas_coverage > 0.68
     # the layout: the upper lip's texel (ICT atlas) is redder than the forehead, nasion and chin's
-    # (measured red / green 3.04 against at most 1.91)
+    # (measured red / green 2.95 against at most 1.89)
     ict = load_ict()
 
     def redness(name):

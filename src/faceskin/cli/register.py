@@ -18,8 +18,9 @@ def register(
     landmarks: Path = typer.Option(..., "--landmarks",
                                    help='JSON {"points": {name: vertex index or [x, y, z] mm}} with the 20 names of '
                                         "faceskin.synth.ict_register.FEATURE_POINTS."),
-    modes: int = typer.Option(20, "--modes", help="ICT identity modes fitted to the points before the warp (0: similarity only)."),
-    smoothing: float = typer.Option(0.0, "--smoothing", help="Thin-plate smoothing (0: exact at the points)."),
+    modes: int = typer.Option(40, "--modes", help="ICT identity modes fitted to the points before the warp (0: similarity only)."),
+    smoothing: float = typer.Option(1e4, "--smoothing", help="Thin-plate smoothing, scipy RBFInterpolator units (0: exact at the points)."),
+    sigma: float = typer.Option(1.0, "--sigma", help="mm; landmark noise of the identity weights' Gaussian prior."),
     refine: int = typer.Option(0, "--refine", help="ICP iterations of the identity fit against the whole scan (0: the paper's way)."),
     max_distance: float = typer.Option(10.0, "--max-distance", help="mm; texels farther from the scan are outside the chart."),
     size: int | None = typer.Option(None, "--size", help="Side of the output maps (default: the model's)."),
@@ -30,7 +31,7 @@ def register(
 
     skin = read_model(model)
     points = read_feature_points(landmarks, skin.mesh)
-    registered, report = register_model(skin, points, n_modes=modes, smoothing=smoothing, refine_iterations=refine,
+    registered, report = register_model(skin, points, n_modes=modes, sigma_mm=sigma, smoothing=smoothing, refine_iterations=refine,
                                         max_distance_mm=max_distance, size=size, source=str(landmarks))
     write_model(out, registered)
     d = report.as_dict()

@@ -336,8 +336,8 @@ class RegistrationReport:
                 "vertex_coverage": round(self.vertex_coverage, 4), "residuals_mm": per, **self.extra}
 
 
-def register_model(model: SkinModel, feature_points, *, n_modes: int = 20, sigma_mm: float = 2.0,
-                   smoothing: float = 0.0, max_distance_mm: float = 10.0, max_angle_deg: float = 60.0,
+def register_model(model: SkinModel, feature_points, *, n_modes: int = 40, sigma_mm: float = 1.0,
+                   smoothing: float = 1e4, max_distance_mm: float = 10.0, max_angle_deg: float = 60.0,
                    refine_iterations: int = 0, size: int | None = None, source: str | None = None,
                    root=ICT_DIR) -> tuple[SkinModel, RegistrationReport]:
     """``model`` resampled into the ICT atlas (module docstring, steps 2-5).
@@ -351,7 +351,14 @@ def register_model(model: SkinModel, feature_points, *, n_modes: int = 20, sigma
         (:func:`read_feature_points`).
     n_modes, sigma_mm : identity fit (0 modes: similarity only)
     smoothing : float
-        Of the thin-plate warp.
+        Of the thin-plate warp (scipy's ``RBFInterpolator`` units: added to
+        the kernel matrix's diagonal, whose entries ``r^2 log r`` are 1e3-1e4
+        mm^2 for feature points 30-100 mm apart); 0 hits the points exactly.
+        The defaults (40 modes, ``sigma`` 1 mm, smoothing 1e4) are the best
+        of a sweep over eight ICT identities registered onto the neutral
+        (docs/experiments.md, 2026-12-24): face vertices 1.84 / 2.47 / 3.66 mm
+        RMS from their true place with 0 / 2 / 4 mm of noise on the points,
+        against 2.36 / 3.25 / 5.00 mm for 20 modes, ``sigma`` 2 mm and an exact warp.
     refine_iterations : int
         0 (the paper's way): the face is placed by the 20 points alone. More:
         that many ICP iterations of :func:`fit_identity_to_surface` over every
