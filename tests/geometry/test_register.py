@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from faceskin.errors import FileFormatError, InputError
-from faceskin.geometry.register import LandmarkWarp, closest_points, similarity_transform
+from faceskin.geometry.register import LandmarkWarp, SurfacePoints, closest_points, similarity_transform
 from faceskin.geometry.uv_raster import rasterize_uv
 from faceskin.io.mesh import read_mesh
 from faceskin.model.brdf import BRDFBasis
@@ -20,7 +20,9 @@ from faceskin.synth.ict import ICT_DIR, ict_face, load_ict
 from faceskin.synth.ict_register import (
     FEATURE_POINTS,
     _feature_points_by_rule,
+    IdentityFit,
     face_island_mask,
+    fit_identity_to_surface,
     read_feature_points,
     register_model,
 )
@@ -134,6 +136,38 @@ def test_the_identity_fit_makes_the_warp_better(ict_pair):
         out, _ = register_model(model_on(mesh, painted(32)), y, n_modes=n)
         rms[n] = np.sqrt(np.mean(np.linalg.norm(out.mesh.vertices - mesh.vertices, axis=1)[face_v] ** 2))
     assert rms[40] < 0.75 * rms[0]  # measured 1.19 against 2.26 mm
+
+
+def baked_normals(mesh, size):
+    """The mesh's smooth normals at every texel of its uv atlas (+z off the charts): an object-space normal map."""
+    face, bary, _ = rasterize_uv(mesh, size)
+    sel = face.ravel() >= 0
+    vn = SurfacePoints(None, face.ravel()[sel], bary.reshape(-1, 2)[sel], None).interpolate(mesh, mesh.vertex_normals())
+    n = np.tile(np.array([0.0, 0.0, 1.0]), (size * size, 1))
+    n[sel] = vn / np.linalg.norm(vn, axis=1, keepdims=True)
+    return n.reshape(size, size, 3).astype(np.float32), face >= 0
+
+
+def test_object_space_normals_carry_over_unchanged(ict_pair):
+    ict, mesh, y = ict_pair
+    model = model_on(mesh, painted(SIZE))
+    model.normal, _ = baked_normals(mesh, SIZE)
+    out, _ = register_model(model, y)
+    ref, chart = baked_normals(out.mesh, SIZE)  # the registered mesh lies on the source: its normals
+    ang = np.degrees(np.arccos(np.clip((out.normal * ref).sum(axis=2), -1, 1)))[chart & face_island_mask(SIZE)]
+    assert np.median(ang) < 0.6 and np.percentile(ang, 95) < 17.0  # measured 0.27 and 8.5 degrees
+
+
+def test_icp_refinement_brings_a_displaced_face_back(ict_pair):
+    ict, mesh, _ = ict_pair
+    c, s = np.cos(0.05), np.sin(0.05)
+    start = IdentityFit(np.zeros(0), 1.03, np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]), np.array([3.0, -4.0, 2.0]))
+    idx = np.arange(ict.landmarks["regions"]["face_narrow"][1] + 1)
+    before = closest_points(mesh, start.model_vertices(ict)[idx]).distance
+    fit = fit_identity_to_surface(mesh, start, n_modes=10, iterations=3)
+    after = closest_points(mesh, fit.model_vertices(ict)[idx]).distance
+    # measured: 5.87 mm RMS distance to the surface before, 2.27 after
+    assert np.sqrt(np.mean(before ** 2)) > 5.0 and np.sqrt(np.mean(after ** 2)) < 4.5
 
 
 # ------------------------------------------------------ Lee Perry-Smith ---
