@@ -39,14 +39,14 @@ def _run(argv, capsys):
 def test_register_writes_an_atlas_bundle(bundle, capsys):
     d, _ = bundle
     code, out, err = _run(["register", str(d / "scan"), str(d / "out"), "--landmarks", str(d / "l.json"),
-                           "--size", "48"], capsys)
+                           "--size", "48", "--refine", "1"], capsys)
     assert code == 0, err
     assert "covered" in out
     model = read_model(d / "out")
     assert model.size == 48 and np.array_equal(model.mesh.uvs.astype(np.float32), load_ict().uvs.astype(np.float32))
     reg = model.provenance["registration"]
     assert reg["feature_points"].endswith("l.json") and reg["face_coverage"] > 0.9
-    assert reg["rms_projected_residual_mm"] < 2.0 and reg["n_identity_modes"] == 40
+    assert reg["rms_projected_residual_mm"] < 2.0 and reg["n_identity_modes"] == 40 and reg["refine_iterations"] == 1
     assert np.abs(model.albedo - 0.4).max() < 1e-3  # a constant map stays constant (push-pull outside too)
 
 

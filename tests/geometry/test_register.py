@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceskin.errors import FileFormatError, InputError
+from faceskin.errors import FileFormatError, GeometryError, InputError
 from faceskin.geometry.register import LandmarkWarp, SurfacePoints, closest_points, similarity_transform
 from faceskin.geometry.uv_raster import rasterize_uv
 from faceskin.io.mesh import read_mesh
@@ -168,6 +168,9 @@ def test_icp_refinement_brings_a_displaced_face_back(ict_pair):
     after = closest_points(mesh, fit.model_vertices(ict)[idx]).distance
     # measured: 5.87 mm RMS distance to the surface before, 2.27 after
     assert np.sqrt(np.mean(before ** 2)) > 5.0 and np.sqrt(np.mean(after ** 2)) < 4.5
+    far = IdentityFit(np.zeros(0), 1.0, np.eye(3), np.array([0.0, 0.0, 1000.0]))
+    with pytest.raises(GeometryError, match="does not overlap"):
+        fit_identity_to_surface(mesh, far, n_modes=5, iterations=1)
 
 
 # ------------------------------------------------------ Lee Perry-Smith ---

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from faceskin.errors import FileFormatError, InputError, MissingFileError
+from faceskin.errors import FileFormatError, GeometryError, InputError, MissingFileError
 from faceskin.geometry.register import LandmarkWarp, closest_points, resample_map, similarity_transform, \
     texel_correspondence
 from faceskin.model.mesh import TriMesh
@@ -204,7 +204,7 @@ class IdentityFit:
         return self.scale * x @ self.rotation.T + self.translation
 
 
-def fit_identity(targets, model_vertices, *, n_modes: int = 20, sigma_mm: float = 2.0, iterations: int = 10,
+def fit_identity(targets, model_vertices, *, n_modes: int = 40, sigma_mm: float = 1.0, iterations: int = 10,
                  point_weights=None, root=ICT_DIR) -> IdentityFit:
     """Similarity and identity weights of the ICT face that best reach ``targets`` (module docstring, step 2).
 
@@ -261,9 +261,17 @@ def fit_identity_to_surface(mesh: TriMesh, start: IdentityFit, *, n_modes: int =
     Each iteration moves the model vertices of ``region`` (``landmarks.json``'s
     ``regions``) to their closest points on ``mesh``, drops those farther than
     ``trim_mm`` or facing away (normals more than 60 degrees apart), and
-    refits :func:`fit_identity` to the rest (``region`` None: every vertex). Not the paper's registration
-    (that uses the 20 points only): the tool with which the Lee Perry-Smith
-    scan's 20 points were found (``tests/data/README.md``).
+    refits :func:`fit_identity` to the rest (``region`` None: every
+    vertex). Not the paper's registration (that uses the 20 points only):
+    the tool with which the Lee Perry-Smith scan's 20 points were found
+    (``tests/data/find_leeperrysmith_landmarks.py``), and
+    :func:`register_model`'s optional refinement.
+
+    Raises
+    ------
+    GeometryError
+        Fewer than 10 vertices of the region come within ``trim_mm`` of the
+        surface (the start does not overlap it).
     """
     ict = load_ict(root)
     if region is None:
@@ -281,6 +289,9 @@ def fit_identity_to_surface(mesh: TriMesh, start: IdentityFit, *, n_modes: int =
         vn = placed.vertex_normals()[ict.split_vertices(idx)]
         hit = closest_points(mesh, v)
         ok = (hit.distance < trim_mm) & ((face_normals[hit.face] * vn).sum(1) > 0.5)
+        if ok.sum() < 10:
+            raise GeometryError(f"only {int(ok.sum())} ICT vertices come within {trim_mm:g} mm of mesh "
+                                f"'{mesh.name}': the start does not overlap it (wrong frame or units?)")
         fit = fit_identity(hit.position, idx, n_modes=n_modes, sigma_mm=sigma_mm, iterations=3,
                            point_weights=ok.astype(np.float64), root=root)
     return fit
