@@ -69,3 +69,19 @@ def test_cli_builds_resumes_and_reports_bad_input(tmp_path, capsys):
     assert main(["population", "build", str(db), "--dataset", "Z"]) == 2
     assert "dataset must be one of" in capsys.readouterr().err
     assert main(["population", "build", str(db), "--via", "photo", "--size", "32"]) == 2
+
+
+def test_a_local_cluster_builds_the_same_database_byte_for_byte(tmp_path):
+    import filecmp
+
+    from faceskin.experiments.faces import FaceBuildOptions
+    from faceskin.experiments.population import build_population
+
+    opts = FaceBuildOptions(subject_size=32, via="ground-truth")
+    build_population(tmp_path / "here", "inclusive", n_faces=3, options=opts, seed=5, progress=False)
+    build_population(tmp_path / "there", "inclusive", n_faces=3, options=opts, seed=5, scheduler="processes:2",
+                     progress=False)
+    files = sorted(p.relative_to(tmp_path / "here") for p in (tmp_path / "here").rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "there") for p in (tmp_path / "there").rglob("*") if p.is_file())
+    assert len(files) > 10 and all(filecmp.cmp(tmp_path / "here" / f, tmp_path / "there" / f, shallow=False)
+                                   for f in files)
