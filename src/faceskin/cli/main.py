@@ -17,6 +17,7 @@ import sys
 
 import typer
 
+from faceskin.cli import analyze as _analyze
 from faceskin.cli import basis as _basis
 from faceskin.cli import capture as _capture
 from faceskin.cli import demo as _demo
@@ -40,6 +41,7 @@ app.command("capture")(_capture.capture)
 app.command("render")(_render.render)
 app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
+app.command("analyze")(_analyze.analyze)
 
 EXIT_USER_ERROR = 2
 EXIT_OS_ERROR = 1

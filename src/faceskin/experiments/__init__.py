@@ -1,8 +1,9 @@
-"""faceskin.experiments: chains over the whole system: the demo, recovery against ground truth, faces built through the real path.
+"""faceskin.experiments: chains over the whole system: the demo, recovery against ground truth, faces built through the real path, the population analysis.
 
 Modules with public names (imported on first use):
 
 * :mod:`~faceskin.experiments.faces`
+* :mod:`~faceskin.experiments.population`
 * :mod:`~faceskin.experiments.recovery`
 """
 
@@ -10,5 +11,6 @@ from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'faces': ('FaceBuildOptions', 'FaceRecord', 'FaceSpec', 'build_face', 'build_faces'),
+    'population': ('AnalysisOptions', 'PopulationAnalysis', 'analyze_database', 'face_labels', 'face_regions'),
     'recovery': ('HoldOut', 'holdout_split', 'recovery', 'relighting_error'),
 })
