@@ -207,8 +207,7 @@ def edges_from_ranges(ranges) -> np.ndarray:
         raise InputError("a band has no skin texels in any face: no histogram edges")
     flat = hi <= lo
     lo, hi = np.where(flat, lo - 5e-10, lo), np.where(flat, hi + 5e-10, hi)
-    t = np.linspace(0.0, 1.0, N_BINS + 1)
-    return lo[..., None] + (hi - lo)[..., None] * t
+    return np.linspace(lo, hi, N_BINS + 1, axis=-1)  # the ends exactly lo and hi: no extreme value falls outside
 
 
 def face_histograms(albedo, skin, regions: dict, color_space: ColorSpace, edges) -> dict[str, np.ndarray]:
