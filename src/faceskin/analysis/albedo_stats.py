@@ -44,6 +44,9 @@ def histogram_pca(vectors, *, n_components: int = 5, seed: int = 0) -> dict:
     if X.shape[0] < 2:
         raise InputError(f"PCA over faces needs at least 2 faces, got {X.shape[0]}")
     c = max(1, min(int(n_components), X.shape[0] - 1, X.shape[1]))
+    if not np.any(X != X[0]):  # identical faces: no variance to explain
+        return {"scores": np.zeros((X.shape[0], c)), "explained_variance_ratio": np.zeros(c),
+                "components": np.zeros((c, X.shape[1])), "mean": X[0].copy()}
     pca = PCA(n_components=c, svd_solver="full", random_state=seed).fit(X)
     return {"scores": pca.transform(X), "explained_variance_ratio": pca.explained_variance_ratio_,
             "components": pca.components_, "mean": pca.mean_}

@@ -100,7 +100,7 @@ def sample_texels(mask, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.sort(rng.choice(idx, size=int(n), replace=False))
 
 
-def nmf_relative_errors(X, ks=KS, *, seed: int = 0, max_iter: int = 500, tol: float = 1e-5) -> np.ndarray:
+def nmf_relative_errors(X, ks=KS, *, seed: int = 0, max_iter: int = 400, tol: float = 1e-4) -> np.ndarray:
     """``e(k) = ||X - W H||_F / ||X||_F`` of scikit-learn's NMF for each ``k`` in ``ks`` (module docstring).
 
     A ``k`` larger than ``min(P, K)`` repeats the error at ``min(P, K)``

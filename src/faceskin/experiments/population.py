@@ -26,6 +26,9 @@ The region lookup lives here because it needs the face model
 needs only the mesh and its landmarks, so any face model with landmarks
 (procedural, ICT) works.
 
+The NMF curves use at most ``nmf_max_points`` (50,000) of the sampled
+vectors (a seeded subsample; the paper's dataset B, 87 x 2,000 = 174,000).
+
 ``points_per_face=None`` picks the paper's figure: 5,000 for a dataset-A-like
 database (one identity -- one ``made.seeds`` record -- under more than one
 condition), 2,000 otherwise (dataset B).
@@ -68,6 +71,7 @@ class AnalysisOptions:
     sphere_size: int = 96
     n_components: int = 5
     cache_mb: float = 1024.0
+    nmf_max_points: int | None = 50_000
     progress: bool = True
 
     def __post_init__(self):
@@ -251,6 +255,10 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
         for label, data in ((f"one face ({one_face})", X.get(one_face)),
                             ("database", np.concatenate(list(X.values())))):
             if data is not None:
+                if opts.nmf_max_points is not None and data.shape[0] > opts.nmf_max_points:
+                    rows = np.sort(np.random.default_rng([opts.seed, 1]).choice(
+                        data.shape[0], size=int(opts.nmf_max_points), replace=False))
+                    data = data[rows]  # a seeded subsample keeps the curve's NMF affordable (sklearn, 12 k's)
                 e = brdf_space.nmf_relative_errors(data, opts.ks, seed=opts.seed)
                 curves[label] = {"ks": list(opts.ks), "relative_error": e.tolist(),
                                  "relative_error_envelope": brdf_space.error_envelope(e).tolist(),
