@@ -23,7 +23,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'brdf_space': ('KS', 'LEVEL_OFF_TOL', 'LIGHT_DIRS', 'error_envelope', 'full_basis_coefficients', 'level_off_k',
                    'nmf_relative_errors', 'plot_brdf_spheres', 'plot_nmf_curves', 'render_brdf_spheres',
                    'sample_texels'),
-    'histograms': ('N_BINS', 'ORDER', 'PAPER_HEIGHT', 'ColorSpace', 'band_mask', 'band_names', 'band_ranges',
+    'histograms': ('MAX_REGIONS', 'N_BINS', 'ORDER', 'PAPER_HEIGHT', 'ColorSpace', 'band_mask', 'band_names', 'band_ranges',
                    'channel_bands', 'edges_from_ranges', 'face_histograms', 'fill_outside_skin', 'fit_color_space',
                    'normalize_histograms', 'pyramid_height', 'rgb_histograms'),
     'report': ('ANALYSIS_FORMAT', 'ANALYSIS_SCHEMA_VERSION', 'compare_analyses', 'write_analysis'),

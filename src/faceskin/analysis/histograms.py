@@ -40,10 +40,13 @@ Values outside the edges (a face that was not in the first pass) go to the
 first / last bin. The result per face and region is ``H`` of shape
 ``(256, n_bands, 3)``: the paper's 256 x 31 x 3 = 23,808-element vector.
 
-Vectorised: each band of a channel is computed once; the bin indices of its
-skin texels come from one :func:`numpy.searchsorted`; all bands' indices are
-offset by ``256 band`` and counted with one :func:`numpy.bincount` per region
-(no loop over pixels, one over bands for the sorted search).
+One pass: each band of a channel is computed once; one compiled loop over
+its texels (numba) finds each skin texel's bin arithmetically from the
+equal-step edges, corrected against the stored edges (exactly
+:func:`numpy.searchsorted`'s result: the rounding of ``(v - lo) 256 / (hi - lo)``
+is off by at most one bin), and counts it under its region code (the texel's region
+membership as bits), so every region is counted in the same pass with no
+temporaries; a region's histogram is the sum over the codes that contain it.
 
 References
 ----------
@@ -58,12 +61,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.geometry.pushpull import fill_holes
 
-__all__ = ["N_BINS", "ORDER", "PAPER_HEIGHT", "ColorSpace", "band_mask", "band_names", "band_ranges",
+__all__ = ["N_BINS", "MAX_REGIONS", "ORDER", "PAPER_HEIGHT", "ColorSpace", "band_mask", "band_names", "band_ranges",
            "channel_bands", "edges_from_ranges", "face_histograms", "fill_outside_skin", "fit_color_space",
            "normalize_histograms", "pyramid_height", "rgb_histograms"]
 
@@ -166,13 +170,7 @@ def channel_bands(image, height: int) -> list[np.ndarray]:
 
 def band_mask(mask, shape) -> np.ndarray:
     """A full-resolution mask ``(H, W)`` sampled at the centres of a band's ``shape`` texels (module docstring)."""
-    m = np.asarray(mask, dtype=bool)
-    h, w = int(shape[0]), int(shape[1])
-    if (h, w) == m.shape:
-        return m
-    rows = np.minimum(((np.arange(h) + 0.5) * m.shape[0] / h).astype(np.int64), m.shape[0] - 1)
-    cols = np.minimum(((np.arange(w) + 0.5) * m.shape[1] / w).astype(np.int64), m.shape[1] - 1)
-    return m[np.ix_(rows, cols)]
+    return _sample_centres(np.asarray(mask, dtype=bool), shape)
 
 
 def _decorrelated(albedo, skin, color_space: ColorSpace) -> np.ndarray:
@@ -210,6 +208,47 @@ def edges_from_ranges(ranges) -> np.ndarray:
     return np.linspace(lo, hi, N_BINS + 1, axis=-1)  # the ends exactly lo and hi: no extreme value falls outside
 
 
+@numba.njit(cache=True, nogil=True)
+def _count_kernel(band, code, e, out):  # pragma: no cover - numba kernel
+    """``out[code, bin] += 1`` for every texel with ``code >= 0``.
+
+    The bin ``floor((v - lo) 256 / (hi - lo))``, clipped to the bins, moved by
+    one where rounding put it beside the one the edges ``e`` define
+    (``e[i] <= v < e[i + 1]``, the last bin closed).
+    """
+    lo, hi = e[0], e[-1]
+    scale = N_BINS / (hi - lo)
+    for i in range(band.shape[0]):
+        for j in range(band.shape[1]):
+            c = code[i, j]
+            if c < 0:
+                continue
+            v = band[i, j]
+            if not v == v:  # NaN (cannot come from a finite map; never index with it)
+                continue
+            t = np.floor((v - lo) * scale)
+            b = 0 if t < 0 else (N_BINS - 1 if t > N_BINS - 1 else int(t))
+            if b > 0 and v < e[b]:
+                b -= 1
+            elif b < N_BINS - 1 and v >= e[b + 1]:
+                b += 1
+            out[c, b] += 1
+
+
+def _sample_centres(a: np.ndarray, shape) -> np.ndarray:
+    """``a (H, W)`` at the full-resolution texels nearest the centres of a ``shape`` grid (:func:`band_mask`)."""
+    h, w = int(shape[0]), int(shape[1])
+    if (h, w) == a.shape:
+        return a
+    rows = np.minimum(((np.arange(h) + 0.5) * a.shape[0] / h).astype(np.int64), a.shape[0] - 1)
+    cols = np.minimum(((np.arange(w) + 0.5) * a.shape[1] / w).astype(np.int64), a.shape[1] - 1)
+    return a[np.ix_(rows, cols)]
+
+
+MAX_REGIONS = 8
+"""Regions a :func:`face_histograms` call counts at once (their membership is one 8-bit code a texel)."""
+
+
 def face_histograms(albedo, skin, regions: dict, color_space: ColorSpace, edges) -> dict[str, np.ndarray]:
     """Histograms of one face's decorrelated albedo bands over its skin and each region (the second pass).
 
@@ -218,40 +257,53 @@ def face_histograms(albedo, skin, regions: dict, color_space: ColorSpace, edges)
     albedo : (H, W, 3) array_like, Rd
     skin : (H, W) bool array_like
     regions : dict of str -> (H, W) bool
-        Region masks (each is intersected with ``skin``); ``"skin"`` (the
-        whole skin) is always added.
+        Region masks (each is intersected with ``skin``; they may overlap;
+        at most :data:`MAX_REGIONS`); ``"skin"`` (the whole skin) is always added.
     color_space : ColorSpace
     edges : (n_bands, 3, 257) array_like (:func:`edges_from_ranges`)
 
     Returns
     -------
     dict of str -> (256, n_bands, 3) int64
+
+    Notes
+    -----
+    A texel's region membership is one code ``sum_r 2^r [texel in region r]``;
+    per band and channel one compiled pass counts every (code, bin), and a
+    region's histogram is the sum over the codes that contain it.
     """
     edges = np.asarray(edges, dtype=np.float64)
     n_bands = edges.shape[0]
     if edges.ndim != 3 or edges.shape[1:] != (3, N_BINS + 1) or (n_bands - 3) % 4:
         raise InputError(f"edges must be (4 h + 3, 3, {N_BINS + 1}), got {edges.shape}")
+    if len(regions) > MAX_REGIONS:
+        raise InputError(f"at most {MAX_REGIONS} regions at once, got {len(regions)}")
     height = (n_bands - 3) // 4
     skin = np.asarray(skin, dtype=bool)
-    masks = {"skin": skin, **{name: np.asarray(m, dtype=bool) & skin for name, m in regions.items()}}
-    for name, m in masks.items():
+    code = np.zeros(skin.shape, dtype=np.uint8)
+    for r, (name, m) in enumerate(regions.items()):
+        m = np.asarray(m, dtype=bool)
         if m.shape != skin.shape:
             raise InputError(f"region {name!r} mask {m.shape} does not match the map {skin.shape}")
+        code |= ((m & skin).astype(np.uint8) << r)
+    n_codes = 1 << len(regions)
     y = _decorrelated(albedo, skin, color_space)
-    out = {name: np.zeros((N_BINS, n_bands, 3), dtype=np.int64) for name in masks}
+    combos = np.zeros((n_codes, N_BINS, n_bands, 3), dtype=np.int64)
+    # the region code of each band texel, -1 off the skin (one map per band size)
+    full_code = np.where(skin, code.astype(np.int16), np.int16(-1))
+    by_shape = {}
+    counts = np.zeros((n_codes, N_BINS), dtype=np.int64)
     for ch in range(3):
-        idx_parts, sel_parts = [], {name: [] for name in masks}
         for b, band in enumerate(channel_bands(y[..., ch], height)):
-            on = band_mask(skin, band.shape)
-            bins = np.searchsorted(edges[b, ch], band[on], side="right") - 1
-            np.clip(bins, 0, N_BINS - 1, out=bins)  # the last edge closes the last bin
-            idx_parts.append(bins + b * N_BINS)
-            for name, m in masks.items():
-                sel_parts[name].append(band_mask(m, band.shape)[on])
-        idx = np.concatenate(idx_parts)
-        for name in masks:
-            counts = np.bincount(idx[np.concatenate(sel_parts[name])], minlength=n_bands * N_BINS)
-            out[name][:, :, ch] = counts.reshape(n_bands, N_BINS).T
+            if band.shape not in by_shape:
+                by_shape[band.shape] = np.ascontiguousarray(_sample_centres(full_code, band.shape))
+            counts[:] = 0
+            _count_kernel(np.ascontiguousarray(band, dtype=np.float64), by_shape[band.shape],
+                          np.ascontiguousarray(edges[b, ch]), counts)
+            combos[:, :, b, ch] = counts
+    out = {"skin": combos.sum(axis=0)}
+    for r, name in enumerate(regions):
+        out[name] = combos[[c for c in range(n_codes) if c >> r & 1]].sum(axis=0)
     return out
 
 
