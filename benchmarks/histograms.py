@@ -77,28 +77,29 @@ def main() -> None:
         for ch in range(3):
             pt.pyramids.SteerablePyramidFreq(y[..., ch], height=height, order=3)
 
-    times = {}
+    fns = {"faceskin face_histograms": ours, "plain pyrtools loop + np.histogram": plain,
+           "fill + colour + pyramid only (floor)": pyramid_only}
+    times = {name: np.inf for name in fns}
     results = {}
-    for name, fn in (("faceskin face_histograms", ours), ("plain pyrtools loop + np.histogram", plain),
-                     ("fill + colour + pyramid only (floor)", pyramid_only)):
-        best = np.inf
-        for _ in range(args.repeat):
+    ours()  # compile the counting kernel (numba cache) outside the timings
+    for _ in range(args.repeat):  # interleaved rounds, best of each: a shared machine's load hits all alike
+        for name, fn in fns.items():
             t0 = time.perf_counter()
             results[name] = fn()
-            best = min(best, time.perf_counter() - t0)
-        times[name] = best
+            times[name] = min(times[name], time.perf_counter() - t0)
     a, b = results["faceskin face_histograms"], results["plain pyrtools loop + np.histogram"]
     same = all(np.array_equal(a[k], b[k]) for k in a)
     floor = times["fill + colour + pyramid only (floor)"]
     print(f"albedo {args.size}^2, pyramid height {height} ({4 * height + 3} bands), {int(skin.sum())} skin texels, "
-          f"3 masks x 3 channels; best of {args.repeat}; counts identical: {same}")
+          f"3 masks x 3 channels; best of {args.repeat} interleaved rounds; counts identical: {same}")
     print(f"| {'implementation':40s} | {'wall s':>7s} | {'histogramming s (wall - floor)':>30s} |")
     print(f"| {'-' * 40} | {'-' * 7} | {'-' * 30} |")
     for name, t in times.items():
         print(f"| {name:40s} | {t:7.2f} | {t - floor:30.2f} |")
     ours_t, plain_t = times["faceskin face_histograms"], times["plain pyrtools loop + np.histogram"]
     print(f"ratio plain / faceskin: {plain_t / ours_t:.2f}x whole; "
-          f"{(plain_t - floor) / max(ours_t - floor, 1e-9):.2f}x on the histogramming alone")
+          + (f"{(plain_t - floor) / (ours_t - floor):.2f}x on the histogramming alone" if ours_t > floor else
+             "the histogramming alone below the timing noise"))
     if not same:
         raise SystemExit("counts differ")
 
