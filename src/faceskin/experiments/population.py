@@ -70,7 +70,7 @@ class AnalysisOptions:
     one_face: str | None = None
     sphere_size: int = 96
     n_components: int = 5
-    cache_mb: float = 1024.0
+    cache_mb: float = 2048.0
     nmf_max_points: int | None = 50_000
     progress: bool = True
 
@@ -270,6 +270,10 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
                               "e(k) = ||X - WH||_F / ||X||_F (sklearn NMF, nndsvda, cd, seed "
                               f"{opts.seed})")
     spheres = _spheres(db, main_key, render_info[main_key], averages, opts)
+    brdf["spheres"] = (f"{len(spheres)} figure(s): the average coefficient vectors through the full basis, "
+                       f"lights {[list(d) for d in brdf_space.LIGHT_DIRS]} (towards the light, viewer at +z)"
+                       if spheres else "not rendered: the faces' NMF bases come from a basis other than the "
+                       "default one, whose tables the bundles do not keep")
 
     # ---- translucency
     region_sigma, whole_sigma = np.stack(region_sigma), np.stack(whole_sigma)
