@@ -36,6 +36,6 @@ def population_db(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def population_analysis(population_db):
-    from faceskin.experiments.population import AnalysisOptions, analyze_database
+    from faceskin.experiments.population_analysis import AnalysisOptions, analyze_database
 
     return analyze_database(population_db, AnalysisOptions(points_per_face=500, progress=False))

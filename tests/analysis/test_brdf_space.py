@@ -8,7 +8,7 @@ import numpy as np
 
 from faceskin.analysis.brdf_space import (error_envelope, full_basis_coefficients, level_off_k, nmf_relative_errors,
                                           render_brdf_spheres)
-from faceskin.experiments.population import AnalysisOptions, analyze_database
+from faceskin.experiments.population_analysis import AnalysisOptions, analyze_database
 from faceskin.fit.basis import nmf_basis
 from faceskin.io.database import open_database
 from faceskin.model.brdf import BRDFBasis

@@ -11,7 +11,7 @@ from faceskin.analysis.histograms import (band_mask, band_names, fill_outside_sk
 from faceskin.analysis.report import write_analysis
 from faceskin.analysis.skin_texels import skin_texels
 from faceskin.errors import InputError
-from faceskin.experiments.population import face_regions
+from faceskin.experiments.population_analysis import face_regions
 from faceskin.io.database import open_database
 
 

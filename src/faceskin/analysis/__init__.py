@@ -11,7 +11,7 @@ Modules with public names (imported on first use):
 * :mod:`~faceskin.analysis.translucency_stats`
 
 The chain over a database (region lookup, passes, progress) is
-:func:`faceskin.experiments.population.analyze_database`: the regions need
+:func:`faceskin.experiments.population_analysis.analyze_database`: the regions need
 the face model of :mod:`faceskin.synth`, which this package may not import.
 """
 

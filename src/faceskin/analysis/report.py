@@ -219,7 +219,7 @@ def _write_npz(path: Path, result) -> None:
 def write_analysis(out, result, compare=None) -> dict:
     """Write ``analysis.json``, ``histograms.npz`` (and ``compare_histograms.npz``), figures and ``report.html``.
 
-    ``result`` and ``compare`` are :class:`faceskin.experiments.population.PopulationAnalysis`.
+    ``result`` and ``compare`` are :class:`faceskin.experiments.population_analysis.PopulationAnalysis`.
     Returns the ``analysis.json`` document.
     """
     out = Path(out)

@@ -8,7 +8,7 @@ point is the barycentric combination of the triangle's corners,
 ``p = (1 - u - v) p0 + u p1 + v p2`` (Embree's barycentrics, as the
 rasteriser returns them); region weights are functions of these points
 (the region lookup lives beside the face model that defines it:
-:func:`faceskin.experiments.population.face_regions`).
+:func:`faceskin.experiments.population_analysis.face_regions`).
 """
 
 from __future__ import annotations

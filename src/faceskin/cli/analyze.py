@@ -24,7 +24,7 @@ def analyze(
     """BRDF space (average BRDFs, NMF curves), albedo histograms (colour space, steerable pyramid, PCA,
     nearest-centroid skin type) and translucency statistics (Table 2) of a database."""
     from faceskin.analysis.report import write_analysis
-    from faceskin.experiments.population import AnalysisOptions, analyze_database
+    from faceskin.experiments.population_analysis import AnalysisOptions, analyze_database
 
     opts = AnalysisOptions(points_per_face=points, seed=seed, height=height, one_face=face)
     result = analyze_database(db, opts)

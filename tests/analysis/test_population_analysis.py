@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from faceskin.analysis.skin_texels import skin_texels
-from faceskin.experiments.population import face_regions
+from faceskin.experiments.population_analysis import face_regions
 from faceskin.io.database import open_database
 
 
