@@ -8,6 +8,7 @@
      "brdf": {basis_names, space, points_per_face, averages: {by: {value: [K coefficients]}},
               nmf_curves: {label: {ks, relative_error, level_off_k, n_points}}, level_off_rule, ...},
      "albedo": {color_space: {matrix, mean}, edges: {lo, hi: (n_bands, 3)}, pca: {scores, explained_variance_ratio},
+                pca_by_region: {beard|no_beard: {faces, scores, explained_variance_ratio}},
                 classification: {accuracy, confusion, ...}, rgb_histograms_by_group: {by: {value: (256, 3)}}},
      "translucency": {table2: {cheek|forehead|neck: {mean, var, std, n_faces}}, table2_by_group, per_face,
                       lowest, highest, ...},

@@ -226,6 +226,14 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
         albedo["pca"] = {"scores": pca["scores"].tolist(),
                          "explained_variance_ratio": pca["explained_variance_ratio"].tolist(),
                          "input": "normalised whole-skin H (each band and channel sums to 1), flattened"}
+        albedo["pca_by_region"] = {}
+        for name in ("beard", "no_beard"):  # the paper's region-specific bases, over the faces with such texels
+            have = [i for i in range(len(ids)) if H[name][i].sum() > 0]
+            if len(have) >= 2:
+                p = albedo_stats.histogram_pca(hist.normalize_histograms(H[name][have]).reshape(len(have), -1),
+                                               n_components=opts.n_components, seed=opts.seed)
+                albedo["pca_by_region"][name] = {"faces": [ids[i] for i in have], "scores": p["scores"].tolist(),
+                                                 "explained_variance_ratio": p["explained_variance_ratio"].tolist()}
     groups = [lab["fitzpatrick_group"] for lab in labels]
     if None not in groups and len(set(groups)) >= 2 and len(ids) >= 3:
         albedo["classification"] = {**albedo_stats.nearest_centroid_loo(vectors, groups),
