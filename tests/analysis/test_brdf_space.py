@@ -38,7 +38,7 @@ def test_one_face_levels_off_before_a_multi_condition_database(tmp_path):
         m = dataclasses.replace(base, coeffs=_rank2_maps(rng, H, base.coeffs.shape[:2]))
         t = Traits(31, "male", "II", condition)
         db.add_face(f"c{c}", m, traits=t.to_dict(), via="ground-truth", seeds={"subject": 5})
-    r = analyze_database(tmp_path / "db", AnalysisOptions(progress=False))
+    r = analyze_database(tmp_path / "db", AnalysisOptions(progress=False, nmf_max_points=3000, sphere_size=32))
     assert r.brdf["points_per_face"] == 5000  # one identity, several conditions: dataset A's figure
     one, full = r.brdf["nmf_curves"]["one face (c0)"], r.brdf["nmf_curves"]["database"]
     for c in (one, full):

@@ -43,3 +43,11 @@ def test_a_bad_database_path_is_one_line_with_exit_2(tmp_path, capsys):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "database.json" in lines[0] and "nowhere" in lines[0]
     assert not (tmp_path / "out").exists()
+    # a bad --compare path fails the same way, before anything is analysed or written
+    code = main(["analyze", str(tmp_path / "nowhere"), str(tmp_path / "out"), "--compare", str(tmp_path / "x")])
+    assert code == EXIT_USER_ERROR and len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_help_lists_analyze(capsys):
+    assert main(["--help"]) == 0 and "analyze" in capsys.readouterr().out
+    assert main(["analyze", "--help"]) == 0 and "--compare" in capsys.readouterr().out

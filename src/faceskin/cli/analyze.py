@@ -25,7 +25,10 @@ def analyze(
     nearest-centroid skin type) and translucency statistics (Table 2) of a database."""
     from faceskin.analysis.report import write_analysis
     from faceskin.experiments.population import AnalysisOptions, analyze_database
+    from faceskin.io.database import open_database
 
+    if compare is not None:
+        open_database(compare)  # a bad second path fails before the first analysis runs
     opts = AnalysisOptions(points_per_face=points, seed=seed, height=height, one_face=face)
     result = analyze_database(db, opts)
     other = analyze_database(compare, AnalysisOptions(points_per_face=points, seed=seed, height=height)) \
