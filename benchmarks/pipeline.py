@@ -61,7 +61,7 @@ def _demo_capture(work: Path) -> Path:
     cfg = DemoConfig()
     t0 = time.perf_counter()
     subject = make_subject(Traits(age=31, gender="male", skin_type="caucasian", condition="normal"), seed=cfg.seed,
-                           size=cfg.map_size, basis=cached_default_basis(), resolution_mm=cfg.face_resolution_mm,
+                           size=cfg.map_size, basis=cached_default_basis(), shape=cfg.shape, resolution_mm=cfg.face_resolution_mm,
                            subsurface=cfg.world, surface=cfg.world_surface)
     write_model(work / "subject", subject)
     virtual_capture(subject, make_dome(cfg.n_lights, cfg.n_cameras, cfg.image_size), cap,

@@ -55,3 +55,19 @@ def test_a_build_resumes_and_rejects_bad_specs(tmp_path):
         FaceSpec("../escape")
     with pytest.raises(InputError, match="n_lights"):
         FaceBuildOptions(n_lights=0)
+
+
+def test_a_fitted_face_keeps_its_nmf_sample_for_the_analysis(tmp_path):
+    """The NMF sample's full-basis solutions are on disk, and the analysis uses them (not w H of the k NMF BRDFs)."""
+    from faceskin.experiments.faces import read_nmf_sample
+    from faceskin.experiments.population_analysis import AnalysisOptions, analyze_database
+    from faceskin.io.basis_cache import cached_default_basis
+
+    build_faces(SPECS[:1], tmp_path, SMALL, progress=False)
+    sample = read_nmf_sample(tmp_path / "samples" / "f0.npz")
+    assert sample["coeffs"].shape[1] == 59 and sample["coeffs"].shape[0] > 100
+    assert tuple(sample["basis_names"]) == tuple(cached_default_basis().names)
+    res = analyze_database(tmp_path, AnalysisOptions(points_per_face=300, ks=(1, 2, 3, 4), progress=False))
+    curve = next(iter(res.brdf["nmf_curves"].values()))
+    # w H of the face's two NMF BRDFs would be rank 2 (error ~0 at k = 2); the sample's solutions are not
+    assert curve["relative_error"][1] > 0.01, curve

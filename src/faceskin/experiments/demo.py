@@ -37,6 +37,7 @@ from rich.table import Table
 
 from faceskin.analysis.basis_plot import plot_basis_sheet
 from faceskin.errors import MissingFileError
+from faceskin.experiments.demo_population import PopulationDemo, population_section
 from faceskin.experiments.recovery import (compared_rows, gap_by_component, holdout_split, recovery,
                                           relighting_error)
 from faceskin.fit.basis import plot_error_curve
@@ -76,7 +77,8 @@ class DemoConfig:
     head_lights: int = 150    # the head-scan capture (smaller images: it is the second subject)
     head_cameras: int = 16
     head_size: int = 128
-    face_resolution_mm: float = 1.0  # marching-cubes grid of the procedural face (then simplified to 40k triangles)
+    shape: str = "ict"  # the subject's face (make_subject(shape=...)): an ICT identity drawn from the seed
+    face_resolution_mm: float = 1.0  # with shape="procedural": its marching-cubes grid (then 40k triangles)
     world: str = "transport"  # the subjects' subsurface physics (make_subject(subsurface=...)): not the fit's model
     world_surface: str = "oil"  # the subjects' surface (make_subject(surface=...)): not the fit's basis
     # faceskin's subsurface options reported beside the paper's, (subsurface, weighting) each: photon beam
@@ -84,12 +86,13 @@ class DemoConfig:
     best: tuple = (("pbd", "angular"), ("transport", "angular"))
     # faceskin's surface term: fs alone (the lobes' own Fresnel), not the paper's Fr(n.wi) fs
     best_surface_fresnel: bool = False
+    population: PopulationDemo = field(default_factory=PopulationDemo)  # a few faces via capture, analysed
 
     @classmethod
     def quick(cls) -> DemoConfig:
         return cls(n_lights=40, n_cameras=8, image_size=128, map_size=128, render_size=256, figure7_ks=(1, 2, 4),
                    nmf_ks=(1, 2, 3, 4, 6, 8), head_lights=40, head_cameras=8, head_size=96,
-                   face_resolution_mm=1.5)  # 40k triangles either way; its SLIM converges in ~2 s instead of ~20 s
+                   face_resolution_mm=1.5, population=PopulationDemo.quick())
 
 
 @dataclass
@@ -385,7 +388,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     traits = Traits(age=31, gender="male", skin_type="caucasian", condition="normal")
     with _stage(report, console, "subject"):
         subject = make_subject(traits, seed=cfg.seed, size=cfg.map_size, basis=basis,
-                               resolution_mm=cfg.face_resolution_mm, subsurface=cfg.world,
+                               shape=cfg.shape, resolution_mm=cfg.face_resolution_mm, subsurface=cfg.world,
                                surface=cfg.world_surface)
         write_model(out / "subject", subject)
     report.add("Synthetic subject", f"<p>Traits: {html.escape(json.dumps(traits.__dict__))}, seed {cfg.seed}, "
@@ -514,6 +517,10 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                f"<p>{cfg.head_cameras} cameras x {cfg.head_lights} lights at {cfg.head_size}<sup>2</sup>, "
                "the same held-out protocol.</p>" + _recovery_html(hrows)
                + _img(out / "head_figure11.png", "head scan, Figure 11", out))
+
+    with _stage(report, console, "population: build + analysis"):
+        pop_html = population_section(out, cfg.population, seed=cfg.seed)
+    report.add("A small population and its analysis (§10)", pop_html)
 
     report.timings["total"] = time.perf_counter() - t_start
     path = report.write()

@@ -6,7 +6,10 @@ its faces (each with a progress bar):
 
 1. per face: the skin texels and their region weights (:func:`face_regions`),
    ``points_per_face`` random skin texels' full-basis coefficient vectors
-   (:func:`faceskin.analysis.brdf_space.full_basis_coefficients`), the Table 2
+   (:func:`faceskin.analysis.brdf_space.full_basis_coefficients`; a face
+   fitted from a capture contributes its fit's NMF sample instead,
+   ``samples/<id>.npz`` of :func:`faceskin.experiments.faces.write_nmf_sample`:
+   the full basis's own NNLS solutions, as the paper's §10.1 fits them), the Table 2
    region means of ``sigma_tr``, a seeded sample of skin RGB for the colour
    space, the RGB histograms of Figure 16;
 2. per face: the ranges of every pyramid band in the database's colour space
@@ -45,6 +48,7 @@ from faceskin._progress import progress
 from faceskin.analysis import albedo_stats, brdf_space, histograms as hist, translucency_stats as trs
 from faceskin.analysis.skin_texels import SkinTexels, skin_texels
 from faceskin.errors import InputError
+from faceskin.experiments.faces import SAMPLES_DIR, read_nmf_sample
 from faceskin.io.database import open_database
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import FaceLandmarks, find_landmarks
@@ -171,6 +175,13 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
             idx = brdf_space.sample_texels(tex.skin, n_points, rng)
             c = np.asarray(model.coeffs).reshape(-1, model.basis.n_basis)[idx]
             full, names, space = brdf_space.full_basis_coefficients(c, model.basis)
+            sample_path = db.root / SAMPLES_DIR / f"{rec.id}.npz"
+            if rec.made.get("via") == "capture" and sample_path.is_file():
+                # a face fitted in the paper's order keeps its NMF sample's full-basis solutions (§10.1):
+                # those, not its k NMF coefficients expanded (which span only its own k BRDFs)
+                sample = read_nmf_sample(sample_path)
+                pick = rng.permutation(sample["coeffs"].shape[0])[:n_points]
+                full, names = sample["coeffs"][pick].astype(np.float64), tuple(str(n) for n in sample["basis_names"])
             coeff_samples.append(np.maximum(full, 0.0))
             keys.append((names, space))
             render_info.setdefault((names, space), (rec.id, model.eta, bool(model.surface_fresnel),
