@@ -54,5 +54,9 @@ class CalibrationError(FileFormatError):
     """A rig description is inconsistent (non-orthonormal rotation, light inside the head, ...)."""
 
 
+class OutputExistsError(FileFormatError, FileExistsError):
+    """An output path holds something a command must not replace (a user's folder, another kind of bundle, its input)."""
+
+
 class GeometryError(FaceskinError, ValueError):
     """A mesh or a scene cannot be used as asked (not disk-like, nothing visible, ...)."""

@@ -100,7 +100,7 @@ def test_basis_write_writes_59_merl_files(tmp_path, capsys):
 
 
 def test_an_unwritable_output_folder_is_one_line_error(tmp_path, capsys):
-    """An output folder the file system refuses (here: a path through a file) is one line naming it, status 1."""
+    """An output folder the file system refuses (here: a path through a file) is one line naming it, status 2."""
     from faceskin.cli.main import EXIT_OS_ERROR
 
     blocker = tmp_path / "a_file"
@@ -108,7 +108,7 @@ def test_an_unwritable_output_folder_is_one_line_error(tmp_path, capsys):
     out = blocker / "demo_out"
     code, _, err = _run(["demo", "--quick", "--out", str(out)], capsys)
     lines = err.strip().splitlines()
-    assert code == EXIT_OS_ERROR == 1
+    assert code == EXIT_OS_ERROR == 2
     assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and str(out) in lines[0]
     assert blocker.read_text() == "not a folder"  # nothing written over it
 

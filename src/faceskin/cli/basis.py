@@ -21,11 +21,17 @@ def _basis(basis_dir: Path | None):
 
 
 @app.command("write")
-def write(out_dir: Path = typer.Argument(..., help="Directory for one MERL .binary per basis BRDF.")) -> None:
-    """Write the default 59-BRDF basis as MERL .binary files."""
-    from faceskin.io.merl import write_basis_merl
+def write(
+    out_dir: Path = typer.Argument(..., help="Directory for one MERL .binary per basis BRDF."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing basis folder (never "
+                                                                "anything else)."),
+) -> None:
+    """Write the default 59-BRDF basis as MERL .binary files (atomically, with basis.json listing them)."""
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.merl import BASIS_MANIFEST, write_basis_merl
 
-    paths = write_basis_merl(_basis(None), out_dir)
+    check_output(out_dir, manifest=BASIS_MANIFEST, overwrite=overwrite)
+    paths = write_basis_merl(_basis(None), out_dir, overwrite=overwrite)
     Console().print(f"wrote {len(paths)} MERL files to {out_dir}")
 
 

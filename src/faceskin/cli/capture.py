@@ -17,8 +17,14 @@ def capture(
     integrator: str = typer.Option("texture", "--integrator", help="texture (fast) | hierarchical | brdf"),
     seed: int = typer.Option(0, "--seed", help="Seeds the sensor noise."),
     half: bool = typer.Option(False, "--half", help="Store images as half floats."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing capture bundle (never "
+                                                                "anything else)."),
 ) -> None:
     """Render every camera x light image through the dome, simulate the imager and the contact sensor."""
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.capture_bundle import CAPTURE_MANIFEST
+
+    check_output(out, manifest=CAPTURE_MANIFEST, overwrite=overwrite, inputs=(subject,))
     from faceskin.io.model_bundle import read_model
     from faceskin.render.renderer import RenderOptions
     from faceskin.rig.dome import make_dome
@@ -28,6 +34,6 @@ def capture(
     model = read_model(subject)
     rig = make_dome(lights, cameras, image_size)
     rep = virtual_capture(model, rig, out, sites=sensor_sites(model), seed=seed, half=half,
-                          options=RenderOptions(subsurface=integrator))
+                          options=RenderOptions(subsurface=integrator), overwrite=overwrite)
     Console().print(f"wrote {rep.n_images} images to {out} in {rep.seconds:.0f} s "
                     f"({rep.n_saturated_pixels} saturated pixels)")

@@ -40,6 +40,8 @@ def fit(
         None, "--scheduler", metavar="ADDRESS",
         help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "
              "('processes' or 'processes:N'). Default: this process."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing model bundle (never "
+                                                                "anything else)."),
 ) -> None:
     """Lumitexels -> normals -> albedo -> NNLS -> NMF -> translucency -> baked maps.
 
@@ -55,6 +57,10 @@ def fit(
     from faceskin.io.merl import load_basis
     from faceskin.io.model_bundle import write_model
 
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.model_bundle import MODEL_MANIFEST
+
+    check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(capture, basis))
     if not memory_gb > 0:
         raise InputError(f"--memory must be > 0 GB, got {memory_gb}")
     if surface not in ("fr-fs", "fs"):
@@ -69,7 +75,7 @@ def fit(
                           work_dir=work_dir if work_dir is not None else Path(out).resolve().parent)
     for line in res.warnings:
         typer.echo(f"warning: {line}", err=True)
-    write_model(out, res.model)
+    write_model(out, res.model, overwrite=overwrite)
     if curve_png is not None and res.curve is not None:
         plot_error_curve(res.curve, curve_png, chosen_k=res.model.basis.n_basis)
     Console().print(f"wrote {out}: k={res.model.basis.n_basis}, median relative residual "

@@ -44,14 +44,21 @@ def subject(
     surface: str = typer.Option("basis", "--surface",
                                 help="The subject's surface: basis (the fit's own lobes) or oil (an analytic "
                                      "oil layer outside the fit's basis)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing model bundle (never "
+                                                                "anything else)."),
 ) -> None:
     """Make a synthetic subject and write it as a model bundle."""
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.model_bundle import MODEL_MANIFEST
+
+    check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(mesh, color_map))
+    parsed = parse_traits(traits)
     from faceskin.io.mesh import read_mesh
     from faceskin.io.model_bundle import write_model
     from faceskin.synth.subject import make_subject
 
     user_mesh = read_mesh(mesh, scale=mesh_scale) if mesh is not None else None
-    model = make_subject(parse_traits(traits), seed=seed, size=size, mesh=user_mesh, color_map=color_map,
+    model = make_subject(parsed, seed=seed, size=size, mesh=user_mesh, color_map=color_map,
                          subsurface=subsurface, surface=surface)
-    write_model(out, model)
+    write_model(out, model, overwrite=overwrite)
     Console().print(f"wrote subject {out} ({model.mesh.n_faces} triangles, {size}^2 maps)")

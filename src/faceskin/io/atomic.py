@@ -29,6 +29,18 @@ A bundle is *complete* only if its manifest (``model.json``, ``rig.json``)
 exists; writers write it LAST inside the temporary directory, and
 :func:`atomic_dir` refuses to commit a directory without it.
 
+A commit replaces only what it may (:func:`check_replaceable`, run when the
+writer starts and again just before the swap): nothing, an empty folder, or a
+bundle *of its own kind* (the target holds the same manifest file), and that
+one only with ``overwrite=True``. A folder holding anything else (a user's
+files, a bundle of another kind) is never removed: the writer raises
+:class:`~faceskin.errors.OutputExistsError` before it writes anything. The
+reason: the swap deletes the displaced folder, and a dome capture or a
+user's thesis cannot be taken again.
+
+An operating-system error while a bundle or file is written names the
+user's path (:func:`user_path`), never the hidden temporary.
+
 Leftovers of a killed writer are handled by :func:`recover` (called by every
 bundle writer before it starts and by every bundle reader before it reads):
 entries of *this host* whose writer pid is dead are stale. If the target
@@ -63,9 +75,12 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from faceskin.errors import FileFormatError
+from faceskin.errors import FaceskinError, FileFormatError, OutputExistsError
 
-__all__ = ["atomic_dir", "atomic_file", "exchange_paths", "is_temp_name", "recover", "temp_sibling"]
+__all__ = [
+    "MANIFEST_KINDS", "atomic_dir", "atomic_file", "check_replaceable", "exchange_paths", "is_temp_name", "recover",
+    "temp_sibling", "user_path",
+]
 
 _TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<host>[A-Za-z0-9_.]+)-(?P<pid>\d+)-(?P<token>[0-9a-f]{8})")
 
@@ -89,6 +104,101 @@ def temp_sibling(path: Path, kind: str = "tmp", suffix: str = "") -> Path:
 def is_temp_name(name: str) -> bool:
     """True if ``name`` is the name of a temporary sibling made by this module."""
     return _TEMP_RE.match(name) is not None
+
+
+def user_path(path: str | os.PathLike | None) -> str | None:
+    """``path`` with every temporary component (``.NAME.tmp-HOST-PID-TOKEN...``) replaced by ``NAME``.
+
+    Used in error messages, so that a user reads the bundle or file they asked
+    for, not the hidden sibling it was being written as.
+    """
+    if path is None:
+        return None
+    text = os.fsdecode(path) if isinstance(path, bytes) else os.fspath(path)
+    parts = text.split(os.sep)
+    for i, part in enumerate(parts):
+        m = _TEMP_RE.match(part)
+        if m is not None:
+            parts[i] = m["name"]
+    return os.sep.join(parts)
+
+
+# The manifest file that marks each kind of bundle faceskin writes: what a folder is, in error messages.
+MANIFEST_KINDS = {
+    "model.json": "model bundle",
+    "rig.json": "capture bundle",
+    "basis.json": "basis folder",
+    "database.json": "face database",
+    "lumitexels.json": "lumitexel store",
+}
+
+
+def _kind_of(path: Path) -> str | None:
+    """The kind of faceskin bundle ``path`` is (by its manifest file), or None."""
+    for name, kind in MANIFEST_KINDS.items():
+        if (path / name).is_file():
+            return kind
+    return None
+
+
+def check_replaceable(path: str | os.PathLike, *, manifest: str | None, overwrite: bool = True) -> None:
+    """Refuse, before anything is written, to replace what ``path`` holds unless it is ours to replace.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The bundle directory about to be written.
+    manifest : str or None
+        The manifest file of the bundle kind being written (``"model.json"``).
+    overwrite : bool
+        Whether an existing bundle of the same kind may be replaced.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` is a file or a link, a bundle of another kind, a folder
+        holding anything that is not a bundle of this kind, or (with
+        ``overwrite=False``) a bundle of this kind. The message says how to
+        proceed. An absent path or an empty folder is always fine.
+    """
+    path = Path(path)
+    if not os.path.lexists(path):
+        return
+    if path.is_symlink() or not path.is_dir():
+        raise OutputExistsError(path, "exists and is not a folder; refusing to replace it (choose another output path)")
+    try:
+        entries = sorted(e for e in os.listdir(path))
+    except OSError as exc:
+        raise OutputExistsError(path, f"exists and cannot be listed ({exc.strerror}); refusing to replace it") from None
+    if not entries:
+        return
+    want = MANIFEST_KINDS.get(manifest, f"bundle with {manifest}") if manifest else None
+    if manifest is not None and (path / manifest).is_file():
+        if overwrite:
+            return
+        raise OutputExistsError(path, f"is an existing {want}; pass --overwrite to replace it, or choose another path")
+    kind = _kind_of(path)
+    if kind is not None:
+        raise OutputExistsError(
+            path, f"is a {kind}, not a {want or 'folder to replace'}; refusing to replace it (choose another path)")
+    shown = ", ".join(repr(e) for e in entries[:3]) + (", ..." if len(entries) > 3 else "")
+    raise OutputExistsError(
+        path, f"is a folder that is not a {want or 'faceskin bundle'} (it holds {len(entries)} "
+              f"entr{'y' if len(entries) == 1 else 'ies'}: {shown}); refusing to replace it: choose a new path, "
+              f"or empty or remove the folder yourself")
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc`` with the user's path instead of a temporary one (or instead of none: a full disk names no file)."""
+    if isinstance(exc, FaceskinError):
+        return exc
+    filename = user_path(exc.filename) if exc.filename is not None else os.fspath(path)
+    filename2 = user_path(exc.filename2)
+    if filename == exc.filename and filename2 == exc.filename2:
+        return exc
+    new = type(exc)(exc.errno, exc.strerror or str(exc), filename, None, filename2) if exc.errno is not None \
+        else OSError(exc.errno, str(exc), filename)
+    return new
 
 
 def _pid_alive(pid: int) -> bool:
@@ -221,7 +331,7 @@ def exchange_paths(a: Path, b: Path) -> bool:
 
 
 def _commit_dir(tmp: Path, path: Path) -> None:
-    """Move the complete directory ``tmp`` to ``path``, replacing what is there."""
+    """Move the complete directory ``tmp`` to ``path``, replacing what is there (checked by the caller)."""
     if not os.path.lexists(path):
         os.rename(tmp, path)
         return
@@ -242,7 +352,8 @@ def _commit_dir(tmp: Path, path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_dir(path: str | os.PathLike, *, manifest: str | None = None, durable: bool = False) -> Iterator[Path]:
+def atomic_dir(path: str | os.PathLike, *, manifest: str | None = None, durable: bool = False,
+               overwrite: bool = True) -> Iterator[Path]:
     """Write a bundle directory atomically.
 
     Parameters
@@ -255,6 +366,10 @@ def atomic_dir(path: str | os.PathLike, *, manifest: str | None = None, durable:
         is committed and :class:`~faceskin.errors.FileFormatError` is raised.
     durable : bool
         ``fsync`` every file and directory before the rename.
+    overwrite : bool
+        Whether an existing bundle of the same kind (holding ``manifest``) may
+        be replaced. Anything else at ``path`` but an empty folder is never
+        replaced (:func:`check_replaceable`).
 
     Yields
     ------
@@ -270,21 +385,33 @@ def atomic_dir(path: str | os.PathLike, *, manifest: str | None = None, durable:
     ...     (tmp / "model.json").write_text("{}")
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _named(exc, path.parent) from None
     recover(path, manifest=manifest)
-    if os.path.lexists(path) and (not path.is_dir() or path.is_symlink()):
-        raise FileFormatError(path, "exists and is not a directory; refusing to replace it with a bundle")
+    check_replaceable(path, manifest=manifest, overwrite=overwrite)
     tmp = temp_sibling(path, "tmp")
-    tmp.mkdir()
+    try:
+        tmp.mkdir()
+    except OSError as exc:
+        raise _named(exc, path) from None
     try:
         yield tmp
         if manifest is not None and not (tmp / manifest).is_file():
             raise FileFormatError(path, f"internal error: bundle written without its manifest {manifest}; not committed")
         if durable:
             _fsync_tree(tmp)
+        check_replaceable(path, manifest=manifest, overwrite=overwrite)  # again: the work may have taken hours
         _commit_dir(tmp, path)
         if durable:
             _fsync_path(path.parent)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        named = _named(exc, path)
+        if named is exc:
+            raise
+        raise named from exc
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -310,7 +437,10 @@ def atomic_file(path: str | os.PathLike, *, durable: bool = False) -> Iterator[P
         Where to write. On an exception it is deleted and ``path`` is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _named(exc, path.parent) from None
     recover(path)
     tmp = temp_sibling(path, "tmp", path.suffix)
     try:
@@ -322,7 +452,14 @@ def atomic_file(path: str | os.PathLike, *, durable: bool = False) -> Iterator[P
         os.replace(tmp, path)
         if durable:
             _fsync_path(path.parent)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        named = _named(exc, path)
+        if named is exc:
+            raise
+        raise named from exc
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+        with contextlib.suppress(OSError):
             tmp.unlink()
         raise

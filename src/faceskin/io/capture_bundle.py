@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from faceskin.errors import CalibrationError, FileFormatError, InputError, MissingFileError
-from faceskin.io.atomic import atomic_dir, is_temp_name, recover
+from faceskin.io.atomic import atomic_dir, check_replaceable, is_temp_name, recover
 from faceskin.io.manifest import ManifestFields, check_schema, read_json, write_json
 from faceskin.io.exr import EXR_COMPRESSIONS, read_exr_info, read_rgb, write_exr, write_rgb
 from faceskin.io.mesh import read_mesh, write_mesh
@@ -62,6 +62,7 @@ from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 
 __all__ = [
+    "CAPTURE_MANIFEST",
     "GROUND_TRUTH_MAPS",
     "SENSOR_LOCATIONS",
     "SensorProfile",
@@ -455,8 +456,11 @@ class CaptureWriter:
         half: bool = False,
         compression: str = "piz",
         durable: bool = False,
+        overwrite: bool = True,
     ):
         self.path = Path(path)
+        self.overwrite = bool(overwrite)
+        check_replaceable(self.path, manifest=CAPTURE_MANIFEST, overwrite=self.overwrite)  # before any work
         if compression not in EXR_COMPRESSIONS:
             raise InputError(f"{self.path}: compression must be one of {sorted(EXR_COMPRESSIONS)}, got {compression!r}")
         self.compression = compression
@@ -492,7 +496,7 @@ class CaptureWriter:
     def __enter__(self) -> CaptureWriter:
         if self._cm is not None:
             raise InputError(f"{self.path}: a CaptureWriter can be entered only once")
-        self._cm = atomic_dir(self.path, manifest=CAPTURE_MANIFEST, durable=self.durable)
+        self._cm = atomic_dir(self.path, manifest=CAPTURE_MANIFEST, durable=self.durable, overwrite=self.overwrite)
         self._tmp = self._cm.__enter__()
         try:
             write_mesh(self._tmp / MESH_FILE, self.mesh)
@@ -565,7 +569,8 @@ class CaptureWriter:
         return cm.__exit__(exc_type, exc, tb)
 
 
-def write_capture(path: str | os.PathLike, capture: CaptureBundle, *, half: bool = False, durable: bool = False) -> None:
+def write_capture(path: str | os.PathLike, capture: CaptureBundle, *, half: bool = False, durable: bool = False,
+                  overwrite: bool = True) -> None:
     """Write a CaptureBundle directory, atomically (through :class:`CaptureWriter`).
 
     Parameters
@@ -579,6 +584,8 @@ def write_capture(path: str | os.PathLike, capture: CaptureBundle, *, half: bool
         Store images as HALF floats.
     durable : bool, keyword-only
         ``fsync`` before the commit.
+    overwrite : bool, keyword-only
+        Whether an existing capture bundle at ``path`` may be replaced.
 
     Raises
     ------
@@ -598,6 +605,7 @@ def write_capture(path: str | os.PathLike, capture: CaptureBundle, *, half: bool
         metadata=capture.metadata,
         half=half,
         durable=durable,
+        overwrite=overwrite,
     ) as w:
         for key in capture.images:
             if not (isinstance(key, tuple) and len(key) == 2):

@@ -108,7 +108,7 @@ def read_json(path: str | os.PathLike, *, error: type[FileFormatError] = FileFor
     MissingFileError
         No such file.
     error
-        Not UTF-8 JSON, a non-finite constant, or not an object at the top.
+        Not UTF-8 JSON, a non-finite constant, nested too deeply, or not an object at the top.
     """
     import json
 
@@ -129,6 +129,8 @@ def read_json(path: str | os.PathLike, *, error: type[FileFormatError] = FileFor
         raise error(path, f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
     except ValueError as exc:
         raise error(path, str(exc)) from None
+    except RecursionError:  # deeply nested arrays / objects: no manifest nests more than a few levels
+        raise error(path, "nested too deeply to be a faceskin manifest") from None
     if not isinstance(obj, dict):
         raise error(path, f"top level must be a JSON object, got {type(obj).__name__}")
     return obj

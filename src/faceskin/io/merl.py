@@ -22,12 +22,23 @@ import numba
 import numpy as np
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
-from faceskin.io.atomic import atomic_file
+from faceskin.io.atomic import atomic_dir, atomic_file, is_temp_name, recover
+from faceskin.io.manifest import ManifestFields, check_schema, read_json, write_json
 from faceskin.model.brdf import SPACES, BRDFBasis
 from faceskin.model.color import REC709_LUMINANCE
 
-__all__ = ["LUMINANCE_WEIGHTS", "MERL_DIMS", "MERL_FILE_SIZE", "MERL_SCALES", "load_basis", "read_merl",
-           "write_basis_merl", "write_merl"]
+__all__ = ["BASIS_MANIFEST", "LUMINANCE_WEIGHTS", "MAX_BRDF_PER_SR", "MERL_DIMS", "MERL_FILE_SIZE", "MERL_SCALES",
+           "load_basis", "read_merl", "write_basis_merl", "write_merl"]
+
+BASIS_MANIFEST = "basis.json"
+"""The manifest of a basis folder written by :func:`write_basis_merl` (its file list; written last)."""
+BASIS_FORMAT = "faceskin.basis-merl"
+
+MAX_BRDF_PER_SR = 1e6
+"""Largest BRDF value (1/sr) a basis file may hold. Measured MERL materials peak
+near 1e3-1e4 1/sr (mirror-like metals at 0.5-degree bins); 1e6 leaves two
+orders of margin, while a value beyond it is a corrupted or mis-scaled file
+(values near 1e300 overflow the fit's normal equations without an error)."""
 
 LUMINANCE_WEIGHTS = REC709_LUMINANCE
 """Rec. 709 luminance: the default monochrome value of an RGB MERL file."""
@@ -179,6 +190,61 @@ def _fill_along_theta_d(table):
                     table[q] = nxt if nxt >= 0.0 else 0.0
 
 
+def _check_basis_values(path, rgb: np.ndarray) -> None:
+    """Refuse a MERL table that cannot be a BRDF of the basis (the file is named in the error).
+
+    Bounds, and why: some sample must carry data (all negative is "no data
+    anywhere", nothing to fit with); some value must be > 0 (an all-zero
+    BRDF is a dead column of the NNLS); no value above
+    :data:`MAX_BRDF_PER_SR` (see there).
+    """
+    valid = rgb >= 0
+    if not valid.any():
+        raise FileFormatError(path, "every value is negative (MERL's 'no data'): not a BRDF to fit with")
+    peak = float(rgb.max())
+    if peak <= 0:
+        raise FileFormatError(path, "is zero everywhere: not a BRDF to fit with")
+    if peak > MAX_BRDF_PER_SR:
+        raise FileFormatError(path, f"values up to {peak:.3g} 1/sr, beyond any measured BRDF "
+                                    f"(<= {MAX_BRDF_PER_SR:.0e} 1/sr): corrupted or mis-scaled")
+
+
+def _basis_files(root: Path) -> list[Path]:
+    """The ``.binary`` files of a basis folder (hidden and temporary names skipped), checked against its manifest.
+
+    A folder written by :func:`write_basis_merl` holds ``basis.json`` (written
+    last): every file it lists must be there, else the folder is an
+    incomplete copy and is refused. A folder without it (real MERL files) is
+    taken as it is. An entry ``*.binary`` that is not a readable file (a
+    broken link, a folder) is an error, not silently skipped.
+    """
+    recover(root, manifest=BASIS_MANIFEST)
+    files = []
+    for p in sorted(root.iterdir()):
+        if p.suffix != ".binary" or p.name.startswith(".") or is_temp_name(p.name):
+            continue
+        if not p.is_file():
+            what = "a broken link" if p.is_symlink() and not p.exists() else "not a file"
+            raise MissingFileError(p, f"is {what}, in the basis folder {root}")
+        files.append(p)
+    manifest = root / BASIS_MANIFEST
+    if manifest.is_file():
+        d = read_json(manifest)
+        fields = ManifestFields(manifest)
+        check_schema(fields, d, fmt=BASIS_FORMAT, version=1)
+        listed = fields.get(d, "files")
+        if not isinstance(listed, list) or not all(isinstance(n, str) for n in listed):
+            fields.fail("files must be a list of file names")
+        present = {p.name for p in files}
+        missing = [n for n in listed if n not in present]
+        if missing:
+            raise MissingFileError(root / missing[0], f"listed in {BASIS_MANIFEST} but absent: the basis folder is "
+                                                      f"incomplete ({len(missing)} of {len(listed)} files missing)")
+    if not files:
+        raise MissingFileError(root, "no MERL .binary files in this directory")
+    return files
+
+
 def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS, fill: str = "nearest") -> BRDFBasis:
     """A basis from real MERL ``.binary`` files (the ``--basis DIR`` option).
 
@@ -203,9 +269,12 @@ def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS,
     Raises
     ------
     MissingFileError
-        No such path, or a directory without ``.binary`` files.
+        No such path, a directory without ``.binary`` files, a broken link,
+        or a folder missing a file its ``basis.json`` lists.
     FileFormatError
-        A malformed file (see :func:`faceskin.io.merl.read_merl`).
+        A malformed file (see :func:`faceskin.io.merl.read_merl`), or one
+        that cannot be a BRDF (all negative, all zero, values above
+        :data:`MAX_BRDF_PER_SR`).
 
     """
     if space not in SPACES:
@@ -223,9 +292,7 @@ def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS,
         w = w / w.sum()
     root = Path(path_or_dir)
     if root.is_dir():
-        files = sorted(p for p in root.iterdir() if p.suffix == ".binary" and p.is_file())
-        if not files:
-            raise MissingFileError(root, "no MERL .binary files in this directory")
+        files = _basis_files(root)
     elif root.is_file():
         files = [root]
     else:
@@ -233,6 +300,7 @@ def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS,
     tables = np.empty((N_SAMPLES, len(files)), dtype=np.float32)
     for k, f in enumerate(files):
         rgb = read_merl(f)
+        _check_basis_values(f, rgb)
         no_data = (rgb < 0).any(axis=1)
         mono = rgb @ w
         mono[no_data] = -1.0
@@ -253,12 +321,21 @@ def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS,
     return basis
 
 
-def write_basis_merl(basis: BRDFBasis, out_dir) -> list[Path]:
-    """Write every basis BRDF as a MERL ``.binary`` file ``<out_dir>/<name>.binary``.
+def write_basis_merl(basis: BRDFBasis, out_dir, *, overwrite: bool = True) -> list[Path]:
+    """Write every basis BRDF as a MERL ``.binary`` file ``<out_dir>/<name>.binary``, atomically.
 
     The monochrome linear value is replicated to R, G and B (so each channel
     reads back as the BRDF after the MERL scale factors; :func:`load_basis`
-    inverts this to float32 precision).
+    inverts this to float32 precision). The folder is written like a bundle
+    (:func:`faceskin.io.atomic.atomic_dir`): into a hidden temporary, with
+    ``basis.json`` (the file list) last, then renamed, so that a killed writer
+    never leaves a folder of a few BRDFs that reads as a basis.
+
+    Parameters
+    ----------
+    overwrite : bool, keyword-only
+        Whether an existing basis folder (one holding ``basis.json``) may be
+        replaced; any other non-empty folder never is.
 
     Returns
     -------
@@ -270,15 +347,15 @@ def write_basis_merl(basis: BRDFBasis, out_dir) -> list[Path]:
         if not name or "/" in name or "\\" in name or name in (".", "..") or "\0" in name:
             raise InputError(f"basis name {name!r} cannot be a file name")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
+    files = [f"{name}.binary" for name in basis.names]
     rgb = np.empty((N_SAMPLES, 3), dtype=np.float64)
-    for k, name in enumerate(basis.names):
-        col = basis.tables[:, k].astype(np.float64)
-        if basis.space == "cube-root":
-            col = col ** 3
-        rgb[:] = col[:, None]
-        p = out / f"{name}.binary"
-        write_merl(p, rgb)
-        paths.append(p)
-    return paths
+    with atomic_dir(out, manifest=BASIS_MANIFEST, overwrite=overwrite) as tmp:
+        for k, file in enumerate(files):
+            col = basis.tables[:, k].astype(np.float64)
+            if basis.space == "cube-root":
+                col = col ** 3
+            rgb[:] = col[:, None]
+            write_merl(tmp / file, rgb)
+        write_json(tmp / BASIS_MANIFEST, {"format": BASIS_FORMAT, "schema_version": 1, "units": "mm",
+                                          "n_basis": len(files), "files": files})  # LAST
+    return [out / f for f in files]

@@ -61,7 +61,7 @@ import numpy as np
 
 import faceskin
 from faceskin.errors import FileFormatError, InputError, MapError, MissingFileError
-from faceskin.io.atomic import atomic_dir, atomic_file, is_temp_name, recover
+from faceskin.io.atomic import atomic_dir, atomic_file, check_replaceable, is_temp_name, recover
 from faceskin.io.manifest import ManifestFields, check_schema, dumps_json, read_json, write_json
 from faceskin.io.exr import read_channels, read_exr_info, write_channels
 from faceskin.io.mesh import read_mesh, write_mesh
@@ -195,7 +195,8 @@ def _check_eta(file: Path, eta: float) -> float:
 # --- write -------------------------------------------------------------------------
 
 
-def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = False, basis_store=None) -> None:
+def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = False, basis_store=None,
+                overwrite: bool = True) -> None:
     """Write a SkinModel bundle directory, atomically.
 
     Parameters
@@ -212,6 +213,9 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         basis goes there once, as ``<sha256>.npz`` (:func:`basis_digest`), and
         ``model.json`` refers to it by relative path and digest, checked on
         read. Default: the bundle holds its own ``basis.npz``.
+    overwrite : bool
+        Whether an existing model bundle at ``path`` may be replaced (the CLI's
+        ``--overwrite``). Anything else there is never replaced.
 
     Raises
     ------
@@ -223,6 +227,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         basis metadata not JSON-serialisable.
     """
     path = Path(path)
+    check_replaceable(path, manifest=MODEL_MANIFEST, overwrite=overwrite)  # before any work
     if not isinstance(model, SkinModel):
         raise InputError(f"{path}: need a SkinModel, got {type(model).__name__}")
     basis = model.basis
@@ -273,7 +278,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
         "writer": {"faceskin": faceskin.__version__},
     }
     dumps_json(manifest, path=path / MODEL_MANIFEST)  # fail on bad metadata before writing anything
-    with atomic_dir(path, manifest=MODEL_MANIFEST, durable=durable) as tmp:
+    with atomic_dir(path, manifest=MODEL_MANIFEST, durable=durable, overwrite=overwrite) as tmp:
         write_mesh(tmp / MESH_FILE, model.mesh)
         for spec in _MAPS:
             write_channels(tmp / spec.file, maps[spec.name], _channels(spec, k))

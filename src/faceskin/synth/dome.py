@@ -32,7 +32,8 @@ import numpy as np
 
 from faceskin._progress import progress as progress_bar
 from faceskin.errors import GeometryError, InputError
-from faceskin.io.capture_bundle import CaptureWriter, SensorProfile
+from faceskin.io.atomic import check_replaceable
+from faceskin.io.capture_bundle import CAPTURE_MANIFEST, CaptureWriter, SensorProfile
 from faceskin.model.calibration import Rig
 from faceskin.model.skin import SkinModel
 from faceskin.model.texture import sample_bilinear
@@ -100,6 +101,7 @@ def virtual_capture(
     seed: int = 0,
     progress: bool = True,
     half: bool = False,
+    overwrite: bool = True,
 ) -> CaptureReport:
     """Photograph ``model`` with every camera under every light of ``rig``; write a CaptureBundle.
 
@@ -120,10 +122,14 @@ def virtual_capture(
     imager : ImagerModel, optional
     seed : int
         Seeds the imager's and the contact sensor's noise (:func:`image_rng`): same seed, same bytes.
+    overwrite : bool
+        Whether an existing capture bundle at ``out`` may be replaced; anything
+        else there is never replaced (checked before the rendering starts).
     """
     import time
 
 
+    check_replaceable(out, manifest=CAPTURE_MANIFEST, overwrite=overwrite)
     t0 = time.perf_counter()
     options = options or RenderOptions(subsurface="texture", interpolation="trilinear", spp=1)
     imager = imager or ImagerModel()
@@ -145,7 +151,7 @@ def virtual_capture(
     meta = {"seed": int(seed), "subsurface": options.subsurface, "imager": imager_meta}
     n_workers = max(1, min(4, os.cpu_count() or 1))
     with CaptureWriter(out, rig, model.mesh, sensor=profiles, ground_truth=model, ground_truth_maps=physical_maps(model),
-                       metadata=meta, half=half) as writer:
+                       metadata=meta, half=half, overwrite=overwrite) as writer:
         with progress_bar("capture: lights", len(rig.lights), progress) as bar:
 
             def develop(ci, li, radiance):
