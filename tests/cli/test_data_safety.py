@@ -42,18 +42,6 @@ def _refused(code, err, out_path):
     return lines[0]
 
 
-@pytest.fixture(scope="session")
-def subject(tmp_path_factory) -> Path:
-    """A tiny synthetic subject (16^2 maps), written once for the module's tests (read-only to them)."""
-    from faceskin.io.model_bundle import write_model
-    from faceskin.synth.subject import make_subject
-    from faceskin.synth.traits import Traits
-
-    path = tmp_path_factory.mktemp("safety") / "subj"
-    write_model(path, make_subject(Traits(), seed=0, size=16))
-    return path
-
-
 def _user_folder(tmp_path: Path) -> Path:
     d = tmp_path / "thesis_folder"
     d.mkdir()

@@ -8,7 +8,8 @@ import numpy as np
 import typer
 from rich.console import Console
 
-from faceskin.render.cameras import default_camera, light_from_text, vector_from_text
+from faceskin.errors import InputError
+from faceskin.render.cameras import default_camera, light_from_text, require_outside, vector_from_text
 
 
 def render(
@@ -34,18 +35,27 @@ def render(
     from faceskin.io.png import write_png
     from faceskin.render.renderer import Renderer, RenderOptions
 
+    if out.suffix.lower() != ".png":  # the EXR goes beside it as OUT.exr: an OUT.exr would be written twice
+        raise InputError(f"{out}: the output must be a .png (its EXR is written beside it with the same stem)")
     model = read_model(model_path)
     if camera and ":" in camera and camera.rsplit(":", 1)[0].endswith(".json"):
         from faceskin.io.rig_json import read_rig
 
         rig_path, idx = camera.rsplit(":", 1)
         rig = read_rig(rig_path)
+        n = len(rig.cameras)
+        if not idx.isdigit() or int(idx) >= n:
+            raise InputError(f"--camera {camera}: the index must be a camera number 0..{n - 1} of {rig_path}, "
+                             f"got {idx!r}")
         cam = rig.cameras[int(idx)]
     elif camera:
         cam = default_camera(model, size, eye=vector_from_text(camera, "--camera"))
     else:
         cam = default_camera(model, size)
+    require_outside(model.mesh, cam.center, "--camera")
     lights = [light_from_text(s) for s in light]
+    for text, lt in zip(light, lights):
+        require_outside(model.mesh, lt.position, f"--light {text}")
     if env is not None:
         lights.append(read_rgb(env).astype(np.float64))
     if not lights:

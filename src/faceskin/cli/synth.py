@@ -23,7 +23,12 @@ def parse_traits(text: str):
         key = {"skin": "skin_type", "type": "skin_type", "sex": "gender"}.get(key, key)
         if key not in ("age", "gender", "skin_type", "condition"):
             raise InputError(f"--traits: unknown trait {key!r} (age, gender, skin, condition)")
-        fields[key] = int(value) if key == "age" else value
+        if key == "age":
+            try:
+                value = int(value)
+            except ValueError:
+                raise InputError(f"--traits: age must be a whole number of years (13..74), got {value!r}") from None
+        fields[key] = value
     return Traits(**fields)
 
 

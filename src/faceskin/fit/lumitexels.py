@@ -449,6 +449,7 @@ def _capture_root(capture) -> Path | None:
 
 def _flush(sink, buffered: list, tile_size: int) -> None:
     """Split one camera's buffered (surfels, cam, light, fr_cos) batches by tile and hand them to the sink."""
+    buffered = [b for b in buffered if b[0].size]  # a camera whose every pixel was saturated or bad gives nothing
     if not buffered:
         return
     camera = buffered[0][1]

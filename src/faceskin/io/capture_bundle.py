@@ -143,6 +143,16 @@ class SensorProfile:
         return int(self.distances_mm.shape[0])
 
 
+MAX_SENSOR_RD = 1e3
+"""Largest |Rd(r)| (mm^-2) of a sensor reading: skin's profile peaks near 1 mm^-2 at the first fibre
+(0.25 mm), a point source on any medium at r >= 0.1 mm stays below 1 / (pi r^2) ~ 32 mm^-2."""
+SENSOR_NOISE_FLOOR = 0.1
+"""A reading may dip below zero by detector noise, at most 10 % of the channel's peak."""
+SENSOR_SITE_MAX_MM = 10.0
+"""A contact sensor touches the skin: its site lies within the mesh's bounding box grown by 10 mm (or by a
+tenth of the box's diagonal, if more) for registration error; a cheap test that catches a site far off."""
+
+
 def _check_profile(p: SensorProfile, where: str, fail) -> None:
     if not isinstance(p, SensorProfile):
         fail(f"{where}: need a SensorProfile, got {type(p).__name__}")
@@ -166,6 +176,17 @@ def _check_profile(p: SensorProfile, where: str, fail) -> None:
         fail(f"{where}: values must be (n, 3) = ({r.size}, 3), got {p.values.shape}")
     if not np.isfinite(p.values).all():
         fail(f"{where}: values have NaN/Inf")
+    if float(np.abs(p.values).max()) > MAX_SENSOR_RD:
+        fail(f"{where}: values up to {float(np.abs(p.values).max()):g} mm^-2, beyond any diffuse reflectance "
+             f"profile (<= {MAX_SENSOR_RD:g} mm^-2)")
+    peak = p.values.max(axis=0)
+    for c in range(3):
+        if peak[c] <= 0:
+            fail(f"{where}: channel {'RGB'[c]} has no positive reading: no light reached the detectors")
+        low = float(p.values[:, c].min())
+        if low < -SENSOR_NOISE_FLOOR * peak[c]:
+            fail(f"{where}: channel {'RGB'[c]} reads {low:g} mm^-2, below -{SENSOR_NOISE_FLOOR:g} x its peak "
+                 f"{peak[c]:g}: more negative than noise")
     if not np.isfinite(p.source_radius_mm) or p.source_radius_mm < 0:
         fail(f"{where}: source_radius_mm must be finite and >= 0, got {p.source_radius_mm}")
     if not isinstance(p.metadata, dict):
@@ -316,7 +337,7 @@ class ImageStore(Mapping):
         if not file.is_file():
             raise MissingFileError(file, "image listed when the capture was opened has disappeared")
         img = read_rgb(file)
-        problem = _image_problem(img, self.rig.cameras[cam])
+        problem = _image_problem(img, self.rig.cameras[cam], float(self.rig.full_well))
         if problem:
             raise FileFormatError(file, problem)
         return img
@@ -362,8 +383,23 @@ class ImageStore(Mapping):
         return f"ImageStore({os.fspath(self.root)!r}: {len(self)} of {len(self.rig.cameras) * len(self.rig.lights)} images)"
 
 
-def _image_problem(img: np.ndarray, cam) -> str | None:
-    """What is wrong with an image for camera ``cam`` (None if nothing)."""
+MAX_PIXEL_NO_FULL_WELL = 1e30
+"""|pixel| bound of an image whose rig gives no full well (``null``): far above any radiance, far below the
+float32 limit (3.4e38) where sums overflow."""
+FULL_WELL_MARGIN = 1e3
+"""A pixel at or above the full well is saturated (the fit leaves it out), so values somewhat above it are
+legitimate (a capture tool that does not clip); a thousand full wells is not a camera's."""
+
+
+def _image_problem(img: np.ndarray, cam, full_well: float = float("inf")) -> str | None:
+    """What is wrong with an image for camera ``cam`` (None if nothing).
+
+    Besides the shape and NaN / Inf: values beyond what a camera can give.
+    With a finite ``full_well`` (the saturation radiance) a pixel lies in
+    ``[-full_well, FULL_WELL_MARGIN * full_well]`` (noise dips below zero by
+    far less than a full well); without one, ``|pixel| <= MAX_PIXEL_NO_FULL_WELL``
+    (a bound that always holds).
+    """
     want = (cam.height, cam.width, 3)
     if img.shape != want:
         return f"image must be (H, W, 3) = {want} for camera {cam.name!r}, got {img.shape}"
@@ -371,6 +407,16 @@ def _image_problem(img: np.ndarray, cam) -> str | None:
     if bad.any():
         idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), bad.shape))
         return f"image has {int(bad.sum())} NaN/Inf values (first at row, col, channel {idx})"
+    if np.isfinite(full_well):
+        lo, hi = max(-full_well, -MAX_PIXEL_NO_FULL_WELL), min(FULL_WELL_MARGIN * full_well, MAX_PIXEL_NO_FULL_WELL)
+        why = f"the rig's full_well is {full_well:g}"
+    else:
+        lo, hi, why = -MAX_PIXEL_NO_FULL_WELL, MAX_PIXEL_NO_FULL_WELL, "no camera gives more"
+    bad = (img < lo) | (img > hi)
+    if bad.any():
+        idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), bad.shape))
+        return (f"image has {int(bad.sum())} values outside [{lo:g}, {hi:g}] ({why}; first at row, col, channel "
+                f"{idx}: {float(img[idx]):g})")
     return None
 
 
@@ -549,7 +595,7 @@ class CaptureWriter:
         if not np.issubdtype(img.dtype, np.number) or np.iscomplexobj(img):
             raise InputError(f"{file}: image must be real numbers, got dtype {img.dtype}")
         img = np.ascontiguousarray(img, dtype=np.float32)
-        problem = _image_problem(img, self.rig.cameras[cam_i])
+        problem = _image_problem(img, self.rig.cameras[cam_i], float(self.rig.full_well))
         if problem:
             raise InputError(f"{file}: {problem}")
         write_rgb(self._tmp / image_relpath(cam_i, light_i), img, half=self.half, compression=self.compression)
@@ -653,6 +699,14 @@ def read_capture(path: str | os.PathLike) -> CaptureBundle:
     mesh = read_mesh(path / MESH_FILE)
     mesh.name = str(capture_meta.get("mesh_name", mesh.name))
     sensor = read_sensor(path / SENSOR_FILE)
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    margin = max(SENSOR_SITE_MAX_MM, 0.1 * float(np.linalg.norm(hi - lo)))
+    for i, p in enumerate(sensor):
+        gap = float(np.linalg.norm(np.maximum(lo - p.position, 0) + np.maximum(p.position - hi, 0)))
+        if gap > margin:
+            raise FileFormatError(path / SENSOR_FILE, f"profile {i} ({p.location}): the site {p.position.tolist()} is "
+                                                      f"{gap:.4g} mm outside the mesh's bounding box (a contact sensor "
+                                                      f"touches the skin: <= {margin:.3g} mm)")
     gt = path / GROUND_TRUTH_DIR
     ground_truth_path = None
     if gt.exists():

@@ -231,7 +231,7 @@ def check_schema(fields: ManifestFields, d: dict, *, fmt: str, version: int) -> 
     if "format" in d and d["format"] != fmt:
         fields.fail(f"format is {d['format']!r}, expected {fmt!r}")
     v = fields.get(d, "schema_version")
-    if v != version:
+    if isinstance(v, bool) or v != version:  # true == 1 in Python, not in a schema
         raise SchemaVersionError(fields.path, f"schema_version {v!r} is not supported (this faceskin reads version {version})")
     units = fields.get(d, "units")
     if units != "mm":

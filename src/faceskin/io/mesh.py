@@ -66,6 +66,11 @@ def _format_of(path: Path, *, for_write: bool) -> str:
     return ext
 
 
+MAX_COORDINATE = 1e7
+"""Largest |coordinate| of a mesh vertex, in the file's units: a face is ~300 mm (0.3 m, 3e5 um), so 1e7
+leaves every sensible unit room, while values near 1e308 overflow the geometry (landmarks, normals)."""
+
+
 def _check_mesh_arrays(vertices, faces, uvs, fail) -> None:
     """Validate mesh arrays; ``fail(problem)`` raises the caller's error type."""
     if vertices.ndim != 2 or vertices.shape[1] != 3:
@@ -79,6 +84,11 @@ def _check_mesh_arrays(vertices, faces, uvs, fail) -> None:
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         fail(f"{int(bad.sum())} vertices have NaN/Inf coordinates (first: vertex {int(np.argmax(bad))})")
+    big = (np.abs(vertices) > MAX_COORDINATE).any(axis=1)
+    if big.any():
+        i = int(np.argmax(big))
+        fail(f"{int(big.sum())} vertices have coordinates beyond {MAX_COORDINATE:g} (first: vertex {i} at "
+             f"{vertices[i].tolist()}): not a face in mm or any other unit")
     n = vertices.shape[0]
     if faces.min() < 0 or faces.max() >= n:
         bad_f = np.nonzero(((faces < 0) | (faces >= n)).any(axis=1))[0]

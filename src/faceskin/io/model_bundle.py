@@ -78,6 +78,17 @@ MODEL_FORMAT = "faceskin.model"
 MESH_FILE = "mesh.ply"
 BASIS_FILE = "basis.npz"
 NORMAL_TOL = 1e-3  # allowed | |n| - 1 | of a normal-map texel
+
+# Physical plausibility of a model's parameters, checked on write and on read (issue 18): values far
+# outside these are corrupt files, and they do not fail loudly downstream (Inf pixels, a numba SystemError).
+ETA_RANGE = (1.0, 3.0)
+"""Relative refractive index: skin is 1.3-1.5, no tissue or common dielectric is above ~2.5 (diamond 2.42),
+and below 1 the surface would be optically thinner than air; 1.0 is allowed (index-matched tests)."""
+TRANSLUCENCY_MM = (1e-6, 1e4)
+"""1/sigma_tr in mm: skin's is 0.5-3 mm (Table 2); below a nanometre or above 10 m no medium is meant."""
+MAX_COEFF = 1e10
+"""Basis coefficients weight BRDF tables (peaks <= ~1e4 1/sr) into skin's reflectance (a few 1/sr); 1e10 is
+orders beyond any fit, while 3e38 renders to Inf."""
 _ROW_BLOCK = 1 << 16  # rows of the basis tables checked at a time
 
 
@@ -133,10 +144,17 @@ def _check_map(file: Path, spec: _MapSpec, a: np.ndarray, n_channels: int) -> No
         bad = a <= 0
         if bad.any():
             raise MapError(file, f"translucency 1/sigma_tr must be > 0 mm; {int(bad.sum())} values are not (first at {_first_index(bad)}: {a[_first_index(bad)]})")
+        bad = (a < TRANSLUCENCY_MM[0]) | (a > TRANSLUCENCY_MM[1])
+        if bad.any():
+            raise MapError(file, f"translucency 1/sigma_tr must lie in [{TRANSLUCENCY_MM[0]:g}, {TRANSLUCENCY_MM[1]:g}] mm "
+                                 f"(skin: 0.5-3 mm); {int(bad.sum())} values do not (first at {_first_index(bad)}: {a[_first_index(bad)]:g})")
     elif spec.name == "coeffs":
         bad = a < 0
         if bad.any():
             raise MapError(file, f"basis coefficients must be >= 0; {int(bad.sum())} are negative (first at {_first_index(bad)}: {a[_first_index(bad)]})")
+        bad = a > MAX_COEFF
+        if bad.any():
+            raise MapError(file, f"basis coefficients must be <= {MAX_COEFF:g}; {int(bad.sum())} are larger (first at {_first_index(bad)}: {a[_first_index(bad)]:g})")
     elif spec.name == "normal":
         length = np.sqrt(np.einsum("ijk,ijk->ij", a.astype(np.float64), a.astype(np.float64)))
         bad = (np.abs(length - 1.0) > NORMAL_TOL) & (length != 0.0)
@@ -187,8 +205,9 @@ def _check_basis(file: Path, tables: np.ndarray, names: tuple, space: str, n_coe
 
 def _check_eta(file: Path, eta: float) -> float:
     eta = float(eta)
-    if not np.isfinite(eta) or eta <= 0:
-        raise FileFormatError(file, f"eta must be finite and > 0, got {eta}")
+    if not np.isfinite(eta) or not ETA_RANGE[0] <= eta <= ETA_RANGE[1]:
+        raise FileFormatError(file, f"eta (relative refractive index) must lie in [{ETA_RANGE[0]:g}, {ETA_RANGE[1]:g}] "
+                                    f"(skin: 1.3-1.5), got {eta:g}")
     return eta
 
 

@@ -49,6 +49,20 @@ __all__ = ["RIG_SCHEMA_VERSION", "read_rig", "write_rig", "rig_to_dict", "rig_fr
 RIG_SCHEMA_VERSION = 1
 RIG_FORMAT = "faceskin.rig"
 ROTATION_TOL = 1e-6  # max |R R^T - I| and |det R - 1|
+
+# Physical plausibility of a rig (mm): finite values far outside these are typos or corrupt files, and they
+# do not fail loudly downstream (the fit runs and fits nothing useful). Each bound leaves orders of margin.
+MAX_RIG_DISTANCE_MM = 1e5
+"""Cameras, lights and translations within 100 m of the head: a dome is a few metres across, a studio tens."""
+FOCAL_PER_WIDTH = (0.05, 1e4)
+"""fx / width and fy / height: a field of view between about 169 degrees (a fisheye) and 0.006 degrees."""
+MAX_IMAGE_SIDE = 1 << 16
+"""Pixels per image side: the largest sensors are about 15,000 pixels wide."""
+MAX_LIGHT_INTENSITY = 1e20
+"""Radiant intensity of a light: one giving irradiance 1 at 1 m is 1e6; beyond 1e20 float32 images overflow."""
+MIN_FULL_WELL_PER_INTENSITY = 1e-30
+"""full_well (the saturation radiance) relative to the brightest light's irradiance at the head (I / d^2): a
+full well 30 orders below what the lights deliver saturates every pixel, leaving nothing to fit."""
 _K_TOL = 1e-9  # relative tolerance for the zero / unit entries of K
 
 
@@ -99,6 +113,16 @@ def validate_rig(rig: Rig, *, path: str | os.PathLike = "rig.json") -> None:
             fail(f"{where}: R is not a proper rotation (det R = {det:.9g}, must be +1)")
         if cam.width <= 0 or cam.height <= 0:
             fail(f"{where}: image size must be positive, got {cam.width}x{cam.height}")
+        if max(cam.width, cam.height) > MAX_IMAGE_SIDE:
+            fail(f"{where}: image size {cam.width}x{cam.height} is beyond any camera (<= {MAX_IMAGE_SIDE} pixels a side)")
+        ratios = (K[0, 0] / cam.width, K[1, 1] / cam.height)
+        if not all(FOCAL_PER_WIDTH[0] <= r <= FOCAL_PER_WIDTH[1] for r in ratios):
+            fail(f"{where}: focal lengths fx={K[0, 0]:.6g}, fy={K[1, 1]:.6g} pixels for a {cam.width}x{cam.height} image "
+                 f"are not a camera's (fx / width must lie in [{FOCAL_PER_WIDTH[0]:g}, {FOCAL_PER_WIDTH[1]:g}])")
+        for label, v in (("t", t), ("centre", cam.center - hc)):
+            if float(np.abs(v).max()) > MAX_RIG_DISTANCE_MM:
+                fail(f"{where}: {label} {np.asarray(v).tolist()} mm is more than {MAX_RIG_DISTANCE_MM:g} mm "
+                     f"from the head (a dome is metres across)")
         d = float(np.linalg.norm(cam.center - hc))
         if d <= hr:
             fail(f"{where}: centre is inside the head sphere (|c - head_center| = {d:.6g} mm <= head_radius {hr:g} mm)")
@@ -110,6 +134,12 @@ def validate_rig(rig: Rig, *, path: str | os.PathLike = "rig.json") -> None:
             fail(f"{where}: intensity must be finite and >= 0, got {light.intensity.tolist()}")
         if not np.isfinite(light.radius) or light.radius < 0:
             fail(f"{where}: radius must be finite and >= 0 (mm), got {light.radius}")
+        if float(np.abs(light.position - hc).max()) > MAX_RIG_DISTANCE_MM:
+            fail(f"{where}: position {light.position.tolist()} mm is more than {MAX_RIG_DISTANCE_MM:g} mm from the head")
+        if light.radius > MAX_RIG_DISTANCE_MM:
+            fail(f"{where}: radius {light.radius:g} mm is beyond a dome's size ({MAX_RIG_DISTANCE_MM:g} mm)")
+        if float(light.intensity.max()) > MAX_LIGHT_INTENSITY:
+            fail(f"{where}: intensity {light.intensity.tolist()} is beyond any light (<= {MAX_LIGHT_INTENSITY:g})")
         d = float(np.linalg.norm(light.position - hc))
         if d <= hr:
             fail(f"{where}: inside the head sphere (|p - head_center| = {d:.6g} mm <= head_radius {hr:g} mm)")
@@ -119,6 +149,11 @@ def validate_rig(rig: Rig, *, path: str | os.PathLike = "rig.json") -> None:
     fw = float(rig.full_well)
     if np.isnan(fw) or fw <= 0 or fw == -np.inf:
         fail(f"full_well must be > 0 (or +inf), got {fw}")
+    brightest = max(float(lt.intensity.max()) / max(float(np.linalg.norm(lt.position - hc)), 1.0) ** 2
+                    for lt in rig.lights)
+    if brightest > 0 and fw < MIN_FULL_WELL_PER_INTENSITY * brightest:
+        fail(f"full_well {fw:g} is {MIN_FULL_WELL_PER_INTENSITY:g} times below the lights' irradiance at the head "
+             f"({brightest:.3g}): every pixel would be saturated")
     if not isinstance(rig.metadata, dict):
         fail(f"metadata must be a dict, got {type(rig.metadata).__name__}")
 

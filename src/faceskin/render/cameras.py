@@ -13,7 +13,7 @@ from faceskin.errors import InputError
 from faceskin.model.calibration import Camera, Light
 from faceskin.rig.dome import look_at
 
-__all__ = ["default_camera", "light_from_text", "vector_from_text"]
+__all__ = ["default_camera", "light_from_text", "require_outside", "vector_from_text"]
 
 
 def vector_from_text(text: str, what: str, n: int = 3) -> np.ndarray:
@@ -24,6 +24,8 @@ def vector_from_text(text: str, what: str, n: int = 3) -> np.ndarray:
         raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
     if v.shape != (n,):
         raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}")
+    if not np.isfinite(v).all():
+        raise InputError(f"{what}: expected finite numbers, got {text!r}")
     return v
 
 
@@ -43,9 +45,38 @@ def light_from_text(text: str) -> Light:
         parts = inten_text.split(",")
         inten = (np.full(3, float(vector_from_text(parts[0], "--light intensity", 1)[0])) if len(parts) == 1
                  else vector_from_text(inten_text, "--light intensity"))
+        if (inten < 0).any():
+            raise InputError(f"--light intensity: must be >= 0, got {inten_text!r}")
     else:
         inten = np.full(3, dist2)  # irradiance ~1 at the head centre
     return Light(position=pos, intensity=inten)
+
+
+MIN_FACING_AREA = 0.02
+"""Fraction of the mesh's area that must face an eye or a light (see :func:`require_outside`): from the head's
+centre about 0.7 % of a face mask's area (its rim) faces the point, from 700 mm in front about 76 %."""
+
+
+def require_outside(mesh, point, what: str) -> None:
+    """Refuse an eye or a point light that no skin faces (an :class:`InputError` naming ``what``).
+
+    From inside the head (``0,0,0`` for a face in mm) or behind a face mask,
+    (nearly) every triangle turns its outer side away from the point: a camera
+    there sees the back of the skin or nothing and a light lights nothing, and
+    the black image would read as a result. Refused: a point inside the mesh's
+    bounding box, or one that the outer side (right-hand rule, as the renderer
+    uses) of less than :data:`MIN_FACING_AREA` of the mesh's area faces.
+    """
+    p = np.asarray(point, dtype=np.float64)
+    v = mesh.vertices[mesh.faces]
+    n2 = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])  # |n2| = 2 * area
+    facing = np.einsum("ij,ij->i", p[None] - v.mean(axis=1), n2) > 0
+    total = float(np.linalg.norm(n2, axis=1).sum())
+    frac = float(np.linalg.norm(n2[facing], axis=1).sum()) / total if total > 0 else 0.0
+    inside = bool(np.all(p >= mesh.vertices.min(axis=0)) and np.all(p <= mesh.vertices.max(axis=0)))
+    if inside or frac < MIN_FACING_AREA:
+        raise InputError(f"{what}: no skin faces the point {p.tolist()} mm ({100 * frac:.2g} % of the surface does; "
+                         f"it is inside or behind the head): the image would be black")
 
 
 def default_camera(model, size: int, *, eye=None, face_mm: float = 260.0) -> Camera:

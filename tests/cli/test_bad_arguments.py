@@ -1,0 +1,104 @@
+"""Issue 18 §3-4 through the CLI: bad arguments are one ``faceskin: error:`` line with status 2, before any work.
+
+Before: ``--traits age=abc`` was a ``ValueError`` traceback, ``--camera RIG.json:99``
+an ``IndexError``, ``--camera RIG.json:-1`` silently the last camera, a light or
+an eye inside the head a black image, ``render OUT.exr`` a PNG overwritten by
+its own EXR, and a deeply nested rig.json a ``RecursionError`` in ``info``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from faceskin.cli.main import EXIT_USER_ERROR, main
+
+
+def _run(argv, capsys):
+    code = main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _error(code, err) -> str:
+    lines = err.strip().splitlines()
+    assert code == EXIT_USER_ERROR, err
+    assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def rig_json(tmp_path_factory) -> Path:
+    from faceskin.io.rig_json import write_rig
+    from faceskin.rig.dome import make_dome
+
+    p = tmp_path_factory.mktemp("rig") / "rig.json"
+    write_rig(p, make_dome(2, 3, 16))
+    return p
+
+
+@pytest.mark.parametrize("age", ["abc", "31.5", ""])
+def test_a_bad_age_is_one_line(tmp_path, capsys, age):
+    code, _, err = _run(["synth", "subject", tmp_path / "s", "--size", "16", "--traits", f"age={age}"], capsys)
+    line = _error(code, err)
+    assert "age" in line and repr(age) in line
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("index, says", [("99", "'99'"), ("abc", "'abc'"), ("-1", "'-1'")])
+def test_a_bad_rig_camera_index_is_one_line(tmp_path, capsys, subject, rig_json, index, says):
+    code, _, err = _run(["render", subject, tmp_path / "o.png", "--camera", f"{rig_json}:{index}"], capsys)
+    line = _error(code, err)
+    assert "0..2" in line and says in line and str(rig_json) in line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, value, says", [
+    ("--light", "300,250,700:abc", "--light intensity"),
+    ("--light", "x,y,z", "--light position"),
+    ("--light", "300,250,700:-5", "must be >= 0"),
+    ("--light", "0,0,0", "inside or behind the head"),
+    ("--camera", "0,0,0", "inside or behind the head"),
+    ("--camera", "nan,0,700", "finite"),
+])
+def test_bad_lights_and_eyes_are_one_line(tmp_path, capsys, subject, option, value, says):
+    code, _, err = _run(["render", subject, tmp_path / "o.png", "--size", "8", option, value], capsys)
+    line = _error(code, err)
+    assert says in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_render_refuses_an_exr_output_name(tmp_path, capsys, subject):
+    """``render OUT.exr`` wrote the PNG at OUT.exr, then the EXR over it: one of the two was lost, silently."""
+    code, _, err = _run(["render", subject, tmp_path / "o.exr", "--size", "8"], capsys)
+    assert ".png" in _error(code, err)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_valid_render_still_works(tmp_path, capsys, subject, rig_json):
+    """The control: the checks above refuse only what they should (a rig camera, a light outside the head)."""
+    code, _, err = _run(["render", subject, tmp_path / "o.png", "--camera", f"{rig_json}:2",
+                         "--light", "300,250,700", "--integrator", "none"], capsys)
+    assert code == 0, err
+    assert (tmp_path / "o.png").stat().st_size > 0 and (tmp_path / "o.exr").stat().st_size > 0
+
+
+def test_info_on_a_deeply_nested_rig_is_one_line(tmp_path, capsys):
+    cap = tmp_path / "cap"
+    cap.mkdir()
+    (cap / "rig.json").write_text('{"schema_version": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    code, _, err = _run(["info", cap], capsys)
+    line = _error(code, err)
+    assert "rig.json" in line and "nested too deeply" in line
+
+
+def test_info_on_an_absurd_rig_is_one_line(tmp_path, capsys, rig_json):
+    cap = tmp_path / "cap"
+    cap.mkdir()
+    d = json.loads(rig_json.read_text())
+    d["lights"][0]["intensity"] = [1e308, 1e308, 1e308]
+    (cap / "rig.json").write_text(json.dumps(d))
+    code, _, err = _run(["info", cap], capsys)
+    assert "beyond any light" in _error(code, err)
