@@ -102,3 +102,81 @@ def test_info_on_an_absurd_rig_is_one_line(tmp_path, capsys, rig_json):
     (cap / "rig.json").write_text(json.dumps(d))
     code, _, err = _run(["info", cap], capsys)
     assert "beyond any light" in _error(code, err)
+
+
+# --- checked before the work (issue 18 §4 "late checks") ---------------------------------------------------------
+
+@pytest.mark.parametrize("args, says", [
+    (["--size", "0"], "--size"),
+    (["--k", "-1"], "--k"),
+    (["--nmf-points", "0"], "--nmf-points"),
+])
+def test_fit_arguments_are_checked_before_the_capture_is_read(tmp_path, capsys, args, says):
+    """The capture does not exist: the argument's error comes first, so it came before any work."""
+    code, _, err = _run(["fit", tmp_path / "no_capture", tmp_path / "m", *args], capsys)
+    assert says in _error(code, err)
+
+
+def test_an_output_through_a_file_is_refused_before_the_work(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    code, _, err = _run(["fit", tmp_path / "no_capture", blocker / "m"], capsys)
+    line = _error(code, err)
+    assert "cannot be created" in line and str(blocker) in line
+    assert blocker.read_text() == "not a folder"
+
+
+@pytest.fixture(scope="module")
+def tiny_capture(tmp_path_factory, subject) -> Path:
+    out = tmp_path_factory.mktemp("cap") / "cap"
+    code = main(["capture", str(subject), str(out), "--image-size", "8", "--lights", "1", "--cameras", "1"])
+    assert code == 0
+    return out
+
+
+def test_fit_k_beyond_the_basis_is_refused_before_the_fit(tmp_path, capsys, tiny_capture):
+    import time
+
+    t0 = time.perf_counter()
+    code, _, err = _run(["fit", tiny_capture, tmp_path / "m", "--size", "16", "--k", "1000"], capsys)
+    assert "--k 1000" in _error(code, err) and "59" in err
+    assert time.perf_counter() - t0 < 20  # before the lumitexels (34 s at the default size before the fix)
+    assert not (tmp_path / "m").exists()
+
+
+def test_a_tiny_full_well_is_one_line(tmp_path, capsys, tiny_capture):
+    """A full_well far below the images' values (every pixel saturated). Before: ValueError (zero-size array)."""
+    import shutil
+
+    cap = tmp_path / "cap"
+    shutil.copytree(tiny_capture, cap)
+    d = json.loads((cap / "rig.json").read_text())
+    d["full_well"] = 1e-9
+    (cap / "rig.json").write_text(json.dumps(d))
+    code, _, err = _run(["fit", cap, tmp_path / "m", "--size", "16", "--k", "1", "--nmf-points", "100"], capsys)
+    line = _error(code, err)
+    assert "full_well is 1e-09" in line and str(cap / "images") in line
+    assert not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize("size", ["0", "-3", "100000"])
+def test_synth_size_is_checked_before_the_subject_is_made(tmp_path, capsys, size):
+    import time
+
+    t0 = time.perf_counter()
+    code, _, err = _run(["synth", "subject", tmp_path / "s", "--size", size], capsys)
+    assert "--size" in _error(code, err) and time.perf_counter() - t0 < 5  # was: an error after 50 s
+
+
+def test_info_reads_the_image_headers_of_a_capture(tmp_path, capsys, tiny_capture):
+    """A 0-byte image was counted as present; now its header is read and it is an error naming it."""
+    import shutil
+
+    cap = tmp_path / "cap"
+    shutil.copytree(tiny_capture, cap)
+    code, out, err = _run(["info", cap], capsys)
+    assert code == 0 and "1 of 1 present" in out, err
+    image = next((cap / "images").rglob("*.exr"))
+    image.write_bytes(b"")
+    code, _, err = _run(["info", cap], capsys)
+    assert str(image) in _error(code, err)

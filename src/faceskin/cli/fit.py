@@ -61,6 +61,12 @@ def fit(
     from faceskin.io.model_bundle import MODEL_MANIFEST
 
     check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(capture, basis))
+    if not 4 <= size <= 16384:
+        raise InputError(f"--size must be in 4..16384 (map texels a side), got {size}")
+    if k < 0:
+        raise InputError(f"--k must be >= 0 (0: choose from the error curve), got {k}")
+    if nmf_points < 1:
+        raise InputError(f"--nmf-points must be >= 1, got {nmf_points}")
     if not memory_gb > 0:
         raise InputError(f"--memory must be > 0 GB, got {memory_gb}")
     if surface not in ("fr-fs", "fs"):
@@ -71,6 +77,8 @@ def fit(
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
         b = load_basis(basis) if basis is not None else cached_default_basis()
+        if k > b.n_basis:
+            raise InputError(f"--k {k}: the basis has only {b.n_basis} BRDFs (k NMF bases need k <= {b.n_basis})")
         res = fit_capture(cap, b, opts, scheduler=pool,
                           work_dir=work_dir if work_dir is not None else Path(out).resolve().parent)
     for line in res.warnings:

@@ -52,12 +52,14 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
         from faceskin.io.capture_bundle import read_capture
 
         cap = read_capture(path)
+        cap.images.check_sizes()  # every image's header: a 0-byte or truncated image is an error, not "present"
         table = Table(title=f"CaptureBundle {path}")
         table.add_column("item")
         table.add_column("value")
         table.add_row("cameras", str(len(cap.rig.cameras)))
         table.add_row("lights", str(len(cap.rig.lights)))
-        table.add_row("images", f"{len(cap.images)} present")
+        n_expected = len(cap.rig.cameras) * len(cap.rig.lights)
+        table.add_row("images", f"{len(cap.images)} of {n_expected} present (headers read)")
         if cap.rig.cameras:
             c = cap.rig.cameras[0]
             table.add_row("image size", f"{c.width}x{c.height}")

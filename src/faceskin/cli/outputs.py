@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from faceskin.errors import OutputExistsError
+from faceskin.errors import FileFormatError, OutputExistsError
 from faceskin.io.atomic import check_replaceable
 
 
@@ -20,9 +20,27 @@ def _real(path: str | os.PathLike) -> Path:
     return Path(os.path.realpath(os.path.abspath(os.fspath(path))))
 
 
+def check_creatable(out: str | os.PathLike) -> None:
+    """Refuse, before the work, an output whose folder cannot be made or written (a path through a file, say).
+
+    Raises
+    ------
+    FileFormatError
+        Naming ``out`` and the ancestor that is in the way.
+    """
+    parent = Path(os.path.abspath(os.fspath(out))).parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise FileFormatError(out, f"cannot be created: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise FileFormatError(out, f"cannot be created: the folder {parent} is not writable")
+
+
 def check_output(out: str | os.PathLike, *, manifest: str | None, overwrite: bool,
                  inputs: tuple[str | os.PathLike | None, ...] = ()) -> None:
-    """Refuse ``out`` if it is, contains or lies inside one of ``inputs``, or holds what the command may not replace.
+    """Refuse ``out`` if it is, contains or lies inside one of ``inputs``, holds what the command may not replace,
+    or cannot be created (:func:`check_creatable`).
 
     Paths are compared after resolving symbolic links and ``..``, so that
     ``cap``, ``./cap/`` and a link to ``cap`` are the same input.
@@ -47,3 +65,4 @@ def check_output(out: str | os.PathLike, *, manifest: str | None, overwrite: boo
             raise OutputExistsError(out, f"is inside this command's input {os.fspath(inp)}; refusing to write "
                                          "there (choose a path outside it)")
     check_replaceable(out, manifest=manifest, overwrite=overwrite)
+    check_creatable(out)

@@ -37,6 +37,9 @@ def render(
 
     if out.suffix.lower() != ".png":  # the EXR goes beside it as OUT.exr: an OUT.exr would be written twice
         raise InputError(f"{out}: the output must be a .png (its EXR is written beside it with the same stem)")
+    from faceskin.cli.outputs import check_creatable
+
+    check_creatable(out)
     model = read_model(model_path)
     if camera and ":" in camera and camera.rsplit(":", 1)[0].endswith(".json"):
         from faceskin.io.rig_json import read_rig

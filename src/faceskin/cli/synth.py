@@ -57,6 +57,8 @@ def subject(
     from faceskin.io.model_bundle import MODEL_MANIFEST
 
     check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(mesh, color_map))
+    if not 4 <= size <= 16384:
+        raise InputError(f"--size must be in 4..16384 (map texels a side), got {size}")
     parsed = parse_traits(traits)
     from faceskin.io.mesh import read_mesh
     from faceskin.io.model_bundle import write_model
