@@ -219,3 +219,17 @@ def test_a_sensor_site_far_off_the_mesh_is_refused(tmp_path):
     assert "sensor.json" in str(info.value)
     write_capture(tmp_path / "cap", _capture())
     assert len(read_capture(tmp_path / "cap").sensor) == 1
+
+
+# --- EXR ------------------------------------------------------------------------------------------------------------
+
+def test_a_truncated_zip_exr_says_truncated_not_multi_part(tmp_path):
+    from faceskin.io.exr import read_rgb, write_rgb
+
+    p = tmp_path / "image.exr"
+    write_rgb(p, np.random.default_rng(0).random((64, 64, 3)).astype(np.float32), compression="zip")
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(FileFormatError, match="truncated or corrupt") as info:
+        read_rgb(p)
+    assert "multi-part" not in str(info.value) and str(p) in str(info.value)

@@ -162,6 +162,8 @@ def _check_profile(p: SensorProfile, where: str, fail) -> None:
         fail(f"{where}: position must be 3 finite numbers (mm), got {p.position.tolist()}")
     if p.normal.shape != (3,) or not np.isfinite(p.normal).all():
         fail(f"{where}: normal must be 3 finite numbers, got {p.normal.tolist()}")
+    if float(np.abs(p.normal).max()) > 1.0 + _NORMAL_TOL:  # not unit (and |n| of 1e308 entries overflows)
+        fail(f"{where}: normal must be unit length, got {p.normal.tolist()}")
     length = float(np.linalg.norm(p.normal))
     if abs(length - 1.0) > _NORMAL_TOL:
         fail(f"{where}: normal must be unit length, |n| = {length:.9g}")

@@ -84,6 +84,9 @@ def _header_and_pixels(path: Path, *, header_only: bool) -> tuple[dict, dict[str
     try:
         with f:
             parts = f.parts
+            if not parts:  # the binding reads no part when a chunk is truncated or damaged (not a multi-part file)
+                raise FileFormatError(path, f"truncated or corrupt: OpenEXR could read no image data from its "
+                                            f"{path.stat().st_size} bytes")
             if len(parts) != 1:
                 raise FileFormatError(path, f"multi-part OpenEXR ({len(parts)} parts) is not supported")
             header = dict(f.header())

@@ -105,6 +105,8 @@ def validate_rig(rig: Rig, *, path: str | os.PathLike = "rig.json") -> None:
             fail(f"{where}: K must have positive focal lengths, got fx={K[0, 0]}, fy={K[1, 1]}")
         if abs(K[2, 2] - 1.0) > _K_TOL:
             fail(f"{where}: K[2, 2] must be 1, got {K[2, 2]}")
+        if float(np.abs(R).max()) > 2.0:  # before R R^T, which overflows for entries near 1e308
+            fail(f"{where}: R is not orthonormal (entries up to {float(np.abs(R).max()):.6g}; a rotation's lie in +-1)")
         ortho = float(np.abs(R @ R.T - np.eye(3)).max())
         if ortho > ROTATION_TOL:
             fail(f"{where}: R is not orthonormal (max |R R^T - I| = {ortho:.3g} > {ROTATION_TOL:g})")
