@@ -132,3 +132,32 @@ def test_usage_errors_are_one_short_line(argv, says, capsys):
 def test_help_still_prints_and_exits_0(capsys):
     code, out, _ = _run(["fit", "--help"], capsys)
     assert code == 0 and "--overwrite" in out
+
+
+def test_a_full_disk_while_writing_a_png_is_one_clean_error(tmp_path, monkeypatch, capfd):
+    """Before: imageio's destructor raised a second OSError after the error line ("Exception ignored ...")."""
+    import gc
+
+    import faceskin.io.png as png
+
+    class FullDisk:
+        def __init__(self, *a, **k):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(png, "open", FullDisk, raising=False)
+    out = tmp_path / "render.png"
+    with pytest.raises(OSError) as info:
+        png.write_png(out, np.full((8, 8, 3), 0.5, np.float32))
+    gc.collect()
+    assert info.value.errno == errno.ENOSPC and info.value.filename == str(out)
+    assert "Exception ignored" not in capfd.readouterr().err
+    assert os.listdir(tmp_path) == []

@@ -58,5 +58,7 @@ def write_png(path: str | os.PathLike, linear_rgb: np.ndarray, *, exposure: floa
     with np.errstate(over="ignore", invalid="ignore"):
         scaled = img * exposure
     code = np.rint(srgb_encode(scaled) * 255.0).astype(np.uint8)
-    with atomic_file(path) as tmp:
-        iio.imwrite(tmp, code, extension=".png")
+    data = iio.imwrite("<bytes>", code, extension=".png")  # encoded in memory: a full disk is one clean OSError,
+    with atomic_file(path) as tmp:                          # not a second one from imageio's file destructor
+        with open(tmp, "wb") as f:
+            f.write(data)
