@@ -180,3 +180,28 @@ def test_info_reads_the_image_headers_of_a_capture(tmp_path, capsys, tiny_captur
     image.write_bytes(b"")
     code, _, err = _run(["info", cap], capsys)
     assert str(image) in _error(code, err)
+
+
+@pytest.mark.parametrize("value", [float("nan"), -1.0])
+def test_info_refuses_a_basis_that_render_would(tmp_path, capsys, value):
+    """``info`` skipped the basis tables and exited 0 on NaN or negative values that ``render`` refuses."""
+    import numpy as np
+
+    from faceskin.io.model_bundle import write_model
+    from faceskin.model.brdf import BRDFBasis
+    from faceskin.model.mesh import TriMesh
+    from faceskin.model.skin import SkinModel
+
+    rng = np.random.default_rng(0)
+    n = np.zeros((4, 4, 3), np.float32)
+    n[..., 2] = 1.0
+    tables = np.full((1458000, 1), 0.1, np.float32)
+    write_model(tmp_path / "m", SkinModel(TriMesh(rng.random((5, 3)), [[0, 1, 2], [2, 3, 4]], rng.random((5, 2))),
+                                          np.full((4, 4, 3), 0.3, np.float32), np.ones((4, 4, 3), np.float32), n,
+                                          np.full((4, 4, 1), 0.5, np.float32), BRDFBasis(tables, ("b0",), "linear")))
+    code, _, err = _run(["info", tmp_path / "m"], capsys)
+    assert code == 0, err
+    tables[1000, 0] = value
+    np.savez(tmp_path / "m" / "basis.npz", tables=tables, names=np.array(["b0"]), space=np.array("linear"))
+    code, _, err = _run(["info", tmp_path / "m"], capsys)
+    assert str(tmp_path / "m" / "basis.npz") in _error(code, err)

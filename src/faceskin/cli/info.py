@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
     if path.is_dir() and (path / "model.json").is_file():
         from faceskin.io.model_bundle import read_model
 
-        model = read_model(path, load_basis=False) if _accepts_load_basis() else read_model(path)
+        model = read_model(path)  # the basis too (0.4 s for 59 BRDFs): NaN or negative tables are an error here as in render
         table = Table(title=f"SkinModel bundle {path}")
         table.add_column("item")
         table.add_column("value")
@@ -85,8 +84,3 @@ def info(path: Path = typer.Argument(..., help="A SkinModel bundle, a CaptureBun
         return
     raise FileFormatError(path, "not a model bundle (model.json), a capture bundle (rig.json) or a MERL file")
 
-
-def _accepts_load_basis() -> bool:
-    from faceskin.io.model_bundle import read_model
-
-    return "load_basis" in inspect.signature(read_model).parameters
