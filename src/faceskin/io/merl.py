@@ -218,7 +218,6 @@ def _basis_files(root: Path) -> list[Path]:
     taken as it is. An entry ``*.binary`` that is not a readable file (a
     broken link, a folder) is an error, not silently skipped.
     """
-    recover(root, manifest=BASIS_MANIFEST)
     files = []
     for p in sorted(root.iterdir()):
         if p.suffix != ".binary" or p.name.startswith(".") or is_temp_name(p.name):
@@ -291,6 +290,9 @@ def load_basis(path_or_dir, space: str = "linear", *, weights=LUMINANCE_WEIGHTS,
             raise InputError(f"weights must be three non-negative numbers, got {weights!r}")
         w = w / w.sum()
     root = Path(path_or_dir)
+    if is_temp_name(root.name):
+        raise FileFormatError(root, "is the temporary folder of an interrupted write, not a basis")
+    recover(root, manifest=BASIS_MANIFEST)  # a writer killed mid-swap: its previous folder is put back first
     if root.is_dir():
         files = _basis_files(root)
     elif root.is_file():
