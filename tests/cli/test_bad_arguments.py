@@ -205,3 +205,18 @@ def test_info_refuses_a_basis_that_render_would(tmp_path, capsys, value):
     np.savez(tmp_path / "m" / "basis.npz", tables=tables, names=np.array(["b0"]), space=np.array("linear"))
     code, _, err = _run(["info", tmp_path / "m"], capsys)
     assert str(tmp_path / "m" / "basis.npz") in _error(code, err)
+
+
+def test_fit_strict_turns_the_input_warnings_into_an_error(tmp_path, capsys, tiny_capture, monkeypatch):
+    """A warning a user may mean (missing images) exits 0 by default; under --strict it is status 2, nothing written."""
+    from types import SimpleNamespace
+
+    import faceskin.fit.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "fit_capture", lambda *a, **k: SimpleNamespace(
+        warnings=["3 of 300 images missing; their samples are left out"]))
+    code, _, err = _run(["fit", tiny_capture, tmp_path / "m", "--size", "16", "--k", "1", "--strict"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and lines[0].startswith("warning: 3 of 300 images missing")
+    assert lines[-1].startswith("faceskin: error:") and "--strict" in lines[-1] and "nothing written" in lines[-1]
+    assert not (tmp_path / "m").exists()

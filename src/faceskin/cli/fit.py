@@ -42,6 +42,8 @@ def fit(
              "('processes' or 'processes:N'). Default: this process."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing model bundle (never "
                                                                 "anything else)."),
+    strict: bool = typer.Option(False, "--strict", help="Treat the fit's warnings about the input (missing images, "
+                                                          "saturated or NaN pixels, ...) as an error: write nothing."),
 ) -> None:
     """Lumitexels -> normals -> albedo -> NNLS -> NMF -> translucency -> baked maps.
 
@@ -83,6 +85,9 @@ def fit(
                           work_dir=work_dir if work_dir is not None else Path(out).resolve().parent)
     for line in res.warnings:
         typer.echo(f"warning: {line}", err=True)
+    if strict and res.warnings:
+        raise InputError(f"{capture}: --strict: {len(res.warnings)} warning(s) about the input, the first: "
+                         f"{res.warnings[0]}; nothing written to {out}")
     write_model(out, res.model, overwrite=overwrite)
     if curve_png is not None and res.curve is not None:
         plot_error_curve(res.curve, curve_png, chosen_k=res.model.basis.n_basis)
