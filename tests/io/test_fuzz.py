@@ -178,3 +178,27 @@ def test_merl_mutations_end_cleanly(tmp_path):
     d.mkdir()
     for content in cases:
         _must_be_clean(lambda p: load_basis(p.parent), d / "x.binary", content)
+
+
+def test_database_json_mutations_end_cleanly(tmp_path):
+    """database.json of a one-face database: byte and value mutations, read by open_database."""
+    from faceskin.io.database import open_database
+    from faceskin.model.brdf import BRDFBasis
+    from faceskin.model.mesh import TriMesh
+    from faceskin.model.skin import SkinModel
+
+    rng = np.random.default_rng(4)
+    n = np.zeros((4, 4, 3), np.float32)
+    n[..., 2] = 1.0
+    model = SkinModel(TriMesh(rng.random((5, 3)), [[0, 1, 2], [2, 3, 4]], rng.random((5, 2))),
+                      np.full((4, 4, 3), 0.3, np.float32), np.ones((4, 4, 3), np.float32), n,
+                      np.full((4, 4, 1), 0.5, np.float32),
+                      BRDFBasis(np.full((1458000, 1), 0.1, np.float32), ("b0",), "linear"))
+    db = open_database(tmp_path / "db", create=True)
+    db.add_face("F001", model, traits={"age": 31}, via="ground-truth")
+    manifest = tmp_path / "db" / "database.json"
+    data = manifest.read_bytes()
+    for content in _byte_mutations(data, np.random.default_rng(5)):
+        _must_be_clean(lambda p: open_database(p.parent), manifest, content)
+    for e in _value_mutations(json.loads(data), np.random.default_rng(6)):
+        _must_be_clean(lambda p: open_database(p.parent), manifest, json.dumps(e).encode())
