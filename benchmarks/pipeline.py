@@ -186,10 +186,11 @@ def _timed(cmd: list[str], log: Path) -> dict:
 def part_b(work: Path, image_size: int | None, size: int | None, seed: int) -> None:
     exe = str(Path(sys.executable).with_name("faceskin"))
     subj, cap, fit = work / "cli_subject", work / "cli_capture", work / "cli_fit"
-    steps = [("synth subject", [exe, "synth", "subject", str(subj), "--seed", str(seed)]),
-             ("capture", [exe, "capture", str(subj), str(cap)] +
+    # --overwrite: the working folder is kept, and a second run replaces this script's own bundles
+    steps = [("synth subject", [exe, "synth", "subject", str(subj), "--seed", str(seed), "--overwrite"]),
+             ("capture", [exe, "capture", str(subj), str(cap), "--overwrite"] +
               ([] if image_size is None else ["--image-size", str(image_size)])),
-             ("fit", [exe, "fit", str(cap), str(fit)] + ([] if size is None else ["--size", str(size)]))]
+             ("fit", [exe, "fit", str(cap), str(fit), "--overwrite"] + ([] if size is None else ["--size", str(size)]))]
     print(f"(b) the default commands, each under /usr/bin/time -v (logs in {work})")
     print()
     print("| command | wall | peak RSS | exit |")
