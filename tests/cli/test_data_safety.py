@@ -250,3 +250,15 @@ def test_basis_write_is_atomic_and_lists_its_files(tmp_path, monkeypatch):
     assert load_basis(tmp_path / "basis").names == ("a", "b", "c")
     with pytest.raises(OutputExistsError, match="existing basis folder"):
         merl.write_basis_merl(basis, tmp_path / "basis", overwrite=False)
+
+
+def test_an_output_that_is_a_symlink_is_refused_even_with_overwrite(tmp_path):
+    """Replacing a link would delete the link, or (followed) a bundle elsewhere that the user did not name."""
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    (target / "model.json").write_text("{}")
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    with pytest.raises(OutputExistsError, match="symbolic link"):
+        check_replaceable(link, manifest="model.json", overwrite=True)
+    assert link.is_symlink() and (target / "model.json").read_text() == "{}"

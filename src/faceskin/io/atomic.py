@@ -164,7 +164,10 @@ def check_replaceable(path: str | os.PathLike, *, manifest: str | None, overwrit
     path = Path(path)
     if not os.path.lexists(path):
         return
-    if path.is_symlink() or not path.is_dir():
+    if path.is_symlink():
+        raise OutputExistsError(path, "is a symbolic link; refusing to replace it or what it points to "
+                                      "(give the real path, or choose another output path)")
+    if not path.is_dir():
         raise OutputExistsError(path, "exists and is not a folder; refusing to replace it (choose another output path)")
     try:
         entries = sorted(e for e in os.listdir(path))
