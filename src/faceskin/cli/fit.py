@@ -40,6 +40,10 @@ def fit(
         None, "--scheduler", metavar="ADDRESS",
         help="Run the per-tile fits on a Dask scheduler (tcp://host:8786), or on local worker processes "
              "('processes' or 'processes:N'). Default: this process."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing model bundle (never "
+                                                                "anything else)."),
+    strict: bool = typer.Option(False, "--strict", help="Treat the fit's warnings about the input (missing images, "
+                                                          "saturated or NaN pixels, ...) as an error: write nothing."),
 ) -> None:
     """Lumitexels -> normals -> albedo -> NNLS -> NMF -> translucency -> baked maps.
 
@@ -55,6 +59,16 @@ def fit(
     from faceskin.io.merl import load_basis
     from faceskin.io.model_bundle import write_model
 
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.model_bundle import MODEL_MANIFEST
+
+    check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(capture, basis))
+    if not 4 <= size <= 16384:
+        raise InputError(f"--size must be in 4..16384 (map texels a side), got {size}")
+    if k < 0:
+        raise InputError(f"--k must be >= 0 (0: choose from the error curve), got {k}")
+    if nmf_points < 1:
+        raise InputError(f"--nmf-points must be >= 1, got {nmf_points}")
     if not memory_gb > 0:
         raise InputError(f"--memory must be > 0 GB, got {memory_gb}")
     if surface not in ("fr-fs", "fs"):
@@ -65,11 +79,16 @@ def fit(
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
         b = load_basis(basis) if basis is not None else cached_default_basis()
+        if k > b.n_basis:
+            raise InputError(f"--k {k}: the basis has only {b.n_basis} BRDFs (k NMF bases need k <= {b.n_basis})")
         res = fit_capture(cap, b, opts, scheduler=pool,
                           work_dir=work_dir if work_dir is not None else Path(out).resolve().parent)
     for line in res.warnings:
         typer.echo(f"warning: {line}", err=True)
-    write_model(out, res.model)
+    if strict and res.warnings:
+        raise InputError(f"{capture}: --strict: {len(res.warnings)} warning(s) about the input, the first: "
+                         f"{res.warnings[0]}; nothing written to {out}")
+    write_model(out, res.model, overwrite=overwrite)
     if curve_png is not None and res.curve is not None:
         plot_error_curve(res.curve, curve_png, chosen_k=res.model.basis.n_basis)
     Console().print(f"wrote {out}: k={res.model.basis.n_basis}, median relative residual "

@@ -108,7 +108,7 @@ def read_json(path: str | os.PathLike, *, error: type[FileFormatError] = FileFor
     MissingFileError
         No such file.
     error
-        Not UTF-8 JSON, a non-finite constant, or not an object at the top.
+        Not UTF-8 JSON, a non-finite constant, nested too deeply, or not an object at the top.
     """
     import json
 
@@ -129,6 +129,8 @@ def read_json(path: str | os.PathLike, *, error: type[FileFormatError] = FileFor
         raise error(path, f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
     except ValueError as exc:
         raise error(path, str(exc)) from None
+    except RecursionError:  # deeply nested arrays / objects: no manifest nests more than a few levels
+        raise error(path, "nested too deeply to be a faceskin manifest") from None
     if not isinstance(obj, dict):
         raise error(path, f"top level must be a JSON object, got {type(obj).__name__}")
     return obj
@@ -229,7 +231,7 @@ def check_schema(fields: ManifestFields, d: dict, *, fmt: str, version: int) -> 
     if "format" in d and d["format"] != fmt:
         fields.fail(f"format is {d['format']!r}, expected {fmt!r}")
     v = fields.get(d, "schema_version")
-    if v != version:
+    if isinstance(v, bool) or v != version:  # true == 1 in Python, not in a schema
         raise SchemaVersionError(fields.path, f"schema_version {v!r} is not supported (this faceskin reads version {version})")
     units = fields.get(d, "units")
     if units != "mm":
