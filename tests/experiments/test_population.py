@@ -85,3 +85,12 @@ def test_a_local_cluster_builds_the_same_database_byte_for_byte(tmp_path):
     assert files == sorted(p.relative_to(tmp_path / "there") for p in (tmp_path / "there").rglob("*") if p.is_file())
     assert len(files) > 10 and all(filecmp.cmp(tmp_path / "here" / f, tmp_path / "there" / f, shallow=False)
                                    for f in files)
+
+
+def test_a_users_folder_is_not_made_into_a_database(tmp_path, capsys):
+    folder = tmp_path / "thesis"
+    folder.mkdir()
+    (folder / "thesis.txt").write_text("years of work")
+    assert main(["population", "build", str(folder), "--dataset", "A", "--faces", "1", "--size", "32"]) == 2
+    assert "no database.json" in capsys.readouterr().err
+    assert sorted(p.name for p in folder.iterdir()) == ["thesis.txt"]

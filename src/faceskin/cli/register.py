@@ -24,16 +24,20 @@ def register(
     refine: int = typer.Option(0, "--refine", help="ICP iterations of the identity fit against the whole scan (0: the paper's way)."),
     max_distance: float = typer.Option(10.0, "--max-distance", help="mm; texels farther from the scan are outside the chart."),
     size: int | None = typer.Option(None, "--size", help="Side of the output maps (default: the model's)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing model bundle (never "
+                                                                "anything else)."),
 ) -> None:
     """Register a model bundle made on a scan into faceskin's common uv space (the ICT atlas)."""
-    from faceskin.io.model_bundle import read_model, write_model
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.model_bundle import MODEL_MANIFEST, read_model, write_model
     from faceskin.synth.ict_register import read_feature_points, register_model
 
+    check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(model, landmarks))
     skin = read_model(model)
     points = read_feature_points(landmarks, skin.mesh)
     registered, report = register_model(skin, points, n_modes=modes, sigma_mm=sigma, smoothing=smoothing, refine_iterations=refine,
                                         max_distance_mm=max_distance, size=size, source=str(landmarks))
-    write_model(out, registered)
+    write_model(out, registered, overwrite=overwrite)
     d = report.as_dict()
     Console().print(f"wrote {out}: residuals at the 20 points {d['rms_fit_residual_mm']:.2f} mm after the identity fit, "
                     f"{d['rms_projected_residual_mm']:.2f} mm after warp and projection; RMS projection "

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import faceskin
-from faceskin.errors import FileFormatError, InputError, MissingFileError
+from faceskin.errors import FileFormatError, InputError, MissingFileError, OutputExistsError
 from faceskin.io.atomic import atomic_file, recover
 from faceskin.io.manifest import ManifestFields, check_schema, dumps_json, read_json, write_json
 from faceskin.io.model_bundle import MODEL_MANIFEST, read_model, write_model
@@ -154,6 +154,7 @@ def open_database(root, *, create: bool = False) -> Database:
     """The database at ``root``; with ``create`` an empty one is made where none is.
 
     Raises MissingFileError (no database there and not ``create``),
+    OutputExistsError (``create`` in a folder that holds files but no database),
     FileFormatError / SchemaVersionError naming ``database.json`` (bad
     manifest, a record whose bundle is not complete, duplicate ids).
     """
@@ -165,6 +166,12 @@ def open_database(root, *, create: bool = False) -> Database:
             raise MissingFileError(manifest, "no face database here (database.json is missing)")
         if root.exists() and not root.is_dir():
             raise InputError(f"{root}: not a directory")
+        if root.is_dir():
+            held = sorted(p.name for p in root.iterdir() if not p.name.startswith("."))
+            if held:  # a user's folder: never made into (or mixed with) a database
+                raise OutputExistsError(root, f"holds {', '.join(repr(n) for n in held[:3])}"
+                                              f"{' ...' if len(held) > 3 else ''} but no database.json: not a face "
+                                              "database; choose an empty or new folder")
         root.mkdir(parents=True, exist_ok=True)
         db = Database(root, {})
         db._write_manifest()
