@@ -34,6 +34,7 @@ import faceskin
 from faceskin.analysis.brdf_space import plot_brdf_spheres, plot_nmf_curves
 from faceskin.io.atomic import atomic_file
 from faceskin.io.manifest import write_json
+from faceskin.model.color import srgb_encode
 
 __all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA_VERSION", "compare_analyses", "write_analysis"]
 
@@ -155,22 +156,33 @@ def _plot_pca(result, out_png) -> None:
 
 
 def _plot_translucency(result, out_png) -> None:
+    """Figure 17: the translucency maps of the faces of lowest and highest sigma_tr and, when made, their renders."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.0, 3.6), dpi=110, facecolor="white")
+    renders = getattr(result, "translucency_renders", None) or {}
+    rows = 2 if renders else 1
+    fig = Figure(figsize=(7.0, 3.6 * rows), dpi=110, facecolor="white")
     FigureCanvasAgg(fig)
     maps = result.translucency_maps
     hi = max(float(np.percentile(t, 99.5)) for _, t in maps.values())
     for j, name in enumerate(("lowest", "highest")):
         face_id, t = maps[name]
-        ax = fig.add_subplot(1, 2, j + 1)
+        ax = fig.add_subplot(rows, 2, j + 1)
         ax.imshow(np.clip(np.asarray(t) / hi, 0.0, 1.0))
         ax.set_axis_off()
         sig = result.translucency[name]["sigma_tr"]
         ax.set_title(f"{name} sigma_tr: {face_id}\n(" + ", ".join(f"{v:.3f}" for v in sig) + ") mm^-1", fontsize=8)
-    fig.suptitle("translucency maps 1/sigma_tr (RGB, one scale) of the faces of lowest and highest sigma_tr "
-                 "(cf. Fig. 17)", fontsize=8)
+    if renders:
+        peak = max(float(np.percentile(img, 99.5)) for _, img in renders.values()) or 1.0
+        for j, name in enumerate(("lowest", "highest")):
+            face_id, img = renders[name]
+            ax = fig.add_subplot(rows, 2, 3 + j)
+            ax.imshow(srgb_encode(np.clip(np.asarray(img) / peak, 0.0, 1.0)))
+            ax.set_axis_off()
+            ax.set_title(f"{face_id} lit from the side and behind (one exposure)", fontsize=8)
+    fig.suptitle("translucency maps 1/sigma_tr (RGB, one scale) of the faces of lowest and highest sigma_tr, and "
+                 "the faces rendered (cf. Fig. 17)", fontsize=8)
     with atomic_file(out_png) as tmp:
         fig.savefig(os.fspath(tmp), format="png", facecolor="white")
 

@@ -55,7 +55,8 @@ from faceskin.synth.face import FaceLandmarks, find_landmarks
 from faceskin.synth.regions import region_masks
 from faceskin.synth.traits import Traits
 
-__all__ = ["AnalysisOptions", "PopulationAnalysis", "analyze_database", "face_labels", "face_regions"]
+__all__ = ["AnalysisOptions", "PopulationAnalysis", "analyze_database", "face_labels", "face_regions",
+           "translucency_render"]
 
 BEARD_THRESHOLD = 0.5
 GROUP_KEYS = ("condition", "fitzpatrick_group", "gender", "group")
@@ -76,6 +77,7 @@ class AnalysisOptions:
     n_components: int = 5
     cache_mb: float = 2048.0
     nmf_max_points: int | None = 50_000
+    render_size: int = 256  # Figure 17's renders of the faces of lowest and highest sigma_tr (0: none)
     progress: bool = True
 
     def __post_init__(self):
@@ -102,6 +104,7 @@ class PopulationAnalysis:
     rgb_histograms: np.ndarray | None = None  # (F, 256, 3)
     spheres: dict = field(default_factory=dict)  # "by condition" -> (labels, (M, L, s, s) images)
     translucency_maps: dict = field(default_factory=dict)  # "lowest" / "highest" -> (face id, (H, W, 3) translucency)
+    translucency_renders: dict = field(default_factory=dict)  # "lowest" / "highest" -> (face id, (s, s, 3) radiance)
 
 
 def face_regions(model: SkinModel, texels: SkinTexels) -> dict[str, np.ndarray]:
@@ -315,6 +318,8 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
     tr["ranking"] = "mean over RGB of the face's mean sigma_tr over its skin texels"
     maps = {name: (ids[i], np.asarray(db.read_face(ids[i], load_basis=False).translucency))
             for name, i in (("lowest", lo), ("highest", hi))}
+    renders = {name: (ids[i], translucency_render(db.read_face(ids[i]), opts.render_size))
+               for name, i in (("lowest", lo), ("highest", hi))} if opts.render_size else {}
 
     meta = {"database": str(Path(root)), "n_faces": len(ids), "map_size": size, "pyramid_height": height,
             "pyramid_height_requested": int(opts.height), "pyramid_order": hist.ORDER,
@@ -325,7 +330,22 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
             "band_mask": "a band texel takes the full-resolution mask at the texel nearest its centre"}
     return PopulationAnalysis(database=str(Path(root)), face_ids=ids, labels=labels, meta=meta, brdf=brdf,
                               albedo=albedo, translucency=tr, histograms=H, edges=edges, color_space=color,
-                              rgb_histograms=rgb_h, spheres=spheres, translucency_maps=maps)
+                              rgb_histograms=rgb_h, spheres=spheres, translucency_maps=maps,
+                              translucency_renders=renders)
+
+
+def translucency_render(model: SkinModel, size: int) -> np.ndarray:
+    """A face under a light from its side and behind, where translucency shows (Figure 17): (size, size, 3) linear.
+
+    The light (x 400, y 150, z -50 mm: grazing the cheek from behind the ear)
+    makes the light bleed past the shadow terminator, the paper's cue for
+    translucency; texture-space diffusion (:class:`faceskin.render.renderer.Renderer`).
+    """
+    from faceskin.render.cameras import default_camera, light_from_text
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    cam = default_camera(model, int(size))
+    return Renderer(model, RenderOptions(subsurface="texture")).render(cam, [light_from_text("400,150,-50:3")]).radiance
 
 
 def _group_means(rgb_h: np.ndarray, labels: list) -> dict:
