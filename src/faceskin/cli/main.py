@@ -20,6 +20,7 @@ import typer
 from faceskin.cli import basis as _basis
 from faceskin.cli import capture as _capture
 from faceskin.cli import demo as _demo
+from faceskin.cli import export as _export
 from faceskin.cli import fit as _fit
 from faceskin.cli import register as _register
 from faceskin.cli import render as _render
@@ -44,6 +45,7 @@ app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
 app.add_typer(_population.app, name="population")
 app.command("register")(_register.register)
+app.command("export")(_export.export)
 
 EXIT_USER_ERROR = 2
 EXIT_OS_ERROR = 1

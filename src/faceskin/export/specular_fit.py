@@ -27,24 +27,32 @@ Fresnel approximations).
 
 The fit
 -------
-Per texel ``j``, minimise the cosine-weighted squared error over ``K`` fixed
-direction pairs ``(wi_k, wo_k)`` (:func:`sample_directions`; reflected
-radiance under unit irradiance is ``f cos theta_i``):
+Per texel ``j``, minimise a weighted squared error in the paper's cube-root
+space (PAPER.md §4: the NMF is fitted there because it evens out the dynamic
+range between the specular peak and the tails that cover most of an image):
 
-    E_j(alpha, s) = sum_k w_k (f_model,jk - s g_k(alpha))^2,  w_k = cos^2 theta_i,k.
+    E_j(alpha, s) = sum_k w_k (f_model,jk^(1/3) - s^(1/3) g_k(alpha)^(1/3))^2,
+    w_k = m_k cos^2 theta_i,k,
 
-For a fixed ``alpha`` the optimal scale is closed form, ``s* = <f, g>_w / <g, g>_w``
-(clipped at 0), and the remaining error is ``<f, f>_w - <f, g>_w^2 / <g, g>_w``;
-``alpha`` is chosen on a log-spaced grid (:data:`ALPHA_GRID`, ratio
-``1.047`` between neighbours), then refined by a parabola through the best
-grid point and its neighbours in ``log alpha``. Everything is matrix
-products of ``(texels x K)`` model values with ``(grid x K)`` lobe values:
-the basis is isotropic and evaluated in the local frame, so one gather of the
-basis at the ``K`` pairs serves every texel.
+over ``K`` direction pairs (:func:`sample_directions`) with solid-angle
+weights ``m_k`` (a quadrature over both hemispheres) times ``cos^2 theta_i``
+(reflected radiance under unit irradiance is ``f cos theta_i``). For a fixed
+``alpha`` the optimal ``t = s^(1/3)`` is closed form, ``t* = <F, G>_w / <G, G>_w``
+(``F``, ``G`` the cube roots, clipped at 0), and the remaining error is
+``<F, F>_w - <F, G>_w^2 / <G, G>_w``; ``alpha`` is chosen on a log-spaced
+grid (:data:`ALPHA_GRID`, ratio 1.047 between neighbours), then refined by
+a parabola through the best grid point and its neighbours in ``log alpha``.
+Everything is matrix products of ``(texels x K)`` model values with
+``(grid x K)`` lobe values: the basis is isotropic and evaluated in the local
+frame, so one gather of the basis at the ``K`` pairs serves every texel.
+``space="linear"`` fits the values themselves (the peak then dominates).
 
-The relative RMSE ``sqrt(E_j / <f, f>_w)`` per texel is returned
-(:class:`SpecularFit`); ``benchmarks/validate_exports.py`` and the README
-report it.
+Per texel the relative RMSE ``sqrt(sum w (f - s g)^2 / sum w f^2)`` (linear
+values) and its cube-root counterpart are returned (:class:`SpecularFit`);
+``benchmarks/validate_exports.py`` and the README report them. A single lobe
+cannot hold every basis combination (sheen / retro-reflective parts, the
+``Fr(eta, n.wi)`` factor that rises at grazing angles): the residual is what
+the export loses of the surface term.
 
 References
 ----------
@@ -85,6 +93,8 @@ class SpecularFit:
     rel_rmse : (H, W) float32 ndarray
         Cosine-weighted relative RMSE of the fitted lobe against the model's
         surface term over :func:`sample_directions` (0 where the term is 0).
+    rel_rmse_cbrt : (H, W) float32 ndarray
+        The same in the cube-root space the fit minimises in.
     eta : float
         The index of refraction of the lobe's Fresnel factor (the model's).
     """
@@ -92,6 +102,7 @@ class SpecularFit:
     alpha: np.ndarray
     scale: np.ndarray
     rel_rmse: np.ndarray
+    rel_rmse_cbrt: np.ndarray
     eta: float
 
     @property
@@ -103,36 +114,41 @@ class SpecularFit:
         """Median / 90th percentile / mean of the fit's relative RMSE and the parameter ranges (over ``mask``)."""
         m = np.ones(self.alpha.shape, bool) if mask is None else np.asarray(mask, bool)
         e, a, s = self.rel_rmse[m], self.alpha[m], self.scale[m]
+        ec = self.rel_rmse_cbrt[m]
         return {"rel_rmse_median": float(np.median(e)), "rel_rmse_p90": float(np.percentile(e, 90)),
-                "rel_rmse_mean": float(e.mean()), "alpha_median": float(np.median(a)),
+                "rel_rmse_mean": float(e.mean()), "rel_rmse_cbrt_median": float(np.median(ec)),
+                "rel_rmse_cbrt_p90": float(np.percentile(ec, 90)), "alpha_median": float(np.median(a)),
                 "alpha_range": [float(a.min()), float(a.max())], "scale_median": float(np.median(s)),
                 "scale_range": [float(s.min()), float(s.max())], "texels": int(m.sum())}
 
 
-def sample_directions(theta_i_deg=(0.0, 20.0, 40.0, 60.0, 75.0), n_theta_o: int = 9, n_phi: int = 7,
-                      theta_o_max_deg: float = 80.0) -> tuple[np.ndarray, np.ndarray]:
-    """Local-frame direction pairs the fit uses: light at ``theta_i`` (phi 0), viewer over a hemisphere grid.
+def sample_directions(n_theta_i: int = 8, n_theta_o: int = 12, n_phi: int = 12,
+                      theta_max_deg: float = 85.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local-frame direction pairs the fit uses, with their solid-angle weights.
 
-    ``theta_o`` in ``[0, theta_o_max]`` (``n_theta_o`` values), ``phi_o`` in
-    ``[0, pi]`` (``n_phi`` values; the lobes are isotropic and symmetric
-    about the plane of incidence), plus the exact mirror direction of each
-    ``theta_i`` (the peak a grid would miss).
+    A product grid: light at ``theta_i`` (``n_theta_i`` cell midpoints of
+    ``[0, theta_max]``, phi 0), viewer at ``theta_o`` (``n_theta_o``
+    midpoints) and ``phi_o`` (``n_phi`` midpoints of ``[0, pi]``; the lobes
+    are isotropic and symmetric about the plane of incidence). The weights
+    ``sin theta_i sin theta_o`` make sums over the grid quadratures over
+    both hemispheres, so every part of the (wi, wo) domain counts by its
+    measure, as the pixels of an image of a curved surface do; the
+    specular peak gets no extra weight.
 
     Returns
     -------
     wi, wo : (K, 3) float64 ndarrays, unit, normal +z
+    measure : (K,) float64 ndarray, the pairs' solid-angle weights (sum 1)
     """
-    ti = np.radians(np.asarray(theta_i_deg, float))
-    to = np.radians(np.linspace(0.0, theta_o_max_deg, n_theta_o))
-    po = np.linspace(0.0, np.pi, n_phi)
-    a, b, c = np.meshgrid(ti, to, po, indexing="ij")
-    a, b, c = a.ravel(), b.ravel(), c.ravel()
-    a = np.concatenate([a, ti])
-    b = np.concatenate([b, ti])
-    c = np.concatenate([c, np.full(ti.shape, np.pi)])  # the mirror direction
+    tmax = np.radians(theta_max_deg)
+    ti = (np.arange(n_theta_i) + 0.5) * tmax / n_theta_i
+    to = (np.arange(n_theta_o) + 0.5) * tmax / n_theta_o
+    po = (np.arange(n_phi) + 0.5) * np.pi / n_phi
+    a, b, c = (x.ravel() for x in np.meshgrid(ti, to, po, indexing="ij"))
     wi = np.stack([np.sin(a), np.zeros_like(a), np.cos(a)], axis=1)
     wo = np.stack([np.sin(b) * np.cos(c), np.sin(b) * np.sin(c), np.cos(b)], axis=1)
-    return wi, wo
+    measure = np.sin(a) * np.sin(b)
+    return wi, wo, measure / measure.sum()
 
 
 def ggx_lobe(wi, wo, alpha, eta) -> np.ndarray:
@@ -171,7 +187,7 @@ def ggx_lobe(wi, wo, alpha, eta) -> np.ndarray:
     return f[0] if scalar else f
 
 
-def model_surface_samples(model: SkinModel, wi, wo, coeffs=None) -> np.ndarray:
+def model_surface_samples(model: SkinModel, wi, wo, coeffs=None) -> np.ndarray:  # noqa: D401
     """The model's surface term ``Fr(eta, n.wi) fs`` at local-frame pairs for every texel: ``(H*W, K)`` float64.
 
     The basis is gathered once at the ``K`` pairs (trilinear) and combined
@@ -183,39 +199,49 @@ def model_surface_samples(model: SkinModel, wi, wo, coeffs=None) -> np.ndarray:
     return _surface_values(model, c, b, wi)
 
 
-def fit_specular(model: SkinModel, *, directions=None, alpha_grid=ALPHA_GRID) -> SpecularFit:
+def fit_specular(model: SkinModel, *, directions=None, alpha_grid=ALPHA_GRID, space: str = "cube-root",
+                 weight_power: float = 2.0) -> SpecularFit:
     """Fit a GGX lobe (alpha, scale) to every texel's surface term (module docstring).
 
     Parameters
     ----------
     model : SkinModel
-    directions : (wi, wo) pair of (K, 3) arrays, keyword-only
-        Local-frame sample pairs; default :func:`sample_directions`.
+    directions : (wi, wo, measure), keyword-only
+        Local-frame sample pairs ((K, 3) each) and their weights (K,);
+        default :func:`sample_directions`.
     alpha_grid : (A,) array_like, keyword-only
         Increasing roughness values searched (refined between neighbours).
+    space : "cube-root" or "linear", keyword-only
+        Where the squared error is measured (module docstring).
+    weight_power : float, keyword-only
+        Exponent ``p`` of the ``cos^p theta_i`` weight (2: radiance).
 
     Returns
     -------
     SpecularFit
         Maps of the model's texture size.
     """
-    wi, wo = sample_directions() if directions is None else (np.asarray(d, float) for d in directions)
+    wi, wo, measure = sample_directions() if directions is None else (np.asarray(d, float) for d in directions)
     grid = np.asarray(alpha_grid, float)
     if grid.ndim != 1 or grid.size < 3 or np.any(np.diff(grid) <= 0) or grid[0] <= 0:
         raise InputError("alpha_grid must be >= 3 increasing values > 0")
     h, w = model.coeffs.shape[:2]
-    weight = np.clip(wi[:, 2], 0.0, 1.0) ** 2
-    g = ggx_lobe(wi, wo, grid, model.eta)                            # (A, K)
+    weight = measure * np.clip(wi[:, 2], 0.0, 1.0) ** weight_power
+    if space not in ("cube-root", "linear"):
+        raise InputError(f"space must be 'cube-root' or 'linear', got {space!r}")
+    root = np.cbrt if space == "cube-root" else (lambda a: a)
+    g = root(ggx_lobe(wi, wo, grid, model.eta))                      # (A, K), in the fit space
     gg = (g * g) @ weight                                            # (A,)
     b = model.basis.gather(wi, wo, interpolation="trilinear").astype(np.float64)  # (K, n_basis), fit space
     coeffs = model.coeffs.reshape(-1, model.basis.n_basis)
-    alpha, scale, rel = (np.empty(coeffs.shape[0]) for _ in range(3))
+    alpha, scale, rel, rel_cbrt = (np.empty(coeffs.shape[0]) for _ in range(4))
     for start in range(0, coeffs.shape[0], _CHUNK):
         sl = slice(start, start + _CHUNK)
         f = _surface_values(model, coeffs[sl], b, wi)                # (N, K)
-        alpha[sl], scale[sl], rel[sl] = _fit_block(f, g, gg, grid, weight, wi, wo, model.eta)
+        alpha[sl], scale[sl], rel[sl], rel_cbrt[sl] = _fit_block(f, g, gg, grid, weight, wi, wo, model.eta, space)
     return SpecularFit(alpha=alpha.reshape(h, w).astype(np.float32), scale=scale.reshape(h, w).astype(np.float32),
-                       rel_rmse=rel.reshape(h, w).astype(np.float32), eta=float(model.eta))
+                       rel_rmse=rel.reshape(h, w).astype(np.float32),
+                       rel_rmse_cbrt=rel_cbrt.reshape(h, w).astype(np.float32), eta=float(model.eta))
 
 
 def _surface_values(model: SkinModel, coeffs, b, wi) -> np.ndarray:
@@ -227,10 +253,17 @@ def _surface_values(model: SkinModel, coeffs, b, wi) -> np.ndarray:
     return fs
 
 
-def _fit_block(f, g, gg, grid, weight, wi, wo, eta):
-    """Grid search + parabolic refinement in log alpha for one block of texels (module docstring)."""
-    ff = (f * f) @ weight                                            # (N,)
-    fg = (f * weight) @ g.T                                          # (N, A)
+def _fit_block(f, g, gg, grid, weight, wi, wo, eta, space):
+    """Grid search + parabolic refinement in log alpha for one block of texels, in the cube-root space.
+
+    ``f`` (N, K) linear model values; ``g`` (A, K) cube roots of the unit
+    lobes on the grid and ``gg`` their weighted squared norms. Returns alpha,
+    s and the relative RMSE in the linear and in the cube-root space.
+    """
+    cube = space == "cube-root"
+    fc = np.cbrt(f) if cube else f
+    ff = (fc * fc) @ weight                                          # (N,)
+    fg = (fc * weight) @ g.T                                         # (N, A)
     err = ff[:, None] - np.maximum(fg, 0.0) ** 2 / gg[None, :]
     best = np.clip(np.argmin(err, axis=1), 1, grid.size - 2)
     x = np.log(grid)
@@ -240,12 +273,17 @@ def _fit_block(f, g, gg, grid, weight, wi, wo, eta):
     step = np.where(denom > 0, 0.5 * (e0 - e2) / np.where(denom > 0, denom, 1.0), 0.0)
     alpha = np.exp(x[best] + np.clip(step, -1.0, 1.0) * (x[best + 1] - x[best]))
     alpha = np.clip(alpha, grid[0], grid[-1])
-    # scale and error at the refined alpha, texel by texel (one lobe per texel)
-    g_best = ggx_lobe(wi, wo, alpha, eta)
-    fgb = np.einsum("nk,nk->n", f * weight[None], g_best)
+    # scale and errors at the refined alpha, texel by texel (one lobe per texel)
+    g_lin = ggx_lobe(wi, wo, alpha, eta)
+    g_best = np.cbrt(g_lin) if cube else g_lin
+    fgb = np.einsum("nk,nk->n", fc * weight[None], g_best)
     ggb = np.einsum("nk,nk->n", g_best * weight[None], g_best)
-    scale = np.maximum(fgb, 0.0) / np.maximum(ggb, 1e-300)
-    resid = ((f - scale[:, None] * g_best) ** 2) @ weight
+    t = np.maximum(fgb, 0.0) / np.maximum(ggb, 1e-300)               # s^(1/3) (cube-root) or s
+    scale = t ** 3 if cube else t
     live = ff > 0
-    rel = np.where(live, np.sqrt(resid / np.where(live, ff, 1.0)), 0.0)
-    return np.where(live, alpha, grid[-1]), np.where(live, scale, 0.0), rel
+    resid_c = ((fc - t[:, None] * g_best) ** 2) @ weight
+    rel_c = np.where(live, np.sqrt(resid_c / np.where(live, ff, 1.0)), 0.0)
+    f2 = (f * f) @ weight
+    resid = ((f - scale[:, None] * g_lin) ** 2) @ weight
+    rel = np.where(live, np.sqrt(resid / np.where(live, f2, 1.0)), 0.0)
+    return np.where(live, alpha, grid[-1]), np.where(live, scale, 0.0), rel, rel_c

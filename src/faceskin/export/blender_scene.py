@@ -1,0 +1,238 @@
+"""A Blender scene of a skin model: ``blender_scene.py`` for ``blender --python`` (or ``bpy``), + mesh and textures.
+
+The script builds (Blender 4.x names, with 3.x fallbacks):
+
+* the mesh from ``mesh_blender.npz`` (vertices in m, faceskin's +y-up world
+  turned to Blender's +z-up one, ``(x, y, z) -> (x, -z, y)``; uvs with
+  ``1 - v``: Blender's are v-up), smooth shaded;
+* one Principled BSDF: ``subsurface_method = 'RANDOM_WALK_SKIN'``
+  ("Random Walk (Skin)"), ``Subsurface Weight`` 1,
+  ``Base Color`` = Rd (``textures/base_color.png``, sRGB): Cycles' random
+  walk inverts the albedo it is given to the single-scattering albedo, so
+  the total diffuse reflectance is Rd;
+  ``Subsurface Radius`` = ``1/sigma_t'`` per channel (``textures/mfp.exr``,
+  Non-Color; Cycles sets ``sigma_t = 1 / radius``) with
+  ``Subsurface Scale`` = 0.001 (mm -> m); ``Subsurface IOR`` = ``IOR`` = eta;
+  ``Roughness`` = ``sqrt(alpha)`` of the GGX fit (``textures/roughness.exr``,
+  Non-Color); ``Specular IOR Level`` = ``s / 2`` (0.5 leaves the dielectric
+  ``F0`` of the IOR unchanged, the level scales it linearly: the fitted
+  scale ``s``); ``Normal`` from the tangent-space map
+  (``textures/normal.png``, Non-Color) through a Normal Map node;
+* the camera and point lights of the export (the OpenCV pinhole turned into
+  a Blender camera looking down its -z with +y up, ``lens`` from ``fx`` on a
+  36 mm sensor; a point light of radiant intensity ``I`` (W/sr, mm^2 scaled
+  to m^2) gets ``energy = 4 pi I``, Blender's point-light power being
+  ``4 pi`` times its radiant intensity), a black world, Cycles.
+
+Run ``blender --background --python blender_scene.py -- --render out.exr
+[--samples N]`` to render (``--component surface|subsurface`` keeps one term).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from faceskin.export.maps import TEXTURES, ExportMaps
+from faceskin.model.calibration import Camera, Light
+from faceskin.model.skin import SkinModel
+
+__all__ = ["BLENDER_SCRIPT", "blender_view", "write_blender_scene"]
+
+BLENDER_SCRIPT = "blender_scene.py"
+
+_C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # faceskin world -> Blender world
+
+
+def blender_view(camera: Camera, lights: list[Light]) -> dict:
+    """The camera's Blender ``matrix_world`` (m), lens and resolution, and the lights' positions (m) and energy (W)."""
+    c4 = np.eye(4)
+    c4[:3, :3] = _C
+    world = c4 @ camera.world_from_camera() @ np.diag([1.0, -1.0, -1.0, 1.0])
+    world[:3, 3] *= 1e-3
+    out = {
+        "matrix_world": world.tolist(),
+        "lens_mm": float(camera.K[0, 0] * 36.0 / camera.width),
+        "sensor_mm": 36.0,
+        "resolution": [camera.width, camera.height],
+        "lights": [],
+    }
+    for light in lights:
+        inten = np.asarray(light.intensity, float) * 1e-6  # W/sr with mm -> m distances
+        peak = float(inten.max()) if inten.max() > 0 else 1.0
+        out["lights"].append({"position": (_C @ light.position * 1e-3).tolist(), "energy": float(4.0 * np.pi * peak),
+                              "color": (inten / peak).tolist()})
+    return out
+
+
+_SCRIPT = r'''"""Blender scene of a faceskin skin model (written by faceskin export; see faceskin.export.blender_scene).
+
+blender --background --python blender_scene.py -- [--render OUT.exr] [--samples N] [--component full|surface|subsurface]
+"""
+import argparse
+import json
+import math
+import os
+import sys
+
+import bpy
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+CONFIG = json.loads(r"""@CONFIG@""")
+
+
+def _input(node, *names):
+    for n in names:
+        if n in node.inputs:
+            return node.inputs[n]
+    raise KeyError(f"none of {names} on {node.name}")
+
+
+def _image(nodes, rel, colorspace):
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = bpy.data.images.load(os.path.join(HERE, rel))
+    tex.image.colorspace_settings.name = colorspace
+    tex.interpolation = "Linear"
+    tex.extension = "EXTEND"
+    return tex
+
+
+def build_mesh():
+    d = np.load(os.path.join(HERE, "mesh_blender.npz"))
+    v = d["vertices"] * 1e-3
+    v = np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1)
+    f = d["faces"]
+    me = bpy.data.meshes.new("face")
+    me.from_pydata(v.tolist(), [], f.tolist())
+    uv = d["uvs"].copy()
+    uv[:, 1] = 1.0 - uv[:, 1]
+    layer = me.uv_layers.new(name="UVMap")
+    loops = np.empty(len(me.loops), dtype=np.int64)
+    me.loops.foreach_get("vertex_index", loops)
+    layer.data.foreach_set("uv", uv[loops].astype(np.float32).ravel())
+    me.polygons.foreach_set("use_smooth", np.ones(len(me.polygons), dtype=bool))
+    me.update()
+    ob = bpy.data.objects.new("face", me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def build_material(component="full"):
+    cfg = CONFIG["material"]
+    mat = bpy.data.materials.new("skin")
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = nodes.get("Principled BSDF") or nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.subsurface_method = "RANDOM_WALK_SKIN"
+    base = _image(nodes, cfg["base_color"], "sRGB")
+    links.new(base.outputs["Color"], _input(bsdf, "Base Color"))
+    _input(bsdf, "Subsurface Weight", "Subsurface").default_value = 1.0
+    radius = _image(nodes, cfg["mfp"], "Non-Color")
+    links.new(radius.outputs["Color"], _input(bsdf, "Subsurface Radius"))
+    _input(bsdf, "Subsurface Scale").default_value = 1e-3  # mm -> m
+    _input(bsdf, "Subsurface IOR").default_value = cfg["eta"]
+    _input(bsdf, "IOR").default_value = cfg["eta"]
+    rough = _image(nodes, cfg["roughness"], "Non-Color")
+    links.new(rough.outputs["Color"], _input(bsdf, "Roughness"))
+    spec = _image(nodes, cfg["specular_scale"], "Non-Color")
+    half = nodes.new("ShaderNodeMath")
+    half.operation = "MULTIPLY"
+    half.inputs[1].default_value = 0.0 if component == "subsurface" else 0.5
+    links.new(spec.outputs["Color"], half.inputs[0])
+    links.new(half.outputs["Value"], _input(bsdf, "Specular IOR Level", "Specular"))
+    normal = _image(nodes, cfg["normal"], "Non-Color")
+    nmap = nodes.new("ShaderNodeNormalMap")
+    nmap.space = "TANGENT"
+    nmap.uv_map = "UVMap"
+    links.new(normal.outputs["Color"], nmap.inputs["Color"])
+    links.new(nmap.outputs["Normal"], _input(bsdf, "Normal"))
+    if component == "surface":
+        _input(bsdf, "Subsurface Weight", "Subsurface").default_value = 0.0
+        _input(bsdf, "Base Color").default_value = (0.0, 0.0, 0.0, 1.0)
+        for link in list(base.outputs["Color"].links):
+            links.remove(link)
+    return mat
+
+
+def build_view():
+    view = CONFIG["view"]
+    scene = bpy.context.scene
+    cam_data = bpy.data.cameras.new("camera")
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam_data.sensor_width = view["sensor_mm"]
+    cam_data.lens = view["lens_mm"]
+    cam_data.clip_start, cam_data.clip_end = 0.001, 100.0
+    cam = bpy.data.objects.new("camera", cam_data)
+    scene.collection.objects.link(cam)
+    from mathutils import Matrix
+    cam.matrix_world = Matrix(view["matrix_world"])
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = view["resolution"]
+    scene.render.resolution_percentage = 100
+    for i, light in enumerate(view["lights"]):
+        data = bpy.data.lights.new(f"light{i}", type="POINT")
+        data.energy = light["energy"]
+        data.color = light["color"]
+        data.shadow_soft_size = 0.0
+        ob = bpy.data.objects.new(f"light{i}", data)
+        ob.location = light["position"]
+        scene.collection.objects.link(ob)
+    world = bpy.data.worlds.new("black")
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
+    scene.world = world
+
+
+def build(component="full", samples=64):
+    for ob in list(bpy.data.objects):
+        bpy.data.objects.remove(ob, do_unlink=True)
+    ob = build_mesh()
+    ob.data.materials.append(build_material(component))
+    build_view()
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = int(samples)
+    scene.cycles.use_denoising = False
+    scene.view_settings.view_transform = "Standard"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    return scene
+
+
+def main(argv):
+    p = argparse.ArgumentParser(prog="blender_scene.py")
+    p.add_argument("--render", default=None)
+    p.add_argument("--samples", type=int, default=64)
+    p.add_argument("--component", default="full", choices=["full", "surface", "subsurface"])
+    args = p.parse_args(argv)
+    scene = build(args.component, args.samples)
+    if args.render:
+        scene.render.filepath = os.path.abspath(args.render)
+        bpy.ops.render.render(write_still=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else [])
+'''
+
+
+def write_blender_scene(root: str | os.PathLike, model: SkinModel, maps: ExportMaps, camera: Camera,
+                        lights: list[Light]) -> Path:
+    """Write ``root/blender_scene.py`` and ``root/mesh_blender.npz`` (textures: :func:`~faceskin.export.maps.write_common_textures`)."""
+    root = Path(root)
+    np.savez(root / "mesh_blender.npz", vertices=model.mesh.vertices.astype(np.float32),
+             faces=model.mesh.faces.astype(np.int32), uvs=model.mesh.uvs.astype(np.float32))
+    config = {
+        "material": {"base_color": TEXTURES["base_color"], "mfp": TEXTURES["mfp"], "roughness": TEXTURES["roughness"],
+                     "specular_scale": TEXTURES["specular_scale"], "normal": TEXTURES["normal"],
+                     "eta": float(model.eta)},
+        "view": blender_view(camera, lights),
+    }
+    path = root / BLENDER_SCRIPT
+    path.write_text(_SCRIPT.replace("@CONFIG@", json.dumps(config, indent=1)))
+    return path
