@@ -11,7 +11,7 @@ import pytest
 import faceskin
 
 SRC = pathlib.Path(faceskin.__file__).parent
-PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments"]
+PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments", "export"]
 # ARCHITECTURE.md's table (with the deviations the README lists): what each package may import
 MAY_IMPORT = {
     "model": set(),
@@ -23,6 +23,7 @@ MAY_IMPORT = {
     "fit": {"model", "geometry", "rig", "io"},
     "analysis": {"model", "io", "geometry"},
     "edit": {"model", "analysis", "io", "geometry"},
+    "export": {"model", "io", "geometry"},
     "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
 }
 
