@@ -1,11 +1,16 @@
 # faceskin — the two commands of the README's Quick start: `make demo`, `make test`.
 # Each sets up what it needs (a virtual environment with the pinned dependencies), idempotently.
+# `make validate` (optional, large): renders the exports with Mitsuba 3 and Blender Cycles and compares.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo test clean
+GLTF_VALIDATOR := tools/gltf-validate/node_modules/.install-stamp
+BPY_VENV := .venv-bpy
+BPY_STAMP := $(BPY_VENV)/.setup-stamp
+
+.PHONY: setup demo test validate clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -19,8 +24,24 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/faceskin demo --out out
 
-test: $(STAMP)
+# the Khronos glTF validator (npm, pinned by package-lock.json) for tests/export; without npm the test skips
+$(GLTF_VALIDATOR): tools/gltf-validate/package.json tools/gltf-validate/package-lock.json
+	@if command -v npm >/dev/null 2>&1; then \
+		cd tools/gltf-validate && npm ci --no-audit --no-fund --loglevel=error && touch node_modules/.install-stamp; \
+	else echo "npm not found: tests/export skips the glTF validator run"; fi
+
+test: $(STAMP) $(GLTF_VALIDATOR)
 	$(BIN)/python -m pytest -q
+
+# bpy (Blender 4.5 as a module, ~0.4 GB) in its own venv; a Python without a bpy wheel leaves Blender out
+$(BPY_STAMP): tools/blender/requirements.lock
+	@if $(PY) -m venv $(BPY_VENV) && $(BPY_VENV)/bin/python -m pip install --quiet --no-deps -r tools/blender/requirements.lock; \
+	then touch $(BPY_STAMP); else echo "bpy could not be installed for $$($(PY) --version): validate skips Blender"; fi
+
+validate: $(STAMP) $(GLTF_VALIDATOR) $(BPY_STAMP)
+	$(BIN)/python -c "import mitsuba" 2>/dev/null || $(BIN)/python -m pip install --quiet "$$(grep '^mitsuba==' requirements.lock)" "$$(grep '^drjit==' requirements.lock)"
+	$(BIN)/python benchmarks/validate_exports.py --out out/validate \
+		$$(test -f $(BPY_STAMP) && echo --blender-python $(BPY_VENV)/bin/python)
 
 clean:
 	rm -rf out .pytest_cache

@@ -198,6 +198,8 @@ def build(component="full", samples=64):
     scene.cycles.device = "CPU"
     scene.cycles.samples = int(samples)
     scene.cycles.use_denoising = False
+    scene.cycles.pixel_filter_type = "BOX"  # as faceskin's and Mitsuba's box-filtered pixels
+    scene.cycles.max_bounces = 64
     scene.view_settings.view_transform = "Standard"
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
