@@ -8,7 +8,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from faceskin.export.mitsuba_scene import normal_incidence_transmittance
+from faceskin.export.maps import diffuse_albedo_factor
+from faceskin.model.fresnel import diffuse_fresnel_reflectance_exact
 
 
 def test_mitsuba_xml_well_formed(exports, subject):
@@ -33,9 +34,11 @@ def test_mitsuba_loads_and_renders(exports, subject, view):
     assert (img[..., :3].sum(-1) > 0).mean() > 0.1  # the face fills the frame
 
 
-def test_ft_normal_incidence():
-    assert normal_incidence_transmittance(1.0) == 1.0
-    assert normal_incidence_transmittance(1.5) == pytest.approx(0.96)
+def test_diffuse_albedo_factor():
+    assert diffuse_albedo_factor(1.0) == pytest.approx(1.0)
+    # Ft(1.5, 1) = 0.96; F_dr,ext(1.5) = 0.0918 (the classical value for glass)
+    assert diffuse_albedo_factor(1.5) == pytest.approx(0.96 * (1 - 0.0918), abs=2e-4)
+    assert float(diffuse_fresnel_reflectance_exact(1.5, inside=False)) == pytest.approx(0.0918, abs=2e-4)
 
 
 _TOKEN = re.compile(r'\s*(?:(#[^\n]*)|("[^"]*")|(\[)|(\])|([A-Za-z][A-Za-z0-9_]*)|([-+]?[0-9.]+(?:[eE][-+]?[0-9]+)?))')

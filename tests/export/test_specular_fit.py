@@ -84,7 +84,7 @@ def test_lobe_scale_reproduces_model_on_samples(two_lobes):
     wi, wo, m = sample_directions()
     f = model_surface_samples(model, wi, wo)[0]
     g = fit.scale[0, 0] * ggx_lobe(wi, wo, float(fit.alpha[0, 0]), model.eta)
-    w = m * wi[:, 2] ** 2
+    w = m * wi[:, 2] ** 2 * wo[:, 2]
     rel = np.sqrt(np.sum(w * (f - g) ** 2) / np.sum(w * f ** 2))
     assert rel == pytest.approx(fit.rel_rmse[0, 0], rel=1e-4)
     assert rel < 0.005  # measured 0.0023 (table binning of the test lobe)

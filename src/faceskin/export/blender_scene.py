@@ -7,9 +7,12 @@ The script builds (Blender 4.x names, with 3.x fallbacks):
   ``1 - v``: Blender's are v-up), smooth shaded;
 * one Principled BSDF: ``subsurface_method = 'RANDOM_WALK_SKIN'``
   ("Random Walk (Skin)"), ``Subsurface Weight`` 1,
-  ``Base Color`` = Rd (``textures/base_color.png``, sRGB): Cycles' random
-  walk inverts the albedo it is given to the single-scattering albedo, so
-  the total diffuse reflectance is Rd;
+  ``Base Color`` = Rd (``textures/base_color.png``, sRGB) times
+  ``Ft(eta, 1) (1 - F_dr,ext)`` (:func:`faceskin.export.maps.diffuse_albedo_factor`):
+  Cycles' random walk inverts the albedo it is given to the single-scattering
+  albedo so that the total diffuse reflectance is that albedo, and the
+  model's BRDF approximation reflects ``Rd`` times this factor at normal
+  incidence (the Fresnel transmission in and out);
   ``Subsurface Radius`` = ``1/sigma_t'`` per channel (``textures/mfp.exr``,
   Non-Color; Cycles sets ``sigma_t = 1 / radius``) with
   ``Subsurface Scale`` = 0.001 (mm -> m); ``Subsurface IOR`` = ``IOR`` = eta;
@@ -36,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from faceskin.export.maps import TEXTURES, ExportMaps
+from faceskin.export.maps import TEXTURES, ExportMaps, diffuse_albedo_factor
 from faceskin.model.calibration import Camera, Light
 from faceskin.model.skin import SkinModel
 
@@ -129,7 +132,11 @@ def build_material(component="full"):
     bsdf = nodes.get("Principled BSDF") or nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.subsurface_method = "RANDOM_WALK_SKIN"
     base = _image(nodes, cfg["base_color"], "sRGB")
-    links.new(base.outputs["Color"], _input(bsdf, "Base Color"))
+    albedo = nodes.new("ShaderNodeVectorMath")
+    albedo.operation = "SCALE"
+    albedo.inputs["Scale"].default_value = cfg["albedo_factor"]
+    links.new(base.outputs["Color"], albedo.inputs[0])
+    links.new(albedo.outputs["Vector"], _input(bsdf, "Base Color"))
     _input(bsdf, "Subsurface Weight", "Subsurface").default_value = 1.0
     radius = _image(nodes, cfg["mfp"], "Non-Color")
     links.new(radius.outputs["Color"], _input(bsdf, "Subsurface Radius"))
@@ -153,7 +160,7 @@ def build_material(component="full"):
     if component == "surface":
         _input(bsdf, "Subsurface Weight", "Subsurface").default_value = 0.0
         _input(bsdf, "Base Color").default_value = (0.0, 0.0, 0.0, 1.0)
-        for link in list(base.outputs["Color"].links):
+        for link in list(albedo.outputs["Vector"].links):
             links.remove(link)
     return mat
 
@@ -232,7 +239,7 @@ def write_blender_scene(root: str | os.PathLike, model: SkinModel, maps: ExportM
     config = {
         "material": {"base_color": TEXTURES["base_color"], "mfp": TEXTURES["mfp"], "roughness": TEXTURES["roughness"],
                      "specular_scale": TEXTURES["specular_scale"], "normal": TEXTURES["normal"],
-                     "eta": float(model.eta)},
+                     "eta": float(model.eta), "albedo_factor": diffuse_albedo_factor(model.eta)},
         "view": blender_view(camera, lights),
     }
     path = root / BLENDER_SCRIPT

@@ -39,9 +39,10 @@ from faceskin.io.exr import write_channels, write_rgb
 from faceskin.model import bssrdf
 from faceskin.model.color import srgb_encode
 from faceskin.model.dipole import coefficients_from_alpha_translucency
+from faceskin.model.fresnel import diffuse_fresnel_reflectance_exact, fresnel_reflectance
 from faceskin.model.skin import SkinModel
 
-__all__ = ["ExportMaps", "TEXTURES", "derive_maps", "png_bytes", "texture_pngs", "write_common_textures", "write_faceskin_maps"]
+__all__ = ["ExportMaps", "TEXTURES", "derive_maps", "diffuse_albedo_factor", "png_bytes", "texture_pngs", "write_common_textures", "write_faceskin_maps"]
 
 TEXTURES = {
     "base_color": "textures/base_color.png",          # Rd, sRGB 8-bit
@@ -89,6 +90,23 @@ class ExportMaps:
     def scale_max(self) -> float:
         """Largest specular scale (>= 1): glTF's ``specularColorFactor`` carries it, the texture ``s / s_max``."""
         return float(max(1.0, float(self.specular.scale.max())))
+
+
+def diffuse_albedo_factor(eta: float) -> float:
+    """``Ft(eta, 1) (1 - F_dr,ext(eta))``: the albedo at normal incidence of the BRDF approximation, per unit Rd.
+
+    The model's BRDF approximation of its subsurface term is
+    ``Ft(eta, n.wi) Ft(eta, n.wo) Rd / pi`` (PAPER.md §3, the "paper"
+    weighting); light arriving along the normal leaves with the albedo
+    ``Ft(eta, 1) (1/pi) ∫ Ft(eta, n.wo) n.wo dwo Rd = Ft(eta, 1) (1 - F_dr,ext) Rd``
+    (``F_dr,ext`` the diffuse Fresnel reflectance for light from outside,
+    :func:`faceskin.model.fresnel.diffuse_fresnel_reflectance_exact`). A
+    Lambertian (Mitsuba's ``diffuse``) or a renderer that reproduces its
+    albedo as the total diffuse reflectance (Cycles' random walk) is given
+    ``Rd`` times this factor (0.923 at eta = 1.3).
+    """
+    ft = 1.0 - float(fresnel_reflectance(1.0, eta))
+    return ft * (1.0 - float(diffuse_fresnel_reflectance_exact(eta, inside=False)))
 
 
 def derive_maps(model: SkinModel) -> ExportMaps:

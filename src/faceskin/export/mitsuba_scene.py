@@ -14,11 +14,13 @@ BSDFs whose reflectances are doubled is their sum, exactly:
 * subsurface (approximated): Mitsuba cannot hold a textured BSSRDF (its
   volumetric path tracer would need the medium as a 3D grid under a
   dielectric boundary). The dipole's BRDF approximation (PAPER.md §3) is
-  used, ``Ft(eta, n.wi) Ft(eta, n.wo) Rd / pi``, with the Fresnel factors
-  taken at normal incidence, ``Ft(eta, 1)^2 = (1 - ((eta - 1)/(eta + 1))^2)^2``
-  (Mitsuba's ``diffuse`` is Lambertian): ``reflectance = 2 Ft(eta, 1)^2 Rd``.
+  used, ``Ft(eta, n.wi) Ft(eta, n.wo) Rd / pi``, as the Lambertian with its
+  albedo at normal incidence (Mitsuba's ``diffuse``):
+  ``reflectance = 2 Ft(eta, 1) (1 - F_dr,ext(eta)) Rd``
+  (:func:`faceskin.export.maps.diffuse_albedo_factor`, 0.923 at eta 1.3).
   Lost: the spatial blur of the dipole (``1/sigma_tr``) and the angular
-  fall-off of ``Ft`` at grazing angles.
+  shape of ``Ft Ft`` (brighter than the model at grazing angles, darker near
+  the normal).
 * ``normalmap`` wraps both, with the tangent-space normal map (Mitsuba's
   shading frame from ``dp/du``, per triangle, instead of the exported
   per-vertex tangents).
@@ -39,20 +41,15 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.export.maps import TEXTURES, ExportMaps
+from faceskin.export.maps import TEXTURES, ExportMaps, diffuse_albedo_factor
 from faceskin.export.scene_mesh import camera_fov_deg, write_ply_with_uvs
 from faceskin.io.exr import write_rgb
 from faceskin.model.calibration import Camera, Light
 from faceskin.model.skin import SkinModel
 
-__all__ = ["MITSUBA_SCENE", "normal_incidence_transmittance", "write_mitsuba_scene"]
+__all__ = ["MITSUBA_SCENE", "write_mitsuba_scene"]
 
 MITSUBA_SCENE = "scene.xml"
-
-
-def normal_incidence_transmittance(eta: float) -> float:
-    """``Ft(eta, 1) = 1 - ((eta - 1) / (eta + 1))^2``."""
-    return 1.0 - ((eta - 1.0) / (eta + 1.0)) ** 2
 
 
 def _v(x) -> str:
@@ -94,9 +91,9 @@ def write_mitsuba_scene(root: str | os.PathLike, model: SkinModel, maps: ExportM
         raise InputError(f"components must be full, surface or subsurface, got {components!r}")
     diffuse_tex = f"textures/mitsuba_{components}_diffuse_x2.exr"
     specular_tex = f"textures/mitsuba_{components}_specular_x2.exr"
-    ft2 = normal_incidence_transmittance(model.eta) ** 2
+    albedo_factor = diffuse_albedo_factor(model.eta)
     spec_w = 0.0 if components == "subsurface" else 2.0
-    diff_w = 0.0 if components == "surface" else 2.0 * ft2
+    diff_w = 0.0 if components == "surface" else 2.0 * albedo_factor
     write_rgb(root / diffuse_tex, (diff_w * maps.albedo).astype(np.float32))
     write_rgb(root / specular_tex, np.repeat((spec_w * maps.specular.scale)[..., None], 3, axis=2).astype(np.float32))
     fov = camera_fov_deg(camera)

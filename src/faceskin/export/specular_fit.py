@@ -32,11 +32,13 @@ space (PAPER.md §4: the NMF is fitted there because it evens out the dynamic
 range between the specular peak and the tails that cover most of an image):
 
     E_j(alpha, s) = sum_k w_k (f_model,jk^(1/3) - s^(1/3) g_k(alpha)^(1/3))^2,
-    w_k = m_k cos^2 theta_i,k,
+    w_k = m_k cos^2 theta_i,k cos theta_o,k,
 
 over ``K`` direction pairs (:func:`sample_directions`) with solid-angle
 weights ``m_k`` (a quadrature over both hemispheres) times ``cos^2 theta_i``
-(reflected radiance under unit irradiance is ``f cos theta_i``). For a fixed
+(reflected radiance under unit irradiance is ``f cos theta_i``) times
+``cos theta_o`` (an image covers a surface element in proportion to its
+projected area). For a fixed
 ``alpha`` the optimal ``t = s^(1/3)`` is closed form, ``t* = <F, G>_w / <G, G>_w``
 (``F``, ``G`` the cube roots, clipped at 0), and the remaining error is
 ``<F, F>_w - <F, G>_w^2 / <G, G>_w``; ``alpha`` is chosen on a log-spaced
@@ -200,7 +202,7 @@ def model_surface_samples(model: SkinModel, wi, wo, coeffs=None) -> np.ndarray: 
 
 
 def fit_specular(model: SkinModel, *, directions=None, alpha_grid=ALPHA_GRID, space: str = "cube-root",
-                 weight_power: float = 2.0) -> SpecularFit:
+                 weight_power: float = 2.0, view_power: float = 1.0) -> SpecularFit:
     """Fit a GGX lobe (alpha, scale) to every texel's surface term (module docstring).
 
     Parameters
@@ -214,7 +216,10 @@ def fit_specular(model: SkinModel, *, directions=None, alpha_grid=ALPHA_GRID, sp
     space : "cube-root" or "linear", keyword-only
         Where the squared error is measured (module docstring).
     weight_power : float, keyword-only
-        Exponent ``p`` of the ``cos^p theta_i`` weight (2: radiance).
+        Exponent ``p`` of the ``cos^p theta_i`` weight (2: radiance squared).
+    view_power : float, keyword-only
+        Exponent ``q`` of the ``cos^q theta_o`` weight (1: an image sees a
+        surface element in proportion to its projected area).
 
     Returns
     -------
@@ -226,7 +231,7 @@ def fit_specular(model: SkinModel, *, directions=None, alpha_grid=ALPHA_GRID, sp
     if grid.ndim != 1 or grid.size < 3 or np.any(np.diff(grid) <= 0) or grid[0] <= 0:
         raise InputError("alpha_grid must be >= 3 increasing values > 0")
     h, w = model.coeffs.shape[:2]
-    weight = measure * np.clip(wi[:, 2], 0.0, 1.0) ** weight_power
+    weight = measure * np.clip(wi[:, 2], 0.0, 1.0) ** weight_power * np.clip(wo[:, 2], 0.0, 1.0) ** view_power
     if space not in ("cube-root", "linear"):
         raise InputError(f"space must be 'cube-root' or 'linear', got {space!r}")
     root = np.cbrt if space == "cube-root" else (lambda a: a)
