@@ -92,7 +92,7 @@ def test_lobe_scale_reproduces_model_on_samples(two_lobes):
 
 def test_fit_error_on_the_synthetic_subject(subject, subject_maps):
     s = subject_maps.specular.summary(subject_maps.covered)
-    # measured (ICT identity 0, 64^2, seed 0): median relative RMSE 0.29 in the cube-root space, 0.84 linear
+    # measured (ICT identity 0, 64^2, seed 0): median relative RMSE 0.277 in the cube-root space, 0.867 linear
     # (the subject's basis mixes GGX widths with a sheen lobe and Fr(eta, n.wi)); bounds 2x the measured
     assert s["rel_rmse_cbrt_median"] < 0.6
     assert s["rel_rmse_median"] < 1.7

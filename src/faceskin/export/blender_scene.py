@@ -73,7 +73,7 @@ def blender_view(camera: Camera, lights: list[Light]) -> dict:
 
 _SCRIPT = r'''"""Blender scene of a faceskin skin model (written by faceskin export; see faceskin.export.blender_scene).
 
-blender --background --python blender_scene.py -- [--render OUT.exr] [--samples N] [--component full|surface|subsurface]
+blender --background --python blender_scene.py -- [--render OUT.exr] [--samples N] [--seed S] [--component full|surface|subsurface]
 """
 import argparse
 import json
@@ -194,7 +194,7 @@ def build_view():
     scene.world = world
 
 
-def build(component="full", samples=64):
+def build(component="full", samples=64, seed=0):
     for ob in list(bpy.data.objects):
         bpy.data.objects.remove(ob, do_unlink=True)
     ob = build_mesh()
@@ -204,6 +204,7 @@ def build(component="full", samples=64):
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = int(samples)
+    scene.cycles.seed = int(seed)
     scene.cycles.use_denoising = False
     scene.cycles.pixel_filter_type = "BOX"  # as faceskin's and Mitsuba's box-filtered pixels
     scene.cycles.max_bounces = 64
@@ -218,8 +219,9 @@ def main(argv):
     p.add_argument("--render", default=None)
     p.add_argument("--samples", type=int, default=64)
     p.add_argument("--component", default="full", choices=["full", "surface", "subsurface"])
+    p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    scene = build(args.component, args.samples)
+    scene = build(args.component, args.samples, args.seed)
     if args.render:
         scene.render.filepath = os.path.abspath(args.render)
         bpy.ops.render.render(write_still=True)
