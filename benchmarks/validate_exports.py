@@ -50,10 +50,13 @@ def ratio_of_means(x, ref, mask) -> float:
     return float(np.asarray(x, float)[mask].mean() / max(np.asarray(ref, float)[mask].mean(), 1e-30))
 
 
-def render_blender(python: str, scene_py: Path, out_exr: Path, component: str, samples: int) -> np.ndarray | None:
+def render_blender(python: str, scene_py: Path, out_exr: Path, component: str, samples: int,
+                   seed: int = 0) -> np.ndarray | None:
     code = ("import sys, runpy; script = sys.argv[1]; sys.argv = ['blender_scene.py', '--', '--render', sys.argv[2], "
-            "'--samples', sys.argv[3], '--component', sys.argv[4]]; runpy.run_path(script, run_name='__main__')")
-    run = subprocess.run([python, "-c", code, str(scene_py), str(out_exr), str(samples), component], cwd=scene_py.parent,
+            "'--samples', sys.argv[3], '--component', sys.argv[4], '--seed', sys.argv[5]]; "
+            "runpy.run_path(script, run_name='__main__')")
+    run = subprocess.run([python, "-c", code, str(scene_py), str(out_exr), str(samples), component, str(seed)],
+                         cwd=scene_py.parent,
                          capture_output=True, text=True, timeout=1800)
     if run.returncode != 0 or not out_exr.is_file():
         print(f"blender render failed ({component}): {run.stderr[-800:]}", file=sys.stderr)
@@ -71,7 +74,9 @@ def main(argv=None) -> int:
     p.add_argument("--size", type=int, default=128, help="image size")
     p.add_argument("--maps", type=int, default=64, help="subject map size")
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (faceskin, Mitsuba)")
-    p.add_argument("--blender-samples", type=int, default=64)
+    p.add_argument("--blender-samples", type=int, default=256)
+    p.add_argument("--irradiance-size", type=int, default=256,
+                   help="faceskin's irradiance surfel texture (the maps' 64^2 makes the dipole blocky)")
     p.add_argument("--blender-python", default=None, help="a Python that imports bpy")
     args = p.parse_args(argv)
 
@@ -100,7 +105,8 @@ def main(argv=None) -> int:
           f"{fit['scale_median']:.3f}")
 
     t0 = time.time()
-    ref = Renderer(model, RenderOptions(subsurface="hierarchical", spp=args.spp)).render(cam, lights)
+    ref = Renderer(model, RenderOptions(subsurface="hierarchical", spp=args.spp,
+                                        irradiance_size=args.irradiance_size)).render(cam, lights)
     print(f"faceskin render {time.time() - t0:.0f} s")
     mask = ref.coverage >= 0.999
     components = {"full": ref.radiance, "surface": ref.surface, "subsurface": ref.subsurface, "brdf": ref.brdf}
@@ -110,7 +116,8 @@ def main(argv=None) -> int:
     exports = {f: export_model(model, out / f"export_{f}", f, camera=cam, lights=lights, maps=maps, spp=args.spp)
                for f in FORMATS}
     results = {"specular_fit": fit, "skin_pixels": int(mask.sum()), "image_size": args.size, "maps": args.maps,
-               "spp": args.spp, "rows": []}
+               "spp": args.spp, "blender_samples": args.blender_samples, "irradiance_size": args.irradiance_size,
+               "rows": []}
 
     node = shutil.which("node")
     validator = ROOT / "tools" / "gltf-validate"
@@ -140,6 +147,7 @@ def main(argv=None) -> int:
     add("mitsuba", "surface", mimg["surface"], "surface")
     add("mitsuba", "subsurface", mimg["subsurface"], "subsurface")
     add("mitsuba", "subsurface", mimg["subsurface"], "brdf")
+    results["faceskin_brdf_vs_dipole"] = rel_rmse(ref.brdf, ref.subsurface, mask)
 
     if args.blender_python:
         t0 = time.time()
@@ -151,6 +159,10 @@ def main(argv=None) -> int:
             add("blender-cycles", "surface", bimg["surface"], "surface")
             add("blender-cycles", "subsurface", bimg["subsurface"], "subsurface")
             add("blender-cycles", "subsurface", bimg["subsurface"], "brdf")
+            again = render_blender(args.blender_python, exports["blender"], out / "cycles_subsurface_seed1_raw.exr",
+                                   "subsurface", args.blender_samples, seed=1)
+            if again is not None:  # Monte Carlo noise of one Cycles image: RMSE of two seeds / sqrt(2)
+                results["cycles_noise_rel_rmse"] = rel_rmse(again, bimg["subsurface"], mask) / np.sqrt(2.0)
         else:
             results["blender"] = "render failed"
     else:
@@ -167,6 +179,9 @@ def main(argv=None) -> int:
     print("| --- | --- | --- | ---: | ---: |")
     for r in results["rows"]:
         print(f"| {r['target']} | {r['component']} | {r['against']} | {r['rel_rmse']:.3f} | {r['mean_ratio']:.3f} |")
+    print(f"faceskin's BRDF approximation vs its dipole: {results['faceskin_brdf_vs_dipole']:.3f}")
+    if "cycles_noise_rel_rmse" in results:
+        print(f"Cycles noise (one image, {args.blender_samples} samples): {results['cycles_noise_rel_rmse']:.3f}")
     print(f"\nwrote {out / 'validate.json'}")
     return 0
 
