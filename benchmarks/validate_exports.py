@@ -14,8 +14,9 @@ the head centre), this script
 4. renders the Blender scene with Cycles (Random Walk (Skin)) through ``bpy`` when ``--blender-python``
    names a Python that imports it (``make validate`` makes ``.venv-bpy``): full, surface, subsurface;
 5. prints the relative RMSE ``sqrt(mean (x - ref)^2) / sqrt(mean ref^2)`` over the skin pixels (fully
-   covered in faceskin's render, all three channels) per target and component, and the GGX fit's error,
-   and writes them to ``OUT/validate.json``.
+   covered in faceskin's render, all three channels) and over their interior (2 px away from the
+   silhouettes, where the view is grazing) per target and component, the GGX fit's error, the Cycles
+   noise (two seeds), and writes them to ``OUT/validate.json``.
 
 pbrt-v4 has no binary here: its scene is exported and tokenised only (tests/export).
 
@@ -109,13 +110,16 @@ def main(argv=None) -> int:
                                         irradiance_size=args.irradiance_size)).render(cam, lights)
     print(f"faceskin render {time.time() - t0:.0f} s")
     mask = ref.coverage >= 0.999
+    from scipy.ndimage import binary_erosion
+
+    interior = binary_erosion(mask, iterations=2)  # 2 px away from silhouettes (grazing views) and holes
     components = {"full": ref.radiance, "surface": ref.surface, "subsurface": ref.subsurface, "brdf": ref.brdf}
     for k, v in components.items():
         write_rgb(out / f"faceskin_{k}.exr", v)
 
     exports = {f: export_model(model, out / f"export_{f}", f, camera=cam, lights=lights, maps=maps, spp=args.spp)
                for f in FORMATS}
-    results = {"specular_fit": fit, "skin_pixels": int(mask.sum()), "image_size": args.size, "maps": args.maps,
+    results = {"specular_fit": fit, "skin_pixels": int(mask.sum()), "interior_pixels": int(interior.sum()), "image_size": args.size, "maps": args.maps,
                "spp": args.spp, "blender_samples": args.blender_samples, "irradiance_size": args.irradiance_size,
                "rows": []}
 
@@ -132,6 +136,7 @@ def main(argv=None) -> int:
     def add(target, component, img, against):
         row = {"target": target, "component": component, "against": against,
                "rel_rmse": rel_rmse(img, components[against], mask),
+               "rel_rmse_interior": rel_rmse(img, components[against], interior),
                "mean_ratio": ratio_of_means(img, components[against], mask)}
         results["rows"].append(row)
         write_rgb(out / f"{target}_{component}.exr", img)
@@ -175,10 +180,11 @@ def main(argv=None) -> int:
         write_png(out / f"{name}.png", read_rgb(out / f"{name}.exr"), exposure=exposure)
     (out / "validate.json").write_text(json.dumps(results, indent=1) + "\n")
     print(f"\nrelative RMSE on {results['skin_pixels']} skin pixels ({args.size}^2, spp {args.spp}):")
-    print(f"| target | component | against faceskin | rel. RMSE | mean ratio |")
-    print("| --- | --- | --- | ---: | ---: |")
+    print(f"| target | component | against faceskin | rel. RMSE | interior ({results['interior_pixels']} px) | mean ratio |")
+    print("| --- | --- | --- | ---: | ---: | ---: |")
     for r in results["rows"]:
-        print(f"| {r['target']} | {r['component']} | {r['against']} | {r['rel_rmse']:.3f} | {r['mean_ratio']:.3f} |")
+        print(f"| {r['target']} | {r['component']} | {r['against']} | {r['rel_rmse']:.3f} | {r['rel_rmse_interior']:.3f} "
+              f"| {r['mean_ratio']:.3f} |")
     print(f"faceskin's BRDF approximation vs its dipole: {results['faceskin_brdf_vs_dipole']:.3f}")
     if "cycles_noise_rel_rmse" in results:
         print(f"Cycles noise (one image, {args.blender_samples} samples): {results['cycles_noise_rel_rmse']:.3f}")

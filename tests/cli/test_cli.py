@@ -19,7 +19,7 @@ def _run(argv, capsys):
 def test_help_lists_the_commands(capsys):
     code, out, _ = _run(["--help"], capsys)
     assert code == 0
-    for cmd in ("info", "basis", "synth", "capture", "render", "demo", "register", "population"):
+    for cmd in ("info", "basis", "synth", "capture", "render", "demo", "register", "population", "export"):
         assert cmd in out
 
 

@@ -103,7 +103,10 @@ def diffuse_albedo_factor(eta: float) -> float:
     :func:`faceskin.model.fresnel.diffuse_fresnel_reflectance_exact`). A
     Lambertian (Mitsuba's ``diffuse``) or a renderer that reproduces its
     albedo as the total diffuse reflectance (Cycles' random walk) is given
-    ``Rd`` times this factor (0.923 at eta = 1.3).
+    ``Rd`` times this factor.
+
+    >>> round(diffuse_albedo_factor(1.3), 4)
+    0.9229
     """
     ft = 1.0 - float(fresnel_reflectance(1.0, eta))
     return ft * (1.0 - float(diffuse_fresnel_reflectance_exact(eta, inside=False)))

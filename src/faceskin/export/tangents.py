@@ -73,6 +73,16 @@ def vertex_tangents(mesh: TriMesh, normals=None) -> np.ndarray:
         ``xyz`` unit and orthogonal to the normal, ``w = +-1``. Vertices of
         degenerate uv triangles only get an arbitrary tangent orthogonal to
         their normal (``w = 1``).
+
+    Examples
+    --------
+    A unit square facing +z, uv (0, 0) at its top-left corner: the tangent is
+    +x (increasing u) and ``w N x T = +y`` points up the image.
+
+    >>> quad = TriMesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float),
+    ...                np.array([[0, 1, 2], [0, 2, 3]]), np.array([[0, 1], [1, 1], [1, 0], [0, 0]], float))
+    >>> vertex_tangents(quad)[0].tolist()
+    [1.0, 0.0, 0.0, 1.0]
     """
     if mesh.uvs is None:
         raise InputError(f"{mesh.name}: the mesh has no uvs, so it has no tangent frames")
