@@ -164,6 +164,7 @@ def main(argv=None) -> int:
             add("blender-cycles", "surface", bimg["surface"], "surface")
             add("blender-cycles", "subsurface", bimg["subsurface"], "subsurface")
             add("blender-cycles", "subsurface", bimg["subsurface"], "brdf")
+            results["cycles_vs_mitsuba_surface"] = rel_rmse(bimg["surface"], mimg["surface"], mask)
             again = render_blender(args.blender_python, exports["blender"], out / "cycles_subsurface_seed1_raw.exr",
                                    "subsurface", args.blender_samples, seed=1)
             if again is not None:  # Monte Carlo noise of one Cycles image: RMSE of two seeds / sqrt(2)
@@ -186,6 +187,8 @@ def main(argv=None) -> int:
         print(f"| {r['target']} | {r['component']} | {r['against']} | {r['rel_rmse']:.3f} | {r['rel_rmse_interior']:.3f} "
               f"| {r['mean_ratio']:.3f} |")
     print(f"faceskin's BRDF approximation vs its dipole: {results['faceskin_brdf_vs_dipole']:.3f}")
+    if "cycles_vs_mitsuba_surface" in results:
+        print(f"Cycles vs Mitsuba, the exported surface lobe: {results['cycles_vs_mitsuba_surface']:.3f}")
     if "cycles_noise_rel_rmse" in results:
         print(f"Cycles noise (one image, {args.blender_samples} samples): {results['cycles_noise_rel_rmse']:.3f}")
     print(f"\nwrote {out / 'validate.json'}")
