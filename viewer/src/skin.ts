@@ -6,6 +6,7 @@
 import * as THREE from "three";
 import fresnel_reflectance from "./chunks/fresnel_reflectance.glsl";
 import halfdiff from "./chunks/halfdiff.glsl";
+import light_range from "./chunks/light_range.glsl";
 import sog_weights from "./chunks/sog_weights.glsl";
 import surface_brdf from "./chunks/surface_brdf.glsl";
 import texture_diffusion from "./chunks/texture_diffusion.glsl";
@@ -26,9 +27,12 @@ export const MAX_LIGHTS = 8;
 export const MAX_ENV = 32;
 export const MAX_BASIS_GROUPS = 16;
 export const MAX_TAPS = 24;
+export const SHADOW_SIZE = 1024;
+/** Shadow-map depth bias at normal incidence (mm), grown with the slope; the Python shadow ray starts 0.02 mm off. */
+export const SHADOW_BIAS_MM = 0.4;
 
 const CHUNKS: Record<string, string> = {
-  faceskin_fresnel_reflectance: fresnel_reflectance, faceskin_halfdiff: halfdiff,
+  faceskin_fresnel_reflectance: fresnel_reflectance, faceskin_halfdiff: halfdiff, faceskin_light_range: light_range,
   faceskin_surface_brdf: surface_brdf, faceskin_sog_weights: sog_weights,
   faceskin_texture_diffusion: texture_diffusion, faceskin_transmitted_irradiance: transmitted_irradiance,
 };
@@ -96,7 +100,7 @@ export async function loadModel(base = "assets/"): Promise<Model> {
 
 function defines(m: Model): Record<string, string | number> {
   const [nh, nd, npd] = m.scene.basis.shape;
-  return { MAX_LIGHTS, MAX_ENV, MAX_BASIS_GROUPS, MAX_TAPS, BASIS_NTH: nh.toFixed(1), BASIS_NTD: nd.toFixed(1),
+  return { MAX_LIGHTS, MAX_ENV, MAX_BASIS_GROUPS, MAX_TAPS, SHADOW_BIAS_MM: SHADOW_BIAS_MM.toFixed(3), BASIS_NTH: nh.toFixed(1), BASIS_NTD: nd.toFixed(1),
     BASIS_NPD: npd.toFixed(1), N_GAUSSIANS: m.scene.sog.variances_mm2.length };
 }
 
@@ -113,7 +117,8 @@ function lightUniforms(): Record<string, THREE.IUniform> {
   return {
     lightPos: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Vector3()) },
     lightIntensity: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Vector3()) },
-    nLights: { value: 0 },
+    lightViewProj: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Matrix4()) },
+    nLights: { value: 0 }, shadowsOn: { value: true }, shadowTex: { value: null },
     envDir: { value: Array.from({ length: MAX_ENV }, () => new THREE.Vector3()) },
     envIrradiance: { value: Array.from({ length: MAX_ENV }, () => new THREE.Vector3()) },
     nEnv: { value: 0 },
@@ -155,6 +160,10 @@ export class SkinRenderer {
   private targets: THREE.WebGLRenderTarget[];
   private exitance: THREE.WebGLRenderTarget;
   private dirty = true;
+  private shadowTarget: THREE.WebGLArrayRenderTarget | null = null;
+  private shadowMat: THREE.ShaderMaterial;
+  private shadowScene = new THREE.Scene();
+  private lightCams: THREE.PerspectiveCamera[] = [];
   lights: LightSet;
 
   constructor(model: Model) {
@@ -176,6 +185,7 @@ export class SkinRenderer {
         uniform float eta; uniform sampler2D normalMap;
         in vec3 vPos; in vec2 vUv; out vec4 outColor;
         #include <faceskin_fresnel_reflectance>
+        #include <faceskin_light_range>
         #include <faceskin_transmitted_irradiance>
         void main() {
           vec3 n = normalize(texture(normalMap, vUv).xyz);
@@ -241,6 +251,7 @@ export class SkinRenderer {
         in vec3 vPos; in vec2 vUv; out vec4 outColor;
         #include <faceskin_fresnel_reflectance>
         #include <faceskin_halfdiff>
+        #include <faceskin_light_range>
         #include <faceskin_transmitted_irradiance>
         #include <faceskin_surface_brdf>
         vec4 coeff_group(vec2 uv, int g) { return texture(coeffMaps, vec3(uv, float(g))); }
@@ -259,11 +270,9 @@ export class SkinRenderer {
           if (surfaceOn > 0.5) {
             for (int l = 0; l < MAX_LIGHTS; l++) {
               if (l >= nLights) break;
-              vec3 d = lightPos[l] - vPos;
-              float dist2 = dot(d, d);
-              vec3 wi = d * inversesqrt(dist2);
-              float c = dot(n, wi);
-              if (c <= 0.0 || dot(gn, wi) <= 0.0) continue;
+              vec3 wi; float dist2;
+              float c = light_range(vPos, n, gn, l, wi, dist2);
+              if (c <= 0.0) continue;
               float f = surface_brdf(basis_combination(wi * fr, wo_l, vUv), c, eta);
               surface += f * lightIntensity[l] * c / dist2;
             }
@@ -286,17 +295,71 @@ export class SkinRenderer {
         }`,
     });
     this.mesh = new THREE.Mesh(model.geometry, this.material);
+    this.shadowMat = new THREE.ShaderMaterial({
+      glslVersion: THREE.GLSL3, side: THREE.DoubleSide,
+      uniforms: { lightP: { value: new THREE.Vector3() } },
+      vertexShader: `out vec3 vPos; void main() { vPos = position; gl_Position = projectionMatrix * modelViewMatrix * vec4(position, 1.0); }`,
+      fragmentShader: `uniform vec3 lightP; in vec3 vPos; out vec4 outColor;
+        void main() { outColor = vec4(1.0 / length(vPos - lightP), 0.0, 0.0, 1.0); }`,
+    });
+    const shadowMesh = new THREE.Mesh(model.geometry, this.shadowMat);
+    shadowMesh.frustumCulled = false;
+    this.shadowScene.add(shadowMesh);
     this.setLights(this.lights);
   }
 
   setLights(l: LightSet) {
     this.lights = l;
+    // one perspective shadow camera per point light, framing the mesh's bounding sphere
+    const geo = this.model.geometry;
+    geo.computeBoundingSphere();
+    const sphere = geo.boundingSphere!;
+    this.lightCams = l.positions.slice(0, MAX_LIGHTS).map((p) => {
+      const pos = new THREE.Vector3().fromArray(p);
+      const dist = pos.distanceTo(sphere.center);
+      const half = Math.asin(Math.min(0.99, sphere.radius * 1.05 / dist));
+      const cam = new THREE.PerspectiveCamera(2 * half * 180 / Math.PI, 1, Math.max(1, dist - sphere.radius * 1.1),
+        dist + sphere.radius * 1.1);
+      cam.position.copy(pos);
+      cam.lookAt(sphere.center);
+      cam.updateMatrixWorld(true);
+      cam.updateProjectionMatrix();
+      return cam;
+    });
+    for (const u of [this.irrMat.uniforms, this.material.uniforms]) {
+      this.lightCams.forEach((cam, i) => u.lightViewProj.value[i].multiplyMatrices(cam.projectionMatrix, cam.matrixWorldInverse));
+    }
     setLights(this.irrMat.uniforms, l);
     setLights(this.material.uniforms, l);
     this.dirty = true;
   }
 
   setTranslucency(s: number) { this.translucencyScale = s; this.dirty = true; }
+
+  setShadows(on: boolean) {
+    this.irrMat.uniforms.shadowsOn.value = on;
+    this.material.uniforms.shadowsOn.value = on;
+    this.dirty = true;
+  }
+
+  /** Each point light's shadow map: 1 / distance to the nearest surface, one layer per light. */
+  private renderShadows(renderer: THREE.WebGLRenderer) {
+    const n = Math.max(1, this.lightCams.length);
+    if (!this.shadowTarget || this.shadowTarget.depth !== n) {
+      this.shadowTarget?.dispose();
+      this.shadowTarget = new THREE.WebGLArrayRenderTarget(SHADOW_SIZE, SHADOW_SIZE, n, {
+        type: THREE.FloatType, format: THREE.RedFormat, minFilter: THREE.NearestFilter, magFilter: THREE.NearestFilter,
+        depthBuffer: true, generateMipmaps: false });
+    }
+    this.lightCams.forEach((cam, i) => {
+      this.shadowMat.uniforms.lightP.value.copy(cam.position);
+      renderer.setRenderTarget(this.shadowTarget, i);
+      renderer.clear();
+      renderer.render(this.shadowScene, cam);
+    });
+    this.irrMat.uniforms.shadowTex.value = this.shadowTarget!.texture;
+    this.material.uniforms.shadowTex.value = this.shadowTarget!.texture;
+  }
 
   setMode(m: Mode) {
     this.mode = m;
@@ -310,6 +373,7 @@ export class SkinRenderer {
     const prevAuto = renderer.autoClear;
     const clear = new THREE.Color(); renderer.getClearColor(clear); const alpha = renderer.getClearAlpha();
     renderer.setClearColor(0x000000, 0); renderer.autoClear = true;
+    this.renderShadows(renderer);
     let [state, tmp, other] = this.targets;
     renderer.setRenderTarget(state);
     renderer.render(this.uvScene, this.ortho);
