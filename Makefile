@@ -5,7 +5,28 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo test clean
+.PHONY: setup viewer chromium demo test clean
+
+# The web viewer's page (viewer/, TypeScript + three.js, pinned by viewer/package-lock.json), bundled by esbuild
+# into src/faceskin/viewer/static/ (generated, not in git). npm ci runs when the lock file changes; the build when
+# a source changes.
+VIEWER_SRC := $(wildcard viewer/src/*.ts viewer/src/chunks/*.ts) viewer/index.html viewer/bench.html viewer/tsconfig.json
+VIEWER_DEPS := viewer/node_modules/.faceskin-npm-ci
+VIEWER_STAMP := src/faceskin/viewer/static/.build-stamp
+
+$(VIEWER_DEPS): viewer/package.json viewer/package-lock.json
+	cd viewer && npm ci --no-audit --no-fund
+	@touch $@
+
+$(VIEWER_STAMP): $(VIEWER_DEPS) $(VIEWER_SRC)
+	cd viewer && npm run --silent typecheck && npm run --silent build
+	@touch $@
+
+viewer: $(VIEWER_STAMP)
+
+# The browser tests drive Debian's chromium (no browser downloaded at run time).
+chromium:
+	@command -v chromium >/dev/null 2>&1 || (apt-get update && apt-get install -y chromium)
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -16,10 +37,10 @@ $(STAMP): requirements.lock pyproject.toml
 
 setup: $(STAMP)
 
-demo: $(STAMP)
+demo: $(STAMP) $(VIEWER_STAMP)
 	$(BIN)/faceskin demo --out out
 
-test: $(STAMP)
+test: $(STAMP) $(VIEWER_STAMP) chromium
 	$(BIN)/python -m pytest -q
 
 clean:

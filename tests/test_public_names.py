@@ -11,7 +11,7 @@ import pytest
 import faceskin
 
 SRC = pathlib.Path(faceskin.__file__).parent
-PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments"]
+PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments", "viewer"]
 # ARCHITECTURE.md's table (with the deviations the README lists): what each package may import
 MAY_IMPORT = {
     "model": set(),
@@ -24,6 +24,8 @@ MAY_IMPORT = {
     "analysis": {"model", "io", "geometry"},
     "edit": {"model", "analysis", "io", "geometry"},
     "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
+    # the viewer's assets need the renderer's sum-of-Gaussians table and stretch map, and the dome's lights
+    "viewer": {"model", "io", "export", "geometry", "rig", "render"},
 }
 
 

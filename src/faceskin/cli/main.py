@@ -24,6 +24,7 @@ from faceskin.cli import fit as _fit
 from faceskin.cli import register as _register
 from faceskin.cli import render as _render
 from faceskin.cli import synth as _synth
+from faceskin.cli import view as _view
 from faceskin.cli import info as _info
 from faceskin.cli import population as _population
 from faceskin.errors import FaceskinError
@@ -44,6 +45,7 @@ app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
 app.add_typer(_population.app, name="population")
 app.command("register")(_register.register)
+app.command("view")(_view.view)
 
 EXIT_USER_ERROR = 2
 EXIT_OS_ERROR = 1

@@ -37,7 +37,7 @@ def static_files(static_dir: Path = STATIC_DIR) -> dict[str, Path]:
     """The built page's files by name; InputError when the page has not been built (``make viewer``)."""
     if not (static_dir / "index.html").is_file() or not (static_dir / "viewer.js").is_file():
         raise InputError(f"the viewer page is not built ({static_dir} has no index.html / viewer.js): run `make viewer`")
-    return {p.name: p for p in sorted(static_dir.iterdir()) if p.is_file()}
+    return {p.name: p for p in sorted(static_dir.iterdir()) if p.is_file() and not p.name.startswith(".")}
 
 
 def _safe_name(raw_path: str) -> str | None:

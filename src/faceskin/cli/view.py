@@ -1,0 +1,31 @@
+"""``faceskin view MODEL [--port P] [--no-browser]``: the model in a web browser (three.js, served on 127.0.0.1)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def view(
+    model_path: Path = typer.Argument(..., help="Model bundle (e.g. out/fit after `make demo`)."),
+    port: int = typer.Option(8765, "--port", help="Port on 127.0.0.1 (0: any free port)."),
+    no_browser: bool = typer.Option(False, "--no-browser", help="Serve only; do not open a browser."),
+) -> None:
+    """Serve the interactive viewer of a model bundle on 127.0.0.1 until interrupted (Ctrl-C)."""
+    import threading
+    import webbrowser
+
+    from faceskin.io.model_bundle import read_model
+    from faceskin.viewer.assets import build_assets
+    from faceskin.viewer.server import ViewerServer
+
+    assets = build_assets(read_model(model_path))
+    with ViewerServer(assets, port=port) as server:
+        typer.echo(f"faceskin view: serving {model_path} at {server.url} (Ctrl-C to stop)")
+        if not no_browser:
+            webbrowser.open(server.url)
+        try:
+            threading.Event().wait()
+        except KeyboardInterrupt:
+            typer.echo("faceskin view: stopped")
