@@ -240,21 +240,22 @@ export class SkinRenderer {
       uniforms: { ...common, ...lightUniforms(), coeffMaps: { value: model.coeffs }, basisTex: { value: model.basis },
         basisGroups: { value: sc.basis.groups }, cubeSpace: { value: sc.fit_space === "cube-root" },
         surfaceFresnel: { value: sc.surface_fresnel }, exitanceTex: { value: this.exitance.texture },
-        surfaceOn: { value: 1 }, subsurfaceOn: { value: 1 }, exposure: { value: 1 }, encodeSRGB: { value: true } },
+        surfaceOn: { value: 1 }, subsurfaceOn: { value: 1 }, envSurface: { value: true }, exposure: { value: 1 }, encodeSRGB: { value: true } },
       vertexShader: /* glsl */ `
         out vec3 vPos; out vec2 vUv;
         void main() { vPos = position; vUv = uv; gl_Position = projectionMatrix * modelViewMatrix * vec4(position, 1.0); }`,
       fragmentShader: /* glsl */ `
         uniform float eta; uniform sampler2D normalMap; uniform highp sampler2DArray coeffMaps;
         uniform sampler2D exitanceTex; uniform float surfaceOn; uniform float subsurfaceOn;
-        uniform float exposure; uniform bool encodeSRGB;
+        uniform float exposure; uniform bool encodeSRGB; uniform bool envSurface;
         in vec3 vPos; in vec2 vUv; out vec4 outColor;
         #include <faceskin_fresnel_reflectance>
         #include <faceskin_halfdiff>
         #include <faceskin_light_range>
         #include <faceskin_transmitted_irradiance>
         #include <faceskin_surface_brdf>
-        vec4 coeff_group(vec2 uv, int g) { return texture(coeffMaps, vec3(uv, float(g))); }
+        vec4 coeffs[MAX_BASIS_GROUPS];              // this texel's coefficients, fetched once for every light
+        vec4 coeff_group(vec2 uv, int g) { return coeffs[g]; }
         vec3 srgb(vec3 c) {
           c = clamp(c, 0.0, 1.0);
           return mix(12.92 * c, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(0.0031308, c));
@@ -268,6 +269,10 @@ export class SkinRenderer {
           vec3 wo_l = wo * fr;                          // (wo.t, wo.s, wo.n)
           vec3 surface = vec3(0.0);
           if (surfaceOn > 0.5) {
+            for (int g = 0; g < MAX_BASIS_GROUPS; g++) {
+              if (g >= basisGroups) break;
+              coeffs[g] = texture(coeffMaps, vec3(vUv, float(g)));
+            }
             for (int l = 0; l < MAX_LIGHTS; l++) {
               if (l >= nLights) break;
               vec3 wi; float dist2;
@@ -277,7 +282,7 @@ export class SkinRenderer {
               surface += f * lightIntensity[l] * c / dist2;
             }
             for (int l = 0; l < MAX_ENV; l++) {
-              if (l >= nEnv) break;
+              if (l >= nEnv || !envSurface) break;
               vec3 wi = envDir[l];
               float c = dot(n, wi);
               if (c <= 0.0 || dot(gn, wi) <= 0.0) continue;
