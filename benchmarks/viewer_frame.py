@@ -6,11 +6,13 @@ pixel closing each frame (so the GPU work is inside the time):
 
 * ``faceskin (full)``: the faceskin material with the texture-space diffusion
   redone every frame (shadow maps, irradiance, the 10 Gaussians' separable
-  blurs and accumulations) and the view pass (the basis BRDFs over 4 point
-  lights and 16 environment directions) -- a frame where the lights or the
-  translucency changed;
+  blurs and accumulations) and the view pass (the basis BRDFs over the 4 point
+  lights, shadowed) -- a frame where the lights or the translucency changed;
 * ``faceskin (view only)``: the view pass alone -- a frame of the orbit camera
-  (the diffusion is cached until the lights or the translucency change);
+  (the diffusion is cached until the lights or the translucency change); the
+  environment lights the subsurface term only (the page's default);
+* ``faceskin (view only, + environment in the surface term)``: its 16
+  directions also through the basis BRDFs (the page's "slow" checkbox);
 * ``MeshPhysicalMaterial``: three.js's own physical material on the same mesh
   with the albedo map, the same 4 point lights and a hemisphere light.
 
@@ -83,7 +85,8 @@ def main() -> None:
     print("| material | ms / frame |\n| --- | ---: |")
     print(f"| faceskin (full: diffusion + view) | {res['faceskin_full_ms']:.0f} |")
     print(f"| faceskin (view only, diffusion cached) | {res['faceskin_view_only_ms']:.0f} |")
-    print(f"| faceskin (view only, environment in the subsurface term only) | {res['faceskin_view_no_env_surface_ms']:.0f} |")
+    print(f"| faceskin (view only, + the environment's 16 directions in the surface term) | "
+          f"{res['faceskin_view_env_surface_ms']:.0f} |")
     print(f"| three.js MeshPhysicalMaterial | {res['mesh_physical_ms']:.0f} |")
     print(json.dumps(res))
 

@@ -47,16 +47,16 @@ async function main() {
       width: w, height: h,
       faceskin_full_ms: time(() => { skin.update(renderer, true); renderer.render(faceskinScene, camera); }, frames),
       faceskin_view_only_ms: time(() => renderer.render(faceskinScene, camera), frames),
-      faceskin_view_no_env_surface_ms: (() => {
-        skin.material.uniforms.envSurface.value = false;
-        const ms = time(() => renderer.render(faceskinScene, camera), frames);
+      faceskin_view_env_surface_ms: (() => {
         skin.material.uniforms.envSurface.value = true;
+        const ms = time(() => renderer.render(faceskinScene, camera), frames);
+        skin.material.uniforms.envSurface.value = false;
         return ms;
       })(),
       mesh_physical_ms: time(() => renderer.render(physScene, camera), frames),
       renderer: (renderer.getContext().getParameter(renderer.getContext().RENDERER) as string),
     }),
-    ready: true,
+    ready: true, skin, renderer, scene: faceskinScene, camera,
   };
 }
 main().catch((err) => console.error(`faceskin bench: ${err?.message ?? err}`));

@@ -65,6 +65,8 @@ async function main() {
   const envBox = document.getElementById("environment") as HTMLInputElement;
   envBox.addEventListener("change", () => skin.setLights({ ...skin.lights,
     envDirs: envBox.checked ? sc.environment.directions : [], envIrr: envBox.checked ? sc.environment.irradiance : [] }));
+  const envSurface = document.getElementById("env-surface") as HTMLInputElement;
+  envSurface.addEventListener("change", () => { skin.material.uniforms.envSurface.value = envSurface.checked; });
   document.getElementById("screenshot")!.addEventListener("click", () => {
     frame();
     const a = document.createElement("a");

@@ -240,7 +240,7 @@ export class SkinRenderer {
       uniforms: { ...common, ...lightUniforms(), coeffMaps: { value: model.coeffs }, basisTex: { value: model.basis },
         basisGroups: { value: sc.basis.groups }, cubeSpace: { value: sc.fit_space === "cube-root" },
         surfaceFresnel: { value: sc.surface_fresnel }, exitanceTex: { value: this.exitance.texture },
-        surfaceOn: { value: 1 }, subsurfaceOn: { value: 1 }, envSurface: { value: true }, exposure: { value: 1 }, encodeSRGB: { value: true } },
+        surfaceOn: { value: 1 }, subsurfaceOn: { value: 1 }, envSurface: { value: false }, exposure: { value: 1 }, encodeSRGB: { value: true } },
       vertexShader: /* glsl */ `
         out vec3 vPos; out vec2 vUv;
         void main() { vPos = position; vUv = uv; gl_Position = projectionMatrix * modelViewMatrix * vec4(position, 1.0); }`,
