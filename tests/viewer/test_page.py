@@ -154,3 +154,47 @@ def test_the_comparison_could_fail(comparison, viewer_page):
     finally:
         page.evaluate("window.faceskin.skin.setShadows(true)")
     assert _rel_rmse(got["full"], ref.radiance, skin) > 0.03
+
+
+@pytest.fixture(scope="module")
+def cube_root_page(small_model, browser):
+    """The same subject with its basis in the paper's cube-root fit space (``fs = (sum c_k b_k^(1/3))^3``)."""
+    import dataclasses
+
+    from faceskin.viewer.assets import build_assets
+    from faceskin.viewer.server import ViewerServer
+
+    from .conftest import LoadedPage
+
+    model = dataclasses.replace(small_model, basis=small_model.basis.to_space("cube-root"))
+    with ViewerServer(build_assets(model), port=0) as srv:
+        page = browser.new_page(viewport={"width": 200, "height": 200})
+        loaded = LoadedPage(page)
+        page.goto(srv.url)
+        page.wait_for_function("window.faceskin && window.faceskin.ready === true", timeout=120_000)
+        yield model, loaded
+        page.close()
+
+
+def test_cube_root_space_is_respected(cube_root_page):
+    """The surface term in the cube-root space: the chunk checks and the fixed view's surface image.
+
+    Measured: surface_brdf check 4e-4; the surface image 3.1 % relative RMSE of itself (cubing after the
+    sum of interpolated cube roots, as the Python does; tolerance ~2x).
+    """
+    from faceskin.model.calibration import Light
+    from faceskin.render.cameras import default_camera
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    model, loaded = cube_root_page
+    assert loaded.page.evaluate("window.faceskin.scene.fit_space") == "cube-root"
+    checks = {c["name"]: c for c in loaded.page.evaluate("window.faceskin.checks")}
+    assert checks["surface_brdf"]["max_rel_error"] < 1e-3
+    cam = default_camera(model, SIZE)
+    light = Light(position=np.array([150.0, 200.0, 900.0]), intensity=np.full(3, 1.0e6))
+    ref = Renderer(model, RenderOptions(subsurface="none", spp=1)).render(cam, [light])
+    got = _render_fixed(loaded.page, cam, light, modes=("surface",))["surface"]
+    skin = ndimage.binary_erosion((ref.coverage >= 1.0) & (got.sum(-1) > 0), iterations=2)
+    err = _rel_rmse(got, ref.surface, skin)
+    assert err < 0.07
+    assert loaded.errors() == []
