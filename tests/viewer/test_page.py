@@ -90,8 +90,11 @@ def test_screenshot_button_downloads_the_canvas(viewer_page, tmp_path):
 SIZE = 160
 
 
-def _render_fixed(page, cam, light, modes=("full", "surface", "subsurface")) -> dict:
-    """The page's linear radiance at ``cam`` under ``light`` alone (no environment), per mode; then the orbit again."""
+def _render_fixed(page, cam, light, modes=("full", "surface", "subsurface"), loaded=None) -> dict:
+    """The page's linear radiance at ``cam`` under ``light`` alone (no environment), per mode; then the orbit again.
+
+    With ``loaded`` (a LoadedPage) also the canvas's PNG of the full mode at exposure 1 (``"png"``).
+    """
     page.evaluate("([K, R, t, w, h, P, I]) => { window.faceskin.setPinhole(K, R, t, w, h); "
                   "window.faceskin.setLights([P], [I], false); }",
                   [cam.K.tolist(), cam.R.tolist(), cam.t.tolist(), cam.width, cam.height, light.position.tolist(),
@@ -101,6 +104,9 @@ def _render_fixed(page, cam, light, modes=("full", "surface", "subsurface")) -> 
         page.evaluate(f"window.faceskin.setMode('{mode}')")
         r = page.evaluate("window.faceskin.renderLinear()")
         got[mode] = np.array(r["data"], np.float32).reshape(r["height"], r["width"], 3)
+    if loaded is not None:
+        page.evaluate("window.faceskin.setMode('full')")
+        got["png"] = loaded.canvas_png()
     page.evaluate("window.faceskin.setMode('full'); window.faceskin.resetOrbit(); "
                   "window.faceskin.setLights(window.faceskin.scene.lights.map(l => l.position), "
                   "window.faceskin.scene.lights.map(l => l.intensity), true)")
@@ -116,7 +122,7 @@ def comparison(small_model, viewer_page):
     cam = default_camera(small_model, SIZE)
     light = Light(position=np.array([150.0, 200.0, 900.0]), intensity=np.full(3, 1.0e6))
     ref = Renderer(small_model, RenderOptions(subsurface="texture", spp=1)).render(cam, [light])
-    got = _render_fixed(viewer_page.page, cam, light)
+    got = _render_fixed(viewer_page.page, cam, light, loaded=viewer_page)
     # skin pixels: fully covered in the Python image, lit by the page, 2 pixels in from the silhouette (where
     # a pixel's centre may fall on either side of the edge in the two rasterisers)
     skin = ndimage.binary_erosion((ref.coverage >= 1.0) & (got["full"].sum(-1) > 0), iterations=2)
@@ -142,6 +148,19 @@ def test_fixed_view_agrees_with_the_texture_integrator(comparison):
     assert _rel_rmse(got["surface"], ref.surface, skin) < 0.12
     # the silhouettes agree: no pixel the page draws that Python leaves empty
     assert int(((got["full"].sum(-1) > 0) & (ref.coverage == 0)).sum()) <= 5
+
+
+def test_fixed_view_screenshot_agrees_in_the_same_encoding(comparison):
+    """The canvas itself (sRGB, 8 bit, exposure 1: what the screenshot button saves) against the Python radiance
+    through ``faceskin.io.png``'s encoding (``rint(255 srgb_encode(L))``): relative RMSE of the codes on skin
+    pixels. Measured 1.37 %, twice the linear figure: the encoding stretches the shadows' differences, and the
+    canvas is antialiased (MSAA) where the Python image samples pixel centres."""
+    from faceskin.model.color import srgb_encode
+
+    ref, got, skin, _, _ = comparison
+    code = np.rint(srgb_encode(np.clip(ref.radiance, 0.0, 1.0)) * 255.0)
+    assert got["png"].shape == code.shape
+    assert _rel_rmse(got["png"], code, skin) < 0.03
 
 
 def test_the_comparison_could_fail(comparison, viewer_page):
