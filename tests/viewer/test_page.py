@@ -91,14 +91,15 @@ SIZE = 160
 
 
 def _render_fixed(page, cam, light, modes=("full", "surface", "subsurface"), loaded=None) -> dict:
-    """The page's linear radiance at ``cam`` under ``light`` alone (no environment), per mode; then the orbit again.
+    """The page's linear radiance at ``cam`` under ``light`` (one or a list; no environment), per mode; then the orbit.
 
     With ``loaded`` (a LoadedPage) also the canvas's PNG of the full mode at exposure 1 (``"png"``).
     """
+    lights = light if isinstance(light, list) else [light]
     page.evaluate("([K, R, t, w, h, P, I]) => { window.faceskin.setPinhole(K, R, t, w, h); "
-                  "window.faceskin.setLights([P], [I], false); }",
-                  [cam.K.tolist(), cam.R.tolist(), cam.t.tolist(), cam.width, cam.height, light.position.tolist(),
-                   light.intensity.tolist()])
+                  "window.faceskin.setLights(P, I, false); }",
+                  [cam.K.tolist(), cam.R.tolist(), cam.t.tolist(), cam.width, cam.height,
+                   [l.position.tolist() for l in lights], [l.intensity.tolist() for l in lights]])
     got = {}
     for mode in modes:
         page.evaluate(f"window.faceskin.setMode('{mode}')")
@@ -161,6 +162,22 @@ def test_fixed_view_screenshot_agrees_in_the_same_encoding(comparison):
     code = np.rint(srgb_encode(np.clip(ref.radiance, 0.0, 1.0)) * 255.0)
     assert got["png"].shape == code.shape
     assert _rel_rmse(got["png"], code, skin) < 0.03
+
+
+def test_two_lights_each_with_its_shadow_map(small_model, viewer_page, comparison):
+    """A second light from the lower left, listed first (the frontal light's shadow map is layer 1).
+
+    Measured: 0.85 % relative RMSE (full) on skin pixels.
+    """
+    from faceskin.model.calibration import Light
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    _, _, _, cam, light = comparison
+    side = Light(position=np.array([-600.0, -100.0, 500.0]), intensity=np.full(3, 6.0e5))
+    ref = Renderer(small_model, RenderOptions(subsurface="texture", spp=1)).render(cam, [light, side])
+    got = _render_fixed(viewer_page.page, cam, [side, light], modes=("full",))["full"]
+    skin = ndimage.binary_erosion((ref.coverage >= 1.0) & (got.sum(-1) > 0), iterations=2)
+    assert _rel_rmse(got, ref.radiance, skin) < 0.017
 
 
 def test_the_comparison_could_fail(comparison, viewer_page):
