@@ -10,7 +10,28 @@ GLTF_VALIDATOR := tools/gltf-validate/node_modules/.install-stamp
 BPY_VENV := .venv-bpy
 BPY_STAMP := $(BPY_VENV)/.setup-stamp
 
-.PHONY: setup demo test validate clean
+.PHONY: setup viewer chromium demo test validate clean
+
+# The web viewer's page (viewer/, TypeScript + three.js, pinned by viewer/package-lock.json), bundled by esbuild
+# into src/faceskin/viewer/static/ (generated, not in git). npm ci runs when the lock file changes; the build when
+# a source changes.
+VIEWER_SRC := $(wildcard viewer/src/*.ts viewer/src/chunks/*.ts) viewer/index.html viewer/bench.html viewer/tsconfig.json
+VIEWER_DEPS := viewer/node_modules/.faceskin-npm-ci
+VIEWER_STAMP := src/faceskin/viewer/static/.build-stamp
+
+$(VIEWER_DEPS): viewer/package.json viewer/package-lock.json
+	cd viewer && npm ci --no-audit --no-fund
+	@touch $@
+
+$(VIEWER_STAMP): $(VIEWER_DEPS) $(VIEWER_SRC)
+	cd viewer && npm run --silent typecheck && npm run --silent build
+	@touch $@
+
+viewer: $(VIEWER_STAMP)
+
+# The browser tests drive Debian's chromium (no browser downloaded at run time).
+chromium:
+	@command -v chromium >/dev/null 2>&1 || (apt-get update && apt-get install -y chromium)
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -21,7 +42,7 @@ $(STAMP): requirements.lock pyproject.toml
 
 setup: $(STAMP)
 
-demo: $(STAMP)
+demo: $(STAMP) $(VIEWER_STAMP)
 	$(BIN)/faceskin demo --out out
 
 # the Khronos glTF validator (npm, pinned by package-lock.json) for tests/export; without npm the test skips
@@ -30,7 +51,7 @@ $(GLTF_VALIDATOR): tools/gltf-validate/package.json tools/gltf-validate/package-
 		cd tools/gltf-validate && npm ci --no-audit --no-fund --loglevel=error && touch node_modules/.install-stamp; \
 	else echo "npm not found: tests/export skips the glTF validator run"; fi
 
-test: $(STAMP) $(GLTF_VALIDATOR)
+test: $(STAMP) $(GLTF_VALIDATOR) $(VIEWER_STAMP) chromium
 	$(BIN)/python -m pytest -q
 
 # bpy (Blender 4.5 as a module, ~0.4 GB) in its own venv; a Python without a bpy wheel leaves Blender out

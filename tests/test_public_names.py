@@ -11,7 +11,7 @@ import pytest
 import faceskin
 
 SRC = pathlib.Path(faceskin.__file__).parent
-PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments", "export"]
+PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments", "export", "viewer"]
 # ARCHITECTURE.md's table (with the deviations the README lists): what each package may import
 MAY_IMPORT = {
     "model": set(),
@@ -25,6 +25,8 @@ MAY_IMPORT = {
     "edit": {"model", "analysis", "io", "geometry"},
     "export": {"model", "io", "geometry"},
     "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
+    # the viewer's assets need the renderer's sum-of-Gaussians table and stretch map, and the dome's lights
+    "viewer": {"model", "io", "export", "geometry", "rig", "render"},
 }
 
 

@@ -30,6 +30,7 @@ from faceskin.cli import fit as _fit
 from faceskin.cli import register as _register
 from faceskin.cli import render as _render
 from faceskin.cli import synth as _synth
+from faceskin.cli import view as _view
 from faceskin.cli import info as _info
 from faceskin.cli import population as _population
 from faceskin.errors import FaceskinError
@@ -52,6 +53,7 @@ app.command("analyze")(_analyze.analyze)
 app.add_typer(_population.app, name="population")
 app.command("register")(_register.register)
 app.command("export")(_export.export)
+app.command("view")(_view.view)
 
 EXIT_USER_ERROR = 2
 EXIT_OS_ERROR = 2  # the README's promise: every error a user can cause exits 2
