@@ -190,6 +190,7 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
         rig = make_dome(opts.n_lights, opts.n_cameras, opts.image_size)
         virtual_capture(subject, rig, cap_dir, sites=sensor_sites(subject), seed=spec.seed, half=opts.half,
                         progress=progress)
+        landmarks = subject.provenance.get("landmarks")
         del subject
         timings["capture"] = time.perf_counter() - t
 
@@ -199,6 +200,9 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
                               surface_fresnel=opts.fit_surface_fresnel)
         res = fit_capture(read_capture(cap_dir), cached_default_basis(), fit_opts, progress=progress,
                           work_dir=work or root)
+        if landmarks is not None:  # the scanned mesh's landmarks (a lab marks them on its scan): regions, sites
+            res.model.provenance["landmarks"] = landmarks
+            res.model.provenance["landmarks_from"] = "the capture's mesh (the subject's landmarks)"
         write_nmf_sample(root / SAMPLES_DIR / f"{spec.face_id}.npz", res)
         write_model(bundle, res.model, basis_store=root / BASES_DIR)
         timings["fit"] = time.perf_counter() - t
