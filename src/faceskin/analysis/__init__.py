@@ -18,7 +18,7 @@ the face model of :mod:`faceskin.synth`, which this package may not import.
 from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    'albedo_stats': ('FITZPATRICK_GROUPS', 'fitzpatrick_group', 'histogram_pca', 'nearest_centroid_loo'),
+    'albedo_stats': ('FITZPATRICK_GROUPS', 'cumulative_histograms', 'fitzpatrick_group', 'histogram_pca', 'nearest_centroid_loo'),
     'basis_plot': ('DEFAULT_LIGHT_DIRS', 'plot_basis_sheet', 'render_spheres'),
     'brdf_space': ('KS', 'LEVEL_OFF_TOL', 'LIGHT_DIRS', 'error_envelope', 'full_basis_coefficients', 'level_off_k',
                    'nmf_relative_errors', 'plot_brdf_spheres', 'plot_nmf_curves', 'render_brdf_spheres',

@@ -22,7 +22,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 
-__all__ = ["FITZPATRICK_GROUPS", "fitzpatrick_group", "histogram_pca", "nearest_centroid_loo"]
+__all__ = ["FITZPATRICK_GROUPS", "cumulative_histograms", "fitzpatrick_group", "histogram_pca", "nearest_centroid_loo"]
 
 FITZPATRICK_GROUPS = {"I": "I-II", "II": "I-II", "III": "III-IV", "IV": "III-IV", "V": "V-VI", "VI": "V-VI"}
 """Fitzpatrick type -> the group classified."""
@@ -50,6 +50,22 @@ def histogram_pca(vectors, *, n_components: int = 5, seed: int = 0) -> dict:
     pca = PCA(n_components=c, svd_solver="full", random_state=seed).fit(X)
     return {"scores": pca.transform(X), "explained_variance_ratio": pca.explained_variance_ratio_,
             "components": pca.components_, "mean": pca.mean_}
+
+
+def cumulative_histograms(H) -> np.ndarray:
+    """Normalised histograms ``(F, 256, n_bands, 3)`` as their cumulative distributions along the bins.
+
+    ``C[f, i] = sum_{j <= i} H[f, j]``: the same information as ``H``, in a
+    space where the Euclidean distance of two faces grows with the shift
+    between their distributions (the L2 distance of two CDFs, a
+    Cramer-von Mises distance), so PCA and nearest centroids see a
+    change of mean colour, which the L2 distance of two histograms does
+    not once they stop overlapping.
+    """
+    h = np.asarray(H, dtype=np.float64)
+    if h.ndim < 2:
+        raise InputError(f"histograms must be (F, bins, ...), got shape {h.shape}")
+    return np.cumsum(h, axis=1)
 
 
 def nearest_centroid_loo(vectors, labels) -> dict:
