@@ -73,10 +73,13 @@ from faceskin.render.subsurface import dipole_constants, integrate
 from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
 from faceskin.render.surfel_tree import build_tree
 
-__all__ = ["SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SUBSURFACE_MODES", "RenderOptions", "RenderResult", "Renderer",
-           "View", "compress_coefficients", "emitter_samples", "shading_frames"]
+__all__ = ["SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SHARP_SIGMA_TEXELS", "SUBSURFACE_MODES", "RenderOptions", "RenderResult", "Renderer",
+           "View", "compress_coefficients", "edge_pixels", "emitter_samples", "shading_frames"]
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
+SHARP_SIGMA_TEXELS = 0.5
+"""The "texture" mode evaluates a Gaussian of its sum-of-Gaussians profile narrower than this many irradiance
+texels at the camera samples (:meth:`Renderer._sharp_exitance`) instead of blurring it on the texture."""
 
 
 # ------------------------------------------------------------------ options ---
@@ -104,6 +107,11 @@ class RenderOptions:
     diffusion_coarse_sigma : the "texture" mode's coarse grids
         (:data:`faceskin.render.diffusion.COARSE_SIGMA_TEXELS`, the default);
         None blurs every Gaussian on the full texture (2x slower at 1024^2).
+    adaptive_spp : samples per pixel (a square number > spp) of a second pass over the pixels where the
+        first one finds an edge (:func:`edge_pixels`: partly covered, or a radiance step to a neighbour of
+        more than ``adaptive_threshold``): silhouettes and hard shadow edges box filtered without
+        stair steps (None: one pass)
+    adaptive_threshold : the relative radiance step that marks an edge pixel
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
     weighting : the directional weighting instead of the model's (None: the model's).
@@ -124,6 +132,8 @@ class RenderOptions:
     workers: int | None = None
     surface_fresnel: bool = True
     diffusion_coarse_sigma: float | None = COARSE_SIGMA_TEXELS
+    adaptive_spp: int | None = None
+    adaptive_threshold: float = 0.05
     profile: str | None = None
     weighting: str | None = None
 
@@ -134,6 +144,10 @@ class RenderOptions:
             raise InputError(f"interpolation must be 'trilinear' or 'nearest', got {self.interpolation!r}")
         if int(self.spp) < 1:
             raise InputError(f"spp must be >= 1, got {self.spp}")
+        if self.adaptive_spp is not None and int(self.adaptive_spp) <= int(self.spp):
+            raise InputError(f"adaptive_spp must exceed spp ({self.spp}), got {self.adaptive_spp}")
+        if not self.adaptive_threshold > 0:
+            raise InputError(f"adaptive_threshold must be > 0, got {self.adaptive_threshold}")
         if self.profile is not None:
             bssrdf.get(self.profile)
         if self.weighting is not None:
@@ -287,6 +301,7 @@ class Renderer:
                                      model.basis.space)
         self._irr = None  # texture surfels for the subsurface term (built lazily)
         self._tex_state = None
+        self._tex_state_sharp = None  # (size, size, 3) summed weights of the sharp Gaussians, or None
         # contiguous inputs of the per-sample kernels, in the dtypes sample_bilinear reads them in
         mesh = model.mesh
         self._mesh_arrays = (np.ascontiguousarray(mesh.faces, dtype=np.int64),
@@ -308,15 +323,18 @@ class Renderer:
         sc = self.caster.scene
         return sc.functions, sc.handle, np.ascontiguousarray(self.caster.shift, dtype=np.float64)
 
-    def view(self, camera: Camera, *, spp: int | None = None) -> View:
+    def view(self, camera: Camera, *, spp: int | None = None, pixels: np.ndarray | None = None) -> View:
         """Trace the camera's primary rays (stratified ``spp`` per pixel) and look up the maps.
 
         Sample ``(kx, ky)`` of pixel ``(col, row)`` is at ``(col + (kx + 0.5)/m, row + (ky + 0.5)/m)``,
         ``m = sqrt(spp)``; the samples of a View are ordered by pixel, then sample.
+        ``pixels``: an (H, W) bool mask; only the samples of those pixels are kept.
         """
         spp, m = self._grid(spp)
         face = self.caster.camera_faces(camera, samples_per_side=m)
         samples = np.flatnonzero(face >= 0)
+        if pixels is not None:
+            samples = samples[np.asarray(pixels, dtype=bool).ravel()[samples // spp]]
         if samples.size == 0:
             raise GeometryError(f"camera '{camera.name}' sees no part of the face")
         n, r = samples.size, self._weights.shape[2]
@@ -430,10 +448,14 @@ class Renderer:
         """
         irr = self.irradiance_points()
         s = irr["surfels"]
-        e_t = np.zeros((len(s), 3))
         alpha = self._surfel_alpha() if self.weighting == "angular" else None
+        return self._transmitted_at(s.position, irr["normal"], s.normal, emitters, alpha)
+
+    def _transmitted_at(self, points, normals, gnormals, emitters, alpha=None) -> np.ndarray:
+        """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, ``alpha'`` (angular)."""
+        e_t = np.zeros((points.shape[0], 3))
         for sample in self._samples(emitters):
-            _, dist, cos_i = self._light_terms(s.position, irr["normal"], s.normal, sample)
+            _, dist, cos_i = self._light_terms(points, normals, gnormals, sample)
             t = fresnel_transmittance(cos_i, self.eta)[:, None]
             if alpha is not None:
                 t = t * angular.incidence_gain(alpha, cos_i[:, None], self.eta)
@@ -456,10 +478,34 @@ class Renderer:
             return [integrate(tree, v.position, constants=v.constants, **kw) for v in views]
         m_tex = self._texture_diffusion(e_t)
         m_tex = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
-        return [sample_bilinear(m_tex, v.uv) for v in views]
+        return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters) for v in views]
+
+    def _sharp_exitance(self, view: View, emitters) -> np.ndarray:
+        """The "texture" mode's Gaussians narrower than the irradiance texels, at the view's own samples (N, 3).
+
+        ``(1/pi) sum_{k sharp} w_k(xo) E_t(xo)``: a Gaussian with ``sigma < SHARP_SIGMA_TEXELS`` texels is
+        no blur on the irradiance texture, only its sampling -- a shadow edge drawn in texel steps.
+        At the camera sample (its own shadow rays) the same term follows the edge at pixel resolution.
+        """
+        self._texture_state()
+        sharp = self._tex_state_sharp
+        if sharp is None:
+            return np.zeros((view.n, 3))
+        alpha = self.reduced_albedo(view.rd) if self.weighting == "angular" else None
+        e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, alpha)
+        return sample_bilinear(sharp, view.uv) * e_t / np.pi
 
     def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
         """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
+        irr = self.irradiance_points()
+        size = irr["size"]
+        rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
+        e_tex = np.zeros((size, size, 3))
+        e_tex[rows, cols] = e_t
+        return self._texture_state()(e_tex)
+
+    def _texture_state(self) -> TextureDiffusion:
+        """The "texture" mode's diffusion, prepared once for all lights (and its sharp weights)."""
         irr = self.irradiance_points()
         size = irr["size"]
         rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
@@ -474,13 +520,24 @@ class Renderer:
             coverage[rows, cols] = 1.0
             table = default_sog_table(self.eta, self.profile)
             weights = sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
+            # Gaussians narrower than SHARP_SIGMA_TEXELS texels (along the texel's longer side) are evaluated
+            # at the camera samples (_sharp_exitance), not on the texture
+            sharp = (np.sqrt(table.variances_mm2)[None, None, :]
+                     < SHARP_SIGMA_TEXELS * stretch.max(axis=2)[..., None])  # (size, size, K)
+            sharp &= coverage[..., None] > 0
+            if sharp.any():
+                sharp_w = np.where(sharp[:, :, None, :], weights, 0.0)
+                weights = weights - sharp_w
+                self._tex_state_sharp = sharp_w.sum(axis=3)
+            else:
+                self._tex_state_sharp = None
             # checks, kernel widths and recurrence constants prepared once for all lights
             self._tex_state = TextureDiffusion(weights, stretch, coverage,
                                                variances_mm2=table.variances_mm2,
                                                coarse_sigma_texels=self.options.diffusion_coarse_sigma)
-        e_tex = np.zeros((size, size, 3))
-        e_tex[rows, cols] = e_t
-        return self._tex_state(e_tex)
+            if self._tex_state_sharp is not None:
+                self._tex_state_sharp = self._tex_state.gutter_filled(self._tex_state_sharp)
+        return self._tex_state
 
     # .......................................................... shading ...
     def shade(self, view: View, lights) -> RenderResult:
@@ -522,7 +579,9 @@ class Renderer:
         if mode not in ("hierarchical", "texture"):
             return [r.radiance for r in self.shade_views(views, lights)]
         emitters = emitter_samples(lights, self.options)
-        if mode == "texture" and self.weighting != "angular":
+        if mode == "texture":
+            self._texture_state()
+        if mode == "texture" and self.weighting != "angular" and self._tex_state_sharp is None:
             m_tex = np.ascontiguousarray(self._texture_diffusion(self.transmitted_irradiance(emitters)))
             m_list = [None] * len(views)
         else:  # per-sample exitances: the hierarchical integral, or the angular weighting's exit shape
@@ -594,8 +653,23 @@ class Renderer:
 
         In the ``"brdf"`` and ``"none"`` subsurface modes the whole render is
         one fused kernel (:func:`~faceskin.render.direct_lighting.direct_image_kernel`); its images equal
-        ``shade(view(camera), lights)``.
+        ``shade(view(camera), lights)``. With ``options.adaptive_spp`` the :func:`edge_pixels` of that
+        render are rendered again with ``adaptive_spp`` samples and replaced.
         """
+        res = self._render_once(camera, lights)
+        adaptive = self.options.adaptive_spp
+        if adaptive is None:
+            return res
+        mask = edge_pixels(res.radiance, res.coverage, threshold=self.options.adaptive_threshold)
+        if not mask.any():
+            return res
+        fine = self.shade(self.view(camera, spp=int(adaptive), pixels=mask), lights)
+        for name in ("radiance", "surface", "subsurface", "brdf", "coverage"):
+            getattr(res, name)[mask] = getattr(fine, name)[mask]
+        return res
+
+    def _render_once(self, camera: Camera, lights) -> RenderResult:
+        """:meth:`render` with ``options.spp`` samples in every pixel."""
         if self.options.subsurface not in ("brdf", "none"):
             return self.shade(self.view(camera), lights)
         where, value, is_point = self._light_arrays(emitter_samples(lights, self.options))
@@ -618,6 +692,37 @@ class Renderer:
         if not coverage.any():
             raise GeometryError(f"camera '{camera.name}' sees no part of the face")
         return RenderResult(radiance=radiance, surface=surface, subsurface=subsurface, brdf=brdf, coverage=coverage)
+
+
+def edge_pixels(radiance: np.ndarray, coverage: np.ndarray, *, threshold: float = 0.05) -> np.ndarray:
+    """(H, W) bool: pixels a box filter needs more samples for, and their 8 neighbours.
+
+    A pixel is an edge pixel where the face covers it only in part (``0 < coverage < 1``, a
+    silhouette) or where its radiance differs from a 4-neighbour's by more than ``threshold``
+    times the larger of the two (luminance-like channel sum; a shadow edge, a crease). The mask
+    is dilated by one pixel: a pixel next to an edge found at the first pass's sampling may hold
+    the edge itself.
+    """
+    cov = np.asarray(coverage, np.float64)
+    y = np.asarray(radiance, np.float64).sum(axis=2)
+    edge = (cov > 0) & (cov < 1)
+    for axis in (0, 1):
+        a = np.take(y, np.arange(y.shape[axis] - 1), axis=axis)
+        b = np.take(y, np.arange(1, y.shape[axis]), axis=axis)
+        step = np.abs(a - b) > threshold * np.maximum(np.maximum(a, b), 1e-30)
+        step &= np.maximum(a, b) > 0
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (0, 1)
+        edge |= np.pad(step, pad)
+        pad[axis] = (1, 0)
+        edge |= np.pad(step, pad)
+    grown = edge.copy()
+    grown[1:] |= edge[:-1]
+    grown[:-1] |= edge[1:]
+    grown2 = grown.copy()
+    grown2[:, 1:] |= grown[:, :-1]
+    grown2[:, :-1] |= grown[:, 1:]
+    return grown2
 
 
 def _texture(a: np.ndarray) -> np.ndarray:
