@@ -26,8 +26,8 @@ from faceskin.geometry.surfels import surfels_from_texture
 from faceskin.model.texture import sample_bilinear
 from faceskin.render.renderer import Renderer, RenderOptions
 
-__all__ = ["HoldOut", "compared_rows", "gap_by_component", "holdout_split", "recovery", "recovery_rows",
-           "relighting_error"]
+__all__ = ["HoldOut", "compared_rows", "gap_by_component", "holdout_split", "map_quilting", "recovery",
+           "recovery_rows", "relighting_error", "render_texel_grid", "texel_grid"]
 
 
 @dataclass(frozen=True)
@@ -225,6 +225,96 @@ def recovery_rows(rec: dict) -> list[tuple[str, str, str]]:
     rows.append(("NMF fit residual / full-basis fit residual (median relative, NMF sample)",
                  f"{rec['residual_nmf']:.4f} / {rec['residual_full']:.4f} = {ratio:.3f}", "<= 1.10"))
     return rows
+
+
+def texel_grid(radiance: np.ndarray, uv: np.ndarray, mask: np.ndarray, size: int, *, bins: int = 4,
+               control: float = 1.37) -> dict:
+    """How strongly a render shows the texel grid of ``size`` x ``size`` maps (issue 17, "filtered maps").
+
+    The image's luminance (channel sum) is high-passed, ``h = Y / box(Y) - 1`` with a box of about two
+    texels (in pixels, from the uv footprint), and ``h`` is averaged per texel *phase*
+    ``(frac(u size - 1/2), frac(v size - 1/2))`` in ``bins x bins`` bins: a pattern locked to the
+    texel grid (a seam between texels, the kinks of bilinear interpolation, nearest lookups) survives
+    the averaging, anything else (skin detail, noise, shading) averages out. The same is done at a
+    grid ``control`` times finer that the maps do not have (the neighbourhood of the texel frequency).
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) ndarray
+    uv : (H, W, 2) ndarray
+        The map coordinate seen in each pixel (NaN where none).
+    mask : (H, W) bool ndarray
+        Pixels to use (skin, fully covered).
+    size : int
+        The maps' resolution.
+
+    Returns
+    -------
+    dict with ``amplitude`` (RMS over the bins of the per-phase mean of ``h``, relative), ``control``
+    (the same at the control grid) and ``ratio = amplitude / control`` (~1: no texel grid).
+    """
+    from scipy import ndimage
+
+    y = np.asarray(radiance, np.float64).sum(axis=2)
+    uv = np.asarray(uv, np.float64)
+    m = np.asarray(mask, bool) & np.isfinite(uv).all(axis=2) & (y > 0)
+    if m.sum() < 100 * bins * bins:
+        raise InputError(f"texel_grid needs >= {100 * bins * bins} pixels, got {int(m.sum())}")
+    du = np.abs(np.diff(uv[..., 0], axis=1))
+    dv = np.abs(np.diff(uv[..., 1], axis=0))
+    texel_px = 1.0 / (size * max(float(np.nanmedian(du[m[:, 1:] & m[:, :-1]])),
+                                 float(np.nanmedian(dv[m[1:] & m[:-1]])), 1e-12))
+    k = int(max(3, 2 * round(texel_px) + 1))
+    mf = m.astype(np.float64)
+    num = ndimage.uniform_filter(np.where(m, y, 0.0), k)
+    den = ndimage.uniform_filter(mf, k)
+    full = m & (den > 0.999)  # the box lies on skin
+    h = y[full] / (num[full] / den[full]) - 1.0
+
+    def amp(freq):
+        fu = np.mod(uv[..., 0][full] * freq - 0.5, 1.0)
+        fv = np.mod(uv[..., 1][full] * freq - 0.5, 1.0)
+        b = (np.minimum((fu * bins).astype(int), bins - 1) * bins + np.minimum((fv * bins).astype(int), bins - 1))
+        cnt = np.bincount(b, minlength=bins * bins)
+        mean = np.bincount(b, weights=h, minlength=bins * bins) / np.maximum(cnt, 1)
+        # minus the noise floor of the bin means (their variance if h had no phase dependence)
+        floor = float(np.var(h)) * np.mean(1.0 / np.maximum(cnt, 1))
+        return float(np.sqrt(max(np.mean(mean ** 2) - floor, 0.0)))
+
+    a, c = amp(float(size)), amp(float(size) * control)
+    return {"amplitude": a, "control": c, "ratio": a / c if c > 0 else float("inf"), "texel_px": texel_px}
+
+
+def render_texel_grid(model, camera, lights, *, options: RenderOptions | None = None) -> dict:
+    """:func:`texel_grid` of a render of ``model`` (its map size; spp 1 view for the uvs, fully covered pixels)."""
+    options = options or RenderOptions(subsurface="brdf")
+    ren = Renderer(model, replace(options, spp=1, adaptive_spp=None))
+    view = ren.view(camera)
+    res = ren.shade(view, lights)
+    h, w = camera.height, camera.width
+    uv = np.full((h * w, 2), np.nan)
+    uv[view.pixel] = view.uv
+    return texel_grid(res.radiance, uv.reshape(h, w, 2), res.coverage >= 1.0, int(model.albedo.shape[0]))
+
+
+def map_quilting(tex: np.ndarray, texels: np.ndarray, size: int) -> float:
+    """Texel-to-texel variation of a map over skin texels: RMS of neighbour differences over RMS of the values.
+
+    ``texels`` (N, 2) (row, col) of the skin texels of a ``size`` map; a difference counts where both
+    texels of a horizontal or vertical pair are skin texels. Compare a fitted map's figure with the
+    ground truth's at the same texels: the excess is texel-to-texel noise ("quilting").
+    """
+    t = np.asarray(_resampled(np.asarray(tex), size), np.float64)
+    if t.ndim == 2:
+        t = t[..., None]
+    skin = np.zeros((size, size), bool)
+    skin[texels[:, 0], texels[:, 1]] = True
+    diffs = []
+    for a, b, s in ((t[:, 1:], t[:, :-1], skin[:, 1:] & skin[:, :-1]), (t[1:], t[:-1], skin[1:] & skin[:-1])):
+        diffs.append((a - b)[s])
+    d = np.concatenate(diffs)
+    ref = t[skin]
+    return float(np.sqrt(np.mean(d ** 2)) / np.sqrt(np.mean(ref ** 2)))
 
 
 def _resampled(tex: np.ndarray, size: int) -> np.ndarray:
