@@ -357,11 +357,14 @@ def _render_options(model) -> RenderOptions:
     """Options of the ground truth's renders: the exact hierarchy for the dipole, else texture space at 1024^2.
 
     Texture-space diffusion at the maps' own resolution (the demo's: 256^2,
-    ~1 mm texels) draws the shadow edges of a 1024^2 image in texel steps.
+    ~1 mm texels) draws the shadow edges of a 1024^2 image in texel steps; on
+    the ICT atlas 2048^2 texels are ~0.28 mm, about a 1024^2 pixel. The texture
+    path renders 4 samples per pixel and 16 at edge pixels (silhouettes, shadow
+    edges: ``benchmarks/convergence.py``).
     """
     if model.subsurface == "dipole":
         return RenderOptions(subsurface="hierarchical")
-    return RenderOptions(subsurface="texture", irradiance_size=1024)
+    return RenderOptions(subsurface="texture", irradiance_size=2048, spp=4, adaptive_spp=16)
 
 
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:

@@ -30,6 +30,10 @@ __all__ = ["HoldOut", "compared_rows", "gap_by_component", "holdout_split", "map
            "recovery_rows", "relighting_error", "render_texel_grid", "texel_grid"]
 
 
+TEXEL_GRID_LIGHT = "250,200,650"
+"""The light of :func:`recovery`'s texel-grid render (the demo's key light)."""
+
+
 @dataclass(frozen=True)
 class HoldOut:
     """Which cameras and lights a fit may use, and the pairs that test it."""
@@ -143,7 +147,10 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     ``albedo_median_rel`` (3,), ``sigma_tr_rel`` {site: (3,)},
     ``residual_full``, ``residual_nmf``, and with ``holdout``:
     ``relight_lights``, ``relight_camera``, ``relight_lights_full``,
-    ``relight_camera_full`` (a fit with a full-basis model only), ``relight_lights_truth``, ``relight_camera_truth``.
+    ``relight_camera_full`` (a fit with a full-basis model only), ``relight_lights_truth``, ``relight_camera_truth``;
+    ``quilting_albedo``, ``quilting_coeffs``: (fit, ground truth) :func:`map_quilting` at the fit's good texels
+    (the coefficient maps summed over the basis: the two bases differ); with ``relight`` also ``texel_grid``:
+    :func:`render_texel_grid`'s ratio for a ``"brdf"`` render of the fitted model at 4 pixels per texel.
     """
 
     if result.texels is None:
@@ -167,6 +174,15 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
            "albedo_texels": int(good.sum()),
            "residual_full": result.residual_full, "residual_nmf": result.residual_nmf,
            "k": int(model.basis.n_basis)}
+    skin = tx[good]
+    out["quilting_albedo"] = (map_quilting(model.albedo, skin, size), map_quilting(ground_truth.albedo, skin, size))
+    out["quilting_coeffs"] = (map_quilting(model.coeffs.sum(axis=2), skin, size),
+                              map_quilting(ground_truth.coeffs.sum(axis=2), skin, size))
+    if relight:
+        from faceskin.render.cameras import default_camera, light_from_text
+
+        cam = default_camera(model, min(4 * size, 2048))
+        out["texel_grid"] = render_texel_grid(model, cam, [light_from_text(TEXEL_GRID_LIGHT)])["ratio"]
     gs, gtx = surfels_from_texture(ground_truth.mesh, ground_truth.translucency.shape[0])
     gt_tr = ground_truth.translucency[gtx[:, 0], gtx[:, 1]].astype(np.float64)
     out["sigma_tr_rel"] = {}
@@ -221,6 +237,14 @@ def recovery_rows(rec: dict) -> list[tuple[str, str, str]]:
                          f"{pct(rec['relight_lights_full'])} / {pct(rec['relight_camera_full'])}", ""))
         rows.append(("relighting, ground truth itself (sensor noise floor)",
                      f"{pct(rec['relight_lights_truth'])} / {pct(rec['relight_camera_truth'])}", ""))
+    if "quilting_albedo" in rec:
+        for name, key in (("albedo Rd", "quilting_albedo"), ("coefficient maps (sum)", "quilting_coeffs")):
+            fit, gt = rec[key]
+            rows.append((f"{name} texel-to-texel variation, fit / ground truth (RMS neighbour difference, rel.)",
+                         f"{100 * fit:.2f} % / {100 * gt:.2f} %", "fit <= truth + imager noise"))
+    if "texel_grid" in rec:
+        rows.append(("texel grid of a render at 4 px per texel (texel-frequency / neighbourhood amplitude)",
+                     f"{rec['texel_grid']:.2f}", "<= 1.5"))
     ratio = rec["residual_nmf"] / rec["residual_full"]
     rows.append(("NMF fit residual / full-basis fit residual (median relative, NMF sample)",
                  f"{rec['residual_nmf']:.4f} / {rec['residual_full']:.4f} = {ratio:.3f}", "<= 1.10"))
