@@ -130,3 +130,25 @@ def test_surface_albedo_matches_the_directional_albedo(small_basis):
     assert (fr < 0.5 * want).all()
     mixed = surface_albedo(np.array([[1.0] * K, [np.nan] * K]), small_basis, eta=None)
     assert np.isnan(mixed[1]) and mixed[0] <= want.sum() * 1.03 and mixed[0] >= want.max()
+
+
+def test_pool_map_pools_covered_neighbours_only():
+    from faceskin.fit.bake import pool_map
+    from faceskin.experiments.recovery import map_quilting
+
+    rng = np.random.default_rng(0)
+    size = 48
+    covered = np.zeros((size, size), bool)
+    covered[4:40, 6:44] = True
+    truth = np.full((size, size, 2), [0.3, 0.1])
+    noisy = truth + 0.05 * rng.standard_normal(truth.shape)  # per-texel noise: quilting
+    noisy[~covered] = 100.0  # the gutter: must not leak in
+    pooled = pool_map(noisy, covered, 1.5)
+    texels = np.argwhere(covered)
+    assert np.abs(pooled[covered] - truth[covered]).max() < 0.05  # no gutter value leaked in
+    assert np.all(pooled[~covered] == 100.0)
+    # a Gaussian of 1.5 texels averages ~4 pi 1.5^2 = 28 texels: the noise's neighbour differences drop >= 3x
+    assert map_quilting(pooled, texels, size) < map_quilting(noisy, texels, size) / 3
+    flat = np.where(covered[..., None], truth, 0.0)
+    assert np.allclose(pool_map(flat, covered, 1.5)[covered], truth[covered])  # a constant map stays itself
+    assert np.array_equal(pool_map(noisy, covered, 0.0), noisy)

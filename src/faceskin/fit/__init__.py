@@ -24,7 +24,7 @@ from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'active_set': ('KKT_TOL', 'drop_dependent', 'enter', 'entering_column', 'inner_loop', 'kkt_violation', 'lh_lstsq', 'lh_normal'),
-    'bake': ('BakeResult', 'COVERAGE_EMPTY', 'COVERAGE_FILLED', 'COVERAGE_MEASURED', 'FLAG_FEW_CAMERAS', 'FLAG_FEW_SAMPLES', 'FLAG_ILL_CONDITIONED', 'FLAG_NO_ESTIMATE', 'LumitexelFlags', 'bake_maps', 'flag_lumitexels', 'lumitexel_conditioning', 'surface_albedo'),
+    'bake': ('BakeResult', 'COVERAGE_EMPTY', 'COVERAGE_FILLED', 'COVERAGE_MEASURED', 'FLAG_FEW_CAMERAS', 'FLAG_FEW_SAMPLES', 'FLAG_ILL_CONDITIONED', 'FLAG_NO_ESTIMATE', 'LumitexelFlags', 'bake_maps', 'flag_lumitexels', 'lumitexel_conditioning', 'pool_map', 'surface_albedo'),
     'basis': ('DataRefit', 'NMFCurve', 'NMFFactors', 'choose_k', 'nmf', 'nmf_basis', 'nmf_error_curve', 'plot_error_curve', 'refit', 'refit_basis_in_data_space'),
     'diffuse': ('AlbedoOptions', 'AlbedoResult', 'DISCARD', 'InterfaceReflection', 'MIN_COS', 'albedo_from_tile', 'diffuse_factor', 'estimate_albedo', 'interface_reflection', 'model_units', 'paper_units', 'refine_albedo'),
     'distributed': ('CONNECT_TIMEOUT_S', 'IN_FLIGHT_PER_SLOT', 'TilePool', 'WORKER_TIMEOUT_S', 'map_tiles'),

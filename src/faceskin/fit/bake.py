@@ -35,6 +35,7 @@ from faceskin.model.fresnel import ETA_SKIN, fresnel_reflectance
 from faceskin.model.surfels import SurfelSet
 
 __all__ = [
+    "pool_map",
     "surface_albedo",
     "COVERAGE_MEASURED",
     "COVERAGE_FILLED",
@@ -310,3 +311,42 @@ def bake_maps(
             filled = filled / np.where(length > 0, length, 1.0)
         maps[name] = filled.astype(np.float32)
     return BakeResult(maps=maps, coverage=coverage, weight=good_w)
+
+
+def pool_map(values: np.ndarray, covered: np.ndarray, sigma_texels: float) -> np.ndarray:
+    """Pool each covered texel of a map with its covered neighbours (normalised Gaussian, issue 17).
+
+    ``out = G_sigma * (c v) / G_sigma * c`` on the texels with ``c = covered``; the others keep
+    their values. A texel's surface coefficients from its own lumitexel alone are poorly
+    determined where few cameras see it (the NNLS trades one basis lobe for another from texel to
+    texel: "quilting"); pooling the neighbours' estimates is the spatial prior of the fit
+    (measured in ``docs/experiments.md``, "Fitted maps without quilting").
+
+    Parameters
+    ----------
+    values : (H, W) or (H, W, C) ndarray
+    covered : (H, W) bool ndarray
+        Texels on the surface (not the gutter): only these are pooled, and only from each other.
+    sigma_texels : float
+        The Gaussian's standard deviation in texels (0: ``values`` unchanged).
+    """
+    from scipy import ndimage
+
+    v = np.asarray(values, np.float64)
+    c = np.asarray(covered, bool)
+    if c.shape != v.shape[:2]:
+        raise InputError(f"covered {c.shape} must match the map's {v.shape[:2]}")
+    if not sigma_texels >= 0:
+        raise InputError(f"sigma_texels must be >= 0, got {sigma_texels}")
+    if sigma_texels == 0 or not c.any():
+        return v.copy()
+    squeeze = v.ndim == 2
+    v3 = v[..., None] if squeeze else v
+    w = c.astype(np.float64)
+    den = ndimage.gaussian_filter(w, sigma_texels, mode="constant")
+    out = v3.copy()
+    ok = c & (den > 0)
+    for k in range(v3.shape[2]):
+        num = ndimage.gaussian_filter(np.where(c, v3[..., k], 0.0), sigma_texels, mode="constant")
+        out[..., k][ok] = num[ok] / den[ok]
+    return out[..., 0] if squeeze else out

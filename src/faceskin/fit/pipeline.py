@@ -56,7 +56,7 @@ import numpy as np
 from faceskin._progress import StageLog
 from faceskin.errors import InputError
 from faceskin.fit import basis as nmf_mod
-from faceskin.fit.bake import bake_maps, flag_lumitexels, surface_albedo
+from faceskin.fit.bake import COVERAGE_EMPTY, bake_maps, flag_lumitexels, pool_map, surface_albedo
 from faceskin.fit.diffuse import estimate_albedo, model_units
 from faceskin.fit.tiles import (albedo_slice, drop_unphysical, full_basis_tile, nmf_set, nmf_tile, sample_tile,
                                 surface_eta)
@@ -153,6 +153,11 @@ class FitOptions:
         oil layer's reflection is then within 1-3 % of a mix of the default
         basis's lobes, against 39-59 % with the paper's extra ``Fr(n.wi)``,
         ``docs/experiments.md``). The fitted model records it.
+    coeff_pool_sigma : the baked coefficient maps are pooled over covered neighbours with a
+        normalised Gaussian of this many texels (:func:`faceskin.fit.bake.pool_map`; 0: per texel
+        alone, the paper's). Per-texel NNLS coefficients quilt (texel-to-texel variation 24 % against
+        the ground truth's 0.7 % on the test capture) and relight held-out lights worse (25 % against
+        15 % pooled at 1.5 texels): ``docs/experiments.md``, "Fitted maps without quilting".
     """
 
     size: int = 1024
@@ -181,6 +186,7 @@ class FitOptions:
     weighting: str = "paper"
     extra_subsurface: tuple = ()
     surface_fresnel: bool = True
+    coeff_pool_sigma: float = 1.5
 
 
 @dataclass
@@ -518,7 +524,12 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
         if everywhere:
             layers.update(coeffs_full=coeffs, albedo_stable=stable_albedo.rd)
             normal_layers["normal_stable"] = stable_albedo.normal
-        maps = bake_maps(store, layers, size=opts.size, good=good).maps
+        baked = bake_maps(store, layers, size=opts.size, good=good)
+        maps = baked.maps
+        if opts.coeff_pool_sigma > 0:  # the spatial prior of the surface coefficients (pool_map)
+            covered = baked.coverage != COVERAGE_EMPTY
+            for name in [nm for nm in maps if nm.startswith("coeffs_")]:
+                maps[name] = pool_map(maps[name], covered, opts.coeff_pool_sigma).astype(np.float32)
         maps.update(bake_normals(store, normal_layers, good, size=opts.size, fill=opts.normal_fill))
 
     def albedo_map(name: str, weighting: str, subsurface: str) -> np.ndarray:
