@@ -353,18 +353,19 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     return res, recs, hold, cap, truth, models
 
 
-def _render_options(model) -> RenderOptions:
+def _render_options(model, size: int = 1024) -> RenderOptions:
     """Options of the ground truth's renders: the exact hierarchy for the dipole, else texture space at 1024^2.
 
     Texture-space diffusion at the maps' own resolution (the demo's: 256^2,
     ~1 mm texels) draws the shadow edges of a 1024^2 image in texel steps; on
-    the ICT atlas 2048^2 texels are ~0.28 mm, about a 1024^2 pixel. The texture
-    path renders 4 samples per pixel and 16 at edge pixels (silhouettes, shadow
-    edges: ``benchmarks/convergence.py``).
+    the ICT atlas 2048^2 texels are ~0.28 mm, about a 1024^2 pixel: the irradiance
+    grid is twice the render's ``size`` (at most 2048^2). The texture path renders
+    4 samples per pixel and 16 at edge pixels (silhouettes, shadow edges:
+    ``benchmarks/convergence.py``).
     """
     if model.subsurface == "dipole":
         return RenderOptions(subsurface="hierarchical")
-    return RenderOptions(subsurface="texture", irradiance_size=2048, spp=4, adaptive_spp=16)
+    return RenderOptions(subsurface="texture", irradiance_size=min(2 * size, 2048), spp=4, adaptive_spp=16)
 
 
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
@@ -408,7 +409,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
     with _stage(report, console, "renders"):
         cam = default_camera(subject, cfg.render_size)
         key = light_from_text("250,200,650")
-        ren = Renderer(subject, _render_options(subject))
+        ren = Renderer(subject, _render_options(subject, cfg.render_size))
         res = ren.render(cam, [key])
         figs = []
         for name in ("radiance", "surface", "subsurface", "brdf"):
@@ -425,7 +426,7 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
                                 color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world,
                                 surface=cfg.world_surface)
             hcam = default_camera(head, cfg.render_size)
-            hres = Renderer(head, _render_options(head)).render(hcam, [key])
+            hres = Renderer(head, _render_options(head, cfg.render_size)).render(hcam, [key])
             write_png(out / "head_render.png", hres.radiance, exposure=2.0)
             head_html = _img(out / "head_render.png", "real head scan (Lee Perry-Smith), another subject's traits",
                              out, 330)
