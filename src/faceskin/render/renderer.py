@@ -465,8 +465,12 @@ class Renderer:
         return e_t
 
     # ........................................................ subsurface ...
-    def subsurface_exitance(self, views: list[View], emitters) -> list[np.ndarray]:
-        """``M = (1/pi) ∫ Rd E_t dA`` at every sample of each view, (N, 3) per view."""
+    def subsurface_exitance(self, views: list[View], emitters, *, sample_irradiance=None) -> list[np.ndarray]:
+        """``M = (1/pi) ∫ Rd E_t dA`` at every sample of each view, (N, 3) per view.
+
+        ``sample_irradiance``: per view, ``E_t / pi`` at its samples if already at hand (the
+        ``"texture"`` mode's sharp Gaussians need it; :meth:`_direct` gives it), else traced here.
+        """
         mode = self.options.subsurface
         if mode in ("brdf", "none"):
             raise InputError("subsurface_exitance needs the 'hierarchical' or 'texture' mode")
@@ -478,9 +482,10 @@ class Renderer:
             return [integrate(tree, v.position, constants=v.constants, **kw) for v in views]
         m_tex = self._texture_diffusion(e_t)
         m_tex = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
-        return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters) for v in views]
+        irr = sample_irradiance or [None] * len(views)
+        return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters, e) for v, e in zip(views, irr)]
 
-    def _sharp_exitance(self, view: View, emitters) -> np.ndarray:
+    def _sharp_exitance(self, view: View, emitters, irradiance=None) -> np.ndarray:
         """The "texture" mode's Gaussians narrower than the irradiance texels, at the view's own samples (N, 3).
 
         ``(1/pi) sum_{k sharp} w_k(xo) E_t(xo)``: a Gaussian with ``sigma < SHARP_SIGMA_TEXELS`` texels is
@@ -491,9 +496,11 @@ class Renderer:
         sharp = self._tex_state_sharp
         if sharp is None:
             return np.zeros((view.n, 3))
+        if irradiance is not None:  # E_t / pi at the samples, from _direct's shadow rays
+            return sample_bilinear(sharp, view.uv) * irradiance
         alpha = self.reduced_albedo(view.rd) if self.weighting == "angular" else None
         e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, alpha)
-        return sample_bilinear(sharp, view.uv) * e_t / np.pi
+        return sample_bilinear(sharp, view.uv) * (e_t / np.pi)
 
     def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
         """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
@@ -552,11 +559,19 @@ class Renderer:
         """
         emitters = emitter_samples(lights, self.options)
         mode = self.options.subsurface
-        m = self.subsurface_exitance(views, emitters) if mode in ("hierarchical", "texture") else None
+        direct = None
+        if self._reuses_irradiance():  # the sharp Gaussians take E_t / pi from the direct term's shadow rays
+            direct = [self._direct(v, emitters, brdf_factor=False) for v in views]
+            m = self.subsurface_exitance(views, emitters, sample_irradiance=[d[1] for d in direct])
+        else:
+            m = self.subsurface_exitance(views, emitters) if mode in ("hierarchical", "texture") else None
         out = []
         for k, view in enumerate(views):
             factors = self._angular_view(view)
-            surface, brdf = self._direct(view, emitters, angular_factors=factors)
+            if direct is not None:  # _direct's brdf factor, applied here (weighting "paper" / "normalized")
+                surface, brdf = direct[k][0], direct[k][1] * (view.ft_o[:, None] * view.rd)
+            else:
+                surface, brdf = self._direct(view, emitters, angular_factors=factors)
             if m is not None:
                 sss = view.ft_o[:, None] * m[k]
                 if factors is not None:
@@ -579,11 +594,14 @@ class Renderer:
         if mode not in ("hierarchical", "texture"):
             return [r.radiance for r in self.shade_views(views, lights)]
         emitters = emitter_samples(lights, self.options)
-        if mode == "texture":
-            self._texture_state()
+        direct = None
         if mode == "texture" and self.weighting != "angular" and self._tex_state_sharp is None:
             m_tex = np.ascontiguousarray(self._texture_diffusion(self.transmitted_irradiance(emitters)))
             m_list = [None] * len(views)
+        elif self._reuses_irradiance():
+            m_tex = np.zeros((1, 1, 3))
+            direct = [self._direct(v, emitters, brdf_factor=False) for v in views]
+            m_list = self.subsurface_exitance(views, emitters, sample_irradiance=[d[1] for d in direct])
         else:  # per-sample exitances: the hierarchical integral, or the angular weighting's exit shape
             m_tex = np.zeros((1, 1, 3))
             m_list = self.subsurface_exitance(views, emitters)
@@ -592,8 +610,8 @@ class Renderer:
                 if exit_shape is not None:
                     m_list[k] = m_list[k] * exit_shape
         out = []
-        for view, m in zip(views, m_list):
-            surface, _ = self._direct(view, emitters, brdf_factor=False)
+        for k, (view, m) in enumerate(zip(views, m_list)):
+            surface = direct[k][0] if direct is not None else self._direct(view, emitters, brdf_factor=False)[0]
             cam = view.camera
             img = np.zeros((cam.height * cam.width, 3), dtype=np.float32)
             radiance_kernel(np.ascontiguousarray(view.pixel, dtype=np.int64), float(view.weight), surface,
@@ -603,6 +621,13 @@ class Renderer:
                             m is None, img)
             out.append(img.reshape(cam.height, cam.width, 3))
         return out
+
+    def _reuses_irradiance(self) -> bool:
+        """Whether the "texture" mode's sharp Gaussians take ``E_t / pi`` from :meth:`_direct` (not angular)."""
+        if self.options.subsurface != "texture" or self.weighting == "angular":
+            return False
+        self._texture_state()
+        return self._tex_state_sharp is not None
 
     def _shading_args(self):
         opts = self.options
