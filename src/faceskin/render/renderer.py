@@ -17,6 +17,14 @@ subsurface integral is evaluated by one of
 * ``"brdf"`` — the BRDF approximation ``Ft Ft Rd / pi`` (no spatial transport);
 * ``"none"``.
 
+In the ``"texture"`` mode the Gaussians of the profile narrower than
+:data:`SHARP_SIGMA_TEXELS` irradiance texels are no blur on that grid, only its
+sampling (a shadow edge in texel steps): they are evaluated at the camera
+samples, with the samples' own shadow rays. With ``RenderOptions.adaptive_spp``
+:meth:`Renderer.render` renders the :func:`edge_pixels` of its first pass again
+with more samples (silhouettes, hard shadow edges). Both against brute-force
+references: ``benchmarks/convergence.py``.
+
 Every render also returns the component images of the paper's Figure 12:
 surface only, subsurface only, BRDF approximation only.
 
