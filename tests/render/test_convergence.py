@@ -90,3 +90,15 @@ def test_edge_pixels_marks_silhouettes_and_steps_only():
     rad[:, 4:] = 0.5  # a shadow edge between columns 3 and 4
     m = edge_pixels(rad, cov)
     assert m[:, 2:6].all() and not m[:, :2].any() and not m[:, 6:].any()
+
+
+def test_a_fresh_renderers_dome_path_includes_the_sharp_gaussians(scene):
+    """``shade_radiance`` first on a fresh renderer (the virtual dome's order) equals ``shade_views``."""
+    model, cam, lights = scene
+    opts = RenderOptions(subsurface="texture", irradiance_size=64)
+    ren = Renderer(model, opts)
+    got = ren.shade_radiance([ren.view(cam)], lights)[0]
+    assert ren._reuses_irradiance()  # the scene has sharp Gaussians at 64^2 irradiance
+    other = Renderer(model, opts)
+    want = other.shade_views([other.view(cam)], lights)[0].radiance
+    assert got.tobytes() == want.tobytes()

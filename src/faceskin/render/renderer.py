@@ -603,10 +603,11 @@ class Renderer:
             return [r.radiance for r in self.shade_views(views, lights)]
         emitters = emitter_samples(lights, self.options)
         direct = None
-        if mode == "texture" and self.weighting != "angular" and self._tex_state_sharp is None:
+        reuse = self._reuses_irradiance()  # builds the texture state: whether there are sharp Gaussians
+        if mode == "texture" and self.weighting != "angular" and not reuse:
             m_tex = np.ascontiguousarray(self._texture_diffusion(self.transmitted_irradiance(emitters)))
             m_list = [None] * len(views)
-        elif self._reuses_irradiance():
+        elif reuse:
             m_tex = np.zeros((1, 1, 3))
             direct = [self._direct(v, emitters, brdf_factor=False) for v in views]
             m_list = self.subsurface_exitance(views, emitters, sample_irradiance=[d[1] for d in direct])
