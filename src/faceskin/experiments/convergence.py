@@ -6,7 +6,7 @@ The reference of a render made with :class:`~faceskin.render.renderer.RenderOpti
 * 4 x 4 stratified samples per pixel (``REFERENCE_SPP``; box filter, as the render),
 * in the ``"hierarchical"`` mode a hierarchy tolerance ``REFERENCE_EPS_FACTOR`` times smaller,
 * in the ``"texture"`` mode (and for the hierarchy's surfels) an irradiance texture twice as fine
-  (``REFERENCE_IRRADIANCE_FACTOR``, at most 2048^2).
+  (``REFERENCE_IRRADIANCE_FACTOR``, at most 4096^2).
 
 :func:`image_errors` compares the two on *skin pixels* (pixels the reference's face covers at
 all): the relative RMSE over all of them, and the worst relative RMSE of a ``block x block``
@@ -53,7 +53,7 @@ def reference_options(options: RenderOptions, model_size: int) -> RenderOptions:
     irr = options.irradiance_size or min(model_size, 1024)
     eps = options.eps if options.eps is not None else DEFAULT_EPS
     return replace(options, spp=REFERENCE_SPP, adaptive_spp=None, eps=eps * REFERENCE_EPS_FACTOR,
-                   irradiance_size=min(REFERENCE_IRRADIANCE_FACTOR * irr, 2048))
+                   irradiance_size=min(REFERENCE_IRRADIANCE_FACTOR * irr, 4096))
 
 
 def image_errors(image: np.ndarray, reference: np.ndarray, coverage: np.ndarray, *, block: int = 16) -> ImageErrors:
