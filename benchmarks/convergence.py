@@ -5,7 +5,8 @@ surface="oil")`` (dipole, so that every path renders it), the default camera, th
 ``250,200,650``. The render: the picture settings, ``spp=4``, ``adaptive_spp=16`` (edge pixels again at
 4x4), ``irradiance_size=1024`` (``--irradiance-size``); the reference:
 :func:`faceskin.experiments.convergence.reference_options` (4x4 samples in every pixel, the hierarchy's
-eps / 4, the irradiance texture / surfels twice as fine, at most 4096^2). With ``--one-pass`` the render is also made without the adaptive pass (``spp=4``), for comparison.
+eps / 4, the irradiance texture / surfels twice as fine, at most 4096^2). With ``--one-pass`` the
+render is also made without the adaptive pass (``spp=4``), for comparison.
 
 Prints, per path and size, the relative RMSE on skin pixels and the worst 16x16 block (where), and
 the seconds of the render and of the reference.
