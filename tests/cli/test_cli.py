@@ -132,3 +132,34 @@ def test_info_on_a_model_bundle_lists_its_parameters(tmp_path, capsys):
 def test_fit_refuses_an_unknown_surface_term(tmp_path, capsys):
     code, _, err = _run(["fit", str(tmp_path / "capture"), str(tmp_path / "out"), "--surface", "shiny"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "--surface" in err and "shiny" in err
+
+
+def test_render_with_an_adaptive_pass(tmp_path, capsys):
+    """``--adaptive-spp`` / ``--irradiance-size`` reach the renderer: a small model rendered both ways."""
+    from faceskin.io.exr import read_rgb
+    from faceskin.io.model_bundle import write_model
+    from faceskin.model.brdf import BRDFBasis
+    from faceskin.model.skin import SkinModel
+    from faceskin.synth.face import procedural_face
+
+    mesh, _ = procedural_face(resolution_mm=4.0, seed=0, max_faces=8000)
+    s = 32
+    model = SkinModel(mesh=mesh, albedo=np.full((s, s, 3), 0.5, np.float32),
+                      translucency=np.ones((s, s, 3), np.float32), normal=np.zeros((s, s, 3), np.float32),
+                      coeffs=np.full((s, s, 1), 1.0, np.float32),
+                      basis=BRDFBasis(np.full((1458000, 1), 0.05, np.float32), ("flat",)), eta=1.3)
+    write_model(tmp_path / "m", model)
+    one = tmp_path / "one.png"
+    two = tmp_path / "two.png"
+    base = ["render", str(tmp_path / "m"), "--size", "48", "--integrator", "texture", "--spp", "1"]
+    assert _run(base + [str(one)], capsys)[0] == 0
+    assert _run(base + [str(two), "--adaptive-spp", "16", "--irradiance-size", "64"], capsys)[0] == 0
+    a, b = read_rgb(one.with_suffix(".exr")), read_rgb(two.with_suffix(".exr"))
+    assert a.shape == b.shape == (48, 48, 3) and not np.array_equal(a, b)
+    # the silhouette's pixels take fractional coverage in the adaptive pass: values between the face and black
+
+    def dim(img):
+        y = img.sum(axis=2)
+        return np.count_nonzero((y > 0) & (y < 0.5 * np.median(y[y > 0])))
+
+    assert dim(b) > dim(a)

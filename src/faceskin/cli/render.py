@@ -25,6 +25,14 @@ def render(
                                           help="Subsurface model instead of the model's: dipole | pbd | transport"),
     weighting: str | None = typer.Option(None, "--weighting", help="paper | normalized | angular (default: the model's)"),
     spp: int = typer.Option(4, "--spp", help="Samples per pixel (a square number)."),
+    adaptive_spp: int = typer.Option(0, "--adaptive-spp",
+                                     help="Samples per pixel of a second pass over edge pixels (silhouettes, hard "
+                                          "shadow edges; a square number > --spp, e.g. 16: converged pictures, "
+                                          "benchmarks/convergence.py); 0: one pass."),
+    irradiance_size: int | None = typer.Option(None, "--irradiance-size",
+                                               help="Irradiance texture / surfels of the subsurface term (default: "
+                                                    "the maps' size, at most 1024; about twice the image size "
+                                                    "draws shadow edges at pixel resolution)."),
     components: bool = typer.Option(False, "--components", help="Also write surface / subsurface / brdf images."),
     exposure: float = typer.Option(1.0, "--exposure", help="PNG exposure multiplier."),
 ) -> None:
@@ -52,8 +60,9 @@ def render(
         lights = [light_from_text("300,250,700")]
     profile = subsurface or model.subsurface
     integrator = integrator or ("hierarchical" if profile == "dipole" else "texture")
-    res = Renderer(model, RenderOptions(subsurface=integrator, spp=spp, profile=subsurface,
-                                        weighting=weighting)).render(cam, lights)
+    res = Renderer(model, RenderOptions(subsurface=integrator, spp=spp, profile=subsurface, weighting=weighting,
+                                        adaptive_spp=adaptive_spp or None,
+                                        irradiance_size=irradiance_size)).render(cam, lights)
     write_png(out, res.radiance, exposure=exposure)
     write_rgb(out.with_suffix(".exr"), res.radiance)
     if components:
