@@ -22,7 +22,7 @@ MAY_IMPORT = {
     "synth": {"model", "geometry", "rig", "render", "io"},
     "fit": {"model", "geometry", "rig", "io"},
     "analysis": {"model", "io", "geometry"},
-    "edit": {"model", "analysis", "io", "geometry"},
+    "edit": {"model", "analysis", "io", "geometry", "synth"},  # synth: the feature splats and the region masks
     "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
 }
 

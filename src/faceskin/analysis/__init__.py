@@ -8,6 +8,7 @@ Modules with public names (imported on first use):
 * :mod:`~faceskin.analysis.histograms`
 * :mod:`~faceskin.analysis.report`
 * :mod:`~faceskin.analysis.skin_texels`
+* :mod:`~faceskin.analysis.trait_vectors`
 * :mod:`~faceskin.analysis.translucency_stats`
 
 The chain over a database (region lookup, passes, progress) is
@@ -28,5 +29,9 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
                    'normalize_histograms', 'pyramid_height', 'rgb_histograms'),
     'report': ('ANALYSIS_FORMAT', 'ANALYSIS_SCHEMA_VERSION', 'compare_analyses', 'write_analysis'),
     'skin_texels': ('SkinTexels', 'skin_texels'),
+    'trait_vectors': ('HIST_REGIONS', 'MAX_PCA_COMPONENTS', 'TRAITS_FORMAT', 'TraitVectors', 'check_trait_weights',
+                      'compute_trait_vectors', 'delta_coefficients', 'delta_histogram', 'delta_quantiles',
+                      'histogram_quantiles', 'histogram_scores',
+                      'read_trait_vectors', 'sigma_tr_ratio', 'trait_membership', 'write_trait_vectors'),
     'translucency_stats': ('REGION_THRESHOLD', 'TABLE2_REGIONS', 'face_sigma_tr', 'region_sigma_tr', 'table2'),
 })

@@ -12,13 +12,16 @@
                 classification: {accuracy, confusion, ...}, rgb_histograms_by_group: {by: {value: (256, 3)}}},
      "translucency": {table2: {cheek|forehead|neck: {mean, var, std, n_faces}}, table2_by_group, per_face,
                       lowest, highest, ...},
+     "traits": {file, n_nmf, traits: {name: {n_with, n_without, nmf_norm, hpca_norm, sigma_tr_skin_diff}}},
      "figures": {name: file}, "compare": {...} (with a second database)}
 
 Non-finite numbers are written as ``null``. ``histograms.npz``: ``face_ids``,
 ``H_skin``, ``H_beard``, ``H_no_beard`` (``(F, 256, n_bands, 3)`` int64 counts),
 ``edges`` (``(n_bands, 3, 257)``), ``color_matrix`` (3, 3), ``color_mean`` (3,),
 ``band_names``, ``pyramid_height``, ``rgb_histograms`` (``(F, 256, 3)``, over
-[0, 1]). Every file is written atomically (:func:`faceskin.io.atomic.atomic_file`).
+[0, 1]). ``traits.npz``: the trait vectors of §11 and their bases
+(:func:`faceskin.analysis.trait_vectors.write_trait_vectors`), summarised
+under ``"traits"`` in ``analysis.json``. Every file is written atomically (:func:`faceskin.io.atomic.atomic_file`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import numpy as np
 
 import faceskin
 from faceskin.analysis.brdf_space import plot_brdf_spheres, plot_nmf_curves
+from faceskin.analysis.trait_vectors import write_trait_vectors
 from faceskin.io.atomic import atomic_file
 from faceskin.io.manifest import write_json
 
@@ -235,6 +239,12 @@ def write_analysis(out, result, compare=None) -> dict:
                      "brdf_coefficients": "dimensionless, over the basis in its fit space"},
            **_json_of(result, figures)}
     _write_npz(out / "histograms.npz", result)
+    traits = getattr(result, "traits", None)
+    if traits is not None:
+        write_trait_vectors(out / "traits.npz", traits)
+        doc["traits"] = {"file": "traits.npz", "definition": "mean of the faces with the trait minus the mean of "
+                         "those without (faceskin.analysis.trait_vectors)", "n_nmf": traits.meta.get("n_nmf"),
+                         "traits": traits.summary()}
     if compare is not None:
         cfig = _figures(compare, out, "compare_")
         doc["compare"] = {**compare_analyses(result, compare), "analysis": _json_of(compare, cfig)}

@@ -13,6 +13,10 @@ its faces (each with a progress bar):
    (the histograms' shared edges);
 3. per face: the histograms ``H`` (whole skin, beard, no beard).
 
+The trait vectors of §11 (:mod:`faceskin.analysis.trait_vectors`: albedo
+histogram PCA, the database's NMF basis of the coefficients, ``sigma_tr``)
+come last, from the same samples (``PopulationAnalysis.traits``).
+
 Then the database-level statistics: average coefficient vectors per
 condition / Fitzpatrick group / gender / paper group and their spheres
 (Figure 14), NMF error curves for one face and for the database (Figure 15),
@@ -21,10 +25,11 @@ accuracy of the Fitzpatrick group, Table 2 per database and per group, the
 faces of lowest and highest ``sigma_tr`` (Figure 17). Albedo maps are kept in
 memory between passes while they take less than ``AnalysisOptions.cache_mb``.
 
-The region lookup lives here because it needs the face model
-(:mod:`faceskin.synth`), which :mod:`faceskin.analysis` may not import; it
-needs only the mesh and its landmarks, so any face model with landmarks
-(procedural, ICT) works.
+The region lookup (:func:`face_regions`) is
+:func:`faceskin.edit.regions.face_region_weights`: it needs the face model
+(:mod:`faceskin.synth`), which :mod:`faceskin.analysis` may not import, and the
+editor needs the same regions; only the mesh and its landmarks are used, so
+any face model with landmarks (procedural, ICT) works.
 
 The NMF curves use at most ``nmf_max_points`` (50,000) of the sampled
 vectors (a seeded subsample; the paper's dataset B, 87 x 2,000 = 174,000).
@@ -42,13 +47,13 @@ from pathlib import Path
 import numpy as np
 
 from faceskin._progress import progress
-from faceskin.analysis import albedo_stats, brdf_space, histograms as hist, translucency_stats as trs
+from faceskin.analysis import albedo_stats, brdf_space, histograms as hist, trait_vectors as tvs
+from faceskin.analysis import translucency_stats as trs
 from faceskin.analysis.skin_texels import SkinTexels, skin_texels
 from faceskin.errors import InputError
 from faceskin.io.database import open_database
 from faceskin.model.skin import SkinModel
-from faceskin.synth.face import FaceLandmarks, find_landmarks
-from faceskin.synth.regions import region_masks
+from faceskin.edit.regions import face_region_weights
 from faceskin.synth.traits import Traits
 
 __all__ = ["AnalysisOptions", "PopulationAnalysis", "analyze_database", "face_labels", "face_regions"]
@@ -98,6 +103,7 @@ class PopulationAnalysis:
     rgb_histograms: np.ndarray | None = None  # (F, 256, 3)
     spheres: dict = field(default_factory=dict)  # "by condition" -> (labels, (M, L, s, s) images)
     translucency_maps: dict = field(default_factory=dict)  # "lowest" / "highest" -> (face id, (H, W, 3) translucency)
+    traits: object = None  # faceskin.analysis.trait_vectors.TraitVectors, or None (one face, or no trait)
 
 
 def face_regions(model: SkinModel, texels: SkinTexels) -> dict[str, np.ndarray]:
@@ -107,15 +113,7 @@ def face_regions(model: SkinModel, texels: SkinTexels) -> dict[str, np.ndarray]:
     record theirs), else located on the mesh
     (:func:`faceskin.synth.face.find_landmarks`).
     """
-    rec = model.provenance.get("landmarks") if isinstance(model.provenance, dict) else None
-    landmarks = FaceLandmarks.from_json(rec) if rec is not None else find_landmarks(model.mesh)
-    weights = region_masks(texels.points[texels.chart], landmarks)
-    out = {}
-    for name, w in weights.items():
-        full = np.zeros(texels.chart.shape)
-        full[texels.chart] = w
-        out[name] = full
-    return out
+    return face_region_weights(model, texels)
 
 
 def face_labels(traits: dict) -> dict:
@@ -305,6 +303,19 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
     maps = {name: (ids[i], np.asarray(db.read_face(ids[i], load_basis=False).translucency))
             for name, i in (("lowest", lo), ("highest", hi))}
 
+    traits = None
+    names, _ = tvs.trait_membership(labels)
+    if names and not brdf["excluded_faces"]:
+        traits = tvs.compute_trait_vectors(
+            ids, labels, histograms=H, coeff_samples=[X[f] for f in ids], basis_names=list(main_key[0]),
+            space=main_key[1], n_nmf=curves["database"]["level_off_k"],
+            sigma_face_means=np.concatenate([whole_sigma[:, None], region_sigma], axis=1),
+            sigma_regions=["skin", *trs.TABLE2_REGIONS], edges=edges, color_space=color,
+            band_names=hist.band_names(height), seed=opts.seed, nmf_max_points=opts.nmf_max_points or 50_000,
+            meta={"beard_threshold": BEARD_THRESHOLD, "database": str(Path(root)), "pyramid_height": height,
+                  "map_size": size,
+                  "nmf_k_rule": "the level-off k of the database's NMF error curve"})
+
     meta = {"database": str(Path(root)), "n_faces": len(ids), "map_size": size, "pyramid_height": height,
             "pyramid_height_requested": int(opts.height), "pyramid_order": hist.ORDER,
             "n_bands": 4 * height + 3, "band_names": hist.band_names(height), "n_bins": hist.N_BINS,
@@ -314,7 +325,8 @@ def analyze_database(root, options: AnalysisOptions = AnalysisOptions()) -> Popu
             "band_mask": "a band texel takes the full-resolution mask at the texel nearest its centre"}
     return PopulationAnalysis(database=str(Path(root)), face_ids=ids, labels=labels, meta=meta, brdf=brdf,
                               albedo=albedo, translucency=tr, histograms=H, edges=edges, color_space=color,
-                              rgb_histograms=rgb_h, spheres=spheres, translucency_maps=maps)
+                              rgb_histograms=rgb_h, spheres=spheres, translucency_maps=maps,
+                              traits=traits)
 
 
 def _group_means(rgb_h: np.ndarray, labels: list) -> dict:
