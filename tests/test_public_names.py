@@ -11,7 +11,7 @@ import pytest
 import faceskin
 
 SRC = pathlib.Path(faceskin.__file__).parent
-PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments"]
+PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "edit", "experiments"]
 # ARCHITECTURE.md's table (with the deviations the README lists): what each package may import
 MAY_IMPORT = {
     "model": set(),
