@@ -21,6 +21,7 @@ from faceskin.cli import analyze as _analyze
 from faceskin.cli import basis as _basis
 from faceskin.cli import capture as _capture
 from faceskin.cli import demo as _demo
+from faceskin.cli import edit as _edit
 from faceskin.cli import fit as _fit
 from faceskin.cli import register as _register
 from faceskin.cli import render as _render
@@ -44,6 +45,7 @@ app.command("render")(_render.render)
 app.command("fit")(_fit.fit)
 app.command("demo")(_demo.demo)
 app.command("analyze")(_analyze.analyze)
+app.command("edit")(_edit.edit)
 app.add_typer(_population.app, name="population")
 app.command("register")(_register.register)
 
