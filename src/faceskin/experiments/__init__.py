@@ -2,6 +2,7 @@
 
 Modules with public names (imported on first use):
 
+* :mod:`~faceskin.experiments.edit_figure`
 * :mod:`~faceskin.experiments.faces`
 * :mod:`~faceskin.experiments.population`
 * :mod:`~faceskin.experiments.population_analysis`
@@ -11,6 +12,7 @@ Modules with public names (imported on first use):
 from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    'edit_figure': ('DEFAULT_LIGHT', 'edit_progression_figure'),
     'faces': ('SAMPLES_DIR', 'FaceBuildOptions', 'FaceRecord', 'FaceSpec', 'build_face', 'build_faces',
               'read_nmf_sample', 'write_nmf_sample'),
     'population': ('DATASETS', 'DATASET_A_SUBJECT', 'TABLE1_B', 'build_population', 'dataset_specs', 'face_seed'),
