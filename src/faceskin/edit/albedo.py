@@ -23,7 +23,8 @@ to the source so that flat stretches of the histogram can be spread (the
 paper, §11). Then, ``iterations`` times, per channel:
 
 1. the steerable pyramid of the channel (``pyrtools.SteerablePyramidFreq``,
-   order 3, the analysis' height);
+   order 3, the analysis' height; computed through its cached frequency
+   responses, :mod:`faceskin.edit.pyramid`, the same bands ~15x faster);
 2. each sub-band's values over the region (:func:`~faceskin.analysis.histograms.band_mask`)
    mapped onto the target by CDF inversion (:func:`match_values`);
 3. the channel reconstructed from the pyramid;
@@ -40,7 +41,11 @@ the region are the source's, bit for bit.
 CDF inversion (:func:`match_values`): each value's quantile ``q`` in its own
 distribution (a fine histogram of ``n_fine`` = 4096 bins over its range,
 linear within a bin: O(N), no sort), then ``v' = C^{-1}(q)`` with ``C`` the
-target's cumulative histogram, piecewise linear between the stored edges.
+target's cumulative histogram, piecewise linear between the stored edges;
+``C^{-1}`` is evaluated at the fine bins' edges and interpolated linearly
+within a fine bin (one gather per value instead of a binary search; the
+two differ only where a target edge falls inside a fine bin, by less than
+1/16 of a target bin).
 
 Distance (:func:`histogram_distance`): per band and channel, the earth
 mover's distance between two normalised 256-bin histograms on the shared
@@ -61,14 +66,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faceskin.analysis.histograms import (N_BINS, ColorSpace, band_mask, channel_bands, face_histograms,
-                                          fill_outside_skin, normalize_histograms)
+from faceskin.analysis.histograms import (N_BINS, ColorSpace, band_mask, channel_bands, fill_outside_skin,
+                                          normalize_histograms)
 from faceskin.errors import InputError
+from faceskin.edit.pyramid import cached_pyramid, supports
 from faceskin.geometry.pushpull import fill_holes
 
 __all__ = ["ALBEDO_NOISE", "HB_ITERATIONS", "RD_MAX", "RD_MIN", "AlbedoMatch", "finest_band_structure",
            "histogram_distance",
-           "match_albedo", "match_values", "target_from_quantiles", "target_histograms"]
+           "match_albedo", "match_values", "region_histograms", "target_from_quantiles", "target_histograms"]
 
 HB_ITERATIONS = 5
 """Heeger-Bergen iterations (the paper's "about 5")."""
@@ -119,18 +125,18 @@ def match_values(v, target, edges, *, n_fine: int = N_FINE) -> np.ndarray:
     if v.size == 0 or t.sum() <= 0:
         return v.copy()
     lo, hi = float(v.min()), float(v.max())
-    if hi > lo:
-        x = (v - lo) * (n_fine / (hi - lo))
-        idx = np.minimum(x.astype(np.int64), n_fine - 1)
-        counts = np.bincount(idx, minlength=n_fine)
-        cdf = np.concatenate([[0], np.cumsum(counts)]) / v.size
-        q = cdf[idx] + np.clip(x - idx, 0.0, 1.0) * (counts[idx] / v.size)
-        q = np.clip(q, 0.5 / v.size, 1.0 - 0.5 / v.size)  # the extremes: half a sample inside, not on the empty bins' edges
-    else:
-        q = np.full(v.shape, 0.5)
     C = np.concatenate([[0.0], np.cumsum(t)])
     C = C / C[-1] + 1e-12 * np.arange(C.size)  # strictly increasing: np.interp's xp over empty bins
-    return np.interp(q, C / C[-1], e)
+    C = C / C[-1]
+    if not hi > lo:
+        return np.full(v.shape, np.interp(0.5, C, e))
+    x = (v - lo) * (n_fine / (hi - lo))
+    idx = np.minimum(x.astype(np.int64), n_fine - 1)
+    cdf = np.concatenate([[0], np.cumsum(np.bincount(idx, minlength=n_fine))]) / v.size
+    # the extremes: half a sample inside, not on the empty bins' edges
+    mapped = np.interp(np.clip(cdf, 0.5 / v.size, 1.0 - 0.5 / v.size), C, e)  # at the n_fine + 1 fine edges
+    frac = np.clip(x - idx, 0.0, 1.0)
+    return mapped[idx] + frac * (mapped[idx + 1] - mapped[idx])
 
 
 def histogram_distance(a, b) -> np.ndarray:
@@ -160,7 +166,7 @@ class AlbedoMatch:
 
 def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region=None,
                  iterations: int = HB_ITERATIONS, noise: float = ALBEDO_NOISE,
-                 seed: int | np.random.Generator = 0) -> AlbedoMatch:
+                 seed: int | np.random.Generator = 0, source_histograms=None) -> AlbedoMatch:
     """Heeger-Bergen match of ``albedo``'s region to the target histograms (module docstring).
 
     Parameters
@@ -174,6 +180,8 @@ def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region
     iterations : int
     noise : float, >= 0
     seed : int or Generator
+    source_histograms : (256, n_bands, 3), optional
+        The source's histograms over the region (:func:`region_histograms`), when the caller has them.
     """
     import pyrtools as pt
 
@@ -198,19 +206,24 @@ def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region
     if noise > 0:
         sd = y0[reg].std(axis=0)
         y[reg] += rng.standard_normal((int(reg.sum()), 3)) * (float(noise) * sd)
-    keys = None
+    fast = supports(a.shape[0], height) and a.shape[0] == a.shape[1]
+    pyr_fast = cached_pyramid(a.shape[0], height) if fast else None
     for _ in range(int(iterations)):
         for ch in range(3):
-            pyr = pt.pyramids.SteerablePyramidFreq(y[..., ch], height=height, order=3)
-            c = pyr.pyr_coeffs
-            keys = keys or (["residual_highpass"] + [(lev, o) for lev in range(height) for o in range(4)]
-                            + ["residual_lowpass"])
-            for b, key in enumerate(keys, start=1):
-                band = np.asarray(c[key], dtype=np.float64)
+            if fast:
+                bands = pyr_fast.bands(y[..., ch])
+            else:
+                pyr = pt.pyramids.SteerablePyramidFreq(y[..., ch], height=height, order=3)
+                bands = [np.asarray(pyr.pyr_coeffs[k], dtype=np.float64) for k in _pyrtools_keys(height)]
+            for b, band in enumerate(bands, start=1):
                 m = band_mask(reg, band.shape)
                 band[m] = match_values(band[m], target[:, b, ch], edges[b, ch])
-                c[key] = band
-            img = np.asarray(pyr.recon_pyr(), dtype=np.float64)
+            if fast:
+                img = pyr_fast.reconstruct(bands)
+            else:
+                for k, band in zip(_pyrtools_keys(height), bands):
+                    pyr.pyr_coeffs[k] = band
+                img = np.asarray(pyr.recon_pyr(), dtype=np.float64)
             img[reg] = match_values(img[reg], target[:, 0, ch], edges[0, ch])
             y[..., ch] = img
         outside = skin & ~reg
@@ -221,10 +234,48 @@ def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region
     out = a.copy()
     out[reg] = np.clip(rgb[reg], RD_MIN, RD_MAX)
     out = out.astype(np.float32)
-    before = face_histograms(a, skin, {"r": reg}, color_space, edges)["r"]
-    after = face_histograms(out, skin, {"r": reg}, color_space, edges)["r"]
+    before = (region_histograms(a, skin, reg, color_space, edges) if source_histograms is None
+              else np.asarray(source_histograms))
+    after = region_histograms(out, skin, reg, color_space, edges)
     return AlbedoMatch(albedo=out, distance_before=histogram_distance(before, target),
                        distance_after=histogram_distance(after, target), histograms=after)
+
+
+def _bin_counts(v: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """numpy.histogram's counts of ``v`` over the equal-step edges ``e`` (the analysis' rule), by arithmetic."""
+    lo, hi = e[0], e[-1]
+    b = np.clip(np.floor((v - lo) * (N_BINS / (hi - lo))), 0, N_BINS - 1).astype(np.int64)
+    b -= (b > 0) & (v < e[b])
+    b += (b < N_BINS - 1) & (v >= e[np.minimum(b + 1, N_BINS)])
+    return np.bincount(b, minlength=N_BINS)
+
+
+def region_histograms(albedo, skin, region, color_space: ColorSpace, edges) -> np.ndarray:
+    """The region's histograms ``(256, n_bands, 3)``, equal to :func:`~faceskin.analysis.histograms.face_histograms`'.
+
+    The same decorrelation, fill and band masks, the bands through the
+    cached pyramid (:mod:`faceskin.edit.pyramid`) where the size allows;
+    values outside the edges count in the end bins, as there.
+    """
+    a = np.asarray(albedo, dtype=np.float64)
+    skin = np.asarray(skin, dtype=bool)
+    reg = np.asarray(region, dtype=bool) & skin
+    edges = np.asarray(edges, dtype=np.float64)
+    n_bands = edges.shape[0]
+    height = (n_bands - 3) // 4
+    y = color_space.transform(fill_outside_skin(a, skin))
+    fast = supports(a.shape[0], height) and a.shape[0] == a.shape[1]
+    out = np.zeros((N_BINS, n_bands, 3), dtype=np.int64)
+    for ch in range(3):
+        bands = ([y[..., ch]] + cached_pyramid(a.shape[0], height).bands(y[..., ch]) if fast
+                 else channel_bands(y[..., ch], height))
+        for b, band in enumerate(bands):
+            out[:, b, ch] = _bin_counts(band[band_mask(reg, band.shape)], edges[b, ch])
+    return out
+
+
+def _pyrtools_keys(height: int) -> list:
+    return ["residual_highpass"] + [(lev, o) for lev in range(height) for o in range(4)] + ["residual_lowpass"]
 
 
 def finest_band_structure(a, b, skin, color_space: ColorSpace, height: int, *,

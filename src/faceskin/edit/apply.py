@@ -27,9 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from faceskin.analysis.histograms import face_histograms
 from faceskin.analysis.trait_vectors import TraitVectors, check_trait_weights, delta_quantiles
-from faceskin.edit.albedo import ALBEDO_NOISE, HB_ITERATIONS, match_albedo, target_from_quantiles
+from faceskin.edit.albedo import ALBEDO_NOISE, HB_ITERATIONS, match_albedo, region_histograms, target_from_quantiles
 from faceskin.edit.brdf import edit_coefficients
 from faceskin.edit.features import FeatureSpec, add_features
 from faceskin.edit.regions import EDIT_REGIONS, face_landmarks, face_regions_of
@@ -92,12 +91,10 @@ def edit_face(model: SkinModel, tv: TraitVectors | None, request: EditRequest) -
         if model.size != int(tv.meta.get("map_size", model.size)):
             raise InputError(f"the model's maps are {model.size}^2, the database's {tv.meta['map_size']}^2")
         skin = regions.skin
-        beard = mask if request.region == "beard" else regions.mask("beard")
-        H = face_histograms(model.albedo, skin, {"beard": beard, "no_beard": skin & ~beard}, tv.color_space,
-                            tv.edges)[HIST_REGION_OF[request.region]]
+        H = region_histograms(model.albedo, skin, mask, tv.color_space, tv.edges)
         target = target_from_quantiles(H, delta_quantiles(tv, weights, HIST_REGION_OF[request.region]))
         m = match_albedo(model.albedo, skin, target, tv.edges, tv.color_space, region=mask,
-                         iterations=request.iterations, noise=request.noise, seed=rng)
+                         iterations=request.iterations, noise=request.noise, seed=rng, source_histograms=H)
         albedo = m.albedo
         report["histogram_distance"] = {
             "definition": "earth mover's distance in bins to the target, per band, max over the 3 channels",
