@@ -44,3 +44,17 @@ def test_an_edit_writes_a_readable_bundle(types_db, tmp_path, capsys):
     assert np.mean(e.albedo) < np.mean(src.albedo)  # towards the darker group
     np.testing.assert_allclose((e.translucency / src.translucency)[..., 0].mean(), 1.0, rtol=0.2)
     assert (e.translucency > 0).all()
+
+
+def test_a_missing_analysis_is_computed_once_and_cached(a_db, tmp_path, capsys):
+    import shutil
+
+    root, _ = a_db
+    copy = tmp_path / "db"
+    shutil.copytree(root, copy, ignore=shutil.ignore_patterns("analysis"))
+    assert main(["edit", "--db", str(copy), "--list"]) == 0
+    assert "sweat (1 faces)" in capsys.readouterr().out
+    cached = copy / "analysis" / "traits.npz"
+    assert cached.is_file() and (copy / "analysis" / "analysis.json").is_file()
+    stamp = cached.stat().st_mtime_ns
+    assert main(["edit", "--db", str(copy), "--list"]) == 0 and cached.stat().st_mtime_ns == stamp
