@@ -128,3 +128,21 @@ def test_round_trip_returns_near_the_source(types_db):
     assert left["image"] <= 0.1 and away["image"] > 30
     assert max(v for b, v in left.items() if b == "highpass" or b.startswith("l0")) <= 0.6
     assert np.abs(back.albedo[skin] - m.albedo[skin]).mean() < 0.015
+
+
+def test_a_region_edit_changes_only_that_region(types_db):
+    root, r = types_db
+    tv = r.traits
+    m = open_database(root).read_face("tII-0")
+    reg = face_regions_of(m)
+    beard = reg.mask("beard")
+    res = edit_face(m, tv, EditRequest(traits={"types-V-VI": 1.0}, region="beard", seed=5))
+    e = res.model
+    outside = ~beard
+    np.testing.assert_array_equal(e.albedo[outside], m.albedo[outside])
+    np.testing.assert_array_equal(e.coeffs[outside], m.coeffs[outside])
+    np.testing.assert_array_equal(e.translucency[outside], m.translucency[outside])
+    assert np.mean(e.albedo[beard]) < 0.8 * np.mean(m.albedo[beard])
+    d = res.report["histogram_distance"]
+    assert d["after"][0] <= 0.05 * d["before"][0]  # the region's image histogram reaches its target
+    assert res.report["region_texels"] == int(beard.sum()) > 100
