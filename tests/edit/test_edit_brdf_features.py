@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceskin.analysis.trait_vectors import _nmf_project  # noqa: F401  (test-only access to the projection)
+from faceskin.analysis.trait_vectors import nmf_coefficients
 from faceskin.edit.apply import EditRequest, edit_face
 from faceskin.edit.features import FeatureSpec, add_features, parse_features
 from faceskin.edit.regions import face_landmarks, face_regions_of
@@ -23,9 +23,10 @@ def test_brdf_edit_moves_mean_nmf_coefficients_towards_the_condition(a_db, trait
     m = open_database(root).read_face("a-normal")
     res = edit_face(m, tv, EditRequest(traits={trait: 1.0}, albedo=False))
     skin = face_regions_of(m).skin
-    w0 = _nmf_project(m.coeffs[skin].astype(np.float64), tv.nmf_components).mean(axis=0)
-    w1 = _nmf_project(res.model.coeffs[skin].astype(np.float64), tv.nmf_components).mean(axis=0)
+    w0 = nmf_coefficients(tv, m.coeffs[skin]).mean(axis=0)
+    w1 = nmf_coefficients(tv, res.model.coeffs[skin]).mean(axis=0)
     goal = tv.nmf_face_means[tv.face_ids.index(f"a-{trait}")]
+    # the share of the way to the condition's face along the line to it (measured 0.78 / 0.77 / 0.83)
     share = np.dot(w1 - w0, goal - w0) / np.dot(goal - w0, goal - w0)
     assert share >= 0.5, share
     e = res.model

@@ -68,7 +68,7 @@ from faceskin.io.atomic import atomic_file
 
 __all__ = ["HIST_REGIONS", "MAX_PCA_COMPONENTS", "TRAITS_FORMAT", "TraitVectors", "check_trait_weights",
            "compute_trait_vectors", "delta_coefficients", "delta_histogram", "delta_quantiles",
-           "histogram_quantiles", "histogram_scores",
+           "histogram_quantiles", "nmf_coefficients", "histogram_scores",
            "read_trait_vectors", "sigma_tr_ratio", "trait_membership", "write_trait_vectors"]
 
 HIST_REGIONS = ("skin", "beard", "no_beard")
@@ -264,6 +264,12 @@ def compute_trait_vectors(face_ids, labels, *, histograms: dict, coeff_samples, 
                         sigma_vectors=np.nan_to_num(sig_v), sigma_log_vectors=np.stack(logs),
                         edges=np.asarray(edges, dtype=np.float64), color_space=color_space,
                         band_names=list(band_names), meta=dict(meta or {}, n_nmf=int(comps.shape[0])))
+
+
+def nmf_coefficients(tv: TraitVectors, coefficients) -> np.ndarray:
+    """Full-basis coefficient vectors ``(N, K)`` projected onto the database's NMF basis, ``(N, k)`` (non-negative)."""
+    X = np.asarray(coefficients, dtype=np.float64).reshape(-1, tv.nmf_components.shape[1])
+    return _nmf_project(np.maximum(X, 0.0), tv.nmf_components)
 
 
 def check_trait_weights(weights: dict, names) -> dict:
