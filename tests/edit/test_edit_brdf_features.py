@@ -66,17 +66,26 @@ def test_energy_projection_caps_and_leaves_the_rest(a_db):
 
 
 def test_translucency_by_trait_and_scale_stays_positive(a_db):
-    root, r = a_db
-    m = open_database(root).read_face("a-normal")
-    res = edit_face(m, r.traits, EditRequest(traits={"hot": 1.0}, albedo=False, brdf=False,
-                                             translucency_scale=(2.0, 1.0, 0.5)))
-    t0, t1 = m.translucency, res.model.translucency
-    skin = face_regions_of(m).skin
-    assert (t1 > 0).all()
-    ratio = (t1[skin] / t0[skin]).mean(axis=0)
     from faceskin.analysis.trait_vectors import sigma_tr_ratio
 
-    np.testing.assert_allclose(ratio, np.array([2.0, 1.0, 0.5]) / sigma_tr_ratio(r.traits, {"hot": 1.0}), rtol=1e-4)  # float32 maps
+    root, r = a_db
+    tv = r.traits
+    m = open_database(root).read_face("a-normal")
+    res = edit_face(m, tv, EditRequest(traits={"hot": 1.0}, albedo=False, brdf=False,
+                                       translucency_scale=(2.0, 1.0, 0.5)))
+    t0, t1 = m.translucency, res.model.translucency
+    reg = face_regions_of(m)
+    assert (t1 > 0).all()
+    ratio = t1 / t0
+    scale = np.array([2.0, 1.0, 0.5])
+    # deep in a Table 2 region: that region's own trait difference; away from them: the whole skin's
+    fore = reg.skin & (reg.weights["forehead"] > 0.9)
+    other = reg.skin & (reg.weights["cheeks"] + reg.weights["forehead"] + reg.weights["neck"] < 0.01)
+    assert fore.sum() > 20 and other.sum() > 20
+    want = scale / sigma_tr_ratio(tv, {"hot": 1.0}, "forehead")
+    assert np.abs(want - scale / sigma_tr_ratio(tv, {"hot": 1.0}, "skin")).max() > 0.05  # the regions differ here
+    np.testing.assert_allclose(ratio[fore].mean(0), want, rtol=0.015)
+    np.testing.assert_allclose(ratio[other].mean(0), scale / sigma_tr_ratio(tv, {"hot": 1.0}, "skin"), rtol=1e-4)
 
 
 def test_features_change_albedo_normals_and_oil_only_where_drawn(a_db):

@@ -24,5 +24,5 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'pyramid': ('CachedSteerablePyramid', 'cached_pyramid', 'supports'),
     'regions': ('BEARD_THRESHOLD', 'EDIT_REGIONS', 'FaceRegions', 'face_landmarks', 'face_region_weights',
                 'face_regions_of'),
-    'translucency': ('edit_translucency',),
+    'translucency': ('TABLE2_WEIGHTS', 'edit_translucency'),
 })

@@ -105,7 +105,8 @@ def edit_face(model: SkinModel, tv: TraitVectors | None, request: EditRequest) -
         report["energy_capped_texels"] = n_capped
     if (weights and request.translucency) or request.translucency_scale is not None:
         transl = edit_translucency(model.translucency, tv=tv, weights=weights if request.translucency else None,
-                                   scale=request.translucency_scale, region_weight=mask.astype(np.float64))
+                                   scale=request.translucency_scale, region_weight=mask.astype(np.float64),
+                                   face_weights=regions.weights)
     normal = model.normal
     if not request.features.empty:
         maps, counts = add_features(dataclasses.replace(model, albedo=albedo), request.features,
