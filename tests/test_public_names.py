@@ -11,7 +11,7 @@ import pytest
 import faceskin
 
 SRC = pathlib.Path(faceskin.__file__).parent
-PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "experiments", "export", "viewer"]
+PACKAGES = ["model", "io", "fit", "render", "synth", "analysis", "edit", "experiments", "export", "viewer"]
 # ARCHITECTURE.md's table (with the deviations the README lists): what each package may import
 MAY_IMPORT = {
     "model": set(),
@@ -22,7 +22,7 @@ MAY_IMPORT = {
     "synth": {"model", "geometry", "rig", "render", "io"},
     "fit": {"model", "geometry", "rig", "io"},
     "analysis": {"model", "io", "geometry"},
-    "edit": {"model", "analysis", "io", "geometry"},
+    "edit": {"model", "analysis", "io", "geometry", "synth"},  # synth: the feature splats and the region masks
     "export": {"model", "io", "geometry"},
     "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
     # the viewer's assets need the renderer's sum-of-Gaussians table and stretch map, and the dome's lights
