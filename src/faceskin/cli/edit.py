@@ -56,6 +56,8 @@ def edit(
                                                                          "(1/sigma_tr) per channel."),
     seed: int = typer.Option(0, "--seed", help="Seed of the matching noise and the features."),
     list_traits: bool = typer.Option(False, "--list", help="Print the database's trait labels and exit."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it is an existing model bundle (never "
+                                                                "anything else)."),
 ) -> None:
     """Move a face's albedo (histogram matching), surface BRDF and translucency towards traits of a database,
     and add moles, freckles or beard follicles."""
@@ -71,8 +73,10 @@ def edit(
     from faceskin.edit.apply import EditRequest, edit_face
     from faceskin.edit.features import FeatureSpec, parse_features
     from faceskin.edit.regions import EDIT_REGIONS
-    from faceskin.io.model_bundle import read_model, write_model
+    from faceskin.cli.outputs import check_output
+    from faceskin.io.model_bundle import MODEL_MANIFEST, read_model, write_model
 
+    check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(model_path, db))
     if region not in EDIT_REGIONS:
         raise InputError(f"unknown --region {region!r}; regions: {', '.join(EDIT_REGIONS)}")
     weights = _weights(trait, tv.names)
@@ -88,7 +92,7 @@ def edit(
     model = read_model(model_path)
     result = edit_face(model, tv, EditRequest(traits=weights, region=region, features=features,
                                               translucency_scale=scale, seed=seed))
-    write_model(out, result.model)
+    write_model(out, result.model, overwrite=overwrite)
     rep = result.report
     msg = f"wrote {out}: region {region}, {rep['region_texels']} texels"
     if "histogram_distance" in rep:

@@ -18,12 +18,15 @@ import html
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from faceskin.analysis.albedo_stats import fitzpatrick_group
 from faceskin.analysis.report import write_analysis
 from faceskin.experiments.faces import FaceBuildOptions, build_faces
 from faceskin.experiments.population import dataset_specs
+from faceskin.experiments.edit_figure import edit_progression_figure
 from faceskin.experiments.population_analysis import AnalysisOptions, analyze_database
+from faceskin.io.database import open_database
 
-__all__ = ["PopulationDemo", "population_section"]
+__all__ = ["PopulationDemo", "population_section", "progression_traits"]
 
 
 @dataclass(frozen=True)
@@ -38,11 +41,12 @@ class PopulationDemo:
     n_cameras: int = 8
     fit_size: int = 128
     points_per_face: int = 1000
+    figure19_size: int = 256
 
     @classmethod
     def quick(cls) -> PopulationDemo:
         return cls(n_faces=3, subject_size=128, image_size=96, n_lights=24, n_cameras=6, fit_size=96,
-                   points_per_face=500)
+                   points_per_face=500, figure19_size=128)
 
 
 def population_section(out: Path, cfg: PopulationDemo, *, seed: int = 0, progress: bool = True) -> str:
@@ -59,7 +63,26 @@ def population_section(out: Path, cfg: PopulationDemo, *, seed: int = 0, progres
     fitted = analyze_database(fitted_db, opts)
     truth = analyze_database(truth_db, opts)
     doc = write_analysis(out / "analysis", fitted, truth)
-    return _html(out, doc, specs, cfg)
+    html_text = _html(out, doc, specs, cfg)
+    if fitted.traits is not None:
+        names = progression_traits(fitted.traits.names, specs[0].traits)
+        if names:
+            source = open_database(fitted_db).read_face(specs[0].face_id)
+            edit_progression_figure(source, fitted.traits, names, out / "figure19.png", size=cfg.figure19_size,
+                                    seed=seed)
+            html_text += (f"<p>Figure 19: {html.escape(specs[0].face_id)} edited towards "
+                          f"{html.escape(', '.join(names))} at 0, 1/3, 2/3 and 1 (the trait vectors of the fitted "
+                          "database; albedo by histogram matching, surface BRDF, translucency), one light.</p>"
+                          '<figure><img src="figure19.png" width="880"></figure>')
+    return html_text
+
+
+def progression_traits(names, source) -> list[str]:
+    """Two traits to edit the demo's first face towards: another Fitzpatrick group, and makeup (or a condition)."""
+    own = f"types-{fitzpatrick_group(source.fitzpatrick)}"
+    groups = [n for n in names if n.startswith("types-") and n != own]
+    conditions = [n for n in ("makeup", "lotion", "sweat", "powder") if n in names and n != source.condition]
+    return (groups[-1:] + conditions[:1])[:2]
 
 
 def _html(out: Path, doc: dict, specs, cfg: PopulationDemo) -> str:
