@@ -72,12 +72,18 @@ def test_sigint_to_a_running_command_exits_130(tmp_path):
     """A real Ctrl-C (SIGINT) to ``faceskin synth subject`` while it works: status 130, one line, no bundle."""
     out = tmp_path / "subj"
     proc = subprocess.Popen(
-        [sys.executable, "-c", "from faceskin.cli.main import run; run()", "synth", "subject", str(out), "--size", "16"],
+        [sys.executable, "-c", "from faceskin.cli.main import run; run()", "synth", "subject", str(out), "--size", "16",
+         "--shape", "procedural"],  # the procedural face's marching cubes and SLIM: ~20 s (an ICT face: ~3 s)
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": SRC})
-    time.sleep(6.0)  # past the imports (about 1.5 s), inside make_subject (about 20 s)
-    assert proc.poll() is None, "synth finished before the interrupt: make the work longer"
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    try:
+        time.sleep(6.0)  # past the imports (about 1.5 s), inside make_subject
+        assert proc.poll() is None, "synth finished before the interrupt: make the work longer"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()  # close the pipes whatever happened
     assert proc.returncode == 130, err
     assert "interrupted" in _one_line(err)
     assert not os.path.lexists(out) and not [p for p in os.listdir(tmp_path) if is_temp_name(p)]

@@ -115,7 +115,8 @@ def test_traits_validation_and_groups():
     assert Traits(31, "Female", 5).skin_type == "V"
     assert Traits(31, "female", "Asian Subcontinental").group == "asian-subcontinental"
     assert Traits.from_dict(Traits(20, "male", "IV", "lotion").to_dict()) == Traits(20, "male", "IV", "lotion")
-    for bad, match in (({"age": 80}, "age"), ({"gender": "x"}, "gender"), ({"skin_type": "VII"}, "skin_type"),
+    assert Traits(80).age == 80  # the inclusive dataset reaches 80
+    for bad, match in (({"age": 81}, "age"), ({"age": 12}, "age"), ({"gender": "x"}, "gender"), ({"skin_type": "VII"}, "skin_type"),
                        ({"condition": "wet"}, "condition"), ({"age": 30.5}, "age")):
         with pytest.raises(InputError, match=match):
             Traits(**{**Traits().to_dict(), **bad})

@@ -120,6 +120,9 @@ class RenderOptions:
         more than ``adaptive_threshold``): silhouettes and hard shadow edges box filtered without
         stair steps (None: one pass)
     adaptive_threshold : the relative radiance step that marks an edge pixel
+    sharp_sigma_texels : the "texture" mode evaluates the profile's Gaussians narrower than this many
+        irradiance texels at the camera samples (:data:`SHARP_SIGMA_TEXELS`, the default); 0 blurs
+        every Gaussian on the texture (d'Eon & Luebke's plain scheme, what the web viewer implements)
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
     weighting : the directional weighting instead of the model's (None: the model's).
@@ -142,6 +145,7 @@ class RenderOptions:
     diffusion_coarse_sigma: float | None = COARSE_SIGMA_TEXELS
     adaptive_spp: int | None = None
     adaptive_threshold: float = 0.05
+    sharp_sigma_texels: float = SHARP_SIGMA_TEXELS
     profile: str | None = None
     weighting: str | None = None
 
@@ -538,7 +542,7 @@ class Renderer:
             # Gaussians narrower than SHARP_SIGMA_TEXELS texels (along the texel's longer side) are evaluated
             # at the camera samples (_sharp_exitance), not on the texture
             sharp = (np.sqrt(table.variances_mm2)[None, None, :]
-                     < SHARP_SIGMA_TEXELS * stretch.max(axis=2)[..., None])  # (size, size, K)
+                     < self.options.sharp_sigma_texels * stretch.max(axis=2)[..., None])  # (size, size, K)
             sharp &= coverage[..., None] > 0
             if sharp.any():
                 sharp_w = np.where(sharp[:, :, None, :], weights, 0.0)
