@@ -45,7 +45,7 @@ from faceskin.errors import InputError
 from faceskin.geometry.uv_raster import rasterize_uv
 from faceskin.model.skin import SkinModel
 from faceskin.synth.noise import sample_surface, splat_spots
-from faceskin.synth.regions import region_masks
+from faceskin.synth.regions import is_whole_head, region_masks
 
 __all__ = ["FEATURES", "FeatureSpec", "add_features", "bump_normal_map", "parse_features"]
 
@@ -180,7 +180,8 @@ def add_features(model: SkinModel, spec: FeatureSpec, *, landmarks, albedo=None,
     n0 = np.asarray(model.normal if normal is None else normal, dtype=np.float32)
     c = np.asarray(model.coeffs if coeffs is None else coeffs, dtype=np.float32).copy()
     mesh = model.mesh
-    reg_t = region_masks(mesh.vertices[mesh.faces].mean(axis=1), landmarks)
+    reg_t = region_masks(mesh.vertices[mesh.faces].mean(axis=1), landmarks,
+                         whole_head=is_whole_head(mesh, landmarks))
     gate = np.ones(len(mesh.faces))
     if region_weight is not None:  # the region at each triangle's centroid texel
         rw = np.asarray(region_weight, dtype=np.float64)
@@ -231,5 +232,6 @@ def _texel_beard(model: SkinModel, landmarks) -> np.ndarray:
 
     tex = skin_texels(model)
     out = np.zeros(tex.chart.shape)
-    out[tex.chart] = region_masks(tex.points[tex.chart], landmarks)["beard"]
+    out[tex.chart] = region_masks(tex.points[tex.chart], landmarks,
+                                  whole_head=is_whole_head(model.mesh, landmarks))["beard"]
     return out

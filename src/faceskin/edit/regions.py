@@ -20,7 +20,7 @@ from faceskin.analysis.skin_texels import SkinTexels, skin_texels
 from faceskin.errors import InputError
 from faceskin.model.skin import SkinModel
 from faceskin.synth.face import FaceLandmarks, find_landmarks
-from faceskin.synth.regions import region_masks
+from faceskin.synth.regions import is_whole_head, region_masks
 
 __all__ = ["BEARD_THRESHOLD", "EDIT_REGIONS", "FaceRegions", "face_landmarks", "face_region_weights",
            "face_regions_of"]
@@ -39,7 +39,8 @@ def face_landmarks(model: SkinModel) -> FaceLandmarks:
 
 def face_region_weights(model: SkinModel, texels: SkinTexels) -> dict[str, np.ndarray]:
     """Region weights ``(H, W)`` of a face's texels (0 outside the charts), :data:`faceskin.synth.regions.REGIONS`."""
-    weights = region_masks(texels.points[texels.chart], face_landmarks(model))
+    lm = face_landmarks(model)
+    weights = region_masks(texels.points[texels.chart], lm, whole_head=is_whole_head(model.mesh, lm))
     out = {}
     for name, w in weights.items():
         full = np.zeros(texels.chart.shape)

@@ -26,7 +26,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'lobes': ('lobe_weights',),
     'maps': ('GroundTruthMaps', 'SurfaceParams', 'ground_truth_maps'),
     'noise': ('sample_surface', 'splat_spots', 'value_noise'),
-    'regions': ('REGIONS', 'region_masks'),
+    'regions': ('REGIONS', 'is_whole_head', 'region_masks'),
     'subject': ('ENERGY_CAP', 'SENSOR_SITES', 'SHAPES', 'ict_subdivisions', 'make_subject', 'parse_shape', 'physical_maps', 'read_color_map', 'sensor_sites'),
     'traits': ('AGE_RANGE', 'AppearanceParams', 'CONDITIONS', 'GENDERS', 'GROUPS', 'SKIN_TYPES', 'Traits', 'appearance_parameters'),
     'transport': ('ROULETTE_WEIGHT', 'TransportTally', 'simulate_beam'),

@@ -68,7 +68,7 @@ from faceskin.synth.chromophores import (
 from faceskin.synth.face import FaceLandmarks
 from faceskin.synth.lobes import lobe_weights
 from faceskin.synth.noise import sample_surface, splat_spots, value_noise
-from faceskin.synth.regions import region_masks
+from faceskin.synth.regions import is_whole_head, region_masks
 from faceskin.synth.traits import AppearanceParams, Traits, appearance_parameters
 from faceskin.synth.translucency import sample_sigma_tr, translucency_at
 
@@ -267,7 +267,8 @@ def ground_truth_maps(
     valid = np.zeros((size, size), dtype=bool)
     valid[rows, cols] = True
     pts = surf.position
-    reg = region_masks(pts, landmarks)
+    whole = is_whole_head(mesh, landmarks)
+    reg = region_masks(pts, landmarks, whole_head=whole)
     chrom = ChromophoreParams(eumelanin_ratio=app.eumelanin_ratio, oxygenation=app.oxygenation)
 
     # --- chromophores: region factors and smooth variation (3D value noise)
@@ -287,7 +288,7 @@ def ground_truth_maps(
 
     # --- local features, drawn on the surface (independent of the map size)
     cent = mesh.vertices[mesh.faces].mean(axis=1)
-    reg_t = region_masks(cent, landmarks)
+    reg_t = region_masks(cent, landmarks, whole_head=whole)
     features = {}
     # pores (per mm^2): denser on the nose and cheeks
     pore_density = 0.12 + 0.45 * reg_t["nose"] + 0.25 * reg_t["cheeks"] + 0.12 * reg_t["forehead"] \

@@ -15,13 +15,24 @@ import numpy as np
 from faceskin.errors import InputError
 from faceskin.synth.face import FaceLandmarks
 
-__all__ = ["REGIONS", "region_masks"]
+__all__ = ["REGIONS", "is_whole_head", "region_masks"]
 
 REGIONS = ("forehead", "nose", "cheeks", "lips", "chin", "eyes", "neck", "beard")
 """Names of the smooth region masks (:func:`region_masks`)."""
 
 
-def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
+def is_whole_head(mesh, landmarks: FaceLandmarks) -> bool:
+    """Whether ``mesh`` wraps round the head: it reaches more than 1.5 face heights behind the nose tip.
+
+    An ICT head (219 mm behind the tip, face height ~100 mm) does, a face
+    mask or a front scan does not; the z factors of :func:`region_masks`
+    apply to whole heads only (on a mask they would cut its own edges).
+    """
+    depth = float(landmarks.nose_tip[2] - np.asarray(mesh.vertices)[:, 2].min())
+    return depth > 1.5 * max(landmarks.face_height, 30.0)
+
+
+def region_masks(points, landmarks: FaceLandmarks, *, whole_head: bool = False) -> dict[str, np.ndarray]:
     """Smooth region weights of face points from their 3D distances to the landmarks.
 
     Lengths scale with ``k = landmarks.face_height / 98 mm`` (the eye-to-chin
@@ -29,8 +40,8 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     ``S(t) = 1 / (1 + exp(-t))``:
 
     ========  ==================================================================
-    forehead  ``S((y - y_eye - 14k) / 4k) exp(-(x - x_mid)^2 / (2 (45k)^2)) S((z - z_eye + 30k) / 6k)``
-              (the last factor keeps it to the front of a whole head)
+    forehead  ``S((y - y_eye - 14k) / 4k) exp(-(x - x_mid)^2 / (2 (45k)^2))``, on a whole
+              head (``whole_head``) times ``S((z - z_eye + 30k) / 6k)`` (its front only)
     nose      ``g(d_seg, 11k)``, ``d_seg`` the 3D distance to the segment from the
               nose tip to the nasion estimate ``(x_mid, y_eye - 4k, z_tip - 22k)``
     cheeks    ``max_side g(|p - cheek|, 24k)``
@@ -42,7 +53,8 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     beard     ``S((y_top(x) - y) / 4k) S((y - y_menton + 45k) / 4k) (1 - lips) (1 - nose)``
               with ``dx = |x - x_mid|``, ``y_top = y_tip - 14k - 20k clip((dx - 18k) / 14k, 0, 1)
               + 1.2 max(dx - 50k, 0)`` (moustache, down to the mouth on the cheeks, up
-              the sideburns), times ``S((z - z_mouth + 60k) / 6k)`` (in front of the ears); the
+              the sideburns), on a whole head times ``S((z - z_mouth + 60k) / 6k)`` (in front
+              of the ears); the
               beard *geometry* -- the traits decide whether it grows
     ========  ==================================================================
 
@@ -74,7 +86,8 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     eye_z = 0.5 * (lm.eye_left[2] + lm.eye_right[2])
     mouth_z = 0.5 * (lm.mouth_left[2] + lm.mouth_right[2])
     forehead = sig((y - eye_y - 14.0 * k) / (4.0 * k)) * np.exp(-((x - mid_x) ** 2) / (2.0 * (45.0 * k) ** 2))
-    forehead *= sig((z - eye_z + 30.0 * k) / (6.0 * k))  # the front of the head only (not the crown or the back)
+    if whole_head:  # the front of the head only (not the crown or the back)
+        forehead *= sig((z - eye_z + 30.0 * k) / (6.0 * k))
     tip = lm.nose_tip
     nasion = np.array([mid_x, eye_y - 4.0 * k, tip[2] - 22.0 * k])
     nose = g(_segment_distance(p, tip, nasion), 11.0 * k)
@@ -93,7 +106,8 @@ def region_masks(points, landmarks: FaceLandmarks) -> dict[str, np.ndarray]:
     y_top = (tip[1] - 14.0 * k - 20.0 * k * np.clip((dx - 18.0 * k) / (14.0 * k), 0.0, 1.0)
              + 1.2 * np.maximum(dx - 50.0 * k, 0.0))
     beard = sig((y_top - y) / (4.0 * k)) * sig((y - y_menton + 45.0 * k) / (4.0 * k)) * (1.0 - lips) * (1.0 - nose)
-    beard *= sig((z - mouth_z + 60.0 * k) / (6.0 * k))  # in front of the ears: not the nape of a whole head
+    if whole_head:  # in front of the ears: not the nape
+        beard *= sig((z - mouth_z + 60.0 * k) / (6.0 * k))
     return {"forehead": forehead, "nose": nose, "cheeks": cheeks, "lips": lips, "chin": chin,
             "eyes": eyes, "neck": neck, "beard": beard}
 
