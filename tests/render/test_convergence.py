@@ -58,19 +58,18 @@ def test_one_pass_at_spp_4_misses_the_block_bound_that_the_adaptive_pass_meets(s
     assert err.worst_block > 0.03, err
 
 
-def test_texture_path_draws_shadow_edges_finer_than_its_irradiance_texels(scene, monkeypatch):
+def test_texture_path_draws_shadow_edges_finer_than_its_irradiance_texels(scene):
     """Irradiance texels (64^2: ~2 px) coarser than the pixels: the sharp Gaussians at the samples keep the bound.
 
     Measured: 2.18 % / 4.29 % with the sharp split, 4.80 % / 13.7 % without (every Gaussian on the texture).
     """
-    import faceskin.render.renderer as renderer
+    from dataclasses import replace
 
     model, cam, lights = scene
     opts = RenderOptions(subsurface="texture", spp=4, adaptive_spp=16, irradiance_size=64)
     err, _, _ = convergence_case(model, cam, lights, opts)
     assert err.global_rmse <= 0.044 and err.worst_block <= 0.086, err
-    monkeypatch.setattr(renderer, "SHARP_SIGMA_TEXELS", 0.0)
-    err, _, _ = convergence_case(model, cam, lights, opts)
+    err, _, _ = convergence_case(model, cam, lights, replace(opts, sharp_sigma_texels=0.0))
     assert err.worst_block > 0.086, err
 
 
