@@ -74,7 +74,10 @@ def test_sigint_to_a_running_command_exits_130(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-c", "from faceskin.cli.main import run; run()", "synth", "subject", str(out), "--size", "16",
          "--shape", "procedural"],  # the procedural face's marching cubes and SLIM: ~20 s (an ICT face: ~3 s)
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": SRC})
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": SRC},
+        # a job started in the background (CI, `make test &`) inherits SIGINT ignored, and Python then keeps it
+        # ignored: give the child the default disposition, as a terminal's Ctrl-C would find it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         time.sleep(6.0)  # past the imports (about 1.5 s), inside make_subject
         assert proc.poll() is None, "synth finished before the interrupt: make the work longer"

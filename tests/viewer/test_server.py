@@ -72,7 +72,10 @@ def test_view_serves_a_bundle_until_interrupted(small_bundle):
         port = s.getsockname()[1]
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from faceskin.cli.main import main; "
                              f"sys.exit(main(['view', {str(small_bundle)!r}, '--no-browser', '--port', '{port}']))"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # a job started in the background inherits SIGINT ignored, and Python then keeps it
+                            # ignored: give the child the default, as a terminal's Ctrl-C would find it
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.time() + 240
         status = None
