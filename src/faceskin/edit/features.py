@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.geometry.uv_raster import rasterize_uv
+from faceskin.geometry.uv_raster import rasterize_uv, uv_jacobians
 from faceskin.model.skin import SkinModel
 from faceskin.synth.noise import sample_surface, splat_spots
 from faceskin.synth.regions import is_whole_head, region_masks
@@ -110,18 +110,7 @@ def _tangents(model: SkinModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``T_u``, ``T_v`` (H, W, 3), mm per texel, and the chart mask, from the mesh's uv Jacobians."""
     mesh, size = model.mesh, model.size
     face, _, _ = rasterize_uv(mesh, size)
-    tri = mesh.vertices[mesh.faces]
-    t_uv = mesh.uvs[mesh.faces]
-    e = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]], axis=2)  # (F, 3, 2)
-    duv = np.stack([t_uv[:, 1] - t_uv[:, 0], t_uv[:, 2] - t_uv[:, 0]], axis=2)  # (F, 2, 2)
-    det = duv[:, 0, 0] * duv[:, 1, 1] - duv[:, 0, 1] * duv[:, 1, 0]
-    ok = np.abs(det) > 1e-18
-    inv = np.zeros_like(duv)
-    inv[ok, 0, 0] = duv[ok, 1, 1] / det[ok]
-    inv[ok, 1, 1] = duv[ok, 0, 0] / det[ok]
-    inv[ok, 0, 1] = -duv[ok, 0, 1] / det[ok]
-    inv[ok, 1, 0] = -duv[ok, 1, 0] / det[ok]
-    jac = np.einsum("fij,fjk->fik", e, inv) / size  # mm per texel along u (columns) and v (rows)
+    jac, ok = uv_jacobians(mesh, size)  # mm per texel along u (columns) and v (rows)
     chart = face >= 0
     tu = np.zeros((size, size, 3))
     tv = np.zeros((size, size, 3))

@@ -35,7 +35,30 @@ from faceskin.errors import InputError
 from faceskin.geometry.topology import check_mesh
 from faceskin.model.mesh import TriMesh
 
-__all__ = ["check_texture_size", "rasterize_uv"]
+__all__ = ["check_texture_size", "rasterize_uv", "uv_jacobians"]
+
+
+def uv_jacobians(mesh: TriMesh, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle's Jacobian ``dP/d(u, v)`` of its uv-to-surface map, in mm per texel of a ``size`` map.
+
+    ``J = E D^-1`` with ``E = [P1 - P0, P2 - P0]`` (3, 2) and ``D = [t1 - t0,
+    t2 - t0]`` (2, 2) the uv edges, divided by ``size``: column 0 is ``T_u``,
+    column 1 ``T_v``. Returns ``(jac (F, 3, 2), ok (F,))``; a triangle whose uv
+    area is (numerically) zero, ``|det D| <= 1e-18``, has ``ok`` False and a
+    zero Jacobian.
+    """
+    tri = mesh.vertices[mesh.faces]
+    t_uv = mesh.uvs[mesh.faces]
+    e = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]], axis=2)  # (F, 3, 2)
+    duv = np.stack([t_uv[:, 1] - t_uv[:, 0], t_uv[:, 2] - t_uv[:, 0]], axis=2)  # (F, 2, 2)
+    det = duv[:, 0, 0] * duv[:, 1, 1] - duv[:, 0, 1] * duv[:, 1, 0]
+    ok = np.abs(det) > 1e-18
+    inv = np.zeros_like(duv)
+    inv[ok, 0, 0] = duv[ok, 1, 1] / det[ok]
+    inv[ok, 1, 1] = duv[ok, 0, 0] / det[ok]
+    inv[ok, 0, 1] = -duv[ok, 0, 1] / det[ok]
+    inv[ok, 1, 0] = -duv[ok, 1, 0] / det[ok]
+    return np.einsum("fij,fjk->fik", e, inv) / size, ok
 
 
 def check_texture_size(size) -> int:

@@ -53,6 +53,7 @@ from faceskin.errors import InputError
 from faceskin.geometry.pushpull import fill_holes
 from faceskin.geometry.surfels import surfels_from_texture
 from faceskin.geometry.topology import check_mesh
+from faceskin.geometry.uv_raster import uv_jacobians
 from faceskin.model.brdf import BRDFBasis
 from faceskin.model.checks import finite
 from faceskin.model.color import srgb_decode
@@ -468,18 +469,7 @@ def _bump_normals(mesh: TriMesh, surf, rows: np.ndarray, cols: np.ndarray, heigh
     Jacobian columns of each triangle's uv-to-surface map, ``h_u``, ``h_v``
     central differences of the (hole-filled) height image (mm per texel).
     """
-    tri = mesh.vertices[mesh.faces]
-    t_uv = mesh.uvs[mesh.faces]
-    e = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]], axis=2)  # (F, 3, 2)
-    duv = np.stack([t_uv[:, 1] - t_uv[:, 0], t_uv[:, 2] - t_uv[:, 0]], axis=2)  # (F, 2, 2)
-    det = duv[:, 0, 0] * duv[:, 1, 1] - duv[:, 0, 1] * duv[:, 1, 0]
-    ok = np.abs(det) > 1e-18
-    inv = np.zeros_like(duv)
-    inv[ok, 0, 0] = duv[ok, 1, 1] / det[ok]
-    inv[ok, 1, 1] = duv[ok, 0, 0] / det[ok]
-    inv[ok, 0, 1] = -duv[ok, 0, 1] / det[ok]
-    inv[ok, 1, 0] = -duv[ok, 1, 0] / det[ok]
-    jac = np.einsum("fij,fjk->fik", e, inv) / size  # (F, 3, 2): mm per texel along u, v
+    jac, ok = uv_jacobians(mesh, size)  # (F, 3, 2): mm per texel along u, v
     tu = jac[surf.face, :, 0]
     tv = jac[surf.face, :, 1]
     hp = np.pad(height, 1, mode="edge")
