@@ -136,20 +136,25 @@ def test_value_mutations_of_the_manifests_end_cleanly(files, tmp_path, name, rea
         _must_be_clean(read, tmp_path / name, json.dumps(e).encode())
 
 
-def test_value_mutations_of_model_json_end_cleanly(tmp_path):
-    """model.json of a tiny bundle: each mutated manifest is read by read_model (maps and basis unchanged)."""
-    from faceskin.io.model_bundle import read_model, write_model
+
+def _tiny_model(rng):
+    """A 4^2 SkinModel on two random triangles, one constant basis BRDF (the readers' checks pass)."""
     from faceskin.model.brdf import BRDFBasis
     from faceskin.model.mesh import TriMesh
     from faceskin.model.skin import SkinModel
 
-    rng = np.random.default_rng(2)
     n = np.zeros((4, 4, 3), np.float32)
     n[..., 2] = 1.0
-    model = SkinModel(TriMesh(rng.random((5, 3)), [[0, 1, 2], [2, 3, 4]], rng.random((5, 2))),
-                      np.full((4, 4, 3), 0.3, np.float32), np.ones((4, 4, 3), np.float32), n,
-                      np.full((4, 4, 1), 0.5, np.float32),
-                      BRDFBasis(np.full((1458000, 1), 0.1, np.float32), ("b0",), "linear"))
+    return SkinModel(TriMesh(rng.random((5, 3)), [[0, 1, 2], [2, 3, 4]], rng.random((5, 2))),
+                     np.full((4, 4, 3), 0.3, np.float32), np.ones((4, 4, 3), np.float32), n,
+                     np.full((4, 4, 1), 0.5, np.float32),
+                     BRDFBasis(np.full((1458000, 1), 0.1, np.float32), ("b0",), "linear"))
+
+def test_value_mutations_of_model_json_end_cleanly(tmp_path):
+    """model.json of a tiny bundle: each mutated manifest is read by read_model (maps and basis unchanged)."""
+    from faceskin.io.model_bundle import read_model, write_model
+
+    model = _tiny_model(np.random.default_rng(2))
     bundle = tmp_path / "m"
     write_model(bundle, model)
     d = json.loads((bundle / "model.json").read_text())
@@ -183,17 +188,8 @@ def test_merl_mutations_end_cleanly(tmp_path):
 def test_database_json_mutations_end_cleanly(tmp_path):
     """database.json of a one-face database: byte and value mutations, read by open_database."""
     from faceskin.io.database import open_database
-    from faceskin.model.brdf import BRDFBasis
-    from faceskin.model.mesh import TriMesh
-    from faceskin.model.skin import SkinModel
 
-    rng = np.random.default_rng(4)
-    n = np.zeros((4, 4, 3), np.float32)
-    n[..., 2] = 1.0
-    model = SkinModel(TriMesh(rng.random((5, 3)), [[0, 1, 2], [2, 3, 4]], rng.random((5, 2))),
-                      np.full((4, 4, 3), 0.3, np.float32), np.ones((4, 4, 3), np.float32), n,
-                      np.full((4, 4, 1), 0.5, np.float32),
-                      BRDFBasis(np.full((1458000, 1), 0.1, np.float32), ("b0",), "linear"))
+    model = _tiny_model(np.random.default_rng(4))
     db = open_database(tmp_path / "db", create=True)
     db.add_face("F001", model, traits={"age": 31}, via="ground-truth")
     manifest = tmp_path / "db" / "database.json"
