@@ -276,8 +276,12 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
     by_id = {s.face_id: s for s in specs}
     out = []
     if scheduler is None:  # here, face after face: each face's own bars (capture, fit), a line per face
-        results = ((s, _announce(s, i, len(specs), progress) or build_face(s, root, opts, progress=progress))
-                   for i, s in enumerate(specs))
+        def here():
+            for i, s in enumerate(specs):
+                _announce(s, i, len(specs), progress)
+                yield s, build_face(s, root, opts, progress=progress)
+
+        results = here()
     else:
         results = map_tiles(_build_task, specs, str(root), opts, scheduler=scheduler, progress=progress,
                             label="faces", total=len(specs))
