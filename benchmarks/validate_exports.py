@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -75,11 +76,13 @@ def main(argv=None) -> int:
     p.add_argument("--size", type=int, default=128, help="image size")
     p.add_argument("--maps", type=int, default=64, help="subject map size")
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (faceskin, Mitsuba)")
-    p.add_argument("--blender-samples", type=int, default=256)
+    p.add_argument("--blender-samples", type=int, default=1024)
     p.add_argument("--irradiance-size", type=int, default=256,
                    help="faceskin's irradiance surfel texture (the maps' 64^2 makes the dipole blocky)")
     p.add_argument("--blender-python", default=None, help="a Python that imports bpy")
     args = p.parse_args(argv)
+    if args.blender_python and os.sep in args.blender_python:  # the renders run in the scene's folder
+        args.blender_python = str(Path(args.blender_python).absolute())
 
     from faceskin.export.formats import FORMATS, export_model
     from faceskin.export.maps import derive_maps
@@ -116,6 +119,7 @@ def main(argv=None) -> int:
     components = {"full": ref.radiance, "surface": ref.surface, "subsurface": ref.subsurface, "brdf": ref.brdf}
     for k, v in components.items():
         write_rgb(out / f"faceskin_{k}.exr", v)
+    np.savez_compressed(out / "skin_pixels.npz", mask=mask, interior=interior)
 
     exports = {f: export_model(model, out / f"export_{f}", f, camera=cam, lights=lights, maps=maps, spp=args.spp)
                for f in FORMATS}

@@ -87,8 +87,14 @@ def test_blender_script_parses(exports, subject):
     assert "RANDOM_WALK_SKIN" in text and "Non-Color" in text
     cfg = json.loads(text.split('CONFIG = json.loads(r"""')[1].split('""")')[0])
     assert cfg["material"]["eta"] == pytest.approx(subject.eta)
-    for key in ("base_color", "mfp", "roughness", "specular_scale", "normal"):
+    for key in ("base_color", "translucency", "roughness", "specular_scale", "normal"):
         assert (exports["blender"].parent / cfg["material"][key]).is_file()
+    # Random Walk (Skin) takes the diffusion length 1/sigma_tr as its radius (the model's map, bit for bit)
+    from faceskin.io.exr import read_rgb
+
+    radius = read_rgb(exports["blender"].parent / cfg["material"]["translucency"])
+    assert np.array_equal(radius, np.asarray(subject.translucency, np.float32))
+    assert cfg["material"]["light_transmission"] == pytest.approx(1.0 - ((subject.eta - 1) / (subject.eta + 1)) ** 2)
     d = np.load(exports["blender"].parent / "mesh_blender.npz")
     assert d["vertices"].shape == subject.mesh.vertices.shape and d["uvs"].shape == subject.mesh.uvs.shape
     world = np.array(cfg["view"]["matrix_world"])

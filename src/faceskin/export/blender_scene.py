@@ -6,26 +6,48 @@ The script builds (Blender 4.x names, with 3.x fallbacks):
   turned to Blender's +z-up one, ``(x, y, z) -> (x, -z, y)``; uvs with
   ``1 - v``: Blender's are v-up), smooth shaded;
 * one Principled BSDF: ``subsurface_method = 'RANDOM_WALK_SKIN'``
-  ("Random Walk (Skin)"), ``Subsurface Weight`` 1,
-  ``Base Color`` = Rd (``textures/base_color.png``, sRGB) times
-  ``Ft(eta, 1) (1 - F_dr,ext)`` (:func:`faceskin.export.maps.diffuse_albedo_factor`):
-  Cycles' random walk inverts the albedo it is given to the single-scattering
-  albedo so that the total diffuse reflectance is that albedo, and the
-  model's BRDF approximation reflects ``Rd`` times this factor at normal
-  incidence (the Fresnel transmission in and out);
-  ``Subsurface Radius`` = ``1/sigma_t'`` per channel (``textures/mfp.exr``,
-  Non-Color; Cycles sets ``sigma_t = 1 / radius``) with
-  ``Subsurface Scale`` = 0.001 (mm -> m); ``Subsurface IOR`` = ``IOR`` = eta;
-  ``Roughness`` = ``sqrt(alpha)`` of the GGX fit (``textures/roughness.exr``,
-  Non-Color); ``Specular IOR Level`` = ``s / 2`` (0.5 leaves the dielectric
-  ``F0`` of the IOR unchanged, the level scales it linearly: the fitted
-  scale ``s``); ``Normal`` from the tangent-space map
-  (``textures/normal.png``, Non-Color) through a Normal Map node;
+  ("Random Walk (Skin)"), ``Subsurface Weight`` 1. What Blender 4.5's Cycles
+  does with it (its kernel source ships in the ``bpy`` wheel,
+  ``cycles/source/kernel``: ``svm/closure.h``, ``closure/bssrdf.h``,
+  ``integrator/subsurface*.h``) sets each input:
+
+  - ``Subsurface Radius`` = the model's ``1/sigma_tr`` per channel
+    (``textures/translucency.exr``, Non-Color), ``Subsurface Scale`` 0.001
+    (mm -> m). The Skin method turns the radius ``r`` into the walk's
+    ``1/sigma_t' = r sqrt(3 (1 - alpha'))`` with ``alpha'`` from inverting
+    Jensen's dipole ``Rd(alpha')`` at the Base Color and the Subsurface IOR
+    (``bssrdf_setup_radius``), so that ``sigma_tr = sqrt(3 (1 - alpha'))
+    sigma_t' = 1/r``: the radius is the diffusion length, the model's
+    translucency map, not ``1/sigma_t'`` (which made the walk's profile
+    ``sqrt(3 (1 - alpha'))`` times too narrow);
+  - ``Subsurface IOR`` = ``IOR`` = eta;
+  - ``Base Color`` = Rd (``textures/base_color.png``, sRGB) times
+    ``Ft(eta, n.wo)`` (Blender's Fresnel node at eta, on the normal-mapped
+    normal and the view ray: the paper's view-side transmission) times
+    ``Ft(eta, 1)`` (the light side). Cycles' walk reproduces its albedo as
+    the total diffuse reflectance (``subsurface_random_walk_remap``) and
+    leaves through a plain Lambertian at the exit point
+    (``subsurface_shader_data_setup``), so the model's light-side
+    ``Ft(eta, n.wi)`` becomes a constant: its value at normal incidence
+    (within 1 % of it up to 45 deg at eta 1.3; the cosine-weighted
+    hemispherical mean ``1 - F_dr,ext`` would be 4.5 % lower). The Skin
+    method keeps ``sigma_tr = 1/r`` whatever the albedo, so the view-dependent
+    factor scales the reflectance without changing the profile's width;
+  - ``Roughness`` = ``sqrt(alpha)`` of the GGX fit (``textures/roughness.exr``,
+    Non-Color); ``Specular IOR Level`` = ``s / 2`` (0.5 leaves the dielectric
+    ``F0`` of the IOR unchanged, the level scales it linearly: the fitted
+    scale ``s``); ``Normal`` from the tangent-space map
+    (``textures/normal.png``, Non-Color) through a Normal Map node;
 * the camera and point lights of the export (the OpenCV pinhole turned into
   a Blender camera looking down its -z with +y up, ``lens`` from ``fx`` on a
   36 mm sensor; a point light of radiant intensity ``I`` (W/sr, mm^2 scaled
   to m^2) gets ``energy = 4 pi I``, Blender's point-light power being
-  ``4 pi`` times its radiant intensity), a black world, Cycles.
+  ``4 pi`` times its radiant intensity), a black world, Cycles: direct light
+  only (diffuse, glossy and transmission bounces 0, as ``faceskin render``
+  and Mitsuba's ``direct``; the walk inside the skin is not a bounce and
+  runs up to Cycles' own 256 steps), a fixed sample count (adaptive sampling
+  off) and a one-pixel box filter (faceskin's pixels; Cycles' default width
+  is 1.5 px).
 
 Run ``blender --background --python blender_scene.py -- --render out.exr
 [--samples N]`` to render (``--component surface|subsurface`` keeps one term).
@@ -39,8 +61,9 @@ from pathlib import Path
 
 import numpy as np
 
-from faceskin.export.maps import TEXTURES, ExportMaps, diffuse_albedo_factor
+from faceskin.export.maps import TEXTURES, ExportMaps
 from faceskin.model.calibration import Camera, Light
+from faceskin.model.fresnel import fresnel_reflectance
 from faceskin.model.skin import SkinModel
 
 __all__ = ["BLENDER_SCRIPT", "blender_view", "write_blender_scene"]
@@ -134,11 +157,21 @@ def build_material(component="full"):
     base = _image(nodes, cfg["base_color"], "sRGB")
     albedo = nodes.new("ShaderNodeVectorMath")
     albedo.operation = "SCALE"
-    albedo.inputs["Scale"].default_value = cfg["albedo_factor"]
+    albedo.inputs["Scale"].default_value = cfg["light_transmission"]  # Ft(eta, 1): the light side
     links.new(base.outputs["Color"], albedo.inputs[0])
-    links.new(albedo.outputs["Vector"], _input(bsdf, "Base Color"))
+    fresnel = nodes.new("ShaderNodeFresnel")  # Fr(eta, n.wo) on the view ray
+    fresnel.inputs["IOR"].default_value = cfg["eta"]
+    view_ft = nodes.new("ShaderNodeMath")
+    view_ft.operation = "SUBTRACT"
+    view_ft.inputs[0].default_value = 1.0
+    links.new(fresnel.outputs["Fac"], view_ft.inputs[1])
+    color = nodes.new("ShaderNodeVectorMath")
+    color.operation = "SCALE"
+    links.new(albedo.outputs["Vector"], color.inputs[0])
+    links.new(view_ft.outputs["Value"], color.inputs["Scale"])
+    links.new(color.outputs["Vector"], _input(bsdf, "Base Color"))
     _input(bsdf, "Subsurface Weight", "Subsurface").default_value = 1.0
-    radius = _image(nodes, cfg["mfp"], "Non-Color")
+    radius = _image(nodes, cfg["translucency"], "Non-Color")
     links.new(radius.outputs["Color"], _input(bsdf, "Subsurface Radius"))
     _input(bsdf, "Subsurface Scale").default_value = 1e-3  # mm -> m
     _input(bsdf, "Subsurface IOR").default_value = cfg["eta"]
@@ -157,10 +190,11 @@ def build_material(component="full"):
     nmap.uv_map = "UVMap"
     links.new(normal.outputs["Color"], nmap.inputs["Color"])
     links.new(nmap.outputs["Normal"], _input(bsdf, "Normal"))
+    links.new(nmap.outputs["Normal"], fresnel.inputs["Normal"])
     if component == "surface":
         _input(bsdf, "Subsurface Weight", "Subsurface").default_value = 0.0
         _input(bsdf, "Base Color").default_value = (0.0, 0.0, 0.0, 1.0)
-        for link in list(albedo.outputs["Vector"].links):
+        for link in list(color.outputs["Vector"].links):
             links.remove(link)
     return mat
 
@@ -206,8 +240,15 @@ def build(component="full", samples=64, seed=0):
     scene.cycles.samples = int(samples)
     scene.cycles.seed = int(seed)
     scene.cycles.use_denoising = False
-    scene.cycles.pixel_filter_type = "BOX"  # as faceskin's and Mitsuba's box-filtered pixels
+    scene.cycles.use_adaptive_sampling = False  # the sample count given, everywhere
+    scene.cycles.pixel_filter_type = "BOX"  # as faceskin's and Mitsuba's box-filtered pixels,
+    scene.cycles.filter_width = 1.0  # one pixel wide (Cycles' default is 1.5)
     scene.cycles.max_bounces = 64
+    # direct light only, as faceskin render and Mitsuba's direct integrator; the random walk under
+    # the surface is no bounce (Cycles caps it at its own 256 steps)
+    scene.cycles.diffuse_bounces = 0
+    scene.cycles.glossy_bounces = 0
+    scene.cycles.transmission_bounces = 0
     scene.view_settings.view_transform = "Standard"
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
@@ -239,9 +280,10 @@ def write_blender_scene(root: str | os.PathLike, model: SkinModel, maps: ExportM
     np.savez(root / "mesh_blender.npz", vertices=model.mesh.vertices.astype(np.float32),
              faces=model.mesh.faces.astype(np.int32), uvs=model.mesh.uvs.astype(np.float32))
     config = {
-        "material": {"base_color": TEXTURES["base_color"], "mfp": TEXTURES["mfp"], "roughness": TEXTURES["roughness"],
+        "material": {"base_color": TEXTURES["base_color"], "translucency": TEXTURES["translucency"],
+                     "roughness": TEXTURES["roughness"],
                      "specular_scale": TEXTURES["specular_scale"], "normal": TEXTURES["normal"],
-                     "eta": float(model.eta), "albedo_factor": diffuse_albedo_factor(model.eta)},
+                     "eta": float(model.eta), "light_transmission": 1.0 - float(fresnel_reflectance(1.0, model.eta))},
         "view": blender_view(camera, lights),
     }
     path = root / BLENDER_SCRIPT

@@ -8,10 +8,12 @@ From the model's ``(Rd, 1/sigma_tr, eta, NMF surface BRDF, object-space normals)
   the model's total reflectance ``Rd(alpha')`` (``SubsurfaceModel.reduced_albedo_clipped``),
   then ``sigma_t' = sigma_tr / sqrt(3 (1 - alpha'))`` (ARCHITECTURE.md "The
   model"; Jensen et al. 2001, Eq. 5 with ``sigma_tr = sqrt(3 sigma_a sigma_t')``).
-  pbrt-v4's ``subsurface`` material (``mfp``) and Cycles' random walk
-  (``Subsurface Radius``, ``sigma_t = 1 / radius``) both invert their own
-  albedo relation from ``(reflectance, mfp)``, so ``(Rd, 1/sigma_t')`` is the
-  pair they take;
+  pbrt-v4's ``subsurface`` material (``mfp``) inverts its own albedo
+  relation from ``(reflectance, mfp)``, so ``(Rd, 1/sigma_t')`` is the pair
+  it takes;
+* ``translucency``: the model's own ``1/sigma_tr`` (RGB, mm), the diffusion
+  length that Cycles' Random Walk (Skin) takes as ``Subsurface Radius``
+  (:mod:`faceskin.export.blender_scene`);
 * ``alpha``, ``scale``: the per-texel GGX fit of the surface term
   (:mod:`faceskin.export.specular_fit`);
 * ``normal_tangent``: the tangent-space normal map with the vertex
@@ -51,6 +53,7 @@ TEXTURES = {
     "specular": "textures/specular.png",              # glTF KHR_materials_specular: A = s / s_max
     "albedo": "textures/albedo.exr",                  # Rd, linear float
     "mfp": "textures/mfp.exr",                        # 1/sigma_t', mm, RGB
+    "translucency": "textures/translucency.exr",      # 1/sigma_tr, mm, RGB
     "alpha": "textures/alpha.exr",                    # GGX alpha in R = G = B
     "roughness": "textures/roughness.exr",            # sqrt(alpha) in R = G = B
     "specular_scale": "textures/specular_scale.exr",  # s in R = G = B
@@ -66,6 +69,7 @@ class ExportMaps:
     ----------
     albedo : (S, S, 3) float32, Rd
     mfp : (S, S, 3) float32, reduced mean free path ``1/sigma_t'``, mm
+    translucency : (S, S, 3) float32, the model's ``1/sigma_tr``, mm
     sigma_s_prime, sigma_a : (S, S, 3) float32, mm^-1
     specular : SpecularFit
     normal_tangent : (S, S, 3) float32, unit tangent-space normals
@@ -77,6 +81,7 @@ class ExportMaps:
 
     albedo: np.ndarray
     mfp: np.ndarray
+    translucency: np.ndarray
     sigma_s_prime: np.ndarray
     sigma_a: np.ndarray
     specular: SpecularFit
@@ -127,6 +132,7 @@ def derive_maps(model: SkinModel) -> ExportMaps:
     return ExportMaps(
         albedo=rd.astype(np.float32),
         mfp=(1.0 / (s_p + s_a)).astype(np.float32),
+        translucency=np.asarray(model.translucency, np.float32),
         sigma_s_prime=s_p.astype(np.float32),
         sigma_a=s_a.astype(np.float32),
         specular=fit_specular(model),
@@ -179,6 +185,7 @@ def write_common_textures(root: str | os.PathLike, maps: ExportMaps) -> dict[str
     grey = lambda a: np.repeat(np.asarray(a, np.float32)[..., None], 3, axis=2)  # noqa: E731
     write_rgb(root / TEXTURES["albedo"], maps.albedo)
     write_rgb(root / TEXTURES["mfp"], maps.mfp)
+    write_rgb(root / TEXTURES["translucency"], maps.translucency)
     write_rgb(root / TEXTURES["alpha"], grey(maps.specular.alpha))
     write_rgb(root / TEXTURES["roughness"], grey(maps.specular.roughness))
     write_rgb(root / TEXTURES["specular_scale"], grey(maps.specular.scale))
