@@ -15,7 +15,8 @@ BPY_STAMP := $(BPY_VENV)/.setup-stamp
 # The web viewer's page (viewer/, TypeScript + three.js, pinned by viewer/package-lock.json), bundled by esbuild
 # into src/faceskin/viewer/static/ (generated, not in git). npm ci runs when the lock file changes; the build when
 # a source changes.
-VIEWER_SRC := $(wildcard viewer/src/*.ts viewer/src/chunks/*.ts) viewer/index.html viewer/bench.html viewer/tsconfig.json
+VIEWER_SRC := $(wildcard viewer/src/*.ts viewer/src/chunks/*.ts) viewer/index.html viewer/bench.html viewer/gltf.html \
+	viewer/package.json viewer/tsconfig.json
 VIEWER_DEPS := viewer/node_modules/.faceskin-npm-ci
 VIEWER_STAMP := src/faceskin/viewer/static/.build-stamp
 

@@ -3,7 +3,9 @@
 ``http.server`` in a thread. It serves two things and nothing else:
 
 * the page's own files, built from ``viewer/`` into ``faceskin/viewer/static/``
-  (``make viewer``), by name from a fixed list read at start-up;
+  (``make viewer``), by name from a fixed list read at start-up; ``/`` is the
+  ``index`` page (``index.html``: the model's own shaders; ``gltf.html``: an
+  exported .glb through three.js's GLTFLoader, :mod:`faceskin.viewer.glb`);
 * ``/assets/<name>``: the model's assets (:func:`faceskin.viewer.assets.build_assets`),
   made in memory from the bundle, so nothing outside the model's folder is read
   and nothing is written beside it.
@@ -33,10 +35,11 @@ _TYPES = {".js": "text/javascript", ".html": "text/html; charset=utf-8", ".json"
           ".bin": "application/octet-stream", ".map": "application/json"}
 
 
-def static_files(static_dir: Path = STATIC_DIR) -> dict[str, Path]:
-    """The built page's files by name; InputError when the page has not been built (``make viewer``)."""
-    if not (static_dir / "index.html").is_file() or not (static_dir / "viewer.js").is_file():
-        raise InputError(f"the viewer page is not built ({static_dir} has no index.html / viewer.js): run `make viewer`")
+def static_files(static_dir: Path = STATIC_DIR, index: str = "index.html") -> dict[str, Path]:
+    """The built page's files by name; InputError when the page ``index`` and its script have not been built (``make viewer``)."""
+    script = {"index.html": "viewer.js"}.get(index, Path(index).stem + ".js")
+    if not (static_dir / index).is_file() or not (static_dir / script).is_file():
+        raise InputError(f"the viewer page is not built ({static_dir} has no {index} / {script}): run `make viewer`")
     return {p.name: p for p in sorted(static_dir.iterdir()) if p.is_file() and not p.name.startswith(".")}
 
 
@@ -74,7 +77,7 @@ class _Handler(BaseHTTPRequestHandler):
         if name is None:
             return self._error(HTTPStatus.BAD_REQUEST, "refused path")
         if name == "/":
-            name = "/index.html"
+            name = "/" + srv.index  # type: ignore[attr-defined]
         body, ctype = None, None
         if name.startswith("/assets/"):
             body = srv.assets.files.get(name[len("/assets/"):])  # type: ignore[attr-defined]
@@ -103,15 +106,15 @@ class _Handler(BaseHTTPRequestHandler):
 class ViewerServer:
     """The page and ``assets`` served on ``http://127.0.0.1:port/`` from a daemon thread.
 
-    ``port=0`` picks a free port (:attr:`url` says which). Use as a context
-    manager, or :meth:`start` / :meth:`stop`.
+    ``port=0`` picks a free port (:attr:`url` says which); ``index`` is the
+    page served at ``/``. Use as a context manager, or :meth:`start` / :meth:`stop`.
     """
 
     def __init__(self, assets: ViewerAssets, *, port: int = 8765, static_dir: Path = STATIC_DIR,
-                 verbose: bool = False):
+                 verbose: bool = False, index: str = "index.html"):
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise InputError(f"port must be an integer in [0, 65535], got {port!r}")
-        self.static = static_files(static_dir)
+        self.static = static_files(static_dir, index)
         try:
             self.httpd = ThreadingHTTPServer((HOST, port), _Handler)
         except OSError as exc:
@@ -119,6 +122,7 @@ class ViewerServer:
         self.httpd.daemon_threads = True
         self.httpd.assets = assets  # type: ignore[attr-defined]
         self.httpd.static = self.static  # type: ignore[attr-defined]
+        self.httpd.index = index  # type: ignore[attr-defined]
         self.httpd.verbose = verbose  # type: ignore[attr-defined]
         self._thread: threading.Thread | None = None
 
