@@ -82,11 +82,28 @@ class LoadedPage:
         return iio.imread(data, extension=".png")[..., :3].astype(np.float64)
 
 
+def open_page(browser, url: str, size: int, **options) -> LoadedPage:
+    """A new ``size`` x ``size`` page at ``url``, once its ``window.faceskin.ready`` is set."""
+    loaded = LoadedPage(browser.new_page(viewport={"width": size, "height": size}, **options))
+    loaded.page.goto(url)
+    loaded.page.wait_for_function("window.faceskin && window.faceskin.ready === true", timeout=120_000)
+    return loaded
+
+
+def view_cli_error(path) -> list[str]:
+    """stderr's lines of ``faceskin view PATH --no-browser`` run in a child process, which must exit 2."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import sys; from faceskin.cli.main import main; "
+                        f"sys.exit(main(['view', {str(path)!r}, '--no-browser']))"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    return r.stderr.strip().splitlines()
+
+
 @pytest.fixture(scope="session")
 def viewer_page(server, browser):
-    page = browser.new_page(viewport={"width": 320, "height": 320}, accept_downloads=True)
-    loaded = LoadedPage(page)
-    page.goto(server.url)
-    page.wait_for_function("window.faceskin && window.faceskin.ready === true", timeout=120_000)
+    loaded = open_page(browser, server.url, 320, accept_downloads=True)
     yield loaded
-    page.close()
+    loaded.page.close()

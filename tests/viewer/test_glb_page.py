@@ -3,9 +3,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -26,15 +23,12 @@ def glb_page(glb_path, browser):
     from faceskin.viewer.glb import GLB_PAGE, glb_assets
     from faceskin.viewer.server import ViewerServer
 
-    from .conftest import LoadedPage
+    from .conftest import open_page
 
     with ViewerServer(glb_assets(glb_path), port=0, index=GLB_PAGE) as srv:
-        page = browser.new_page(viewport={"width": 256, "height": 256})
-        loaded = LoadedPage(page)
-        page.goto(srv.url)
-        page.wait_for_function("window.faceskin && window.faceskin.ready === true", timeout=120_000)
+        loaded = open_page(browser, srv.url, 256)
         yield loaded, srv
-        page.close()
+        loaded.page.close()
 
 
 def test_glb_loads_through_gltfloader_without_console_errors(glb_page, small_model):
@@ -82,13 +76,11 @@ def test_glb_page_serves_the_file_only(glb_page, glb_path):
 def test_a_bad_glb_is_one_clear_error(tmp_path, glb_path):
     from faceskin.viewer.glb import glb_assets
 
+    from .conftest import view_cli_error
+
     bad = tmp_path / "bad.glb"
     bad.write_bytes(b"glTF" + glb_path.read_bytes()[4:100])  # truncated: the header's length disagrees
     with pytest.raises(FileFormatError, match="bad.glb"):
         glb_assets(bad)
-    r = subprocess.run([sys.executable, "-c", "import sys; from faceskin.cli.main import main; "
-                        f"sys.exit(main(['view', {str(bad)!r}, '--no-browser']))"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and "bad.glb" in lines[0], r.stderr
+    lines = view_cli_error(bad)
+    assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and "bad.glb" in lines[0], lines

@@ -202,16 +202,13 @@ def cube_root_page(small_model, browser):
     from faceskin.viewer.assets import build_assets
     from faceskin.viewer.server import ViewerServer
 
-    from .conftest import LoadedPage
+    from .conftest import open_page
 
     model = dataclasses.replace(small_model, basis=small_model.basis.to_space("cube-root"))
     with ViewerServer(build_assets(model), port=0) as srv:
-        page = browser.new_page(viewport={"width": 200, "height": 200})
-        loaded = LoadedPage(page)
-        page.goto(srv.url)
-        page.wait_for_function("window.faceskin && window.faceskin.ready === true", timeout=120_000)
+        loaded = open_page(browser, srv.url, 200)
         yield model, loaded
-        page.close()
+        loaded.page.close()
 
 
 def test_cube_root_space_is_respected(cube_root_page):

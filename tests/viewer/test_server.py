@@ -55,15 +55,13 @@ def test_the_page_is_built():
 def test_view_of_a_bad_model_is_one_line(tmp_path, small_bundle):
     import shutil
 
+    from .conftest import view_cli_error
+
     bad = tmp_path / "bad"
     shutil.copytree(small_bundle, bad)
     (bad / "albedo.exr").unlink()
-    r = subprocess.run([sys.executable, "-c", "import sys; from faceskin.cli.main import main; "
-                        f"sys.exit(main(['view', {str(bad)!r}, '--no-browser']))"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and "albedo" in lines[0], r.stderr
+    lines = view_cli_error(bad)
+    assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and "albedo" in lines[0], lines
 
 
 def test_view_serves_a_bundle_until_interrupted(small_bundle):

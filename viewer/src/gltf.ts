@@ -4,6 +4,7 @@
 // camera framing the mesh, a room environment (PMREM) and two point lights. window.faceskin: the test hooks.
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { bindScreenshot } from "./screenshot";
 import { GLTFLoader } from "three/examples/jsm/loaders/GLTFLoader.js";
 import { RoomEnvironment } from "three/examples/jsm/environments/RoomEnvironment.js";
 
@@ -54,13 +55,7 @@ async function main() {
   window.addEventListener("resize", resize);
   const frame = () => renderer.render(scene, camera);
   renderer.setAnimationLoop(() => { controls.update(); frame(); });
-  document.getElementById("screenshot")!.addEventListener("click", () => {
-    frame();
-    const a = document.createElement("a");
-    a.href = canvas.toDataURL("image/png");
-    a.download = "faceskin-glb.png";
-    a.click();
-  });
+  bindScreenshot(document.getElementById("screenshot")!, canvas, () => frame(), "faceskin-glb.png");
 
   const extras = (material.userData?.faceskin ?? {}) as Record<string, any>;
   window.faceskin = {

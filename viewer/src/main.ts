@@ -2,6 +2,7 @@
 // surface / subsurface / full; a translucency slider; a screenshot button. window.faceskin: the test hooks.
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { bindScreenshot } from "./screenshot";
 import { applyPinhole } from "./camera";
 import { runChecks, CheckResult } from "./checks";
 import { loadModel, Mode, SkinRenderer } from "./skin";
@@ -67,13 +68,7 @@ async function main() {
     envDirs: envBox.checked ? sc.environment.directions : [], envIrr: envBox.checked ? sc.environment.irradiance : [] }));
   const envSurface = document.getElementById("env-surface") as HTMLInputElement;
   envSurface.addEventListener("change", () => { skin.material.uniforms.envSurface.value = envSurface.checked; });
-  document.getElementById("screenshot")!.addEventListener("click", () => {
-    frame();
-    const a = document.createElement("a");
-    a.href = canvas.toDataURL("image/png");
-    a.download = "faceskin-view.png";
-    a.click();
-  });
+  bindScreenshot(document.getElementById("screenshot")!, canvas, () => frame(), "faceskin-view.png");
 
   // hooks for the tests and the benchmark
   window.faceskin = {
