@@ -5,7 +5,8 @@ For one synthetic subject (``make_subject(Traits(), seed=0, size=MAPS, shape="ic
 the head centre), this script
 
 1. renders the model with faceskin (``Renderer``, the same options ``faceskin render`` uses: hierarchical
-   dipole for the subsurface term, trilinear table lookups) and keeps its components: ``surface``
+   dipole for the subsurface term, trilinear table lookups; irradiance surfels at IRRADIANCE^2, and once more at
+   half that to report how converged the dipole is) and keeps its components: ``surface``
    (``Fr fs E``), ``subsurface`` (the dipole), ``brdf`` (the BRDF approximation ``Ft Ft Rd / pi E``);
 2. exports the model with ``faceskin.export.formats.export_model`` (glTF, Blender, Mitsuba, pbrt) and
    validates the .glb with the Khronos validator (``tools/gltf-validate``, when node_modules is there);
@@ -22,8 +23,8 @@ pbrt-v4 has no binary here: its scene is exported and tokenised only (tests/expo
 
 Usage::
 
-    python benchmarks/validate_exports.py --out out/validate [--size 128] [--maps 64] [--spp 16]
-        [--blender-python .venv-bpy/bin/python]
+    python benchmarks/validate_exports.py --out out/validate [--size 128] [--maps 64] [--spp 16] [--irradiance-size 1024]
+        [--blender-samples 1024] [--blender-python .venv-bpy/bin/python]
 """
 
 from __future__ import annotations
@@ -77,8 +78,9 @@ def main(argv=None) -> int:
     p.add_argument("--maps", type=int, default=64, help="subject map size")
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (faceskin, Mitsuba)")
     p.add_argument("--blender-samples", type=int, default=1024)
-    p.add_argument("--irradiance-size", type=int, default=256,
-                   help="faceskin's irradiance surfel texture (the maps' 64^2 makes the dipole blocky)")
+    p.add_argument("--irradiance-size", type=int, default=1024,
+                   help="faceskin's irradiance surfel texture (the maps' 64^2 makes the dipole blocky; the script "
+                        "reports how much the subsurface term still changes from half this size)")
     p.add_argument("--blender-python", default=None, help="a Python that imports bpy")
     args = p.parse_args(argv)
     if args.blender_python and os.sep in args.blender_python:  # the renders run in the scene's folder
@@ -112,6 +114,8 @@ def main(argv=None) -> int:
     ref = Renderer(model, RenderOptions(subsurface="hierarchical", spp=args.spp,
                                         irradiance_size=args.irradiance_size)).render(cam, lights)
     print(f"faceskin render {time.time() - t0:.0f} s")
+    coarse = Renderer(model, RenderOptions(subsurface="hierarchical", spp=args.spp,
+                                           irradiance_size=max(args.irradiance_size // 2, 1))).render(cam, lights)
     mask = ref.coverage >= 0.999
     from scipy.ndimage import binary_erosion
 
@@ -157,6 +161,7 @@ def main(argv=None) -> int:
     add("mitsuba", "subsurface", mimg["subsurface"], "subsurface")
     add("mitsuba", "subsurface", mimg["subsurface"], "brdf")
     results["faceskin_brdf_vs_dipole"] = rel_rmse(ref.brdf, ref.subsurface, mask)
+    results["faceskin_dipole_half_irradiance"] = rel_rmse(coarse.subsurface, ref.subsurface, mask)
 
     if args.blender_python:
         t0 = time.time()
@@ -191,6 +196,8 @@ def main(argv=None) -> int:
         print(f"| {r['target']} | {r['component']} | {r['against']} | {r['rel_rmse']:.3f} | {r['rel_rmse_interior']:.3f} "
               f"| {r['mean_ratio']:.3f} |")
     print(f"faceskin's BRDF approximation vs its dipole: {results['faceskin_brdf_vs_dipole']:.3f}")
+    print(f"faceskin's dipole at {max(args.irradiance_size // 2, 1)}^2 irradiance surfels vs "
+          f"{args.irradiance_size}^2: {results['faceskin_dipole_half_irradiance']:.3f}")
     if "cycles_vs_mitsuba_surface" in results:
         print(f"Cycles vs Mitsuba, the exported surface lobe: {results['cycles_vs_mitsuba_surface']:.3f}")
     if "cycles_noise_rel_rmse" in results:
