@@ -13,6 +13,9 @@ pixel closing each frame (so the GPU work is inside the time):
   environment lights the subsurface term only (the page's default);
 * ``faceskin (view only, + environment in the surface term)``: its 16
   directions also through the basis BRDFs (the page's "slow" checkbox);
+* ``faceskin (view only, a trait's BRDF blend)`` with ``--db DB``: the view
+  pass with the first trait's slider at 0.5 (the shader's ``edit_coefficients``:
+  the change, the clamp and the energy projection over 25 angles per fragment);
 * ``MeshPhysicalMaterial``: three.js's own physical material on the same mesh
   with the albedo map, the same 4 point lights and a hemisphere light.
 
@@ -24,6 +27,7 @@ Usage::
 
     python benchmarks/viewer_frame.py                       # 256^2 maps, 2 mm mesh
     python benchmarks/viewer_frame.py --model out/fit --frames 3
+    python benchmarks/viewer_frame.py --model DB/faces/a-normal --db DB    # + the trait blend's row
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="a model bundle (default: a synthetic subject)")
     ap.add_argument("--size", type=int, default=256, help="map size of the synthetic subject")
     ap.add_argument("--resolution-mm", type=float, default=2.0, help="mesh resolution of the synthetic subject")
+    ap.add_argument("--db", default=None, help="an analysed face database whose traits match --model (faceskin view --db)")
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
@@ -61,9 +66,14 @@ def main() -> None:
 
         model = make_subject(Traits(), seed=0, size=args.size, shape="procedural", resolution_mm=args.resolution_mm)
         what = f"synthetic subject, {args.size}^2 maps, {args.resolution_mm} mm mesh"
-    assets = build_assets(model)
+    traits = None
+    if args.db:
+        from faceskin.viewer.traits import open_traits
+
+        traits = open_traits(args.db, model)
+    assets = build_assets(model, traits=traits)
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
-    with ViewerServer(assets, port=0) as srv, sync_playwright() as p:
+    with ViewerServer(assets, port=0, traits=traits) as srv, sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium,
                                     args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"])
         page = browser.new_page(viewport={"width": args.width, "height": args.height})
@@ -87,6 +97,8 @@ def main() -> None:
     print(f"| faceskin (view only, diffusion cached) | {res['faceskin_view_only_ms']:.0f} |")
     print(f"| faceskin (view only, + the environment's 16 directions in the surface term) | "
           f"{res['faceskin_view_env_surface_ms']:.0f} |")
+    if res.get("faceskin_view_traits_ms") is not None:
+        print(f"| faceskin (view only, a trait's BRDF blend on) | {res['faceskin_view_traits_ms']:.0f} |")
     print(f"| three.js MeshPhysicalMaterial | {res['mesh_physical_ms']:.0f} |")
     print(json.dumps(res))
 

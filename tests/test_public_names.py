@@ -25,8 +25,9 @@ MAY_IMPORT = {
     "edit": {"model", "analysis", "io", "geometry", "synth"},  # synth: the feature splats and the region masks
     "export": {"model", "io", "geometry"},
     "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
-    # the viewer's assets need the renderer's sum-of-Gaussians table and stretch map, and the dome's lights
-    "viewer": {"model", "io", "export", "geometry", "rig", "render"},
+    # the viewer's assets need the renderer's sum-of-Gaussians table and stretch map, and the dome's lights;
+    # its trait sliders (view --db) the trait vectors and the editor
+    "viewer": {"model", "io", "export", "geometry", "rig", "render", "analysis", "edit"},
 }
 
 

@@ -1,4 +1,5 @@
-"""Fixtures of the viewer tests: a small model, its assets, the server and real headless Chromium.
+"""Fixtures of the viewer tests: a small model, its assets, the server and real headless Chromium; a face of
+dataset A (``a_db``) and its traits for the trait sliders.
 
 Chromium is Debian's (``make chromium`` installs it; no browser is downloaded at
 run time), driven by Playwright's Python package through ``executable_path``,
@@ -90,6 +91,18 @@ def open_page(browser, url: str, size: int, **options) -> LoadedPage:
     return loaded
 
 
+def http_get(port: int, path: str):
+    """(status, body) of ``GET path`` on 127.0.0.1:port, the raw path sent as it is (no client-side normalisation)."""
+    import http.client
+
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+    conn.request("GET", path)
+    r = conn.getresponse()
+    body = r.read()
+    conn.close()
+    return r.status, body
+
+
 def view_cli_error(path) -> list[str]:
     """stderr's lines of ``faceskin view PATH --no-browser`` run in a child process, which must exit 2."""
     import subprocess
@@ -100,6 +113,26 @@ def view_cli_error(path) -> list[str]:
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
     return r.stderr.strip().splitlines()
+
+
+@pytest.fixture(scope="session")
+def trait_model(a_db):
+    """Dataset A's "normal" face (``a_db``, tests/conftest.py) and its traits (:class:`faceskin.viewer.traits.ViewerTraits`)."""
+    from faceskin.io.database import open_database
+    from faceskin.viewer.traits import open_traits
+
+    model = open_database(a_db[0]).read_face("a-normal")
+    return model, open_traits(a_db[0], model)
+
+
+@pytest.fixture(scope="session")
+def trait_server(trait_model):
+    from faceskin.viewer.assets import build_assets
+    from faceskin.viewer.server import ViewerServer
+
+    model, traits = trait_model
+    with ViewerServer(build_assets(model, traits=traits), port=0, traits=traits) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="session")

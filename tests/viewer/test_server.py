@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import http.client
 import signal
 import socket
 import subprocess
@@ -13,14 +12,7 @@ import pytest
 
 from faceskin.viewer.server import HOST, STATIC_DIR
 
-
-def _get(port: int, path: str):
-    conn = http.client.HTTPConnection(HOST, port, timeout=10)
-    conn.request("GET", path)  # the raw path: no client-side normalisation
-    r = conn.getresponse()
-    body = r.read()
-    conn.close()
-    return r.status, body
+from .conftest import http_get as _get
 
 
 def test_binds_the_loopback_interface_only(server):

@@ -1,5 +1,6 @@
 // Frame-time benchmark (benchmarks/viewer_frame.py): the faceskin material (texture-space diffusion redone every
-// frame, the surface term over every light) beside three.js's MeshPhysicalMaterial on the same mesh and lights.
+// frame, the surface term over every light; with --db also a trait's BRDF blend) beside three.js's
+// MeshPhysicalMaterial on the same mesh and lights.
 import * as THREE from "three";
 import { loadModel, SkinRenderer } from "./skin";
 
@@ -53,6 +54,12 @@ async function main() {
         skin.material.uniforms.envSurface.value = false;
         return ms;
       })(),
+      faceskin_view_traits_ms: sc.traits ? (() => {  // with --db: a trait's BRDF blend on (edit_coefficients)
+        skin.setTraitWeights({ [sc.traits!.names[0]]: 0.5 });
+        const ms = time(() => renderer.render(faceskinScene, camera), frames);
+        skin.setTraitWeights({});
+        return ms;
+      })() : null,
       mesh_physical_ms: time(() => renderer.render(physScene, camera), frames),
       renderer: (renderer.getContext().getParameter(renderer.getContext().RENDERER) as string),
     }),

@@ -3,6 +3,7 @@
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { bindScreenshot } from "./screenshot";
+import { bindTraits, TraitControls } from "./traits";
 import { applyPinhole } from "./camera";
 import { runChecks, CheckResult } from "./checks";
 import { loadModel, Mode, SkinRenderer } from "./skin";
@@ -69,12 +70,16 @@ async function main() {
   const envSurface = document.getElementById("env-surface") as HTMLInputElement;
   envSurface.addEventListener("change", () => { skin.material.uniforms.envSurface.value = envSurface.checked; });
   bindScreenshot(document.getElementById("screenshot")!, canvas, () => frame(), "faceskin-view.png");
+  const traits: TraitControls | null = sc.traits ? bindTraits(document.getElementById("traits")!, skin, "edit/albedo") : null;
 
   // hooks for the tests and the benchmark
   window.faceskin = {
     scene: sc, checks, renderer, skin,
     setMode: (m: Mode) => skin.setMode(m),
     setTranslucency: (s: number) => skin.setTranslucency(s),
+    /** With --db: the sliders' weights (trait -> w); the BRDF blend at once, the albedo edit on the server. */
+    setTraits: (w: Record<string, number>) => traits?.set(w),
+    editAlbedo: () => traits?.editAlbedo(),
     setLights: (positions: number[][], intensities: number[][], env = false) => skin.setLights({ positions, intensities,
       envDirs: env ? sc.environment.directions : [], envIrr: env ? sc.environment.irradiance : [] }),
     setPinhole: (K: number[][], R: number[][], t: number[], width: number, height: number) => {

@@ -5,6 +5,7 @@
 // per-texel widths, each accumulated with its per-texel, per-channel weights; then the view.
 import * as THREE from "three";
 import fresnel_reflectance from "./chunks/fresnel_reflectance.glsl";
+import edit_coefficients from "./chunks/edit_coefficients.glsl";
 import halfdiff from "./chunks/halfdiff.glsl";
 import light_range from "./chunks/light_range.glsl";
 import sog_weights from "./chunks/sog_weights.glsl";
@@ -21,19 +22,23 @@ export interface Scene {
   lights: { position: number[]; intensity: number[]; name: string }[];
   environment: { directions: number[][]; irradiance: number[][] };
   checks: any;
+  /** With `faceskin view --db`: the traits, each one's coefficient change at weight 1 (page units, G * 4). */
+  traits?: { names: string[]; delta: number[][]; energy_target: number; n_energy: number; region_file: string;
+    energy_file: string };
 }
 
 export const MAX_LIGHTS = 8;
 export const MAX_ENV = 32;
 export const MAX_BASIS_GROUPS = 16;
 export const MAX_TAPS = 24;
+export const N_ENERGY_MAX = 32;
 export const SHADOW_SIZE = 1024;
 /** Shadow-map depth bias at normal incidence (mm), grown with the slope; the Python shadow ray starts 0.02 mm off. */
 export const SHADOW_BIAS_MM = 0.4;
 
 const CHUNKS: Record<string, string> = {
   faceskin_fresnel_reflectance: fresnel_reflectance, faceskin_halfdiff: halfdiff, faceskin_light_range: light_range,
-  faceskin_surface_brdf: surface_brdf, faceskin_sog_weights: sog_weights,
+  faceskin_surface_brdf: surface_brdf, faceskin_sog_weights: sog_weights, faceskin_edit_coefficients: edit_coefficients,
   faceskin_texture_diffusion: texture_diffusion, faceskin_transmitted_irradiance: transmitted_irradiance,
 };
 for (const [name, code] of Object.entries(CHUNKS)) (THREE.ShaderChunk as any)[name] = code;
@@ -62,6 +67,8 @@ export interface Model {
   scene: Scene; geometry: THREE.BufferGeometry; albedo: THREE.DataTexture; translucency: THREE.DataTexture;
   normal: THREE.DataTexture; stretch: THREE.DataTexture; coeffs: THREE.DataArrayTexture;
   basis: THREE.Data3DTexture; sog: THREE.DataArrayTexture; minMmPerTexel: number;
+  /** The trait edits' region (R8, 1 where they apply) and energy rows (G x n_energy); 1x1 zeros without --db. */
+  editRegion: THREE.DataTexture; energyRows: THREE.DataTexture;
 }
 
 export async function loadModel(base = "assets/"): Promise<Model> {
@@ -94,13 +101,24 @@ export async function loadModel(base = "assets/"): Promise<Model> {
       minMpt = Math.min(minMpt, THREE.DataUtils.fromHalfFloat(sv[4 * i]), THREE.DataUtils.fromHalfFloat(sv[4 * i + 1]));
     }
   }
+  const tt = scene.traits;
+  const [reg, rows] = tt ? await Promise.all([fetchBin(base, tt.region_file), fetchBin(base, tt.energy_file)])
+    : [new ArrayBuffer(1), new ArrayBuffer(16)];
+  const editRegion = new THREE.DataTexture(new Uint8Array(reg), tt ? s : 1, tt ? s : 1, THREE.RedFormat,
+    THREE.UnsignedByteType);
+  editRegion.minFilter = editRegion.magFilter = THREE.LinearFilter;
+  editRegion.unpackAlignment = 1;
+  const energyRows = new THREE.DataTexture(new Float32Array(rows), tt ? scene.basis.groups : 1, tt ? tt.n_energy : 1,
+    THREE.RGBAFormat, THREE.FloatType);
+  energyRows.minFilter = energyRows.magFilter = THREE.NearestFilter;
+  for (const t of [editRegion, energyRows]) { t.generateMipmaps = false; t.needsUpdate = true; }
   return { scene, geometry, albedo: tex2D(alb, s), translucency: tex2D(tr, s), normal: tex2D(nrm, s),
-    stretch: tex2D(str, s), coeffs, basis, sog: sogTex, minMmPerTexel: minMpt };
+    stretch: tex2D(str, s), coeffs, basis, sog: sogTex, minMmPerTexel: minMpt, editRegion, energyRows };
 }
 
 function defines(m: Model): Record<string, string | number> {
   const [nh, nd, npd] = m.scene.basis.shape;
-  return { MAX_LIGHTS, MAX_ENV, MAX_BASIS_GROUPS, MAX_TAPS, SHADOW_BIAS_MM: SHADOW_BIAS_MM.toFixed(3), BASIS_NTH: nh.toFixed(1), BASIS_NTD: nd.toFixed(1),
+  return { MAX_LIGHTS, MAX_ENV, MAX_BASIS_GROUPS, MAX_TAPS, N_ENERGY_MAX, SHADOW_BIAS_MM: SHADOW_BIAS_MM.toFixed(3), BASIS_NTH: nh.toFixed(1), BASIS_NTD: nd.toFixed(1),
     BASIS_NPD: npd.toFixed(1), N_GAUSSIANS: m.scene.sog.variances_mm2.length };
 }
 
@@ -240,6 +258,9 @@ export class SkinRenderer {
       uniforms: { ...common, ...lightUniforms(), coeffMaps: { value: model.coeffs }, basisTex: { value: model.basis },
         basisGroups: { value: sc.basis.groups }, cubeSpace: { value: sc.fit_space === "cube-root" },
         surfaceFresnel: { value: sc.surface_fresnel }, exitanceTex: { value: this.exitance.texture },
+        traitDelta: { value: Array.from({ length: MAX_BASIS_GROUPS }, () => new THREE.Vector4()) },
+        traitEdit: { value: false }, editRegion: { value: model.editRegion }, energyRows: { value: model.energyRows },
+        nEnergy: { value: sc.traits?.n_energy ?? 0 }, energyTarget: { value: sc.traits?.energy_target ?? 1 },
         surfaceOn: { value: 1 }, subsurfaceOn: { value: 1 }, envSurface: { value: false }, exposure: { value: 1 }, encodeSRGB: { value: true } },
       vertexShader: /* glsl */ `
         out vec3 vPos; out vec2 vUv;
@@ -248,12 +269,14 @@ export class SkinRenderer {
         uniform float eta; uniform sampler2D normalMap; uniform highp sampler2DArray coeffMaps;
         uniform sampler2D exitanceTex; uniform float surfaceOn; uniform float subsurfaceOn;
         uniform float exposure; uniform bool encodeSRGB; uniform bool envSurface;
+        uniform vec4 traitDelta[MAX_BASIS_GROUPS]; uniform bool traitEdit; uniform sampler2D editRegion;
         in vec3 vPos; in vec2 vUv; out vec4 outColor;
         #include <faceskin_fresnel_reflectance>
         #include <faceskin_halfdiff>
         #include <faceskin_light_range>
         #include <faceskin_transmitted_irradiance>
         #include <faceskin_surface_brdf>
+        #include <faceskin_edit_coefficients>
         vec4 coeffs[MAX_BASIS_GROUPS];              // this texel's coefficients, fetched once for every light
         vec4 coeff_group(vec2 uv, int g) { return coeffs[g]; }
         vec3 srgb(vec3 c) {
@@ -273,6 +296,7 @@ export class SkinRenderer {
               if (g >= basisGroups) break;
               coeffs[g] = texture(coeffMaps, vec3(vUv, float(g)));
             }
+            if (traitEdit) edit_coefficients(coeffs, traitDelta, texture(editRegion, vUv).r, basisGroups);
             for (int l = 0; l < MAX_LIGHTS; l++) {
               if (l >= nLights) break;
               vec3 wi; float dist2;
@@ -340,6 +364,31 @@ export class SkinRenderer {
   }
 
   setTranslucency(s: number) { this.translucencyScale = s; this.dirty = true; }
+
+  /** The BRDF traits' blend: d = sum_t w_t d_t into the shader (edit_coefficients); all weights 0: the model's own. */
+  setTraitWeights(weights: Record<string, number>) {
+    const tt = this.model.scene.traits;
+    if (!tt) return;
+    const u = this.material.uniforms;
+    const d = new Array(MAX_BASIS_GROUPS * 4).fill(0);
+    let any = false;
+    tt.names.forEach((name, t) => {
+      const w = weights[name] ?? 0;
+      if (w === 0) return;
+      any = true;
+      tt.delta[t].forEach((v, k) => { d[k] += w * v; });
+    });
+    for (let g = 0; g < MAX_BASIS_GROUPS; g++) u.traitDelta.value[g].fromArray(d, 4 * g);
+    u.traitEdit.value = any;
+  }
+
+  /** Replace the albedo map (the server's edit, albedo.bin's format) and diffuse again. */
+  setAlbedo(buf: ArrayBuffer) {
+    const t = this.model.albedo;
+    (t.image.data as Uint16Array).set(new Uint16Array(buf));
+    t.needsUpdate = true;
+    this.dirty = true;
+  }
 
   setShadows(on: boolean) {
     this.irrMat.uniforms.shadowsOn.value = on;

@@ -29,7 +29,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'color': ('REC709_LUMINANCE', 'luminance', 'srgb_decode', 'srgb_encode'),
     'dipole': ('ProfileFit', 'check_alpha_prime', 'check_coefficients', 'check_distances', 'check_translucency', 'coefficients_from_alpha_translucency', 'coefficients_from_rd_translucency', 'fit_profile', 'radial_profile', 'rd_profile_scalar', 'rd_translucency_from_coefficients', 'reduced_albedo', 'reduced_albedo_from_rd', 'sigma_tr', 'total_diffuse_reflectance'),
     'dipole_kernels': ('I_ALPHA', 'I_SIGMA_TR', 'I_ZR', 'I_ZV', 'N_CONSTANTS', 'constants_from_coefficients', 'disk_integral', 'disk_integral_array', 'profile_array', 'profile_r2_derivatives'),
-    'energy': ('ENERGY_THETAS', 'energy_project', 'peak_surface_albedo'),
+    'energy': ('ENERGY_THETAS', 'energy_project', 'energy_rows', 'energy_target', 'peak_surface_albedo'),
     'fresnel': ('A', 'ETA_SKIN', 'check_eta', 'diffuse_fresnel_reflectance', 'diffuse_fresnel_reflectance_exact', 'fr_dielectric_scalar', 'fresnel_moment', 'fresnel_reflectance', 'fresnel_reflectance_inside', 'fresnel_transmittance'),
     'halfdiff': ('N_PHI_D', 'N_SAMPLES', 'N_THETA_D', 'N_THETA_H', 'bins_from_merl_index', 'continuous_bins_one', 'directions_from_halfdiff', 'half_vector_one', 'halfdiff_from_directions', 'halfdiff_from_merl_bins', 'halfdiff_one', 'index_one', 'merl_bin_centers', 'merl_bin_directions', 'merl_bin_pair_one', 'merl_bins_from_halfdiff', 'merl_index', 'merl_index_from_bins'),
     'library': ('ALBEDO_TARGET', 'COS_MIN', 'FAMILY_KINDS', 'LIBRARY_VERSION', 'LobeSpec', 'default_basis', 'default_basis_key', 'evaluate_lobe', 'library_specs', 'lobe_specs_of', 'tabulate_lobes'),

@@ -35,7 +35,7 @@ from faceskin.errors import InputError
 from faceskin.model.brdf import BRDFBasis, directional_albedo, halfvector_quadrature
 from faceskin.model.fresnel import fresnel_reflectance
 
-__all__ = ["ENERGY_THETAS", "energy_project", "peak_surface_albedo"]
+__all__ = ["ENERGY_THETAS", "energy_project", "energy_rows", "energy_target", "peak_surface_albedo"]
 
 ENERGY_THETAS = np.radians(np.concatenate([np.linspace(0.0, 88.0, 23), [89.0, 89.5]]))
 """Incidence angles (radians) at which the directional albedo is checked (25, up to 89.5 degrees)."""
@@ -58,6 +58,30 @@ def _exact_cube_root(flat: np.ndarray, basis: BRDFBasis, theta, fr, n: int) -> n
     return peak
 
 
+def energy_rows(basis: BRDFBasis, *, eta: float = 1.3, surface_fresnel: bool = True, n: int = 48) -> np.ndarray:
+    """The per-angle rows ``(len(ENERGY_THETAS), K)`` whose products with ``c`` give ``A`` or its bound (module docstring).
+
+    Linear space: ``A(c, theta) = c . row(theta)``, ``row = Fr a_k``, exactly;
+    cube-root space: ``A <= (c . row(theta))^3``, ``row = (Fr a_k)^(1/3)``
+    (Minkowski). The web viewer's trait blend projects with these rows.
+    """
+    fr = _fresnel(ENERGY_THETAS, eta, surface_fresnel)
+    a = directional_albedo(basis, ENERGY_THETAS, n=n)  # (T, K), linear albedos of the basis BRDFs
+    if basis.space == "linear":
+        return fr[:, None] * a
+    return np.cbrt(np.maximum(fr[:, None] * a, 0.0))
+
+
+def energy_target(cap: float = 1.0) -> float:
+    """The peak albedo :func:`energy_project` scales a texel to: ``cap`` less a margin of 1e-4 of it.
+
+    The margin keeps the float32 result and the quadrature's rounding within the cap.
+    """
+    if not (0 < float(cap) <= 1.0):
+        raise InputError(f"the energy cap must be in (0, 1], got {cap!r}")
+    return float(cap) * (1.0 - 1e-4)
+
+
 def peak_surface_albedo(coeffs, basis: BRDFBasis, *, eta: float = 1.3, surface_fresnel: bool = True,
                         n: int = 48, exact: bool = True) -> np.ndarray:
     """``max_theta A(c, theta)`` (module docstring) of coefficient vectors ``(..., K)`` -> ``(...)``.
@@ -71,41 +95,41 @@ def peak_surface_albedo(coeffs, basis: BRDFBasis, *, eta: float = 1.3, surface_f
     if c.shape[-1] != basis.n_basis:
         raise InputError(f"coefficients have {c.shape[-1]} channels for a basis of {basis.n_basis} BRDFs")
     flat = np.maximum(c.reshape(-1, basis.n_basis), 0.0)
-    fr = _fresnel(ENERGY_THETAS, eta, surface_fresnel)
-    a = directional_albedo(basis, ENERGY_THETAS, n=n)  # (T, K), linear albedos of the basis BRDFs
+    rows = energy_rows(basis, eta=eta, surface_fresnel=surface_fresnel, n=n)
     if basis.space == "linear":
-        return (fr[None] * (flat @ a.T)).max(axis=1).reshape(c.shape[:-1])
-    bound = ((flat @ np.cbrt(np.maximum(fr[:, None] * a, 0.0)).T) ** 3).max(axis=1)
+        return (flat @ rows.T).max(axis=1).reshape(c.shape[:-1])
+    bound = ((flat @ rows.T) ** 3).max(axis=1)
     if not exact:
         return bound.reshape(c.shape[:-1])
     out = bound.copy()
     check = np.flatnonzero(bound > 0)
     if check.size:
+        fr = _fresnel(ENERGY_THETAS, eta, surface_fresnel)
         out[check] = _exact_cube_root(flat[check], basis, ENERGY_THETAS, fr, n)
     return out.reshape(c.shape[:-1])
 
 
 def energy_project(coeffs, basis: BRDFBasis, *, eta: float = 1.3, surface_fresnel: bool = True,
-                   cap: float = 1.0, n: int = 48) -> tuple[np.ndarray, int]:
+                   cap: float = 1.0, n: int = 48, exact: bool = True) -> tuple[np.ndarray, int]:
     """Coefficients ``(..., K)`` clamped at 0 and scaled down where ``max_theta A > cap`` (module docstring).
 
     Returns the coefficients (float32) and how many texels were scaled.
+    ``exact=False`` scales by the Minkowski bound in the cube-root space
+    (more than needed where it exceeds the exact albedo; the web viewer's
+    shader does this); the linear space's bound is exact either way.
     """
-    if not (0 < float(cap) <= 1.0):
-        raise InputError(f"the energy cap must be in (0, 1], got {cap!r}")
+    target = energy_target(cap)
     c = np.asarray(coeffs, dtype=np.float64)
     if c.shape[-1] != basis.n_basis:
         raise InputError(f"coefficients have {c.shape[-1]} channels for a basis of {basis.n_basis} BRDFs")
     flat = np.maximum(c.reshape(-1, basis.n_basis), 0.0)
-    # margin below the cap: the float32 result and the quadrature's rounding stay within it
-    target = float(cap) * (1.0 - 1e-4)
     kw = dict(eta=eta, surface_fresnel=surface_fresnel, n=n)
-    over = np.flatnonzero(peak_surface_albedo(flat, basis, exact=False, **kw) > target)
-    if over.size and basis.space == "cube-root":
-        exact = peak_surface_albedo(flat[over], basis, exact=True, **kw)
-        over, peak = over[exact > target], exact[exact > target]
-    elif over.size:
+    bound = peak_surface_albedo(flat, basis, exact=False, **kw)  # exact in the linear space
+    over = np.flatnonzero(bound > target)
+    peak = bound[over]
+    if over.size and basis.space == "cube-root" and exact:
         peak = peak_surface_albedo(flat[over], basis, exact=True, **kw)
+        over, peak = over[peak > target], peak[peak > target]
     if over.size:
         s = target / peak
         flat[over] *= (np.cbrt(s) if basis.space == "cube-root" else s)[:, None]

@@ -28,7 +28,14 @@ This module converts a model into what the page reads:
   the Gaussians' variances, a default camera, lights placed like the dome's
   (:func:`faceskin.rig.dome.geodesic_lights`), an environment as directional
   samples (:func:`faceskin.render.lights.environment_samples`), and reference
-  values the page checks its shader chunks against (``checks``).
+  values the page checks its shader chunks against (``checks``);
+* with a database's traits (:mod:`faceskin.viewer.traits`): ``scene.json``'s
+  ``traits`` (names; each trait's coefficient change at weight 1, in the
+  page's units ``d_k scale_k``; the energy target), ``edit_region.bin`` (S, S)
+  uint8 (255 where the edits apply) and ``energy_rows.bin`` (T, G, 4) float32,
+  the rows of :func:`faceskin.model.energy.energy_rows` over the page's
+  coefficients (``row_k / scale_k``); the basis BRDFs the changes touch are
+  in the basis texture even where no texel uses them yet.
 
 Everything is made in memory: the server serves these bytes, nothing is
 written beside the model.
@@ -44,6 +51,7 @@ import numpy as np
 
 from faceskin.errors import InputError
 from faceskin.model import halfdiff
+from faceskin.model.energy import energy_project, energy_rows, energy_target
 from faceskin.model.fresnel import fresnel_reflectance
 from faceskin.model.skin import SkinModel, surface_brdf
 from faceskin.render.cameras import default_camera
@@ -53,7 +61,7 @@ from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
 from faceskin.rig.dome import geodesic_lights
 
 __all__ = ["BASIS_SHAPE", "FLOAT16_LIMIT", "ViewerAssets", "build_assets", "default_environment", "resample_basis",
-           "viewer_lights"]
+           "rgba16", "viewer_lights"]
 
 BASIS_SHAPE = (90, 30, 30)
 """(theta_h, theta_d, phi_d) bins of the page's basis textures: theta_h at the MERL resolution (its square-root
@@ -117,7 +125,8 @@ def default_environment(height: int = 16, width: int = 32) -> np.ndarray:
     return np.broadcast_to(sky, (height, width, 3)).astype(np.float64).copy()
 
 
-def _rgba16(a: np.ndarray, fill: float = 0.0) -> bytes:
+def rgba16(a: np.ndarray, fill: float = 0.0) -> bytes:
+    """A map ``(S, S)`` or ``(S, S, C <= 4)`` as the page's float16 RGBA bytes, the missing channels ``fill``."""
     a = np.asarray(a, dtype=np.float64)
     if a.ndim == 2:
         a = a[..., None]
@@ -132,7 +141,7 @@ def _camera_json(cam) -> dict:
 
 
 def build_assets(model: SkinModel, *, basis_shape: tuple[int, int, int] = BASIS_SHAPE, n_lights: int = 4,
-                 environment: np.ndarray | None = None, env_samples: int = 16) -> ViewerAssets:
+                 environment: np.ndarray | None = None, env_samples: int = 16, traits=None) -> ViewerAssets:
     """The viewer's files for ``model`` (module docstring); the model is validated first.
 
     Parameters
@@ -142,6 +151,7 @@ def build_assets(model: SkinModel, *, basis_shape: tuple[int, int, int] = BASIS_
     n_lights : keyword-only, point lights placed like the dome's (:func:`viewer_lights`)
     environment : keyword-only, lat-long (H, W, 3) linear radiance (default :func:`default_environment`)
     env_samples : keyword-only, its median-cut directional samples (lights without shadows on the page)
+    traits : keyword-only, a :class:`faceskin.viewer.traits.ViewerTraits` of this model (the trait sliders), or None
     """
     if not isinstance(model, SkinModel):
         raise InputError(f"model must be a SkinModel, got {type(model).__name__}")
@@ -152,17 +162,20 @@ def build_assets(model: SkinModel, *, basis_shape: tuple[int, int, int] = BASIS_
     files["mesh_positions.bin"] = np.ascontiguousarray(mesh.vertices, dtype=np.float32).tobytes()
     files["mesh_uvs.bin"] = np.ascontiguousarray(mesh.uvs, dtype=np.float32).tobytes()
     files["mesh_indices.bin"] = np.ascontiguousarray(mesh.faces, dtype=np.uint32).tobytes()
-    files["albedo.bin"] = _rgba16(model.albedo)
-    files["translucency.bin"] = _rgba16(model.translucency)
-    files["normal.bin"] = _rgba16(model.normal)
+    files["albedo.bin"] = rgba16(model.albedo)
+    files["translucency.bin"] = rgba16(model.translucency)
+    files["normal.bin"] = rgba16(model.normal)
     stretch, covered = stretch_map(mesh, size)
     fill = float(np.median(stretch[covered]))  # uncovered texels: any finite width (they carry no light)
     stretch = np.where(covered[..., None], stretch, fill)
-    files["stretch.bin"] = _rgba16(np.concatenate([stretch, covered[..., None].astype(np.float64)], axis=-1))
+    files["stretch.bin"] = rgba16(np.concatenate([stretch, covered[..., None].astype(np.float64)], axis=-1))
 
-    # the surface term: the basis BRDFs some texel uses (the others contribute exactly 0)
+    # the surface term: the basis BRDFs some texel uses (the others contribute exactly 0) or a trait moves
     coeffs = np.asarray(model.coeffs, dtype=np.float64)
-    used = np.flatnonzero(coeffs.reshape(-1, coeffs.shape[-1]).max(axis=0) > 0.0)
+    touched = coeffs.reshape(-1, coeffs.shape[-1]).max(axis=0) > 0.0
+    if traits is not None:
+        touched |= np.any(np.asarray(traits.deltas) != 0.0, axis=0)
+    used = np.flatnonzero(touched)
     if used.size == 0:
         used = np.array([0])
     tables = resample_basis(model.basis.tables[:, used], basis_shape)
@@ -219,8 +232,46 @@ def build_assets(model: SkinModel, *, basis_shape: tuple[int, int, int] = BASIS_
         "files": sorted(files),
     }
     scene["checks"] = _checks(model, used, tables, scale, table)
+    if traits is not None:
+        scene["traits"], scene["checks"]["edit_coefficients"] = _trait_assets(model, traits, used, scale, files)
+        scene["files"] = sorted(files)
     files["scene.json"] = json.dumps(scene).encode()
     return ViewerAssets(scene=scene, files=files)
+
+
+def _trait_assets(model: SkinModel, traits, used, scale, files: dict) -> tuple[dict, dict]:
+    """``scene.json``'s ``traits`` and the ``edit_coefficients`` check; adds the two files (module docstring).
+
+    The check: texels' coefficients ``c`` (some scaled up 3x, past the energy
+    bound) moved by each trait at weight +-1, and their edit by the editor's
+    own projection (:func:`~faceskin.model.energy.energy_project`) with the
+    bound the shader uses (``exact=False``: the editor's own in the linear
+    space; in the cube-root space the shader scales by the Minkowski bound,
+    the editor by the exact albedo where the bound exceeds the cap), in the page's units.
+    """
+    groups = int(math.ceil(used.size / 4))
+    deltas = np.asarray(traits.deltas, dtype=np.float64)[:, used] * scale[None]
+    rows = energy_rows(model.basis, eta=model.eta, surface_fresnel=model.surface_fresnel)[:, used] / scale[None]
+    er = np.zeros((rows.shape[0], groups * 4), dtype=np.float32)
+    er[:, :used.size] = rows
+    files["energy_rows.bin"] = er.tobytes()
+    files["edit_region.bin"] = ((np.asarray(traits.region) > 0).astype(np.uint8) * 255).tobytes()
+    pad = lambda a: np.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, groups * 4 - used.size)])  # noqa: E731
+    doc = {"names": list(traits.names), "delta": pad(deltas).tolist(), "energy_target": energy_target(),
+           "n_energy": int(rows.shape[0]), "region_file": "edit_region.bin", "energy_file": "energy_rows.bin"}
+    rng = np.random.default_rng(1)
+    skin = np.flatnonzero(np.asarray(traits.region).ravel() > 0)
+    picks = rng.choice(skin, size=min(16, skin.size), replace=False)
+    c = np.asarray(model.coeffs, dtype=np.float64).reshape(-1, model.basis.n_basis)[picks]
+    c[::2] *= 3.0  # half of them past the energy bound
+    signs = np.where(np.arange(picks.size) % 4 < 2, 1.0, -1.0)
+    d = np.asarray(traits.deltas, dtype=np.float64)[np.arange(picks.size) % len(traits.names)] * signs[:, None]
+    want, capped = energy_project(c + d, model.basis, eta=model.eta, surface_fresnel=model.surface_fresnel,
+                                  exact=False)
+    check = {"coeffs": pad(c[:, used] * scale[None]).tolist(), "delta": pad(d[:, used] * scale[None]).tolist(),
+             "value": pad(np.asarray(want, dtype=np.float64)[:, used] * scale[None]).tolist(),
+             "capped": int(capped)}
+    return doc, check
 
 
 def _checks(model: SkinModel, used, tables, scale, table) -> dict:

@@ -8,7 +8,11 @@
   exported .glb through three.js's GLTFLoader, :mod:`faceskin.viewer.glb`);
 * ``/assets/<name>``: the model's assets (:func:`faceskin.viewer.assets.build_assets`),
   made in memory from the bundle, so nothing outside the model's folder is read
-  and nothing is written beside it.
+  and nothing is written beside it;
+* with a database's traits (``faceskin view --db``, :mod:`faceskin.viewer.traits`),
+  ``/edit/albedo?TRAIT=W&...``: the albedo edited by those weights, in the
+  page's ``albedo.bin`` format; bad weights or an unknown trait are 400 with
+  one line of JSON, ``{"error": "..."}``. Nothing is read from disk for it.
 
 A path with ``..``, a backslash, a NUL or an encoded separator is refused (400)
 before any look-up; an unknown name is 404. The server binds the loopback
@@ -17,6 +21,7 @@ address only (``127.0.0.1``), never all interfaces.
 
 from __future__ import annotations
 
+import json
 import mimetypes
 import threading
 import urllib.parse
@@ -24,8 +29,8 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
-from faceskin.errors import InputError
-from faceskin.viewer.assets import ViewerAssets
+from faceskin.errors import FaceskinError, InputError
+from faceskin.viewer.assets import ViewerAssets, rgba16
 
 __all__ = ["HOST", "STATIC_DIR", "ViewerServer", "static_files"]
 
@@ -79,6 +84,8 @@ class _Handler(BaseHTTPRequestHandler):
         if name == "/":
             name = "/" + srv.index  # type: ignore[attr-defined]
         body, ctype = None, None
+        if name == "/edit/albedo" and srv.traits is not None:  # type: ignore[attr-defined]
+            return self._edit_albedo(send_body)
         if name.startswith("/assets/"):
             body = srv.assets.files.get(name[len("/assets/"):])  # type: ignore[attr-defined]
         elif name.count("/") == 1 and name[1:] in srv.static:  # type: ignore[attr-defined]
@@ -94,10 +101,27 @@ class _Handler(BaseHTTPRequestHandler):
         if send_body:
             self.wfile.write(body)
 
-    def _error(self, status, text):
+    def _edit_albedo(self, send_body: bool):
+        from faceskin.viewer.traits import query_weights  # analysis and editing: only with --db
+
+        traits = self.server.traits  # type: ignore[attr-defined]
+        try:
+            weights = query_weights(urllib.parse.urlsplit(self.path).query, traits.names)
+            body = rgba16(traits.albedo(weights))
+        except FaceskinError as exc:
+            return self._error(HTTPStatus.BAD_REQUEST, json.dumps({"error": str(exc)}), "application/json")
+        self.send_response(HTTPStatus.OK)
+        self.send_header("Content-Type", "application/octet-stream")
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        if send_body:
+            self.wfile.write(body)
+
+    def _error(self, status, text, ctype="text/plain"):
         data = text.encode()
         self.send_response(status)
-        self.send_header("Content-Type", "text/plain")
+        self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(data)))
         self.end_headers()
         self.wfile.write(data)
@@ -107,11 +131,13 @@ class ViewerServer:
     """The page and ``assets`` served on ``http://127.0.0.1:port/`` from a daemon thread.
 
     ``port=0`` picks a free port (:attr:`url` says which); ``index`` is the
-    page served at ``/``. Use as a context manager, or :meth:`start` / :meth:`stop`.
+    page served at ``/``; ``traits`` (a :class:`faceskin.viewer.traits.ViewerTraits`
+    of the same model, whose assets were built with it) serves ``/edit/albedo``.
+    Use as a context manager, or :meth:`start` / :meth:`stop`.
     """
 
     def __init__(self, assets: ViewerAssets, *, port: int = 8765, static_dir: Path = STATIC_DIR,
-                 verbose: bool = False, index: str = "index.html"):
+                 verbose: bool = False, index: str = "index.html", traits=None):
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise InputError(f"port must be an integer in [0, 65535], got {port!r}")
         self.static = static_files(static_dir, index)
@@ -123,6 +149,7 @@ class ViewerServer:
         self.httpd.assets = assets  # type: ignore[attr-defined]
         self.httpd.static = self.static  # type: ignore[attr-defined]
         self.httpd.index = index  # type: ignore[attr-defined]
+        self.httpd.traits = traits  # type: ignore[attr-defined]
         self.httpd.verbose = verbose  # type: ignore[attr-defined]
         self._thread: threading.Thread | None = None
 
