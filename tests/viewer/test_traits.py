@@ -196,3 +196,26 @@ def test_releasing_a_slider_edits_the_albedo_through_the_server(trait_page):
     page.evaluate("window.faceskin.setTraits({}); window.faceskin.setMode('full'); window.faceskin.editAlbedo()")
     assert _face_change(before, after) > 0.5
     assert trait_page.errors() == []
+
+
+def test_view_with_a_db_serves_the_traits(a_db, trait_model, tmp_path, monkeypatch, capsys):
+    """``faceskin view FACE --db DB`` in-process up to the server: it gets the traits and assets built with them."""
+    from faceskin.cli.main import main
+    from faceskin.errors import FaceskinError
+    from faceskin.io.model_bundle import write_model
+    from faceskin.viewer import server as srv
+    from faceskin.viewer.traits import ViewerTraits
+
+    seen = {}
+
+    def record(self, assets, **kw):
+        seen.update(kw, assets=assets)
+        raise FaceskinError("stopped before serving (test)")
+
+    monkeypatch.setattr(srv.ViewerServer, "__init__", record)
+    face = tmp_path / "face"
+    write_model(face, trait_model[0])
+    assert main(["view", str(face), "--db", str(a_db[0]), "--no-browser", "--port", "0"]) == 2
+    assert "stopped before serving (test)" in capsys.readouterr().err
+    assert isinstance(seen["traits"], ViewerTraits) and seen["traits"].names == TRAITS
+    assert seen["assets"].scene["traits"]["names"] == TRAITS and "edit_region.bin" in seen["assets"].files
