@@ -223,13 +223,89 @@ def test_a_sensor_site_far_off_the_mesh_is_refused(tmp_path):
 
 # --- EXR ------------------------------------------------------------------------------------------------------------
 
-def test_a_truncated_zip_exr_says_truncated_not_multi_part(tmp_path):
-    from faceskin.io.exr import read_rgb, write_rgb
+def _foreign_exr(path: Path, image: np.ndarray, compression) -> None:
+    """An EXR as another tool writes it: no ``faceskin_crc32`` attribute."""
+    import OpenEXR
+
+    with OpenEXR.File({"compression": compression, "type": OpenEXR.scanlineimage},
+                      {c: np.ascontiguousarray(image[..., i], np.float32) for i, c in enumerate("RGB")}) as f:
+        f.write(str(path))
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda d: d[: len(d) // 2], r"truncated: \d+ bytes, but chunk \d+ \(scanline \d+\) needs bytes up to \d+"),
+    (lambda d: d[: int(len(d) * 0.9)], r"truncated: \d+ bytes, but chunk"),
+    (lambda d: d[:3000] + bytes([d[3000] ^ 0x04]) + d[3001:], r"corrupt pixel data \(OpenEXR EXR_ERR_CORRUPT_CHUNK"),
+])
+def test_a_damaged_zip_exr_is_one_line_and_the_library_prints_nothing(tmp_path, capfd, damage, says):
+    """Was: OpenEXR's own 'Warning: Exception raised ...' (stdout) and '(EXR_ERR_BAD_CHUNK_LEADER) ...' (stderr)
+    lines, then 'multi-part OpenEXR (0 parts) is not supported'. Now the library's lines are captured at the
+    file-descriptor level and classified: one message naming the file and the real problem, nothing printed."""
+    import OpenEXR
+
+    from faceskin.io.exr import read_rgb
 
     p = tmp_path / "image.exr"
-    write_rgb(p, np.random.default_rng(0).random((64, 64, 3)).astype(np.float32), compression="zip")
-    data = p.read_bytes()
-    p.write_bytes(data[: len(data) // 2])
-    with pytest.raises(FileFormatError, match="truncated or corrupt") as info:
+    img = np.random.default_rng(0).random((64, 64, 3)).astype(np.float32) + 0.5  # compressible: ZIP chunks stay ZIP
+    _foreign_exr(p, img, OpenEXR.ZIP_COMPRESSION)
+    p.write_bytes(damage(p.read_bytes()))
+    with pytest.raises(FileFormatError, match=says) as info:
         read_rgb(p)
-    assert "multi-part" not in str(info.value) and str(p) in str(info.value)
+    assert "multi-part" not in str(info.value) and str(info.value).startswith(f"{p}: ")
+    printed = capfd.readouterr()
+    assert printed.out == "" and printed.err == ""
+
+
+def test_captured_library_output_is_not_lost(capfd):
+    """What the block does not consume (another thread's output in that window) reaches the terminal afterwards."""
+    import os
+
+    from faceskin.io.library_output import captured_output
+
+    with captured_output() as printed:
+        os.write(2, b"kept\n")
+    assert printed.text == "kept\n" and capfd.readouterr().err == "kept\n"
+    with captured_output() as printed:
+        os.write(1, b"library noise\n")
+        assert printed.consume() == "library noise\n"
+    assert capfd.readouterr().out == ""
+
+
+BITS_REFUSED = [30]
+"""Bits of a float32 pixel in [0.5, 1.5) whose flip the capture reader's bounds refuse (full_well 8): the
+exponent's top bit (x 2^128, beyond 1000 full wells). The other 31 give a plausible value: the sign bit (-1 lies
+within the noise floor of -full_well), the lower exponent bits (the exponent 126 / 127 has them set: the value
+shrinks by 2^-1..2^-64, a dark pixel), the mantissa bits (a factor < 2). Without a checksum nothing can tell
+them from a measurement: accepted on purpose (faceskin's own EXRs carry a CRC-32, tests/io/test_exr.py)."""
+
+
+@pytest.mark.parametrize("compression", ["none", "zip"])
+def test_a_flipped_pixel_bit_in_a_foreign_exr_is_refused_where_it_is_implausible(tmp_path, compression):
+    """Issue 18: 'an uncompressed EXR with a flipped byte and no crc passes'. faceskin's own EXRs carry a CRC-32
+    (tests/io/test_exr.py); a foreign one has none, so only a value the bounds refuse can be caught: count them.
+    (Random pixels do not compress: a ZIP chunk is stored raw and behaves as uncompressed.)"""
+    import OpenEXR
+
+    from faceskin.io.exr import EXR_COMPRESSIONS
+
+    write_capture(tmp_path / "cap", _capture(image_value=1.0))
+    image = tmp_path / "cap" / "images" / "cam00" / "light000.exr"
+    img = np.random.default_rng(1).uniform(0.5, 1.5, (12, 16, 3)).astype(np.float32)
+    _foreign_exr(image, img, EXR_COMPRESSIONS[compression])
+    data = image.read_bytes()
+    pixel = img[5, 7, 1].tobytes()
+    at = data.index(pixel)  # one stored pixel (scanlines hold each channel's row contiguously)
+    refused, accepted = [], []
+    for bit in range(32):
+        b = bytearray(data)
+        b[at + bit // 8] ^= 1 << (bit % 8)
+        image.write_bytes(bytes(b))
+        try:
+            back = read_capture(tmp_path / "cap").images[(0, 0)]
+        except FileFormatError as exc:
+            assert str(image) in str(exc) and "outside" in str(exc) or "NaN/Inf" in str(exc)
+            refused.append(bit)
+        else:
+            assert np.count_nonzero(back != img) == 1  # read, one value changed: what no check can see
+            accepted.append(bit)
+    assert refused == BITS_REFUSED and len(accepted) == 31

@@ -30,6 +30,7 @@ import OpenEXR
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.io.atomic import atomic_file
+from faceskin.io.library_output import captured_output
 
 __all__ = [
     "read_exr",
@@ -79,28 +80,73 @@ def _open(path: Path, *, header_only: bool) -> OpenEXR.File:
     return f
 
 
-def _header_and_pixels(path: Path, *, header_only: bool) -> tuple[dict, dict[str, np.ndarray]]:
-    f = _open(path, header_only=header_only)
-    try:
-        with f:
-            parts = f.parts
-            if not parts:  # the binding reads no part when a chunk is truncated or damaged (not a multi-part file)
-                raise FileFormatError(path, f"truncated or corrupt: OpenEXR could read no image data from its "
-                                            f"{path.stat().st_size} bytes")
-            if len(parts) != 1:
-                raise FileFormatError(path, f"multi-part OpenEXR ({len(parts)} parts) is not supported")
-            header = dict(f.header())
-            channels = {} if header_only else {name: ch for name, ch in f.channels().items()}
-            pixels = {}
-            for name, ch in channels.items():
-                if ch.xSampling != 1 or ch.ySampling != 1:
-                    raise FileFormatError(path, f"channel {name!r} is subsampled ({ch.xSampling}x{ch.ySampling}); not supported")
-                pixels[name] = ch.pixels
-    except FileFormatError:
-        raise
-    except Exception as exc:  # truncated / corrupt pixel data surfaces here
-        raise FileFormatError(path, f"corrupt OpenEXR file ({exc})") from None
+class _NoImageData(Exception):
+    """The binding returned no part: what went wrong is only in the library's own printed lines."""
+
+
+def _read_parts(path: Path, *, header_only: bool) -> tuple[dict, dict[str, np.ndarray]]:
+    with _open(path, header_only=header_only) as f:
+        parts = f.parts
+        if not parts:  # the binding reads no part when a chunk is truncated or damaged (not a multi-part file)
+            raise _NoImageData()
+        if len(parts) != 1:
+            raise FileFormatError(path, f"multi-part OpenEXR ({len(parts)} parts) is not supported")
+        header = dict(f.header())
+        channels = {} if header_only else {name: ch for name, ch in f.channels().items()}
+        pixels = {}
+        for name, ch in channels.items():
+            if ch.xSampling != 1 or ch.ySampling != 1:
+                raise FileFormatError(path, f"channel {name!r} is subsampled ({ch.xSampling}x{ch.ySampling}); not supported")
+            pixels[name] = ch.pixels
     return header, pixels
+
+
+def _header_and_pixels(path: Path, *, header_only: bool) -> tuple[dict, dict[str, np.ndarray]]:
+    """Header and pixels of ``path``; what the OpenEXR library prints about a damaged file becomes the error's one line.
+
+    The C library reports a damaged chunk by printing to the process's stdout
+    and stderr and returning no part; those lines are captured at the file
+    descriptor level (:func:`faceskin.io.library_output.captured_output`), kept
+    off the user's terminal, and classified by :func:`_damage`.
+    """
+    with captured_output() as printed:
+        try:
+            return _read_parts(path, header_only=header_only)
+        except FileFormatError:
+            printed.consume()  # the library's lines say no more than the message
+            raise
+        except _NoImageData:
+            failure, text = None, printed.consume()
+        except Exception as exc:  # truncated / corrupt pixel data surfaces here
+            failure, text = exc, printed.consume()
+    raise FileFormatError(path, _damage(path, text, failure)) from None
+
+
+_LEADER_RE = re.compile(r"scanline (-?\d+) \(chunk (\d+)\).*packed size (\d+), file offset (\d+), size (\d+)")
+_EXR_ERR_RE = re.compile(r"\((EXR_ERR_\w+)\)\s*(.*)")
+
+
+def _damage(path: Path, printed: str, failure: Exception | None) -> str:
+    """What is wrong with a file the library could not decode, in one line, from what the library printed.
+
+    A chunk whose leader (offset + packed size) reaches past the end of the
+    file means the file is truncated (a copy or a download cut short); any
+    other library error is corruption, named with the library's code and words.
+    """
+    for line in printed.splitlines():
+        m = _LEADER_RE.search(line)
+        if m is not None:
+            scanline, chunk, packed, offset, total = (int(g) for g in m.groups())
+            if offset + packed > total:
+                return (f"truncated: {total} bytes, but chunk {chunk} (scanline {scanline}) needs bytes up to "
+                        f"{offset + packed}")
+    for line in printed.splitlines():
+        m = _EXR_ERR_RE.search(line)
+        if m is not None:
+            return f"corrupt pixel data (OpenEXR {m.group(1)}: {' '.join(m.group(2).split())})"
+    if failure is not None:
+        return f"corrupt OpenEXR file ({' '.join(str(failure).split())})"
+    return f"truncated or corrupt: OpenEXR could read no image data from its {path.stat().st_size} bytes"
 
 
 def _size_from_header(path: Path, header: dict) -> tuple[int, int]:
