@@ -48,6 +48,11 @@ def test_bad_files_are_ignored(tmp_path):
     assert read_cached_tables(path, 2) is None
     np.save(path, np.zeros((N_SAMPLES, 2), np.float32))
     assert read_cached_tables(path, 2).shape == (N_SAMPLES, 2)
+    for value in (np.nan, np.inf, -1.0):  # a damaged copy: regenerated, never passed on (issue 18)
+        bad = np.zeros((N_SAMPLES, 2), np.float32)
+        bad[123_456, 1] = value
+        np.save(path, bad)
+        assert read_cached_tables(path, 2) is None
 
 
 def test_an_unwritable_cache_is_skipped(tmp_path):

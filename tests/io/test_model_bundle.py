@@ -174,6 +174,19 @@ def test_write_error_types(tmp_path, model):
     assert not isinstance(err.value, MapError)
 
 
+@pytest.mark.parametrize("value, says", [(np.nan, "NaN/Inf"), (-1.0, "negative")])
+def test_a_bad_basis_on_write_is_not_blamed_on_the_file(tmp_path, model, value, says):
+    """Issue 18: a NaN basis (from a damaged basis cache, or a caller) was reported as 'OUT/basis.npz: basis tables
+    have NaN/Inf values', as if the output's file were damaged. The message says the tables are the caller's."""
+    tables = model.basis.tables.copy()
+    tables[1000, 1] = value
+    bad = _with(model, basis=BRDFBasis(tables, model.basis.names, model.basis.space))
+    with pytest.raises(FileFormatError, match=f"the basis tables to write have {says} values .*nothing written "
+                                              r"\(the bad values come from the model's basis in memory") as err:
+        write_model(tmp_path / "out", bad)
+    assert str(err.value).startswith(str(tmp_path / "out" / "basis.npz")) and not (tmp_path / "out").exists()
+
+
 # --- validation on read --------------------------------------------------------------
 
 

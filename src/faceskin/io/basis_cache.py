@@ -7,10 +7,10 @@ two cores, so the linear tables are kept in one file and read back::
 
 ``<key>`` is :func:`faceskin.model.library.default_basis_key` (it changes with
 the generator's version and any lobe parameter, so a stale file is never read);
-the cache directory is :func:`default_cache_dir`. A file that cannot be read or
-has the wrong shape or dtype is ignored and regenerated; writes are atomic
-(:func:`faceskin.io.atomic.atomic_file`), and a cache directory that cannot be
-written only costs a regeneration next time.
+the cache directory is :func:`default_cache_dir`. A file that cannot be read,
+has the wrong shape or dtype, or holds NaN / Inf / negative values is ignored
+and regenerated; writes are atomic (:func:`faceskin.io.atomic.atomic_file`),
+and a cache directory that cannot be written only costs a regeneration next time.
 """
 
 from __future__ import annotations
@@ -38,12 +38,18 @@ def default_cache_dir() -> Path:
 
 
 def read_cached_tables(path, n_lobes: int) -> np.ndarray | None:
-    """The ``(1458000, n_lobes)`` float32 tables stored at ``path``; None if missing, unreadable or of another shape / dtype."""
+    """The ``(1458000, n_lobes)`` float32 tables stored at ``path``; None if missing, unreadable, of another shape /
+    dtype, or holding NaN, Inf or negative values (a damaged copy: issue 18 found a NaN basis passed through to
+    the fit's output, whose ``basis.npz`` was then blamed)."""
     try:
         arr = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError):
         return None
     if not isinstance(arr, np.ndarray) or arr.shape != (N_SAMPLES, n_lobes) or arr.dtype != np.float32:
+        return None
+    try:  # a damaged copy (NaN / Inf / negative values) is regenerated, never passed on to a fit or a bundle
+        BRDFBasis(arr, tuple(str(k) for k in range(n_lobes))).validate()
+    except InputError:
         return None
     return arr
 

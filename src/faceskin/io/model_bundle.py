@@ -174,7 +174,8 @@ def _check_maps(root: Path, maps: dict[str, np.ndarray], n_basis: int) -> None:
         raise MapError(root / odd.file, f"map size {sizes[odd.name][0]}x{sizes[odd.name][1]} differs from the albedo's {ref[0]}x{ref[1]} (sizes: {sizes})")
 
 
-def _check_basis(file: Path, tables: np.ndarray, names: tuple, space: str, n_coeffs: int, *, values: bool) -> None:
+def _check_basis(file: Path, tables: np.ndarray, names: tuple, space: str, n_coeffs: int, *, values: bool,
+                 writing: bool = False) -> None:
     if space not in SPACES:
         raise FileFormatError(file, f"fit space must be one of {SPACES}, got {space!r}")
     if tables.ndim != 2 or tables.shape[0] != N_SAMPLES:
@@ -197,10 +198,16 @@ def _check_basis(file: Path, tables: np.ndarray, names: tuple, space: str, n_coe
             block = tables[r0 : r0 + _ROW_BLOCK]
             finite &= np.isfinite(block).all(axis=0)
             negative |= (block < 0).any(axis=0)
+        # on write the tables are the caller's (a fit's --basis, the basis cache), not the file's: say so
+        whose = "the basis tables to write" if writing else "basis tables"
+        after = "; nothing written (the bad values come from the model's basis in memory, not from this file)" \
+            if writing else ""
         if not finite.all():
-            raise FileFormatError(file, f"basis tables have NaN/Inf values (basis BRDFs {[names[j] for j in np.nonzero(~finite)[0]]})")
+            raise FileFormatError(file, f"{whose} have NaN/Inf values (basis BRDFs "
+                                        f"{[names[j] for j in np.nonzero(~finite)[0]]}){after}")
         if negative.any():
-            raise FileFormatError(file, f"basis tables have negative values (basis BRDFs {[names[j] for j in np.nonzero(negative)[0]]})")
+            raise FileFormatError(file, f"{whose} have negative values (basis BRDFs "
+                                        f"{[names[j] for j in np.nonzero(negative)[0]]}){after}")
 
 
 def _check_eta(file: Path, eta: float) -> float:
@@ -267,7 +274,7 @@ def write_model(path: str | os.PathLike, model: SkinModel, *, durable: bool = Fa
     if coeffs.ndim != 3:
         raise MapError(path / "coeffs.exr", f"coeffs map must be (H, W, n_basis), got shape {coeffs.shape}")
     n_coeffs = coeffs.shape[2]
-    _check_basis(path / BASIS_FILE, tables, names, basis.space, n_coeffs, values=True)
+    _check_basis(path / BASIS_FILE, tables, names, basis.space, n_coeffs, values=True, writing=True)
     _check_maps(path, maps, k)
     eta = _check_eta(path / MODEL_MANIFEST, model.eta)
     bssrdf.get(model.subsurface)  # InputError naming the choices: never write a bundle that cannot be read
