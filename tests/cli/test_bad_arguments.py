@@ -220,3 +220,27 @@ def test_fit_strict_turns_the_input_warnings_into_an_error(tmp_path, capsys, tin
     assert code == 2 and lines[0].startswith("warning: 3 of 300 images missing")
     assert lines[-1].startswith("faceskin: error:") and "--strict" in lines[-1] and "nothing written" in lines[-1]
     assert not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize("what", ["lights", "cameras"])
+def test_a_rig_with_more_lights_or_cameras_than_images_is_an_error(tmp_path, capsys, tiny_capture, monkeypatch, what):
+    """Issue 18: rig.json with more lights than images was fitted ('nothing useful') with exit 0. A light (camera)
+    with no image at all means rig.json does not describe the images: an error before the fit, saying what to do.
+    (A single missing image stays a warning, an error under --strict: the test above.)"""
+    import shutil
+
+    import faceskin.fit.pipeline as pipeline
+
+    cap = tmp_path / "cap"
+    shutil.copytree(tiny_capture, cap)
+    d = json.loads((cap / "rig.json").read_text())
+    for i in range(1, 4):
+        extra = json.loads(json.dumps(d[what][0]))
+        extra["name"] = f"extra{i}"
+        d[what].append(extra)
+    (cap / "rig.json").write_text(json.dumps(d))
+    monkeypatch.setattr(pipeline, "fit_capture", lambda *a, **k: pytest.fail("the fit ran"))
+    code, _, err = _run(["fit", cap, tmp_path / "m", "--size", "16", "--k", "1"], capsys)
+    line = _error(code, err)
+    assert f"3 of its 4 {what} have no image" in line and "'extra1'" in line and "List only the captured" in line
+    assert str(cap) in line and not (tmp_path / "m").exists()

@@ -53,6 +53,7 @@ def fit(
     """
     from faceskin.fit.basis import plot_error_curve
     from faceskin.fit.distributed import TilePool
+    from faceskin.fit.input_report import check_rig_matches_images
     from faceskin.fit.pipeline import FitOptions, fit_capture
     from faceskin.io.basis_cache import cached_default_basis
     from faceskin.io.capture_bundle import read_capture
@@ -78,6 +79,7 @@ def fit(
                       surface_fresnel=surface == "fr-fs")
     with TilePool(scheduler) as pool:  # connect first: a bad address fails fast
         cap = read_capture(capture)
+        check_rig_matches_images(cap.rig, cap.images, capture)
         b = load_basis(basis) if basis is not None else cached_default_basis()
         if k > b.n_basis:
             raise InputError(f"--k {k}: the basis has only {b.n_basis} BRDFs (k NMF bases need k <= {b.n_basis})")

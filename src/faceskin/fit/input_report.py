@@ -14,7 +14,8 @@ import numpy as np
 from faceskin.errors import GeometryError, InputError
 from faceskin.io.capture_bundle import image_relpath
 
-__all__ = ["INPUT_COUNT_FIELDS", "NAN_WARN_FRACTION", "SATURATED_LIGHT_FRACTION", "bad_input_report"]
+__all__ = ["INPUT_COUNT_FIELDS", "NAN_WARN_FRACTION", "SATURATED_LIGHT_FRACTION", "bad_input_report",
+           "check_rig_matches_images"]
 
 NAN_WARN_FRACTION = 1e-3
 """A warning when more than this fraction of the samples read from images hit a NaN / Inf pixel."""
@@ -29,6 +30,45 @@ def _names(items: list, limit: int = 4) -> str:
     """``a, b, c, d (+N more)``."""
     head = ", ".join(str(x) for x in items[:limit])
     return head + (f" (+{len(items) - limit} more)" if len(items) > limit else "")
+
+
+def check_rig_matches_images(rig, present_keys, where) -> None:
+    """Refuse a rig with a light or a camera that has no image at all (``faceskin fit``, before any work).
+
+    ``present_keys``: the (camera, light) pairs that have an image file. A
+    single missing image is a dropped frame, left out with a warning (and an
+    error under ``--strict``); a light under which no camera took an image,
+    or a camera with no image under any light, means that rig.json does not
+    describe these images (issue 18: rig.json with more lights than images
+    was fitted, "nothing useful", exit 0). Fitting pixels against the wrong
+    lights' positions gives a wrong model without a sign of it, so this is an
+    error that says how to proceed: list only the captured lights and
+    cameras in rig.json (renumbering the images to match).
+
+    Raises
+    ------
+    InputError
+        Naming ``where``, the counts and the first lights / cameras without images.
+    """
+    n_cam, n_light = len(rig.cameras), len(rig.lights)
+    present = np.zeros((n_cam, n_light), dtype=bool)
+    for c, li in present_keys:
+        present[c, li] = True
+    if not present.any():
+        return  # no image at all: the fit's own error ("no usable sample") says so
+    gone_l = [li for li in range(n_light) if not present[:, li].any()]
+    gone_c = [c for c in range(n_cam) if not present[c].any()]
+    problems = []
+    if gone_l:
+        problems.append(f"{len(gone_l)} of its {n_light} lights have no image under any camera: "
+                        + _names([f"{li} ({rig.lights[li].name!r})" for li in gone_l]))
+    if gone_c:
+        problems.append(f"{len(gone_c)} of its {n_cam} cameras have no image under any light: "
+                        + _names([f"{c} ({rig.cameras[c].name!r})" for c in gone_c]))
+    if problems:
+        raise InputError(f"{where}: rig.json does not describe these images: " + "; ".join(problems)
+                         + ". List only the captured lights and cameras in rig.json (a single missing image "
+                           "is only a warning)")
 
 
 def bad_input_report(rig, root, present, cam_ok, cam_in_frame, light_read, light_sat, image_nan, cnt, full_well):
