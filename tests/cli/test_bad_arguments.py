@@ -77,6 +77,7 @@ def test_render_refuses_an_exr_output_name(tmp_path, capsys, subject):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.control
 def test_a_valid_render_still_works(tmp_path, capsys, subject, rig_json):
     """The control: the checks above refuse only what they should (a rig camera, a light outside the head)."""
     code, _, err = _run(["render", subject, tmp_path / "o.png", "--camera", f"{rig_json}:2",

@@ -147,6 +147,7 @@ def test_an_existing_capture_needs_overwrite(tmp_path, capsys, subject):
     assert _tree(out) != first and not [p for p in os.listdir(tmp_path) if is_temp_name(p)]
 
 
+@pytest.mark.control
 def test_an_empty_folder_may_be_written(tmp_path):
     """Nothing is lost by replacing an empty folder (``mkdir out`` first is common), so it is allowed."""
     (tmp_path / "empty").mkdir()
@@ -176,6 +177,7 @@ def test_the_library_writer_refuses_a_users_folder(tmp_path, subject):
         write_model(subject, read_model(subject), overwrite=False)
 
 
+@pytest.mark.control
 def test_user_path_hides_the_temporary_names(tmp_path):
     from faceskin.io.atomic import temp_sibling
 

@@ -49,6 +49,7 @@ def tiny_basis(monkeypatch):
     return basis
 
 
+@pytest.mark.control
 def test_the_readme_and_the_code_agree_on_status_2():
     readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     assert EXIT_OS_ERROR == EXIT_USER_ERROR == 2
@@ -138,6 +139,7 @@ def test_usage_errors_are_one_short_line(argv, says, capsys):
     assert "╭" not in err and "Usage:" not in err and out == ""
 
 
+@pytest.mark.control
 def test_help_still_prints_and_exits_0(capsys):
     code, out, _ = _run(["fit", "--help"], capsys)
     assert code == 0 and "--overwrite" in out

@@ -45,6 +45,7 @@ def _rig_file(tmp_path: Path, edit=None) -> Path:
     return p
 
 
+@pytest.mark.control
 def test_the_reference_rig_is_valid(tmp_path):
     """The cases below each change one value of this rig: it must read as it is."""
     assert read_rig(_rig_file(tmp_path)).cameras[0].width == 16
@@ -256,6 +257,7 @@ def test_a_damaged_zip_exr_is_one_line_and_the_library_prints_nothing(tmp_path, 
     assert printed.out == "" and printed.err == ""
 
 
+@pytest.mark.control
 def test_captured_library_output_is_not_lost(capfd):
     """What the block does not consume (another thread's output in that window) reaches the terminal afterwards."""
     import os
@@ -279,33 +281,44 @@ shrinks by 2^-1..2^-64, a dark pixel), the mantissa bits (a factor < 2). Without
 them from a measurement: accepted on purpose (faceskin's own EXRs carry a CRC-32, tests/io/test_exr.py)."""
 
 
-@pytest.mark.parametrize("compression", ["none", "zip"])
-def test_a_flipped_pixel_bit_in_a_foreign_exr_is_refused_where_it_is_implausible(tmp_path, compression):
-    """Issue 18: 'an uncompressed EXR with a flipped byte and no crc passes'. faceskin's own EXRs carry a CRC-32
-    (tests/io/test_exr.py); a foreign one has none, so only a value the bounds refuse can be caught: count them.
-    (Random pixels do not compress: a ZIP chunk is stored raw and behaves as uncompressed.)"""
+@pytest.fixture(scope="module")
+def foreign_capture(tmp_path_factory):
+    """A capture whose one image is a foreign EXR (no CRC), per compression: (folder, image file, pixels, offset of
+    one stored pixel). Random pixels do not compress: a ZIP chunk is stored raw and behaves as uncompressed."""
     import OpenEXR
 
     from faceskin.io.exr import EXR_COMPRESSIONS
 
-    write_capture(tmp_path / "cap", _capture(image_value=1.0))
-    image = tmp_path / "cap" / "images" / "cam00" / "light000.exr"
+    out = {}
     img = np.random.default_rng(1).uniform(0.5, 1.5, (12, 16, 3)).astype(np.float32)
-    _foreign_exr(image, img, EXR_COMPRESSIONS[compression])
-    data = image.read_bytes()
-    pixel = img[5, 7, 1].tobytes()
-    at = data.index(pixel)  # one stored pixel (scanlines hold each channel's row contiguously)
-    refused, accepted = [], []
-    for bit in range(32):
-        b = bytearray(data)
-        b[at + bit // 8] ^= 1 << (bit % 8)
-        image.write_bytes(bytes(b))
-        try:
-            back = read_capture(tmp_path / "cap").images[(0, 0)]
-        except FileFormatError as exc:
-            assert str(image) in str(exc) and "outside" in str(exc) or "NaN/Inf" in str(exc)
-            refused.append(bit)
+    for compression in ("none", "zip"):
+        cap = tmp_path_factory.mktemp(f"foreign_{compression}") / "cap"
+        write_capture(cap, _capture(image_value=1.0))
+        image = cap / "images" / "cam00" / "light000.exr"
+        _foreign_exr(image, img, EXR_COMPRESSIONS[compression])
+        data = image.read_bytes()
+        out[compression] = cap, image, img, data, data.index(img[5, 7, 1].tobytes())
+    return out
+
+
+@pytest.mark.parametrize("compression", ["none", "zip"])
+@pytest.mark.parametrize("bit", [pytest.param(b, id=f"bit{b}", marks=() if b in BITS_REFUSED else pytest.mark.accepted)
+                                 for b in range(32)])
+def test_a_flipped_pixel_bit_in_a_foreign_exr(foreign_capture, compression, bit):
+    """Issue 18: 'an uncompressed EXR with a flipped byte and no crc passes'. faceskin's own EXRs carry a CRC-32
+    (tests/io/test_exr.py); a foreign one has none, so only a value the bounds refuse can be caught: the
+    exponent's top bit is refused naming the file; the 31 other bits read back as one changed value."""
+    cap, image, img, data, at = foreign_capture[compression]
+    b = bytearray(data)
+    b[at + bit // 8] ^= 1 << (bit % 8)
+    image.write_bytes(bytes(b))
+    try:
+        if bit in BITS_REFUSED:
+            with pytest.raises(FileFormatError, match="outside|NaN/Inf") as info:
+                read_capture(cap).images[(0, 0)]
+            assert str(image) in str(info.value)
         else:
-            assert np.count_nonzero(back != img) == 1  # read, one value changed: what no check can see
-            accepted.append(bit)
-    assert refused == BITS_REFUSED and len(accepted) == 31
+            back = read_capture(cap).images[(0, 0)]
+            assert np.count_nonzero(back != img) == 1 and back[5, 7, 1] != img[5, 7, 1]  # what no check can see
+    finally:
+        image.write_bytes(data)

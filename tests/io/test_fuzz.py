@@ -10,8 +10,10 @@ here; the plausibility of what reads is :mod:`tests.io.test_bad_input`'s).
 
 from __future__ import annotations
 
+import collections
 import copy
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +21,12 @@ import pytest
 
 from faceskin.errors import FaceskinError
 
-N_BYTE_CASES = 200
-N_VALUE_CASES = 300
+FUZZ_SCALE = int(os.environ.get("FACESKIN_FUZZ_SCALE", "1"))
+"""Multiplies the number of mutations (``benchmarks/bad_input_tally.py --fuzz-scale N``: the longer run)."""
+N_BYTE_CASES = 200 * FUZZ_SCALE
+N_VALUE_CASES = 300 * FUZZ_SCALE
+TALLY: collections.Counter = collections.Counter()
+"""(file name, "error" | "read") -> mutations, over the session (read by benchmarks/bad_input_tally.py)."""
 EXTREMES = [1e308, -1e308, 1e-300, -1.0, 0, 2 ** 63, True, None, "abc", [], {}, [[[[1]]]], 0.5, 1e38, 3]
 
 
@@ -72,10 +78,12 @@ def _must_be_clean(read, path: Path, content: bytes):
     try:
         read(path)
     except FaceskinError:
-        pass
+        TALLY[path.name, "error"] += 1
     except Exception as exc:  # the failure: say which mutation, so it can be replayed
         (path.parent / "failing_case").write_bytes(content)
         raise AssertionError(f"{type(exc).__name__}: {exc} (case kept in {path.parent / 'failing_case'})") from exc
+    else:
+        TALLY[path.name, "read"] += 1
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,10 @@ Non-finite numbers are written as ``null``. ``histograms.npz``: ``face_ids``,
 ``band_names``, ``pyramid_height``, ``rgb_histograms`` (``(F, 256, 3)``, over
 [0, 1]). ``traits.npz``: the trait vectors of §11 and their bases
 (:func:`faceskin.analysis.trait_vectors.write_trait_vectors`), summarised
-under ``"traits"`` in ``analysis.json``. Every file is written atomically (:func:`faceskin.io.atomic.atomic_file`).
+under ``"traits"`` in ``analysis.json``. The folder is written atomically as a whole
+(:func:`faceskin.io.atomic.atomic_dir`, ``analysis.json`` its manifest): it
+replaces only an earlier analysis or an empty folder, never a user's folder
+or another kind of bundle, and a killed analysis leaves the earlier one as it was.
 """
 
 from __future__ import annotations
@@ -36,13 +39,15 @@ import numpy as np
 import faceskin
 from faceskin.analysis.brdf_space import plot_brdf_spheres, plot_nmf_curves
 from faceskin.analysis.trait_vectors import write_trait_vectors
-from faceskin.io.atomic import atomic_file
+from faceskin.io.atomic import atomic_dir, atomic_file
 from faceskin.io.manifest import write_json
 from faceskin.model.color import srgb_encode
 
-__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA_VERSION", "compare_analyses", "write_analysis"]
+__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_MANIFEST", "ANALYSIS_SCHEMA_VERSION", "compare_analyses", "write_analysis"]
 
 ANALYSIS_FORMAT = "faceskin.analysis"
+ANALYSIS_MANIFEST = "analysis.json"
+"""The file that marks a folder as an analysis (:data:`faceskin.io.atomic.MANIFEST_KINDS`)."""
 ANALYSIS_SCHEMA_VERSION = 1
 
 
@@ -237,10 +242,14 @@ def write_analysis(out, result, compare=None) -> dict:
     """Write ``analysis.json``, ``histograms.npz`` (and ``compare_histograms.npz``), figures and ``report.html``.
 
     ``result`` and ``compare`` are :class:`faceskin.experiments.population_analysis.PopulationAnalysis`.
-    Returns the ``analysis.json`` document.
+    Returns the ``analysis.json`` document. ``out`` is replaced as a whole (module docstring); an
+    :class:`~faceskin.errors.OutputExistsError` if it holds anything but an earlier analysis.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with atomic_dir(out, manifest=ANALYSIS_MANIFEST, overwrite=True) as tmp:  # checks what OUT holds first
+        return _write_analysis_files(tmp, result, compare)
+
+
+def _write_analysis_files(out: Path, result, compare) -> dict:
     extra = {}
     if compare is not None:
         extra = {f"compare: {label}": (c["ks"], c["relative_error"], c["level_off_k"])
@@ -262,7 +271,7 @@ def write_analysis(out, result, compare=None) -> dict:
         doc["compare"] = {**compare_analyses(result, compare), "analysis": _json_of(compare, cfig)}
         _write_npz(out / "compare_histograms.npz", compare)
     doc = _clean(doc)
-    write_json(out / "analysis.json", doc)
+    write_json(out / ANALYSIS_MANIFEST, doc)
     _write_html(out / "report.html", doc)
     return doc
 

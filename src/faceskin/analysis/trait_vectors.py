@@ -246,6 +246,10 @@ def compute_trait_vectors(face_ids, labels, *, histograms: dict, coeff_samples, 
     if pooled.shape[0] > nmf_max_points:
         rows = np.sort(np.random.default_rng([seed, 2]).choice(pooled.shape[0], nmf_max_points, replace=False))
         pooled = pooled[rows]
+    if not (pooled > 0).any():  # sklearn's NMF raises a bare ValueError ("full of zeros") on this
+        raise InputError(f"the faces' BRDF coefficients are zero on every sampled skin texel (basis "
+                         f"{', '.join(map(str, basis_names[:4]))}{' ...' if len(basis_names) > 4 else ''}): "
+                         "no NMF basis and no BRDF trait can be computed from this database")
     comps = _nmf_basis(np.maximum(pooled, 0.0), n_nmf, seed)
     face_means = np.stack([_nmf_project(np.maximum(c, 0.0), comps).mean(axis=0) for c in coeff_samples])
     nmf_vectors = np.stack([_group_difference(face_means, member[:, t]) for t in range(len(names))])

@@ -23,10 +23,15 @@ def analyze(
 ) -> None:
     """BRDF space (average BRDFs, NMF curves), albedo histograms (colour space, steerable pyramid, PCA,
     nearest-centroid skin type) and translucency statistics (Table 2) of a database."""
-    from faceskin.analysis.report import write_analysis
+    from faceskin.analysis.report import ANALYSIS_MANIFEST, write_analysis
+    from faceskin.cli.outputs import check_output
     from faceskin.experiments.population_analysis import AnalysisOptions, analyze_database
     from faceskin.io.database import open_database
 
+    # OUT may lie inside DB (DB/analysis, where `faceskin edit` looks) and may hold an earlier analysis, which
+    # it refreshes (derived data); never the database itself, a folder holding it, or a folder of anything else
+    check_output(out, manifest=ANALYSIS_MANIFEST, overwrite=True, inputs=(db, compare), inside_ok=True)
+    open_database(db)
     if compare is not None:
         open_database(compare)  # a bad second path fails before the first analysis runs
     opts = AnalysisOptions(points_per_face=points, seed=seed, height=height, one_face=face)

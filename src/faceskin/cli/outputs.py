@@ -38,12 +38,14 @@ def check_creatable(out: str | os.PathLike) -> None:
 
 
 def check_output(out: str | os.PathLike, *, manifest: str | None, overwrite: bool,
-                 inputs: tuple[str | os.PathLike | None, ...] = ()) -> None:
+                 inputs: tuple[str | os.PathLike | None, ...] = (), inside_ok: bool = False) -> None:
     """Refuse ``out`` if it is, contains or lies inside one of ``inputs``, holds what the command may not replace,
     or cannot be created (:func:`check_creatable`).
 
     Paths are compared after resolving symbolic links and ``..``, so that
-    ``cap``, ``./cap/`` and a link to ``cap`` are the same input.
+    ``cap``, ``./cap/`` and a link to ``cap`` are the same input. With
+    ``inside_ok`` an output inside an input folder is allowed (``faceskin
+    analyze DB DB/analysis``: a database keeps its analysis there).
 
     Raises
     ------
@@ -61,7 +63,7 @@ def check_output(out: str | os.PathLike, *, manifest: str | None, overwrite: boo
         if real_out in real_in.parents:
             raise OutputExistsError(out, f"holds this command's input {os.fspath(inp)}; refusing to replace it "
                                          "(choose another output path)")
-        if real_in in real_out.parents:
+        if real_in in real_out.parents and not inside_ok:
             raise OutputExistsError(out, f"is inside this command's input {os.fspath(inp)}; refusing to write "
                                          "there (choose a path outside it)")
     check_replaceable(out, manifest=manifest, overwrite=overwrite)

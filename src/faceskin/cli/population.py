@@ -31,8 +31,11 @@ def build(
     seed: int = typer.Option(0, "--seed", help="The build's seed (each face's seed derives from it)."),
 ) -> None:
     """Build (or resume) a database of faces; finished faces are skipped."""
+    from faceskin.cli.outputs import check_creatable
     from faceskin.experiments.faces import FaceBuildOptions
     from faceskin.experiments.population import build_population
+
+    check_creatable(db)  # a folder that cannot be made or written fails now, not after the first face
 
     opts = FaceBuildOptions(subject_size=size, image_size=image_size, n_lights=lights, n_cameras=cameras,
                             fit_size=min(fit_size, size), via=via)

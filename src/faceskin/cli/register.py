@@ -29,9 +29,17 @@ def register(
 ) -> None:
     """Register a model bundle made on a scan into faceskin's common uv space (the ICT atlas)."""
     from faceskin.cli.outputs import check_output
+    from faceskin.errors import InputError
     from faceskin.io.model_bundle import MODEL_MANIFEST, read_model, write_model
     from faceskin.synth.ict_register import read_feature_points, register_model
 
+    for name, value, ok, want in (("--modes", modes, modes >= 0, ">= 0"), ("--refine", refine, refine >= 0, ">= 0"),
+                                  ("--sigma", sigma, sigma > 0, "> 0 mm"),
+                                  ("--smoothing", smoothing, smoothing >= 0, ">= 0"),
+                                  ("--max-distance", max_distance, max_distance > 0, "> 0 mm"),
+                                  ("--size", size, size is None or 4 <= size <= 16384, "in 4..16384")):
+        if not ok:  # NaN compares false: refused too
+            raise InputError(f"{name} must be {want}, got {value}")
     check_output(out, manifest=MODEL_MANIFEST, overwrite=overwrite, inputs=(model, landmarks))
     skin = read_model(model)
     points = read_feature_points(landmarks, skin.mesh)

@@ -18,8 +18,9 @@ def view(
 
     from faceskin.io.model_bundle import read_model
     from faceskin.viewer.assets import build_assets
-    from faceskin.viewer.server import ViewerServer
+    from faceskin.viewer.server import ViewerServer, check_port
 
+    check_port(port)  # before the model is read and its assets built (seconds)
     assets = build_assets(read_model(model_path))
     with ViewerServer(assets, port=port) as server:
         typer.echo(f"faceskin view: serving {model_path} at {server.url} (Ctrl-C to stop)")

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from faceskin.errors import FileFormatError, InputError, MissingFileError
-from faceskin.fit.distributed import map_tiles
+from faceskin.fit.distributed import TilePool, map_tiles
 from faceskin.fit.pipeline import FitOptions, fit_capture
 from faceskin.io.basis_cache import cached_default_basis
 from faceskin.io.atomic import atomic_file
@@ -272,6 +272,9 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
         seen.add(s.face_id)
     opts = options or FaceBuildOptions()
     root = Path(root).resolve()  # workers may run elsewhere: an absolute path (a shared file system)
+    if isinstance(scheduler, str):  # connect before the database is created: a bad address leaves nothing behind
+        with TilePool(scheduler) as pool:
+            return build_faces(specs, root, opts, scheduler=pool, progress=progress)
     db = open_database(root, create=True)
     by_id = {s.face_id: s for s in specs}
     out = []

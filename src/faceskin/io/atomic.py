@@ -130,6 +130,7 @@ MANIFEST_KINDS = {
     "basis.json": "basis folder",
     "database.json": "face database",
     "lumitexels.json": "lumitexel store",
+    "analysis.json": "analysis folder",
 }
 
 
@@ -185,8 +186,9 @@ def check_replaceable(path: str | os.PathLike, *, manifest: str | None, overwrit
         raise OutputExistsError(
             path, f"is a {kind}, not a {want or 'folder to replace'}; refusing to replace it (choose another path)")
     shown = ", ".join(repr(e) for e in entries[:3]) + (", ..." if len(entries) > 3 else "")
+    want = want or "faceskin bundle"
     raise OutputExistsError(
-        path, f"is a folder that is not a {want or 'faceskin bundle'} (it holds {len(entries)} "
+        path, f"is a folder that is not {'an' if want[0] in 'aeiou' else 'a'} {want} (it holds {len(entries)} "
               f"entr{'y' if len(entries) == 1 else 'ies'}: {shown}); refusing to replace it: choose a new path, "
               f"or empty or remove the folder yourself")
 

@@ -25,7 +25,7 @@ from pathlib import Path
 from faceskin.errors import InputError
 from faceskin.viewer.assets import ViewerAssets
 
-__all__ = ["HOST", "STATIC_DIR", "ViewerServer", "static_files"]
+__all__ = ["HOST", "STATIC_DIR", "ViewerServer", "check_port", "static_files"]
 
 HOST = "127.0.0.1"
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -100,6 +100,13 @@ class _Handler(BaseHTTPRequestHandler):
         self.wfile.write(data)
 
 
+def check_port(port) -> int:
+    """``port`` if it is a TCP port number (0: any free one); an :class:`InputError` otherwise."""
+    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+        raise InputError(f"port must be an integer in [0, 65535], got {port!r}")
+    return port
+
+
 class ViewerServer:
     """The page and ``assets`` served on ``http://127.0.0.1:port/`` from a daemon thread.
 
@@ -109,8 +116,7 @@ class ViewerServer:
 
     def __init__(self, assets: ViewerAssets, *, port: int = 8765, static_dir: Path = STATIC_DIR,
                  verbose: bool = False):
-        if not isinstance(port, int) or not 0 <= port <= 65535:
-            raise InputError(f"port must be an integer in [0, 65535], got {port!r}")
+        check_port(port)
         self.static = static_files(static_dir)
         try:
             self.httpd = ThreadingHTTPServer((HOST, port), _Handler)
