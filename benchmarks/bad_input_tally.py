@@ -39,6 +39,7 @@ SUITE = [
     "tests/cli/test_bad_input_commands.py",
     "tests/io/test_bad_input.py",
     "tests/io/test_fuzz.py",
+    "tests/io/test_model_bundle.py::test_killed_writer",
 ]
 """The bad-input suite of issue 18 (the README's reliability paragraph names the same files)."""
 

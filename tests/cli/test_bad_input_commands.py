@@ -85,6 +85,7 @@ M, DB, OUT = "{w}/model", "{w}/db", "{w}/out"
 TRAIT = ["--trait", "female=0.5"]
 LM = ["--landmarks", "{w}/landmarks.json"]
 FMT = ["--format", "gltf"]
+SERVE = ["--no-browser", "--port", "0"]
 CASES = [
     # -- population build
     ("population-dataset", ["population", "build", "{w}/newdb", "--dataset", "Z"], "dataset must be one of"),
@@ -163,12 +164,12 @@ CASES = [
     ("register-size", ["register", M, OUT, *LM, "--size", "0"], "--size must be in 4..16384"),
     ("register-refine", ["register", M, OUT, *LM, "--refine", "-2"], "--refine must be >= 0"),
     # -- view (a bad case must fail before serving)
-    ("view-missing", ["view", "{w}/nomodel", "--no-browser", "--port", "0"], "nomodel"),
-    ("view-db", ["view", DB, "--no-browser", "--port", "0"], "model.json is missing"),
-    ("view-capture", ["view", "{w}/capture", "--no-browser", "--port", "0"], "model.json"),
-    ("view-corrupt", ["view", "{w}/badmodel", "--no-browser", "--port", "0"], "not valid JSON"),
-    ("view-a-file", ["view", "{w}/afile.txt", "--no-browser", "--port", "0"], "afile.txt"),
-    ("view-nan-map", ["view", "{w}/nanmodel", "--no-browser", "--port", "0"], "albedo.exr"),
+    ("view-missing", ["view", "{w}/nomodel", *SERVE], "nomodel"),
+    ("view-db", ["view", DB, *SERVE], "model.json is missing"),
+    ("view-capture", ["view", "{w}/capture", *SERVE], "model.json"),
+    ("view-corrupt", ["view", "{w}/badmodel", *SERVE], "not valid JSON"),
+    ("view-a-file", ["view", "{w}/afile.txt", *SERVE], "afile.txt"),
+    ("view-nan-map", ["view", "{w}/nanmodel", *SERVE], "albedo.exr"),
     ("view-port-negative", ["view", M, "--no-browser", "--port", "-1"], "port must be an integer"),
     ("view-port-big", ["view", M, "--no-browser", "--port", "70000"], "port must be an integer"),
     ("view-port-abc", ["view", M, "--no-browser", "--port", "abc"], "'--port'"),
