@@ -264,3 +264,23 @@ def test_an_output_that_is_a_symlink_is_refused_even_with_overwrite(tmp_path):
     with pytest.raises(OutputExistsError, match="symbolic link"):
         check_replaceable(link, manifest="model.json", overwrite=True)
     assert link.is_symlink() and (target / "model.json").read_text() == "{}"
+
+
+@pytest.mark.parametrize("what", ["user-folder", "model-bundle", "a-file"])
+def test_demo_into_a_folder_it_did_not_write_is_refused(tmp_path, capsys, subject, what):
+    """``faceskin demo --out DIR`` writes a dozen named files and bundles into DIR: among a user's files (or into
+    another bundle) it would replace those of the same names. Refused before any work; an earlier demo's folder
+    (one holding report.html, basis/basis.json or subject/model.json) is its own to refresh."""
+    from faceskin.experiments.demo import check_demo_output
+
+    out = {"user-folder": lambda: _user_folder(tmp_path), "model-bundle": lambda: subject,
+           "a-file": lambda: (tmp_path / "f.txt").write_text("x") and tmp_path / "f.txt"}[what]()
+    before = _tree(out) if out.is_dir() else out.read_bytes()
+    code, _, err = _run(["demo", "--out", out], capsys)
+    _refused(code, err, out)
+    assert (_tree(out) if out.is_dir() else out.read_bytes()) == before
+    earlier = tmp_path / "earlier"
+    (earlier / "basis").mkdir(parents=True)
+    (earlier / "basis" / "basis.json").write_text("{}")
+    check_demo_output(earlier)  # an interrupted earlier run: allowed
+    check_demo_output(tmp_path / "new")

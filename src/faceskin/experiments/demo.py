@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import html
 import json
+import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -36,7 +37,7 @@ from rich.console import Console
 from rich.table import Table
 
 from faceskin.analysis.basis_plot import plot_basis_sheet
-from faceskin.errors import MissingFileError
+from faceskin.errors import MissingFileError, OutputExistsError
 from faceskin.experiments.demo_population import PopulationDemo, population_section
 from faceskin.experiments.recovery import (compared_rows, gap_by_component, holdout_split, recovery,
                                           relighting_error)
@@ -371,10 +372,43 @@ def _render_options(model, size: int = 1024) -> RenderOptions:
     return RenderOptions(subsurface="texture", irradiance_size=min(2 * size, 2048), spp=4, adaptive_spp=16)
 
 
+DEMO_MARKERS = ("report.html", "basis/basis.json", "subject/model.json")
+"""Files an earlier demo run leaves in its folder (the first two steps' bundles, the report at the end)."""
+
+
+def check_demo_output(out: Path) -> None:
+    """Refuse an ``out`` the demo did not write before (issue 18: never a folder holding anything else).
+
+    The demo writes a dozen named files and bundles into ``out``, replacing its
+    own from an earlier run (``make demo`` again); among a user's files it
+    would replace any of the same names. Allowed: an absent or empty folder,
+    or one holding one of :data:`DEMO_MARKERS` (an earlier run, also one that
+    was interrupted after its first step).
+
+    Raises
+    ------
+    OutputExistsError
+        Naming ``out`` and what it holds.
+    """
+    out = Path(out)
+    if not os.path.lexists(out):
+        return
+    if out.is_symlink() or not out.is_dir():
+        raise OutputExistsError(out, "exists and is not a folder; choose another --out")
+    entries = sorted(os.listdir(out))
+    if not entries or any((out / m).is_file() for m in DEMO_MARKERS):
+        return
+    shown = ", ".join(repr(e) for e in entries[:3]) + (", ..." if len(entries) > 3 else "")
+    raise OutputExistsError(out, f"holds {len(entries)} entr{'y' if len(entries) == 1 else 'ies'} ({shown}) but "
+                                 "no earlier demo output (report.html, basis/, subject/); refusing to write the "
+                                 "demo's files among them: choose a new or empty --out")
+
+
 def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None) -> Path:
-    """Run the demo into ``out``; returns the report's path."""
+    """Run the demo into ``out`` (:func:`check_demo_output` first); returns the report's path."""
     cfg = config or (DemoConfig.quick() if quick else DemoConfig())
     out = Path(out)
+    check_demo_output(out)
     out.mkdir(parents=True, exist_ok=True)
     console = Console()
     report = Report(out)
