@@ -35,8 +35,9 @@ from collections.abc import Iterator
 
 __all__ = ["CapturedOutput", "captured_output"]
 
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()  # re-entrant: a nested block in the same thread redirects the redirected descriptors
 _FDS = (1, 2)
+_LIBC: list = []  # the C library's handle, loaded on first use (fflush)
 
 
 class CapturedOutput:
@@ -60,7 +61,9 @@ def _flush_all() -> None:
         with contextlib.suppress(Exception):
             stream.flush()
     with contextlib.suppress(Exception):
-        ctypes.CDLL(None).fflush(None)
+        if not _LIBC:
+            _LIBC.append(ctypes.CDLL(None))
+        _LIBC[0].fflush(None)
 
 
 @contextlib.contextmanager
@@ -75,9 +78,13 @@ def captured_output() -> Iterator[CapturedOutput]:
     out = CapturedOutput()
     with _LOCK, tempfile.TemporaryFile() as sink:
         _flush_all()
+        saved = []
         try:
-            saved = [os.dup(fd) for fd in _FDS]
-        except OSError:  # no descriptors to redirect: run as is
+            for fd in _FDS:
+                saved.append(os.dup(fd))
+        except OSError:  # no descriptors to redirect (closed): run as is
+            for orig in saved:
+                os.close(orig)
             yield out
             return
         streams = sys.stdout, sys.stderr
