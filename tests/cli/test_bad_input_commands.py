@@ -33,7 +33,7 @@ N_BASIS = 8  # the first BRDFs of the default basis (their coefficients are not 
 def _small_subject(traits, seed: int):
     from faceskin.synth.subject import make_subject
 
-    m = make_subject(traits, seed=seed, size=32, resolution_mm=4.0)
+    m = make_subject(traits, seed=seed, size=16, resolution_mm=4.0)
     return dataclasses.replace(m, basis=m.basis.subset(list(range(N_BASIS))),
                                coeffs=np.ascontiguousarray(m.coeffs[..., :N_BASIS]))
 
