@@ -70,6 +70,7 @@ def stage_direct(tmp: Path, repeat: int = 3) -> dict:
 
     from faceskin.cli.render import default_camera, parse_light
     from faceskin.render import mitsuba as fm
+    from faceskin.io.mesh import write_scene_ply
     from faceskin.render.renderer import Renderer, RenderOptions
 
     model = _subject(tmp)
@@ -83,7 +84,7 @@ def stage_direct(tmp: Path, repeat: int = 3) -> dict:
     except fm.MitsubaUnavailable:
         variant = "scalar_rgb"
         mi = fm.load_mitsuba(variant)
-    ply = fm.write_ply_for_mitsuba(tmp / "face.ply", model.mesh, Renderer(model, opts).caster.vertex_normals)
+    ply = write_scene_ply(tmp / "face.ply", model.mesh, Renderer(model, opts).caster.vertex_normals)
     rd = model.albedo.reshape(-1, 3).mean(axis=0).tolist()
     scene = fm.scene_dict(ply, cam, [light], {"type": "diffuse", "reflectance": {"type": "rgb", "value": rd}}, spp=4)
     warm = fm.scene_dict(ply, default_camera(model, 64), [light], scene["face"]["bsdf"], spp=4)

@@ -19,6 +19,7 @@ from faceskin.model.halfdiff import merl_bin_directions
 from faceskin.model.mesh import TriMesh
 from faceskin.model.skin import SkinModel
 from faceskin.render import mitsuba as fm
+from faceskin.io.mesh import write_scene_ply
 from faceskin.render.renderer import Renderer, RenderOptions
 from faceskin.rig.dome import look_at
 
@@ -74,7 +75,7 @@ def _compare(mesh, cam, light, tmp_path, *, lambertian, basis):
                          surface_fresnel=False, interpolation="trilinear")
     ren = Renderer(model, opts)
     ours = ren.render(cam, [light])
-    ply = fm.write_ply_for_mitsuba(tmp_path / "mesh.ply", mesh, ren.caster.vertex_normals)
+    ply = write_scene_ply(tmp_path / "mesh.ply", mesh, ren.caster.vertex_normals)
     bsdf = ({"type": "diffuse", "reflectance": {"type": "rgb", "value": RD}} if lambertian else
             {"type": "roughconductor", "distribution": "ggx", "alpha": ALPHA, "eta": ETA_LOBE, "k": 0.0})
     ref = fm.render_mitsuba(fm.scene_dict(ply, cam, [light], bsdf, spp=64))

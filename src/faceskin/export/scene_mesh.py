@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from faceskin.errors import InputError
+from faceskin.io.mesh import write_scene_ply
 from faceskin.model.calibration import Camera
 from faceskin.model.mesh import TriMesh
 
@@ -27,29 +28,12 @@ __all__ = ["camera_fov_deg", "write_ply_with_uvs"]
 
 def write_ply_with_uvs(path: str | os.PathLike, mesh: TriMesh, normals, *, flip_v: bool = False) -> Path:
     """Binary PLY: positions (mm), unit vertex normals, uvs (``1 - v`` when ``flip_v``), triangles."""
-    path = Path(path)
     if mesh.uvs is None:
         raise InputError(f"{mesh.name}: the mesh has no uvs")
     uv = np.array(mesh.uvs, dtype=np.float64)
     if flip_v:
         uv[:, 1] = 1.0 - uv[:, 1]
-    header = (
-        "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {mesh.n_vertices}\n"
-        "property float x\nproperty float y\nproperty float z\n"
-        "property float nx\nproperty float ny\nproperty float nz\n"
-        "property float u\nproperty float v\n"
-        f"element face {mesh.n_faces}\nproperty list uchar int vertex_indices\nend_header\n"
-    )
-    verts = np.concatenate([mesh.vertices, np.asarray(normals, float), uv], axis=1).astype("<f4")
-    faces = np.empty(mesh.n_faces, dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    faces["n"] = 3
-    faces["i"] = mesh.faces
-    with open(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(verts.tobytes())
-        fh.write(faces.tobytes())
-    return path
+    return write_scene_ply(path, mesh, normals, uvs=uv)
 
 
 def camera_fov_deg(camera: Camera) -> float:

@@ -27,7 +27,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'lumitexel_store': ('DiskTileSink', 'LumitexelStore', 'MemoryTileSink', 'STORE_FORMAT', 'STORE_MANIFEST', 'STORE_SCHEMA_VERSION', 'write_store_meta'),
     'manifest': ('ManifestFields', 'check_schema', 'dumps_json', 'read_json', 'write_json'),
     'merl': ('LUMINANCE_WEIGHTS', 'MERL_DIMS', 'MERL_FILE_SIZE', 'MERL_SCALES', 'load_basis', 'read_merl', 'write_basis_merl', 'write_merl'),
-    'mesh': ('MESH_FORMATS', 'read_mesh', 'write_mesh'),
+    'mesh': ('MESH_FORMATS', 'read_mesh', 'write_mesh', 'write_scene_ply'),
     'model_bundle': ('MODEL_MANIFEST', 'MissingMapError', 'basis_digest', 'read_model', 'write_model'),
     'png': ('srgb_decode', 'srgb_encode', 'write_png'),
     'rig_json': ('RIG_SCHEMA_VERSION', 'read_rig', 'rig_from_dict', 'rig_to_dict', 'validate_rig', 'write_rig'),

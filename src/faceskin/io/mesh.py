@@ -38,7 +38,7 @@ from faceskin.errors import FileFormatError, InputError, MissingFileError
 from faceskin.io.atomic import atomic_file
 from faceskin.model.mesh import TriMesh
 
-__all__ = ["read_mesh", "write_mesh", "MESH_FORMATS"]
+__all__ = ["read_mesh", "write_mesh", "write_scene_ply", "MESH_FORMATS"]
 
 MESH_FORMATS = (".ply", ".obj")
 _UV_NAMES = (("s", "t"), ("texture_u", "texture_v"), ("u", "v"))
@@ -283,6 +283,38 @@ def _write_ply(tmp: Path, vertices, faces, uvs, *, name: str) -> None:
         fh.write(("\n".join(lines) + "\n").encode("ascii", errors="replace"))
         fh.write(vd.tobytes())
         fh.write(fd.tobytes())
+
+
+def write_scene_ply(path: str | os.PathLike, mesh: TriMesh, normals, *, uvs=None) -> Path:
+    """Binary PLY for another renderer: float ``x y z``, ``nx ny nz`` (the given vertex normals), ``u v`` if given.
+
+    What Mitsuba 3's and pbrt-v4's ``ply`` shapes read: positions in mm and the
+    shading normals faceskin itself uses, so the two renderers shade alike.
+    ``uvs`` (N, 2) are written as they are (no flip: the caller picks the
+    target's convention). Not a faceskin mesh file (:func:`write_mesh` is): single
+    precision and no uv rounding record. Written atomically.
+    """
+    path = Path(path)
+    cols = [np.asarray(mesh.vertices, np.float64), np.asarray(normals, np.float64)]
+    props = ["x", "y", "z", "nx", "ny", "nz"]
+    if uvs is not None:
+        cols.append(np.asarray(uvs, np.float64))
+        props += ["u", "v"]
+    verts = np.concatenate(cols, axis=1).astype("<f4")
+    if verts.shape != (mesh.n_vertices, len(props)):
+        raise InputError(f"{path}: normals / uvs must have one row per vertex ({mesh.n_vertices})")
+    fd = np.empty(mesh.n_faces, dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    fd["n"] = 3
+    fd["i"] = mesh.faces
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {mesh.n_vertices}\n" + "".join(f"property float {p}\n" for p in props)
+              + f"element face {mesh.n_faces}\nproperty list uchar int vertex_indices\nend_header\n")
+    with atomic_file(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(header.encode("ascii"))
+            fh.write(verts.tobytes())
+            fh.write(fd.tobytes())
+    return path
 
 
 def _write_obj(tmp: Path, vertices, faces, uvs, *, name: str) -> None:

@@ -8,20 +8,17 @@ The conversion is exact for the parts both renderers share:
   whose local frame is the OpenCV frame with x and y negated (Mitsuba: x
   left, y up, z forward), ``fov`` along x from ``fx``;
 * point lights: Mitsuba ``point`` emitters with the same radiant intensity;
-* meshes: written as PLY (mm, vertex normals included so shading normals
-  agree).
+* meshes: the scene refers to a PLY file (mm, vertex normals included so
+  shading normals agree) that :func:`faceskin.io.mesh.write_scene_ply` writes.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 
 import numpy as np
 
 from faceskin.errors import FaceskinError, InputError
 from faceskin.model.calibration import Camera, Light
-from faceskin.model.mesh import TriMesh
 from faceskin.model.fresnel import ETA_SKIN
 
 
@@ -75,28 +72,6 @@ def camera_dict(camera: Camera, *, spp: int = 16, rfilter: str = "box") -> dict:
                  "rfilter": {"type": rfilter}, "pixel_format": "rgb"},
         "sampler": {"type": "stratified", "sample_count": int(spp), "jitter": True},
     }
-
-
-def write_ply_for_mitsuba(path: str | os.PathLike, mesh: TriMesh, normals: np.ndarray) -> Path:
-    """Binary PLY with positions and the given vertex normals (what Mitsuba's ``ply`` shape reads)."""
-    path = Path(path)
-    v = np.ascontiguousarray(mesh.vertices, dtype="<f4")
-    n = np.ascontiguousarray(normals, dtype="<f4")
-    header = (
-        "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {mesh.n_vertices}\nproperty float x\nproperty float y\nproperty float z\n"
-        "property float nx\nproperty float ny\nproperty float nz\n"
-        f"element face {mesh.n_faces}\nproperty list uchar int vertex_indices\nend_header\n"
-    )
-    verts = np.concatenate([v, n], axis=1).astype("<f4")
-    faces = np.empty(mesh.n_faces, dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    faces["n"] = 3
-    faces["i"] = mesh.faces
-    with open(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(verts.tobytes())
-        fh.write(faces.tobytes())
-    return path
 
 
 def scene_dict(ply_path, camera: Camera, lights: list[Light], bsdf: dict, *, spp: int = 16) -> dict:
