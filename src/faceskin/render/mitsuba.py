@@ -14,7 +14,6 @@ The conversion is exact for the parts both renderers share:
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from faceskin.errors import FaceskinError, InputError
