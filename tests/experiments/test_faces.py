@@ -71,3 +71,24 @@ def test_a_fitted_face_keeps_its_nmf_sample_for_the_analysis(tmp_path):
     curve = next(iter(res.brdf["nmf_curves"].values()))
     # w H of the face's two NMF BRDFs would be rank 2 (error ~0 at k = 2); the sample's solutions are not
     assert curve["relative_error"][1] > 0.01, curve
+
+
+def test_the_truth_kept_beside_a_capture_build_is_the_ground_truth_build(tmp_path):
+    """``truth_db``: the subjects written during a capture build equal a ``via="ground-truth"`` build, byte for byte."""
+    from dataclasses import replace
+
+    build_faces(SPECS[:1], tmp_path / "fitted", replace(SMALL, truth_db=str(tmp_path / "kept")), progress=False)
+    build_faces(SPECS[:1], tmp_path / "truth", replace(SMALL, via="ground-truth"), progress=False)
+    kept, truth = tmp_path / "kept", tmp_path / "truth"
+    assert _files(kept) == _files(truth)
+    for n in _files(truth):
+        if n.name != "database.json":
+            assert filecmp.cmp(kept / n, truth / n, shallow=False), n
+    a, b = open_database(kept).records, open_database(truth).records
+    assert [(r.id, r.traits, r.made) for r in a] == [(r.id, r.traits, r.made) for r in b]
+    assert a[0].made["via"] == "ground-truth"
+    # a fitted face built before, its truth not kept: a resumed build writes the truth alone
+    build_faces(SPECS[:1], tmp_path / "fitted", replace(SMALL, truth_db=str(tmp_path / "later")), progress=False)
+    assert _files(tmp_path / "later") == _files(truth)
+    with pytest.raises(InputError, match="truth_db"):
+        FaceBuildOptions(via="ground-truth", truth_db=str(tmp_path / "x"))

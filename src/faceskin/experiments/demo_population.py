@@ -4,7 +4,8 @@ The paper's §10 analyses a database of faces (PAPER.md §7). The demo builds a
 small one the way a lab with a dome would (:func:`faceskin.experiments.faces.build_faces`,
 ``via="capture"``: each face a synthetic ICT subject of the honest world,
 photographed by a small virtual dome and fitted with faceskin's options),
-the same faces again from their ground truth (``via="ground-truth"``), and
+the same faces' ground truth beside them (``FaceBuildOptions.truth_db``: the
+bundles a ``via="ground-truth"`` build makes, each subject made once), and
 analyses both (:func:`faceskin.experiments.population_analysis.analyze_database`,
 :func:`faceskin.analysis.report.write_analysis` with the ground truth as the
 comparison): how much of each statistic survives measurement. The full
@@ -57,8 +58,7 @@ def population_section(out: Path, cfg: PopulationDemo, *, seed: int = 0, progres
                            n_cameras=cfg.n_cameras, fit_size=min(cfg.fit_size, cfg.subject_size),
                            nmf_points=2000)
     fitted_db, truth_db = out / "population" / "fitted", out / "population" / "truth"
-    build_faces(specs, fitted_db, cap, progress=progress)
-    build_faces(specs, truth_db, replace(cap, via="ground-truth"), progress=progress)
+    build_faces(specs, fitted_db, replace(cap, truth_db=str(truth_db)), progress=progress)  # the truth kept
     opts = AnalysisOptions(points_per_face=cfg.points_per_face, seed=seed, progress=progress)
     fitted = analyze_database(fitted_db, opts)
     truth = analyze_database(truth_db, opts)

@@ -32,7 +32,7 @@ import os
 import re
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +90,11 @@ class FaceBuildOptions:
     own Fresnel), the combination whose maps come back within a few per cent
     on the demo (README, "What is measured"); the paper's model is
     ``fit_subsurface="dipole", fit_weighting="paper", fit_surface_fresnel=True``.
+
+    ``truth_db`` (a folder, with ``via="capture"``): each subject is also
+    written there as a face of a ground-truth database, the same bundle a
+    ``via="ground-truth"`` build of that folder makes, without synthesising
+    the subject a second time (:func:`build_faces` records it).
     """
 
     subject_size: int = 1024
@@ -104,6 +109,7 @@ class FaceBuildOptions:
     half: bool = True
     keep_capture: bool = False
     keep_truth: bool = False
+    truth_db: str | None = None
     resume: bool = True
     via: str = "capture"
     world: str = "transport"
@@ -123,6 +129,8 @@ class FaceBuildOptions:
         parse_shape(self.shape)
         if self.via not in VIA:
             raise InputError(f"FaceBuildOptions.via must be one of {VIA}, got {self.via!r}")
+        if self.truth_db is not None and self.via != "capture":
+            raise InputError("FaceBuildOptions.truth_db is for builds via capture (a ground-truth build is one)")
 
 
 @dataclass
@@ -162,7 +170,10 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
     opts = options or FaceBuildOptions()
     root = Path(root)
     bundle = root / "faces" / spec.face_id
+    truth_bundle = None if opts.truth_db is None else Path(opts.truth_db) / "faces" / spec.face_id
     if opts.resume and (bundle / "model.json").is_file():
+        if truth_bundle is not None and not (truth_bundle / "model.json").is_file():  # fitted before, truth not kept
+            build_face(spec, opts.truth_db, replace(opts, via="ground-truth", truth_db=None), progress=progress)
         return FaceRecord(spec.face_id, spec.traits, spec.seed, bundle, resumed=True)
     root.mkdir(parents=True, exist_ok=True)
     timings = {}
@@ -174,6 +185,8 @@ def build_face(spec: FaceSpec, root: str | os.PathLike, options: FaceBuildOption
         write_model(bundle, subject, basis_store=root / BASES_DIR)
         timings["subject"] = time.perf_counter() - t
         return FaceRecord(spec.face_id, spec.traits, spec.seed, bundle, timings)
+    if truth_bundle is not None:
+        write_model(truth_bundle, subject, basis_store=Path(opts.truth_db) / BASES_DIR)
     if opts.keep_truth:
         write_model(root / "truth" / spec.face_id, subject, basis_store=root / BASES_DIR)
     timings["subject"] = time.perf_counter() - t
@@ -273,6 +286,10 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
     opts = options or FaceBuildOptions()
     root = Path(root).resolve()  # workers may run elsewhere: an absolute path (a shared file system)
     db = open_database(root, create=True)
+    truth_db = None
+    if opts.truth_db is not None:
+        opts = replace(opts, truth_db=str(Path(opts.truth_db).resolve()))
+        truth_db = open_database(opts.truth_db, create=True)
     by_id = {s.face_id: s for s in specs}
     out = []
     if scheduler is None:  # here, face after face: each face's own bars (capture, fit), a line per face
@@ -292,6 +309,9 @@ def build_faces(specs, root: str | os.PathLike, options: FaceBuildOptions | None
         if not (rec.resumed and rec.face_id in db):
             db.record_face(rec.face_id, traits=by_id[rec.face_id].traits.to_dict(), via=opts.via,
                            seeds={"face": by_id[rec.face_id].seed})
+        if truth_db is not None and rec.face_id not in truth_db:
+            truth_db.record_face(rec.face_id, traits=by_id[rec.face_id].traits.to_dict(), via="ground-truth",
+                                 seeds={"face": by_id[rec.face_id].seed})
         out.append(rec)
     return out
 
