@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from faceskin.analysis.histograms import face_histograms, normalize_histograms
-from faceskin.edit.albedo import RD_MAX, RD_MIN, finest_band_structure, match_values
+from faceskin.edit.albedo import RD_MAX, RD_MIN, finest_band_structure, match_quantiles, quantile_function
 from faceskin.edit.apply import EditRequest, edit_face
 from faceskin.edit.regions import face_regions_of
 from faceskin.io.database import open_database
 
 # (source face, trait): fully towards the other Fitzpatrick group
-EDITS = [("tVI-0", "types-I-II", "I-II"), ("tV-1", "types-I-II", "I-II"), ("tIII-0", "types-V-VI", "V-VI")]
+EDITS = [("tVI-0", "types-I-II", "I-II"), ("tV-1", "types-I-II", "I-II"), ("tIII-0", "types-V-VI", "V-VI"),
+         ("tI-0", "types-V-VI", "V-VI")]
 
 
 def _h(albedo, skin, tv):
@@ -32,18 +33,15 @@ def edits(types_db):
     return out
 
 
-def test_match_values_onto_its_own_histogram_is_near_identity():
+def test_match_quantiles_onto_its_own_quantile_function_is_near_identity():
     rng = np.random.default_rng(0)
     v = rng.normal(size=20000)
-    edges = np.linspace(-6, 6, 257)
-    h, _ = np.histogram(v, bins=edges)
-    w = match_values(v, h, edges)
-    err, step = np.abs(w - v), edges[1] - edges[0]
-    # within a bin but where a sparse tail's empty bins make the target's inverse CDF jump (measured: 99.9 %
-    # within 0.30 bins, the worst 3.7 bins)
-    assert np.quantile(err, 0.999) < 0.6 * step and err.max() < 8 * step, (np.quantile(err, 0.999) / step, err.max() / step)
-    t, _ = np.histogram(rng.normal(2.0, 0.5, size=20000), bins=edges)
-    w = match_values(v, t, edges)
+    w = match_quantiles(v, quantile_function(v))
+    err = np.abs(w - v)
+    # measured: 99.9 % within 0.018 of the unit spread, the worst 0.45 (the extreme sample of a sparse tail,
+    # beyond the last of the 4096 quantile points)
+    assert np.quantile(err, 0.999) < 0.035 and err.max() < 0.9, (np.quantile(err, 0.999), err.max())
+    w = match_quantiles(v, quantile_function(rng.normal(2.0, 0.5, size=20000)))
     assert abs(w.mean() - 2.0) < 0.02 and abs(w.std() - 0.5) < 0.02
     assert np.all(np.diff(w[np.argsort(v)]) >= 0)  # monotone: the order of the texels is kept
 
@@ -58,7 +56,7 @@ def test_edit_moves_towards_the_group_and_is_classified_there(types_db, edits, s
     i = r.face_ids.index(src)
     mem = tv.membership[:, tv.index(trait)]
     mu, h0, h1 = X[mem].mean(axis=0), X[i], _h(res.model.albedo, skin, tv)
-    # the share of the way to the group mean covered along the line to it (measured 0.76 .. 0.86)
+    # the share of the way to the group mean covered along the line to it (measured 0.64 .. 0.85)
     share = np.dot(h1 - h0, mu - h0) / np.dot(mu - h0, mu - h0)
     assert share >= 0.5, share
     from sklearn.neighbors import NearestCentroid
@@ -85,10 +83,13 @@ def test_edit_keeps_the_person_and_stays_physical(types_db, edits, src, trait, g
 
     assert peak_surface_albedo(e.coeffs, e.basis, eta=e.eta, surface_fresnel=e.surface_fresnel).max() <= 1.0
     # structure: SSIM of the finest bands (high-pass, level 0), each band at unit deviation (the edit changes
-    # their amplitude on purpose). Measured, min over the 5 bands: brightness channel 0.58 / 0.81 / 0.82,
-    # mean over all 15 (band, channel) 0.84 / 0.90 / 0.78 -- below the issue's 0.9 for a whole-group edit
+    # their amplitude on purpose), brightness channel. Measured, min over the 5 bands: 0.974 / 0.968 / 0.985 /
+    # 0.903 (type I towards V-VI); its structure term 0.963 or more; the two colour channels' SSIM 0.70 or more
+    # (III -> V-VI clips 364 texels at RD_MIN)
     ssim = finest_band_structure(m.albedo, e.albedo, skin, tv.color_space, 5, standardize=True)
-    assert ssim[:, 0].min() >= 0.5 and ssim.mean() >= 0.7, ssim
+    assert ssim[:, 0].min() >= 0.9 and ssim.min() >= 0.6, ssim
+    s = finest_band_structure(m.albedo, e.albedo, skin, tv.color_space, 5, standardize=True, term="structure")
+    assert s[:, 0].min() >= 0.93, s
 
 
 @pytest.mark.parametrize("src,trait,group", EDITS)
@@ -98,13 +99,14 @@ def test_histogram_matching_converges_in_the_well_sampled_bands(edits, src, trai
     bands = d["bands"]
     ratio = np.array(d["after"]) / np.array(d["before"])
     by = dict(zip(bands, ratio))
-    # image and low-pass: measured <= 0.05; the full-resolution bands (high-pass, level 0: 8,000 skin texels)
-    # <= 0.13; level 1 (2,000 texels) <= 0.16. Coarser bands of a 128^2 map have 500 texels or fewer and
-    # do not converge to 10 % (README, Editing).
-    assert by["image"] <= 0.01 and by["lowpass"] <= 0.1, by
+    # measured over the four edits, max over the channels: image and low-pass <= 0.04; the full-resolution
+    # bands (high-pass, level 0: 8,000 skin texels) <= 0.17; levels 1-2 <= 0.19; levels 3-4 (500 skin texels
+    # or fewer) <= 0.46 -- not the issue's 0.1 in every band (README, Editing)
+    assert by["image"] <= 0.01 and by["lowpass"] <= 0.08, by
     fine = [by[b] for b in bands if b == "highpass" or b.startswith("l0")]
-    assert max(fine) <= 0.25, fine
-    assert max(by[b] for b in bands if b.startswith("l1")) <= 0.3
+    assert max(fine) <= 0.3, fine
+    assert max(by[b] for b in bands if b[:2] in ("l1", "l2")) <= 0.3
+    assert max(by[b] for b in bands if b[:2] in ("l3", "l4")) <= 0.7
 
 
 def test_round_trip_returns_near_the_source(types_db):
@@ -123,11 +125,11 @@ def test_round_trip_returns_near_the_source(types_db):
     h0, h1, h2 = H(m.albedo), H(there.albedo), H(back.albedo)
     away = dict(zip(tv.band_names, histogram_distance(h1, h0).max(axis=1)))
     left = dict(zip(tv.band_names, histogram_distance(h2, h0).max(axis=1)))
-    # earth mover's distance in bins; measured: image 70.6 away, 0.04 left; full-resolution bands 4.6-5.8 away,
-    # at most 0.29 left; mean |Rd change| 0.007
-    assert left["image"] <= 0.1 and away["image"] > 30
-    assert max(v for b, v in left.items() if b == "highpass" or b.startswith("l0")) <= 0.6
-    assert np.abs(back.albedo[skin] - m.albedo[skin]).mean() < 0.015
+    # earth mover's distance in bins; measured: image 70.6 away, 0.011 left; full-resolution bands 3.3-4.3 away,
+    # at most 0.067 left; mean |Rd change| 0.0005
+    assert left["image"] <= 0.03 and away["image"] > 30
+    assert max(v for b, v in left.items() if b == "highpass" or b.startswith("l0")) <= 0.15
+    assert np.abs(back.albedo[skin] - m.albedo[skin]).mean() < 0.002
 
 
 def test_a_region_edit_changes_only_that_region(types_db):

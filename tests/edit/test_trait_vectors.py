@@ -78,3 +78,24 @@ def test_histogram_quantiles_invert_the_cdf():
     assert q.shape == h.shape
     p = (np.arange(256) + 0.5) / 256
     np.testing.assert_allclose(q[:, 0, 1], 100.0 + 10.0 * p, atol=1e-6)  # uniform over bins 100..109
+
+
+def test_moment_vectors_are_group_differences_of_location_and_log_scale(types_db):
+    _, r = types_db
+    tv = r.traits
+    loc, log_scale = T.quantile_moments(r.histograms["skin"])
+    Q = T.histogram_quantiles(r.histograms["skin"])
+    np.testing.assert_allclose(loc, Q.mean(axis=1), atol=1e-12)
+    np.testing.assert_allclose(np.exp(log_scale), Q.std(axis=1), rtol=1e-12)
+    for name in ("types-V-VI", "female"):
+        mem = tv.membership[:, tv.index(name)]
+        dm, ds = T.delta_moments(tv, {name: 0.5})
+        np.testing.assert_allclose(dm, 0.5 * (loc[mem].mean(0) - loc[~mem].mean(0)), atol=1e-9)
+        np.testing.assert_allclose(ds, 0.5 * (log_scale[mem].mean(0) - log_scale[~mem].mean(0)), atol=1e-9)
+    dm, ds = T.delta_moments(tv, {"types-V-VI": 1.0})
+    # the darker group: the brightness image band lower by many bins and its spread narrower
+    assert dm[0, 0] < -10.0 and ds[0, 0] < -0.2, (dm[0, 0], ds[0, 0])
+    empty = np.zeros((2, 256, 1, 3))
+    empty[0, 10] = 1.0
+    lo, ls = T.quantile_moments(empty)
+    assert np.isnan(lo[1]).all() and np.isfinite(lo[0]).all() and np.isnan(ls[1]).all()

@@ -30,8 +30,8 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'report': ('ANALYSIS_FORMAT', 'ANALYSIS_SCHEMA_VERSION', 'compare_analyses', 'write_analysis'),
     'skin_texels': ('SkinTexels', 'skin_texels'),
     'trait_vectors': ('HIST_REGIONS', 'MAX_PCA_COMPONENTS', 'TRAITS_FORMAT', 'TraitVectors', 'check_trait_weights',
-                      'compute_trait_vectors', 'delta_coefficients', 'delta_histogram', 'delta_quantiles',
-                      'histogram_quantiles', 'histogram_scores', 'nmf_coefficients',
+                      'PCA_KEYS', 'compute_trait_vectors', 'delta_coefficients', 'delta_histogram', 'delta_moments',
+                      'delta_quantiles', 'histogram_quantiles', 'quantile_moments', 'histogram_scores', 'nmf_coefficients',
                       'read_trait_vectors', 'sigma_tr_ratio', 'trait_membership', 'write_trait_vectors'),
     'translucency_stats': ('REGION_THRESHOLD', 'TABLE2_REGIONS', 'face_sigma_tr', 'region_sigma_tr', 'table2'),
 })

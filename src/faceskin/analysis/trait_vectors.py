@@ -33,8 +33,19 @@ A trait is kept when at least one face has it and one does not. For trait
   moving it: a face of one skin type plus "type VI minus the rest" has two
   bumps, its own and the target's, a histogram no albedo map has and no
   matching reaches in every band at once; adding quantile differences moves
-  each bump (displacement interpolation) -- :func:`delta_quantiles`,
-  :func:`faceskin.edit.albedo.target_from_quantiles`.
+  each bump (displacement interpolation) -- :func:`delta_quantiles`.
+* **albedo, location and scale** (what the editor uses): per band and
+  channel, the difference of group means of each face's location
+  ``m = mean_p Q(p)`` (bins) and log-scale ``log s``, ``s = std_p Q(p)``
+  (the mean and standard deviation of the band's distribution;
+  :func:`quantile_moments`), ``location_vectors`` and ``log_scale_vectors``
+  (:func:`delta_moments`); a face with an empty histogram (no beard) is left
+  out of its group's mean. The editor moves each band of the source by
+  these and keeps the band's standardised shape (its quantile function up to
+  an affine map, :func:`faceskin.edit.albedo.albedo_target`): the shape
+  differences that the quantile vectors add can only be imposed by a curved
+  monotone map of the image, which folds new contours into the finest bands
+  (their SSIM against the source fell to 0.48 for type VI towards I-II).
 * **BRDF** (NMF of the coefficients, §10.1): the database's NMF basis is
   scikit-learn's NMF (``k`` components: the level-off ``k`` of the database
   curve) of the pooled full-basis coefficient vectors sampled on every face;
@@ -67,15 +78,15 @@ from faceskin.errors import InputError
 from faceskin.io.atomic import atomic_file
 
 __all__ = ["HIST_REGIONS", "MAX_PCA_COMPONENTS", "TRAITS_FORMAT", "TraitVectors", "check_trait_weights",
-           "compute_trait_vectors", "delta_coefficients", "delta_histogram", "delta_quantiles",
-           "histogram_quantiles", "nmf_coefficients", "histogram_scores",
+           "PCA_KEYS", "compute_trait_vectors", "delta_coefficients", "delta_histogram", "delta_moments",
+           "delta_quantiles", "histogram_quantiles", "quantile_moments", "nmf_coefficients", "histogram_scores",
            "read_trait_vectors", "sigma_tr_ratio", "trait_membership", "write_trait_vectors"]
 
 HIST_REGIONS = ("skin", "beard", "no_beard")
 """The histogram regions with a PCA of their own (the analysis' ``H_<region>``)."""
 MAX_PCA_COMPONENTS = 32
 """At most this many PCA components per region (the faces span at most ``F - 1``)."""
-TRAITS_FORMAT = "faceskin.traits/1"
+TRAITS_FORMAT = "faceskin.traits/2"
 
 
 @dataclass
@@ -88,7 +99,8 @@ class TraitVectors:
     names : list of str, the traits
     membership : (F, T) bool, face has trait
     pca : dict region -> {"mean" (D,), "components" (c, D), "scores" (F, c), "vectors" (T, c),
-          "quantile_vectors" (T, 256, n_bands, 3)}
+          "quantile_vectors" (T, 256, n_bands, 3), "location_vectors" (T, n_bands, 3),
+          "log_scale_vectors" (T, n_bands, 3)}
     nmf_components : (k, K) float64, the database's NMF basis over the full basis ``basis_names``
     nmf_face_means : (F, k) float64
     nmf_vectors : (T, k) float64
@@ -140,6 +152,10 @@ class TraitVectors:
         return out
 
 
+PCA_KEYS = ("mean", "components", "scores", "vectors", "quantile_vectors", "location_vectors", "log_scale_vectors")
+"""The arrays of each histogram region's statistics (``TraitVectors.pca[region]``)."""
+
+
 def _age_band(age) -> str | None:
     if age is None:
         return None
@@ -174,6 +190,14 @@ def _group_difference(x: np.ndarray, member: np.ndarray) -> np.ndarray:
     if member.all() or not member.any():
         return np.zeros(x.shape[1:])
     return x[member].mean(axis=0) - x[~member].mean(axis=0)
+
+
+def _nan_group_difference(x: np.ndarray, member: np.ndarray) -> np.ndarray:
+    """:func:`_group_difference` over the faces where ``x`` is finite (0 where a side has none)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN side: no face of it has the region
+        d = np.nanmean(x[member], axis=0) - np.nanmean(x[~member], axis=0)
+    return np.where(np.isfinite(d), d, 0.0)
 
 
 def _pca(X: np.ndarray, seed: int) -> dict:
@@ -241,6 +265,10 @@ def compute_trait_vectors(face_ids, labels, *, histograms: dict, coeff_samples, 
         p["vectors"] = np.stack([_group_difference(p["scores"], member[:, t]) for t in range(len(names))])
         Q = histogram_quantiles(histograms[region])
         p["quantile_vectors"] = np.stack([_group_difference(Q, member[:, t]) for t in range(len(names))])
+        loc, log_scale = quantile_moments(histograms[region])
+        p["location_vectors"] = np.stack([_nan_group_difference(loc, member[:, t]) for t in range(len(names))])
+        p["log_scale_vectors"] = np.stack([_nan_group_difference(log_scale, member[:, t])
+                                           for t in range(len(names))])
         pca[region] = p
     pooled = np.concatenate([np.asarray(c, dtype=np.float64) for c in coeff_samples])
     if pooled.shape[0] > nmf_max_points:
@@ -340,6 +368,29 @@ def delta_quantiles(tv: TraitVectors, weights: dict, region: str = "skin") -> np
     return _combination(tv, weights, tv.pca[region]["quantile_vectors"])
 
 
+def quantile_moments(H) -> tuple[np.ndarray, np.ndarray]:
+    """Location ``mean_p Q`` and log-scale ``log std_p Q`` ``(..., n_bands, 3)`` in bins of histograms ``H (..., 256, n_bands, 3)``.
+
+    Of the quantile functions of :func:`histogram_quantiles` (the mean and
+    standard deviation of each band's distribution, linear within a bin);
+    NaN for an empty histogram.
+    """
+    H = np.asarray(H, dtype=np.float64)
+    Q = histogram_quantiles(H)
+    empty = H.sum(axis=-3) <= 0
+    with np.errstate(divide="ignore"):
+        log_scale = np.log(Q.std(axis=-3))
+    return np.where(empty, np.nan, Q.mean(axis=-3)), np.where(empty, np.nan, log_scale)
+
+
+def delta_moments(tv: TraitVectors, weights: dict, region: str = "skin") -> tuple[np.ndarray, np.ndarray]:
+    """``(sum_t w_t dm_t, sum_t w_t dlog s_t)``, each ``(n_bands, 3)``: location (bins) and log-scale (module docstring)."""
+    if region not in tv.pca:
+        raise InputError(f"no histogram statistics for region {region!r}; regions: {', '.join(tv.pca)}")
+    return (_combination(tv, weights, tv.pca[region]["location_vectors"]),
+            _combination(tv, weights, tv.pca[region]["log_scale_vectors"]))
+
+
 def delta_coefficients(tv: TraitVectors, weights: dict) -> np.ndarray:
     """The full-basis coefficient change ``(K,)`` of the combination: ``(sum_t w_t u_t) N``."""
     return _combination(tv, weights, tv.nmf_vectors) @ tv.nmf_components
@@ -365,7 +416,7 @@ def write_trait_vectors(path, tv: TraitVectors) -> Path:
               "band_names": np.array(tv.band_names), "meta": np.array(json.dumps(tv.meta)),
               "pca_regions": np.array(list(tv.pca))}
     for region, p in tv.pca.items():
-        for key in ("mean", "components", "scores", "vectors", "quantile_vectors"):
+        for key in PCA_KEYS:
             arrays[f"pca_{region}_{key}"] = p[key]
     path = Path(path)
     with atomic_file(path) as tmp:
@@ -385,7 +436,7 @@ def read_trait_vectors(path) -> TraitVectors:
         z = np.load(path, allow_pickle=False)
         if str(z["format"]) != TRAITS_FORMAT:
             raise InputError(f"{path}: not a {TRAITS_FORMAT} file (format {str(z['format'])!r})")
-        pca = {str(r): {k: z[f"pca_{r}_{k}"] for k in ("mean", "components", "scores", "vectors", "quantile_vectors")}
+        pca = {str(r): {k: z[f"pca_{r}_{k}"] for k in PCA_KEYS}
                for r in z["pca_regions"].tolist()}
         return TraitVectors(
             face_ids=z["face_ids"].tolist(), names=z["names"].tolist(), membership=z["membership"], pca=pca,

@@ -17,7 +17,8 @@ from faceskin._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'albedo': ('ALBEDO_NOISE', 'HB_ITERATIONS', 'RD_MAX', 'RD_MIN', 'AlbedoMatch', 'finest_band_structure',
-               'histogram_distance', 'match_albedo', 'match_values', 'region_histograms', 'target_from_quantiles', 'target_histograms'),
+               'histogram_distance', 'match_albedo', 'match_quantiles', 'quantile_function', 'region_histograms',
+               'target_histograms', 'AlbedoTarget', 'albedo_target', 'N_QUANTILES'),
     'apply': ('EditRequest', 'EditResult', 'HIST_REGION_OF', 'edit_face'),
     'brdf': ('coefficient_change', 'edit_coefficients'),
     'features': ('FEATURES', 'FeatureSpec', 'add_features', 'bump_normal_map', 'parse_features'),

@@ -1,15 +1,40 @@
-"""Albedo edits: a target histogram vector, and Heeger-Bergen matching of the albedo map to it (§11).
+"""Albedo edits: a target per band, and Heeger-Bergen matching of the albedo map to it (§11).
 
 Target
 ------
-The editor's target (:func:`target_from_quantiles`): the source's quantile
-functions plus the trait combination of quantile differences
-(:func:`faceskin.analysis.trait_vectors.delta_quantiles`), back to
-histograms. The paper's literal rule, kept as :func:`target_histograms`: the source's normalised histograms ``H`` (256 bins x bands x 3 channels,
+The editor's target (:func:`albedo_target`, :class:`AlbedoTarget`): per band
+and channel of the region, the source's own quantile function moved by the
+trait combination of location and log-scale changes
+(:func:`faceskin.analysis.trait_vectors.delta_moments`: ``dm`` in the
+database's bins, ``dlog s``),
+
+    Q'(p) = m + step dm + exp(dlog s) (Q_src(p) - m),   p = (k + 1/2) / 4096,
+
+in value units (``m`` the mean of ``Q_src``, ``step`` the database's bin
+width of the band): each band keeps its standardised shape, so the map from
+the source's values to the target's is affine and the finest bands keep
+their structure (measured on the 128^2 test faces, whole-group edits: SSIM
+of the finest bands 0.90-0.99 in the brightness channel; with the groups'
+differences of standardised shape added as well, 0.72-0.89, and with the
+quantile differences of :func:`~faceskin.analysis.trait_vectors.delta_quantiles`,
+0.48-0.91: a curved monotone map of the image folds new contours into the
+finest bands). ``Q_src`` is taken from the source's values, not from its
+256-bin histogram: the finest bands of a dark face have a standard deviation
+below one image bin (type VI at 128^2: 0.6-0.9 of a bin), resolved only to
+the bin their detail would be redistributed within the bin. The 256-bin target
+``H'`` (what the distance and the report count) is ``Q'``'s histogram on the
+database's edges, widened (still 256 equal steps) to ``Q'``'s range where it
+reaches past them: a trait moves a face beyond the database's range when the
+face is already near its end (type I towards V-VI), and a target clipped into
+the end bin is a spike that no image reaches (it left that edit's bands at
+0.2-1.3 of their distance).
+
+The paper's literal rule, kept as :func:`target_histograms`: the source's
+normalised histograms ``H`` (256 bins x bands x 3 channels,
 :func:`faceskin.analysis.histograms.face_histograms`, each band and channel
 summing to 1) plus the trait combination ``dH``
 (:func:`faceskin.analysis.trait_vectors.delta_histogram`), clamped at 0 and
-renormalised per band and channel (:func:`target_histograms`):
+renormalised per band and channel:
 
     H' = norm(max(H + dH, 0)).
 
@@ -20,13 +45,17 @@ In the database's decorrelated colour space ``y = P (rgb - mu)``
 non-skin texels by push-pull as the analysis does, a little Gaussian noise
 (``noise`` times each channel's standard deviation over the region) is added
 to the source so that flat stretches of the histogram can be spread (the
-paper, §11). Then, ``iterations`` times, per channel:
+paper, §11), and each channel's values over the region are matched onto the
+image's target (Heeger & Bergen's first step: the bands of the next step
+then start near their targets; without it, a band of little spread that
+its target widens, a dark face's low-pass, is stretched from its noise and
+the image match then folds the map). Then, ``iterations`` times, per channel:
 
 1. the steerable pyramid of the channel (``pyrtools.SteerablePyramidFreq``,
    order 3, the analysis' height; computed through its cached frequency
    responses, :mod:`faceskin.edit.pyramid`, the same bands ~15x faster);
 2. each sub-band's values over the region (:func:`~faceskin.analysis.histograms.band_mask`)
-   mapped onto the target by CDF inversion (:func:`match_values`);
+   mapped onto the target by CDF inversion (:func:`match_quantiles`);
 3. the channel reconstructed from the pyramid;
 4. the image's values over the region matched onto the image target;
    skin texels outside the region reset to the source, and the texels off
@@ -38,14 +67,12 @@ Back in RGB (``rgb = P^T y + mu``, ``P`` orthonormal), the region's Rd is
 clipped to ``[RD_MIN, RD_MAX]`` (physical: ``0 <= Rd < 1``); texels outside
 the region are the source's, bit for bit.
 
-CDF inversion (:func:`match_values`): each value's quantile ``q`` in its own
-distribution (a fine histogram of ``n_fine`` = 4096 bins over its range,
-linear within a bin: O(N), no sort), then ``v' = C^{-1}(q)`` with ``C`` the
-target's cumulative histogram, piecewise linear between the stored edges;
-``C^{-1}`` is evaluated at the fine bins' edges and interpolated linearly
-within a fine bin (one gather per value instead of a binary search; the
-two differ only where a target edge falls inside a fine bin, by less than
-1/16 of a target bin).
+CDF inversion (:func:`match_quantiles`): each value's quantile ``q`` in its
+own distribution (a fine histogram of ``n_fine`` = 4096 bins over its range,
+linear within a bin: O(N), no sort), then ``v' = Q'(q)``, the target's
+quantile function interpolated linearly between its 4096 points; it is
+evaluated at the fine bins' edges and interpolated linearly within a fine
+bin (one gather per value instead of a search).
 
 Distance (:func:`histogram_distance`): per band and channel, the earth
 mover's distance between two normalised 256-bin histograms on the shared
@@ -62,6 +89,7 @@ References
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,9 +100,9 @@ from faceskin.errors import InputError
 from faceskin.edit.pyramid import cached_pyramid, supports
 from faceskin.geometry.pushpull import fill_holes
 
-__all__ = ["ALBEDO_NOISE", "HB_ITERATIONS", "RD_MAX", "RD_MIN", "AlbedoMatch", "finest_band_structure",
-           "histogram_distance",
-           "match_albedo", "match_values", "region_histograms", "target_from_quantiles", "target_histograms"]
+__all__ = ["ALBEDO_NOISE", "HB_ITERATIONS", "N_QUANTILES", "RD_MAX", "RD_MIN", "AlbedoMatch", "AlbedoTarget",
+           "albedo_target", "finest_band_structure", "histogram_distance", "match_albedo", "match_quantiles",
+           "quantile_function", "region_histograms", "target_histograms"]
 
 HB_ITERATIONS = 5
 """Heeger-Bergen iterations (the paper's "about 5")."""
@@ -83,6 +111,8 @@ ALBEDO_NOISE = 0.02
 RD_MIN, RD_MAX = 1e-4, 0.999
 """Physical bounds of an edited Rd (the skin mask needs Rd > 0; the dipole needs Rd < 1)."""
 N_FINE = 4096
+N_QUANTILES = 4096
+"""Points of a target's quantile function, ``p = (k + 1/2) / N_QUANTILES``."""
 
 
 def target_histograms(H_source, dH) -> np.ndarray:
@@ -94,49 +124,105 @@ def target_histograms(H_source, dH) -> np.ndarray:
     return normalize_histograms(np.maximum(H + dH, 0.0))
 
 
-def target_from_quantiles(H_source, dQ) -> np.ndarray:
-    """The target histograms ``(256, n_bands, 3)`` whose quantile functions are the source's plus ``dQ`` (bins).
-
-    ``Q' = clip(cummax(Q + dQ), 0, 256)`` (a quantile function never decreases),
-    then ``C'(x) = Q'^{-1}(x)`` at the bin edges and ``H' = diff C'``
-    (:func:`faceskin.analysis.trait_vectors.histogram_quantiles`).
-    """
-    from faceskin.analysis.trait_vectors import histogram_quantiles
-
-    Q = histogram_quantiles(H_source) + np.asarray(dQ, dtype=np.float64)
-    n = Q.shape[0]
-    Q = np.clip(np.maximum.accumulate(Q, axis=0), 0.0, float(n))
-    p = (np.arange(n) + 0.5) / n
-    out = np.empty(Q.shape)
-    x = np.arange(n + 1.0)
-    for b in range(Q.shape[1]):
-        for c in range(Q.shape[2]):
-            C = np.interp(x, Q[:, b, c] + 1e-9 * np.arange(n), p, left=0.0, right=1.0)
-            C[0], C[-1] = 0.0, 1.0
-            out[:, b, c] = np.diff(C)
-    return normalize_histograms(np.maximum(out, 0.0))
-
-
-def match_values(v, target, edges, *, n_fine: int = N_FINE) -> np.ndarray:
-    """Values ``v (N,)`` mapped by CDF inversion onto the histogram ``target (256,)`` over ``edges (257,)``."""
+def quantile_function(v, *, n: int = N_QUANTILES, n_fine: int = N_FINE) -> np.ndarray:
+    """``Q(p_k)``, ``p_k = (k + 1/2) / n``, of the values ``v (N,)``: a fine histogram's CDF inverted, linear within a fine bin."""
     v = np.asarray(v, dtype=np.float64)
-    t = np.asarray(target, dtype=np.float64)
-    e = np.asarray(edges, dtype=np.float64)
-    if v.size == 0 or t.sum() <= 0:
-        return v.copy()
+    if v.size == 0:
+        raise InputError("a quantile function needs at least one value")
     lo, hi = float(v.min()), float(v.max())
-    C = np.concatenate([[0.0], np.cumsum(t)])
-    C = C / C[-1] + 1e-12 * np.arange(C.size)  # strictly increasing: np.interp's xp over empty bins
-    C = C / C[-1]
+    p = (np.arange(n) + 0.5) / n
     if not hi > lo:
-        return np.full(v.shape, np.interp(0.5, C, e))
+        return np.full(n, lo)
+    idx = np.minimum(((v - lo) * (n_fine / (hi - lo))).astype(np.int64), n_fine - 1)
+    cdf = np.concatenate([[0], np.cumsum(np.bincount(idx, minlength=n_fine))]) / v.size
+    cdf = (cdf + 1e-12 * np.arange(cdf.size)) / (1.0 + 1e-12 * n_fine)  # strictly increasing over empty fine bins
+    return np.interp(p, cdf, np.linspace(lo, hi, n_fine + 1))
+
+
+def match_quantiles(v, quantiles, *, n_fine: int = N_FINE) -> np.ndarray:
+    """Values ``v (N,)`` mapped by CDF inversion onto the quantile function ``quantiles (M,)`` (module docstring)."""
+    v = np.asarray(v, dtype=np.float64)
+    q = np.asarray(quantiles, dtype=np.float64)
+    if v.size == 0:
+        return v.copy()
+    p = (np.arange(q.size) + 0.5) / q.size
+    lo, hi = float(v.min()), float(v.max())
+    if not hi > lo:
+        return np.full(v.shape, np.interp(0.5, p, q))
     x = (v - lo) * (n_fine / (hi - lo))
     idx = np.minimum(x.astype(np.int64), n_fine - 1)
     cdf = np.concatenate([[0], np.cumsum(np.bincount(idx, minlength=n_fine))]) / v.size
     # the extremes: half a sample inside, not on the empty bins' edges
-    mapped = np.interp(np.clip(cdf, 0.5 / v.size, 1.0 - 0.5 / v.size), C, e)  # at the n_fine + 1 fine edges
+    mapped = np.interp(np.clip(cdf, 0.5 / v.size, 1.0 - 0.5 / v.size), p, q)  # at the n_fine + 1 fine edges
     frac = np.clip(x - idx, 0.0, 1.0)
     return mapped[idx] + frac * (mapped[idx + 1] - mapped[idx])
+
+
+@dataclass(frozen=True)
+class AlbedoTarget:
+    """What :func:`match_albedo` matches to (module docstring).
+
+    Attributes
+    ----------
+    quantiles : (N_QUANTILES, n_bands, 3), ``Q'`` in value units
+    histograms : (256, n_bands, 3), ``Q'``'s normalised histograms on ``edges``
+    edges : (n_bands, 3, 257), the database's edges, widened to ``Q'``'s range
+    source_histograms : (256, n_bands, 3) int64, the source's counts over the region on ``edges``
+    """
+
+    quantiles: np.ndarray
+    histograms: np.ndarray
+    edges: np.ndarray
+    source_histograms: np.ndarray
+
+
+def _region_bands(y, reg, height: int):
+    """Per channel, the bands ``[image, pyramid bands...]`` of the decorrelated map ``y``, each with the region's mask."""
+    fast = supports(y.shape[0], height) and y.shape[0] == y.shape[1]
+    for ch in range(3):
+        bands = ([y[..., ch]] + cached_pyramid(y.shape[0], height).bands(y[..., ch]) if fast
+                 else channel_bands(y[..., ch], height))
+        yield ch, [(band, band_mask(reg, band.shape)) for band in bands]
+
+
+def albedo_target(albedo, skin, region, color_space: ColorSpace, edges, d_location, d_log_scale) -> AlbedoTarget:
+    """The target of the source ``albedo``'s ``region``, its bands moved by ``d_location`` (bins) and ``d_log_scale``.
+
+    ``d_location``, ``d_log_scale``: ``(n_bands, 3)``
+    (:func:`faceskin.analysis.trait_vectors.delta_moments`; module docstring).
+    """
+    a = np.asarray(albedo, dtype=np.float64)
+    skin = np.asarray(skin, dtype=bool)
+    reg = np.asarray(region, dtype=bool) & skin
+    edges = np.asarray(edges, dtype=np.float64)
+    dm = np.asarray(d_location, dtype=np.float64)
+    ds = np.asarray(d_log_scale, dtype=np.float64)
+    n_bands = edges.shape[0]
+    if edges.ndim != 3 or edges.shape[1:] != (3, N_BINS + 1) or (n_bands - 3) % 4:
+        raise InputError(f"edges must be (4 h + 3, 3, {N_BINS + 1}), got {edges.shape}")
+    if dm.shape != (n_bands, 3) or ds.shape != (n_bands, 3):
+        raise InputError(f"the location / scale changes {dm.shape}, {ds.shape} do not match the edges' {n_bands} bands")
+    if not reg.any():
+        raise InputError("the region to match has no skin texels")
+    y = color_space.transform(fill_outside_skin(a, skin))
+    p = (np.arange(N_QUANTILES) + 0.5) / N_QUANTILES
+    Q = np.empty((N_QUANTILES, n_bands, 3))
+    H = np.empty((N_BINS, n_bands, 3))
+    E = np.empty(edges.shape)
+    src = np.zeros((N_BINS, n_bands, 3), dtype=np.int64)
+    for ch, bands in _region_bands(y, reg, (n_bands - 3) // 4):
+        for b, (band, m) in enumerate(bands):
+            e = edges[b, ch]
+            step = (e[-1] - e[0]) / N_BINS
+            q = quantile_function(band[m])
+            mean = q.mean()
+            q = mean + step * dm[b, ch] + np.exp(ds[b, ch]) * (q - mean)
+            E[b, ch] = np.linspace(min(e[0], q[0]), max(e[-1], q[-1]), N_BINS + 1)
+            C = np.interp(E[b, ch], q + 1e-9 * step * np.arange(q.size), p, left=0.0, right=1.0)
+            C[0], C[-1] = 0.0, 1.0
+            Q[:, b, ch], H[:, b, ch] = q, np.maximum(np.diff(C), 0.0)
+            src[:, b, ch] = _bin_counts(band[m], E[b, ch])
+    return AlbedoTarget(quantiles=Q, histograms=normalize_histograms(H), edges=E, source_histograms=src)
 
 
 def histogram_distance(a, b) -> np.ndarray:
@@ -164,36 +250,30 @@ class AlbedoMatch:
     histograms: np.ndarray
 
 
-def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region=None,
+def match_albedo(albedo, skin, target: AlbedoTarget, color_space: ColorSpace, *, region=None,
                  iterations: int = HB_ITERATIONS, noise: float = ALBEDO_NOISE,
-                 seed: int | np.random.Generator = 0, source_histograms=None) -> AlbedoMatch:
-    """Heeger-Bergen match of ``albedo``'s region to the target histograms (module docstring).
+                 seed: int | np.random.Generator = 0) -> AlbedoMatch:
+    """Heeger-Bergen match of ``albedo``'s region to ``target`` (:func:`albedo_target`; module docstring).
 
     Parameters
     ----------
     albedo : (H, W, 3) array_like, Rd
     skin : (H, W) bool, the skin texels (the analysis' mask)
-    target : (256, n_bands, 3), the target histograms (normalised or counts)
-    edges : (n_bands, 3, 257), the analysis' bin edges
+    target : AlbedoTarget, made for this albedo and region
     color_space : ColorSpace, the database's
     region : (H, W) bool, optional; the texels matched (within ``skin``; default all skin)
     iterations : int
     noise : float, >= 0
     seed : int or Generator
-    source_histograms : (256, n_bands, 3), optional
-        The source's histograms over the region (:func:`region_histograms`), when the caller has them.
     """
     import pyrtools as pt
 
     a = np.asarray(albedo, dtype=np.float64)
     skin = np.asarray(skin, dtype=bool)
-    edges = np.asarray(edges, dtype=np.float64)
-    target = normalize_histograms(target)
+    edges = np.asarray(target.edges, dtype=np.float64)
     n_bands = edges.shape[0]
-    if edges.ndim != 3 or edges.shape[1:] != (3, N_BINS + 1) or (n_bands - 3) % 4:
-        raise InputError(f"edges must be (4 h + 3, 3, {N_BINS + 1}), got {edges.shape}")
-    if target.shape != (N_BINS, n_bands, 3):
-        raise InputError(f"target histograms {target.shape} do not match the edges' {n_bands} bands")
+    if target.quantiles.shape != (N_QUANTILES, n_bands, 3) or edges.shape[1:] != (3, N_BINS + 1):
+        raise InputError(f"target quantiles {target.quantiles.shape} and edges {edges.shape} do not agree")
     if int(iterations) < 1 or not (noise >= 0):
         raise InputError(f"iterations must be >= 1 and noise >= 0, got {iterations}, {noise}")
     height = (n_bands - 3) // 4
@@ -201,11 +281,16 @@ def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region
     if not reg.any():
         raise InputError("the region to match has no skin texels")
     rng = np.random.default_rng(seed)
+    Qt = target.quantiles
     y0 = color_space.transform(fill_outside_skin(a, skin))
     y = y0.copy()
     if noise > 0:
         sd = y0[reg].std(axis=0)
         y[reg] += rng.standard_normal((int(reg.sum()), 3)) * (float(noise) * sd)
+    for ch in range(3):  # Heeger-Bergen's first step: the image's histogram, before any band's
+        y[reg, ch] = match_quantiles(y[reg, ch], Qt[:, 0, ch])
+    if not skin.all():
+        y = fill_holes(y, skin)
     fast = supports(a.shape[0], height) and a.shape[0] == a.shape[1]
     pyr_fast = cached_pyramid(a.shape[0], height) if fast else None
     for _ in range(int(iterations)):
@@ -217,14 +302,14 @@ def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region
                 bands = [np.asarray(pyr.pyr_coeffs[k], dtype=np.float64) for k in _pyrtools_keys(height)]
             for b, band in enumerate(bands, start=1):
                 m = band_mask(reg, band.shape)
-                band[m] = match_values(band[m], target[:, b, ch], edges[b, ch])
+                band[m] = match_quantiles(band[m], Qt[:, b, ch])
             if fast:
                 img = pyr_fast.reconstruct(bands)
             else:
                 for k, band in zip(_pyrtools_keys(height), bands):
                     pyr.pyr_coeffs[k] = band
                 img = np.asarray(pyr.recon_pyr(), dtype=np.float64)
-            img[reg] = match_values(img[reg], target[:, 0, ch], edges[0, ch])
+            img[reg] = match_quantiles(img[reg], Qt[:, 0, ch])
             y[..., ch] = img
         outside = skin & ~reg
         y[outside] = y0[outside]
@@ -234,11 +319,9 @@ def match_albedo(albedo, skin, target, edges, color_space: ColorSpace, *, region
     out = a.copy()
     out[reg] = np.clip(rgb[reg], RD_MIN, RD_MAX)
     out = out.astype(np.float32)
-    before = (region_histograms(a, skin, reg, color_space, edges) if source_histograms is None
-              else np.asarray(source_histograms))
     after = region_histograms(out, skin, reg, color_space, edges)
-    return AlbedoMatch(albedo=out, distance_before=histogram_distance(before, target),
-                       distance_after=histogram_distance(after, target), histograms=after)
+    return AlbedoMatch(albedo=out, distance_before=histogram_distance(target.source_histograms, target.histograms),
+                       distance_after=histogram_distance(after, target.histograms), histograms=after)
 
 
 def _bin_counts(v: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -264,13 +347,10 @@ def region_histograms(albedo, skin, region, color_space: ColorSpace, edges) -> n
     n_bands = edges.shape[0]
     height = (n_bands - 3) // 4
     y = color_space.transform(fill_outside_skin(a, skin))
-    fast = supports(a.shape[0], height) and a.shape[0] == a.shape[1]
     out = np.zeros((N_BINS, n_bands, 3), dtype=np.int64)
-    for ch in range(3):
-        bands = ([y[..., ch]] + cached_pyramid(a.shape[0], height).bands(y[..., ch]) if fast
-                 else channel_bands(y[..., ch], height))
-        for b, band in enumerate(bands):
-            out[:, b, ch] = _bin_counts(band[band_mask(reg, band.shape)], edges[b, ch])
+    for ch, bands in _region_bands(y, reg, height):
+        for b, (band, m) in enumerate(bands):
+            out[:, b, ch] = _bin_counts(band[m], edges[b, ch])
     return out
 
 
@@ -279,28 +359,46 @@ def _pyrtools_keys(height: int) -> list:
 
 
 def finest_band_structure(a, b, skin, color_space: ColorSpace, height: int, *,
-                          standardize: bool = False) -> np.ndarray:
-    """SSIM (scikit-image) of the finest bands (high-pass and level 0) of two albedo maps, ``(5, 3)`` per (band, channel).
+                          standardize: bool = False, term: str = "ssim") -> np.ndarray:
+    """SSIM of the finest bands (high-pass and level 0) of two albedo maps, ``(5, 3)`` per (band, channel).
 
-    The mean of the local SSIM map over the skin texels, ``data_range`` the
-    source band's range over the skin. With ``standardize`` each band is first
-    scaled to unit standard deviation over the skin: SSIM's contrast term
-    then no longer counts the change of a band's amplitude the edit asks for
-    (a darker skin has weaker detail in absolute terms), only the structure.
+    ``term="ssim"``: scikit-image's ``structural_similarity`` (7 x 7 uniform
+    windows, ``K1 = 0.01``, ``K2 = 0.03``), the mean of its local map over the
+    skin texels, ``data_range`` the source band's range over the skin;
+    ``term="structure"``: its structure term alone over the same windows,
+    ``s = (sigma_ab + C3) / (sigma_a sigma_b + C3)``, ``C3 = (K2 L)^2 / 2``
+    (Wang et al. 2004, eq. 9), which no local change of contrast lowers.
+    With ``standardize`` each band is first scaled to unit standard deviation
+    over the skin: SSIM's contrast term then no longer counts the change of a
+    band's amplitude the edit asks for (a darker skin has weaker detail in
+    absolute terms), only the structure.
     """
+    from scipy.ndimage import uniform_filter
     from skimage.metrics import structural_similarity
 
+    if term not in ("ssim", "structure"):
+        raise InputError(f"term must be 'ssim' or 'structure', got {term!r}")
     skin = np.asarray(skin, dtype=bool)
     ya = color_space.transform(fill_outside_skin(a, skin))
     yb = color_space.transform(fill_outside_skin(b, skin))
     out = np.zeros((5, 3))
+    win, k2 = 7, 0.03
     for ch in range(3):
         ba = channel_bands(ya[..., ch], height)[1:6]
         bb = channel_bands(yb[..., ch], height)[1:6]
         for k, (u, v) in enumerate(zip(ba, bb)):
             if standardize:
                 u, v = u / (u[skin].std() or 1.0), v / (v[skin].std() or 1.0)
-            _, smap = structural_similarity(u, v, data_range=float(np.ptp(u[skin])) or 1.0, full=True)
+            L = float(np.ptp(u[skin])) or 1.0
+            if term == "ssim":
+                _, smap = structural_similarity(u, v, data_range=L, full=True)
+            else:  # skimage's windows and sample covariances
+                f = functools.partial(uniform_filter, size=win)
+                ddof = win * win / (win * win - 1.0)
+                mu, mv = f(u), f(v)
+                su = np.sqrt(np.maximum(ddof * (f(u * u) - mu * mu), 0.0))
+                sv = np.sqrt(np.maximum(ddof * (f(v * v) - mv * mv), 0.0))
+                c3 = (k2 * L) ** 2 / 2.0
+                smap = (ddof * (f(u * v) - mu * mv) + c3) / (su * sv + c3)
             out[k, ch] = float(smap[skin].mean())
     return out
-

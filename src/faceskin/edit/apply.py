@@ -3,9 +3,9 @@
 :func:`edit_face` chains the pieces in this order, each on the maps the
 previous one left:
 
-1. albedo (:mod:`faceskin.edit.albedo`): the source's histograms over the
-   region in the database's colour space and edges; the target from the
-   trait combination of quantile differences; Heeger-Bergen matching;
+1. albedo (:mod:`faceskin.edit.albedo`): the target, the source's bands
+   over the region (the database's colour space) moved by the trait
+   combination of location and log-scale changes; Heeger-Bergen matching;
 2. surface BRDF (:mod:`faceskin.edit.brdf`): the coefficients plus the
    combination in NMF space, projected to non-negative, energy-conserving;
 3. translucency (:mod:`faceskin.edit.translucency`): the traits' ratio of
@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from faceskin.analysis.trait_vectors import TraitVectors, check_trait_weights, delta_quantiles
-from faceskin.edit.albedo import ALBEDO_NOISE, HB_ITERATIONS, match_albedo, region_histograms, target_from_quantiles
+from faceskin.analysis.trait_vectors import TraitVectors, check_trait_weights, delta_moments
+from faceskin.edit.albedo import ALBEDO_NOISE, HB_ITERATIONS, albedo_target, match_albedo
 from faceskin.edit.brdf import edit_coefficients
 from faceskin.edit.features import FeatureSpec, add_features
 from faceskin.edit.regions import EDIT_REGIONS, face_landmarks, face_regions_of
@@ -91,10 +91,10 @@ def edit_face(model: SkinModel, tv: TraitVectors | None, request: EditRequest) -
         if model.size != int(tv.meta.get("map_size", model.size)):
             raise InputError(f"the model's maps are {model.size}^2, the database's {tv.meta['map_size']}^2")
         skin = regions.skin
-        H = region_histograms(model.albedo, skin, mask, tv.color_space, tv.edges)
-        target = target_from_quantiles(H, delta_quantiles(tv, weights, HIST_REGION_OF[request.region]))
-        m = match_albedo(model.albedo, skin, target, tv.edges, tv.color_space, region=mask,
-                         iterations=request.iterations, noise=request.noise, seed=rng, source_histograms=H)
+        target = albedo_target(model.albedo, skin, mask, tv.color_space, tv.edges,
+                               *delta_moments(tv, weights, HIST_REGION_OF[request.region]))
+        m = match_albedo(model.albedo, skin, target, tv.color_space, region=mask,
+                         iterations=request.iterations, noise=request.noise, seed=rng)
         albedo = m.albedo
         report["histogram_distance"] = {
             "definition": "earth mover's distance in bins to the target, per band, max over the 3 channels",
