@@ -3,13 +3,15 @@
 A synthetic skin-like map (the same generator as ``benchmarks/histograms.py``:
 smooth colour variation with fine noise, skin an ellipse over ~60 % of the
 texture), a colour space fitted to it, the histogram edges over it and a
-darker, lower-contrast copy of it, and a target: the source's histograms with
-every quantile function moved by the difference between the two maps' (the
-way a trait vector moves them, :func:`faceskin.edit.albedo.target_from_quantiles`).
-Timed: :func:`faceskin.edit.albedo.match_albedo` (noise, 5 x (3 pyramids of
-height 7, 30 band matches each, 3 reconstructions, the image match, the
-push-pull fill), back to RGB, and the before / after histograms). Also timed:
-one pyramid build + reconstruction of one channel (pyrtools), the floor.
+darker, lower-contrast copy of it, and a target: every band of the source
+moved by the difference of the two maps' locations and log-scales (the way a
+trait vector moves them, :func:`faceskin.analysis.trait_vectors.quantile_moments`).
+Timed: the target (:func:`faceskin.edit.albedo.albedo_target`: 3 pyramids,
+93 quantile functions) and :func:`faceskin.edit.albedo.match_albedo` (noise,
+the image match, 5 x (3 pyramids of height 7, 30 band matches each, 3
+reconstructions, the image match, the push-pull fill), back to RGB, and the
+after histograms). Also timed: one pyramid build + reconstruction of one
+channel (pyrtools), the floor.
 
 Usage::
 
@@ -39,8 +41,8 @@ def main() -> None:
     from histograms import _map  # the shared synthetic map
 
     from faceskin.analysis import histograms as hist
-    from faceskin.analysis.trait_vectors import histogram_quantiles
-    from faceskin.edit.albedo import match_albedo, target_from_quantiles
+    from faceskin.analysis.trait_vectors import quantile_moments
+    from faceskin.edit.albedo import albedo_target, match_albedo
 
     albedo, skin, _ = _map(args.size)
     darker = albedo.copy()
@@ -50,7 +52,7 @@ def main() -> None:
     edges = hist.edges_from_ranges(np.stack([hist.band_ranges(a, skin, color, height) for a in (albedo, darker)]))
     Hs = hist.face_histograms(albedo, skin, {}, color, edges)["skin"]
     Hd = hist.face_histograms(darker, skin, {}, color, edges)["skin"]
-    target = target_from_quantiles(Hs, histogram_quantiles(Hd) - histogram_quantiles(Hs))
+    (ms, ss), (md, sd) = quantile_moments(Hs), quantile_moments(Hd)
 
     load = os.getloadavg()[0]
     t = time.perf_counter()
@@ -59,13 +61,14 @@ def main() -> None:
     floor = time.perf_counter() - t
     t = time.perf_counter()
     c0 = time.process_time()
-    m = match_albedo(albedo, skin, target, edges, color, iterations=args.iterations, seed=0)
+    target = albedo_target(albedo, skin, skin, color, edges, md - ms, sd - ss)
+    m = match_albedo(albedo, skin, target, color, iterations=args.iterations, seed=0)
     cpu = time.process_time() - c0
     total = time.perf_counter() - t
     ratio = m.distance_after / np.maximum(m.distance_before, 1e-12)
     print(f"size {args.size}^2, height {height}, {args.iterations} iterations, {os.cpu_count()} cpus")
     print(f"one channel's pyramid + reconstruction: {floor:.2f} s (x {3 * args.iterations} in an edit)")
-    print(f"full albedo edit (match_albedo): {total:.1f} s wall, {cpu:.1f} s CPU (all threads); "
+    print(f"full albedo edit (albedo_target + match_albedo): {total:.1f} s wall, {cpu:.1f} s CPU (all threads); "
           f"load average before {load:.1f}")
     print(f"histogram distance after / before, per band (max over channels): "
           f"median {np.median(ratio.max(axis=1)):.3f}, max {ratio.max():.3f}")
