@@ -100,8 +100,9 @@ def test_histogram_matching_converges_in_the_well_sampled_bands(edits, src, trai
     ratio = np.array(d["after"]) / np.array(d["before"])
     by = dict(zip(bands, ratio))
     # measured over the four edits, max over the channels: image and low-pass <= 0.04; the full-resolution
-    # bands (high-pass, level 0: 8,000 skin texels) <= 0.17; levels 1-2 <= 0.19; levels 3-4 (500 skin texels
-    # or fewer) <= 0.46 -- not the 0.1 in every band (README, Editing)
+    # bands (high-pass, level 0: 8,000 skin texels) <= 0.17; levels 1-2 <= 0.19; levels 3-4 (131 and 31 skin
+    # texels; a perfect match of that many would reach 0.004) <= 0.46 -- not the 0.1 in every band
+    # (README, Editing)
     assert by["image"] <= 0.01 and by["lowpass"] <= 0.08, by
     fine = [by[b] for b in bands if b == "highpass" or b.startswith("l0")]
     assert max(fine) <= 0.3, fine
