@@ -45,7 +45,7 @@ A trait is kept when at least one face has it and one does not. For trait
   an affine map, :func:`faceskin.edit.albedo.albedo_target`): the shape
   differences that the quantile vectors add can only be imposed by a curved
   monotone map of the image, which folds new contours into the finest bands
-  (their SSIM against the source fell to 0.48 for type VI towards I-II).
+  (``docs/experiments.md``, Editing).
 * **BRDF** (NMF of the coefficients, §10.1): the database's NMF basis is
   scikit-learn's NMF (``k`` components: the level-off ``k`` of the database
   curve) of the pooled full-basis coefficient vectors sampled on every face;

@@ -13,15 +13,14 @@ database's bins, ``dlog s``),
 in value units (``m`` the mean of ``Q_src``, ``step`` the database's bin
 width of the band): each band keeps its standardised shape, so the map from
 the source's values to the target's is affine and the finest bands keep
-their structure (measured on the 128^2 test faces, whole-group edits: SSIM
-of the finest bands 0.90-0.99 in the brightness channel; with the groups'
-differences of standardised shape added as well, 0.72-0.89, and with the
+their structure. The groups' differences of standardised shape, or the
 quantile differences of :func:`~faceskin.analysis.trait_vectors.delta_quantiles`,
-0.48-0.91: a curved monotone map of the image folds new contours into the
-finest bands). ``Q_src`` is taken from the source's values, not from its
+would need a curved monotone map of the image, which folds new contours into
+the finest bands (their SSIM against the source: ``docs/experiments.md``,
+Editing). ``Q_src`` is taken from the source's values, not from its
 256-bin histogram: the finest bands of a dark face have a standard deviation
-below one image bin (type VI at 128^2: 0.6-0.9 of a bin), resolved only to
-the bin their detail would be redistributed within the bin. The 256-bin target
+below one image bin (type VI at 128^2: 0.6-0.9 of a bin); a target resolved
+only to the bin would redistribute their detail within it. The 256-bin target
 ``H'`` (what the distance and the report count) is ``Q'``'s histogram on the
 database's edges, widened (still 256 equal steps) to ``Q'``'s range where it
 reaches past them: a trait moves a face beyond the database's range when the
