@@ -99,3 +99,10 @@ def test_moment_vectors_are_group_differences_of_location_and_log_scale(types_db
     empty[0, 10] = 1.0
     lo, ls = T.quantile_moments(empty)
     assert np.isnan(lo[1]).all() and np.isfinite(lo[0]).all() and np.isnan(ls[1]).all()
+
+
+def test_an_older_traits_file_asks_for_the_analysis_again(tmp_path):
+    p = tmp_path / "traits.npz"
+    np.savez(p, format=np.array("faceskin.traits/1"))
+    with pytest.raises(InputError, match=r"faceskin\.traits/1.*run `faceskin analyze`"):
+        T.read_trait_vectors(p)

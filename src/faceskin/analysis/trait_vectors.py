@@ -435,7 +435,8 @@ def read_trait_vectors(path) -> TraitVectors:
     try:
         z = np.load(path, allow_pickle=False)
         if str(z["format"]) != TRAITS_FORMAT:
-            raise InputError(f"{path}: not a {TRAITS_FORMAT} file (format {str(z['format'])!r})")
+            raise InputError(f"{path}: not a {TRAITS_FORMAT} file (format {str(z['format'])!r}; "
+                             "run `faceskin analyze` on the database again)")
         pca = {str(r): {k: z[f"pca_{r}_{k}"] for k in PCA_KEYS}
                for r in z["pca_regions"].tolist()}
         return TraitVectors(
