@@ -71,7 +71,8 @@ own distribution (a fine histogram of ``n_fine`` = 4096 bins over its range,
 linear within a bin: O(N), no sort), then ``v' = Q'(q)``, the target's
 quantile function interpolated linearly between its 4096 points; it is
 evaluated at the fine bins' edges and interpolated linearly within a fine
-bin (one gather per value instead of a search).
+bin (one gather per value instead of a search): a compiled loop (numba),
+one pass for the range, one for the fine histogram, one for the map.
 
 Distance (:func:`histogram_distance`): per band and channel, the earth
 mover's distance between two normalised 256-bin histograms on the shared
@@ -91,6 +92,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from faceskin.analysis.histograms import (N_BINS, ColorSpace, band_mask, channel_bands, fill_outside_skin,
@@ -140,21 +142,55 @@ def quantile_function(v, *, n: int = N_QUANTILES, n_fine: int = N_FINE) -> np.nd
 
 def match_quantiles(v, quantiles, *, n_fine: int = N_FINE) -> np.ndarray:
     """Values ``v (N,)`` mapped by CDF inversion onto the quantile function ``quantiles (M,)`` (module docstring)."""
-    v = np.asarray(v, dtype=np.float64)
-    q = np.asarray(quantiles, dtype=np.float64)
-    if v.size == 0:
-        return v.copy()
-    p = (np.arange(q.size) + 0.5) / q.size
-    lo, hi = float(v.min()), float(v.max())
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    q = np.ascontiguousarray(quantiles, dtype=np.float64)
+    if q.size == 0:
+        raise InputError("an empty quantile function")
+    out = np.empty_like(v)
+    if v.size:
+        _match_kernel(v.ravel(), q, int(n_fine), out.ravel())
+    return out
+
+
+@numba.njit(cache=True)
+def _interp_uniform(x, q):  # pragma: no cover - numba kernel
+    """``np.interp(x, (k + 1/2) / M, q)`` on the uniform grid of ``q``'s M points (flat outside)."""
+    m = q.size
+    t = x * m - 0.5
+    if t <= 0.0:
+        return q[0]
+    if t >= m - 1:
+        return q[m - 1]
+    k = int(t)
+    return q[k] + (t - k) * (q[k + 1] - q[k])
+
+
+@numba.njit(cache=True)
+def _match_kernel(v, q, n_fine, out):  # pragma: no cover - numba kernel
+    n = v.size
+    lo, hi = v[0], v[0]
+    for i in range(n):
+        lo = min(lo, v[i])
+        hi = max(hi, v[i])
     if not hi > lo:
-        return np.full(v.shape, np.interp(0.5, p, q))
-    x = (v - lo) * (n_fine / (hi - lo))
-    idx = np.minimum(x.astype(np.int64), n_fine - 1)
-    cdf = np.concatenate([[0], np.cumsum(np.bincount(idx, minlength=n_fine))]) / v.size
-    # the extremes: half a sample inside, not on the empty bins' edges
-    mapped = np.interp(np.clip(cdf, 0.5 / v.size, 1.0 - 0.5 / v.size), p, q)  # at the n_fine + 1 fine edges
-    frac = np.clip(x - idx, 0.0, 1.0)
-    return mapped[idx] + frac * (mapped[idx + 1] - mapped[idx])
+        c = _interp_uniform(0.5, q)
+        for i in range(n):
+            out[i] = c
+        return
+    scale = n_fine / (hi - lo)
+    cum = np.zeros(n_fine + 1, dtype=np.int64)
+    for i in range(n):
+        cum[min(int((v[i] - lo) * scale), n_fine - 1) + 1] += 1
+    mapped = np.empty(n_fine + 1)
+    acc = 0
+    for j in range(n_fine + 1):  # at the fine edges; the extremes half a sample inside, not on empty bins' edges
+        acc += cum[j]
+        mapped[j] = _interp_uniform(min(max(acc / n, 0.5 / n), 1.0 - 0.5 / n), q)
+    for i in range(n):
+        x = (v[i] - lo) * scale
+        k = min(int(x), n_fine - 1)
+        f = min(max(x - k, 0.0), 1.0)
+        out[i] = mapped[k] + f * (mapped[k + 1] - mapped[k])
 
 
 @dataclass(frozen=True)
