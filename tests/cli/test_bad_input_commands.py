@@ -65,6 +65,7 @@ def world(tmp_path_factory) -> Path:
     (w / "baddb").mkdir()
     (w / "baddb" / "database.json").write_text("{oops")
     (w / "landmarks.json").write_text(json.dumps({"points": {"nose_tip": 0}}))
+    (w / "bad.glb").write_bytes(b"glTF" + bytes(7))
     return w
 
 
@@ -170,6 +171,8 @@ CASES = [
     ("view-corrupt", ["view", "{w}/badmodel", *SERVE], "not valid JSON"),
     ("view-a-file", ["view", "{w}/afile.txt", *SERVE], "afile.txt"),
     ("view-nan-map", ["view", "{w}/nanmodel", *SERVE], "albedo.exr"),
+    ("view-glb-missing", ["view", "{w}/none.glb", *SERVE], "no such .glb file"),
+    ("view-glb-garbage", ["view", "{w}/bad.glb", *SERVE], "bad.glb"),
     ("view-port-negative", ["view", M, "--no-browser", "--port", "-1"], "port must be an integer"),
     ("view-port-big", ["view", M, "--no-browser", "--port", "70000"], "port must be an integer"),
     ("view-port-abc", ["view", M, "--no-browser", "--port", "abc"], "'--port'"),
