@@ -147,6 +147,7 @@ def test_an_existing_capture_needs_overwrite(tmp_path, capsys, subject):
     assert _tree(out) != first and not [p for p in os.listdir(tmp_path) if is_temp_name(p)]
 
 
+@pytest.mark.control
 def test_an_empty_folder_may_be_written(tmp_path):
     """Nothing is lost by replacing an empty folder (``mkdir out`` first is common), so it is allowed."""
     (tmp_path / "empty").mkdir()
@@ -176,6 +177,7 @@ def test_the_library_writer_refuses_a_users_folder(tmp_path, subject):
         write_model(subject, read_model(subject), overwrite=False)
 
 
+@pytest.mark.control
 def test_user_path_hides_the_temporary_names(tmp_path):
     from faceskin.io.atomic import temp_sibling
 
@@ -262,3 +264,23 @@ def test_an_output_that_is_a_symlink_is_refused_even_with_overwrite(tmp_path):
     with pytest.raises(OutputExistsError, match="symbolic link"):
         check_replaceable(link, manifest="model.json", overwrite=True)
     assert link.is_symlink() and (target / "model.json").read_text() == "{}"
+
+
+@pytest.mark.parametrize("what", ["user-folder", "model-bundle", "a-file"])
+def test_demo_into_a_folder_it_did_not_write_is_refused(tmp_path, capsys, subject, what):
+    """``faceskin demo --out DIR`` writes a dozen named files and bundles into DIR: among a user's files (or into
+    another bundle) it would replace those of the same names. Refused before any work; an earlier demo's folder
+    (one holding report.html, basis/basis.json or subject/model.json) is its own to refresh."""
+    from faceskin.experiments.demo import check_demo_output
+
+    out = {"user-folder": lambda: _user_folder(tmp_path), "model-bundle": lambda: subject,
+           "a-file": lambda: (tmp_path / "f.txt").write_text("x") and tmp_path / "f.txt"}[what]()
+    before = _tree(out) if out.is_dir() else out.read_bytes()
+    code, _, err = _run(["demo", "--out", out], capsys)
+    _refused(code, err, out)
+    assert (_tree(out) if out.is_dir() else out.read_bytes()) == before
+    earlier = tmp_path / "earlier"
+    (earlier / "basis").mkdir(parents=True)
+    (earlier / "basis" / "basis.json").write_text("{}")
+    check_demo_output(earlier)  # an interrupted earlier run: allowed
+    check_demo_output(tmp_path / "new")

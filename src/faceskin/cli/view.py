@@ -23,8 +23,9 @@ def view(
     from faceskin.io.model_bundle import read_model
     from faceskin.viewer.assets import build_assets
     from faceskin.viewer.glb import GLB_PAGE, glb_assets
-    from faceskin.viewer.server import ViewerServer
+    from faceskin.viewer.server import ViewerServer, check_port
 
+    check_port(port)  # before the model is read and its assets built (seconds)
     if model_path.suffix.lower() == ".glb":
         assets, index = glb_assets(model_path), GLB_PAGE
     else:
