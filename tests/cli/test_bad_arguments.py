@@ -135,13 +135,16 @@ def tiny_capture(tmp_path_factory, subject) -> Path:
     return out
 
 
-def test_fit_k_beyond_the_basis_is_refused_before_the_fit(tmp_path, capsys, tiny_capture):
-    import time
+def test_fit_k_beyond_the_basis_is_refused_before_the_fit(tmp_path, capsys, tiny_capture, monkeypatch):
+    """Before the fix the error came after the lumitexels (34 s at the default size): now before fit_capture."""
+    import faceskin.fit.pipeline as pipeline
 
-    t0 = time.perf_counter()
+    def no_fit(*args, **kwargs):
+        raise AssertionError("fit_capture ran before --k was checked")
+
+    monkeypatch.setattr(pipeline, "fit_capture", no_fit)
     code, _, err = _run(["fit", tiny_capture, tmp_path / "m", "--size", "16", "--k", "1000"], capsys)
     assert "--k 1000" in _error(code, err) and "59" in err
-    assert time.perf_counter() - t0 < 20  # before the lumitexels (34 s at the default size before the fix)
     assert not (tmp_path / "m").exists()
 
 
