@@ -77,6 +77,7 @@ def test_render_refuses_an_exr_output_name(tmp_path, capsys, subject):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.control
 def test_a_valid_render_still_works(tmp_path, capsys, subject, rig_json):
     """The control: the checks above refuse only what they should (a rig camera, a light outside the head)."""
     code, _, err = _run(["render", subject, tmp_path / "o.png", "--camera", f"{rig_json}:2",
@@ -134,13 +135,16 @@ def tiny_capture(tmp_path_factory, subject) -> Path:
     return out
 
 
-def test_fit_k_beyond_the_basis_is_refused_before_the_fit(tmp_path, capsys, tiny_capture):
-    import time
+def test_fit_k_beyond_the_basis_is_refused_before_the_fit(tmp_path, capsys, tiny_capture, monkeypatch):
+    """Before the fix the error came after the lumitexels (34 s at the default size): now before fit_capture."""
+    import faceskin.fit.pipeline as pipeline
 
-    t0 = time.perf_counter()
+    def no_fit(*args, **kwargs):
+        raise AssertionError("fit_capture ran before --k was checked")
+
+    monkeypatch.setattr(pipeline, "fit_capture", no_fit)
     code, _, err = _run(["fit", tiny_capture, tmp_path / "m", "--size", "16", "--k", "1000"], capsys)
     assert "--k 1000" in _error(code, err) and "59" in err
-    assert time.perf_counter() - t0 < 20  # before the lumitexels (34 s at the default size before the fix)
     assert not (tmp_path / "m").exists()
 
 
@@ -220,3 +224,27 @@ def test_fit_strict_turns_the_input_warnings_into_an_error(tmp_path, capsys, tin
     assert code == 2 and lines[0].startswith("warning: 3 of 300 images missing")
     assert lines[-1].startswith("faceskin: error:") and "--strict" in lines[-1] and "nothing written" in lines[-1]
     assert not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize("what", ["lights", "cameras"])
+def test_a_rig_with_more_lights_or_cameras_than_images_is_an_error(tmp_path, capsys, tiny_capture, monkeypatch, what):
+    """Issue 18: rig.json with more lights than images was fitted ('nothing useful') with exit 0. A light (camera)
+    with no image at all means rig.json does not describe the images: an error before the fit, saying what to do.
+    (A single missing image stays a warning, an error under --strict: the test above.)"""
+    import shutil
+
+    import faceskin.fit.pipeline as pipeline
+
+    cap = tmp_path / "cap"
+    shutil.copytree(tiny_capture, cap)
+    d = json.loads((cap / "rig.json").read_text())
+    for i in range(1, 4):
+        extra = json.loads(json.dumps(d[what][0]))
+        extra["name"] = f"extra{i}"
+        d[what].append(extra)
+    (cap / "rig.json").write_text(json.dumps(d))
+    monkeypatch.setattr(pipeline, "fit_capture", lambda *a, **k: pytest.fail("the fit ran"))
+    code, _, err = _run(["fit", cap, tmp_path / "m", "--size", "16", "--k", "1"], capsys)
+    line = _error(code, err)
+    assert f"3 of its 4 {what} have no image" in line and "'extra1'" in line and "List only the captured" in line
+    assert str(cap) in line and not (tmp_path / "m").exists()

@@ -25,13 +25,13 @@ def view(
     import threading
     import webbrowser
 
+    from faceskin.errors import InputError
     from faceskin.io.model_bundle import read_model
     from faceskin.viewer.assets import build_assets
     from faceskin.viewer.glb import GLB_PAGE, glb_assets
-    from faceskin.viewer.server import ViewerServer
+    from faceskin.viewer.server import ViewerServer, check_port
 
-    from faceskin.errors import InputError
-
+    check_port(port)  # before the model is read and its assets built (seconds)
     traits = None
     if model_path.suffix.lower() == ".glb":
         if db is not None:
