@@ -16,7 +16,6 @@ by the fixture), re-running it there, and an edit of the same inputs.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -27,15 +26,11 @@ import pytest
 
 from faceskin.cli.main import EXIT_USER_ERROR, main
 
-N_BASIS = 8  # the first BRDFs of the default basis (their coefficients are not all zero on these faces)
+from ..databases import small_subject  # the first 8 BRDFs of the default basis (not all zero on these faces)
 
 
 def _small_subject(traits, seed: int):
-    from faceskin.synth.subject import make_subject
-
-    m = make_subject(traits, seed=seed, size=16, resolution_mm=4.0)
-    return dataclasses.replace(m, basis=m.basis.subset(list(range(N_BASIS))),
-                               coeffs=np.ascontiguousarray(m.coeffs[..., :N_BASIS]))
+    return small_subject(traits, seed, 16)
 
 
 @pytest.fixture(scope="module")

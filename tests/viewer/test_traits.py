@@ -99,6 +99,8 @@ def _bad_db_cases(root, tmp_path, small_bundle):
 def test_a_bad_db_is_one_error_line_before_serving(a_db, trait_model, small_bundle, tmp_path, monkeypatch,
                                                     capsys):
     """Each bad ``--db`` in-process: exit 2, one ``faceskin: error:`` line, and the server never started."""
+    import dataclasses
+
     from faceskin.cli.main import main
     from faceskin.io.model_bundle import write_model
     from faceskin.viewer import server as srv
@@ -107,29 +109,21 @@ def test_a_bad_db_is_one_error_line_before_serving(a_db, trait_model, small_bund
         raise AssertionError("the viewer started serving")
 
     monkeypatch.setattr(srv.ViewerServer, "__init__", never)
-    face = tmp_path / "face"
-    write_model(face, trait_model[0])
+    model = trait_model[0]
+    face, four = tmp_path / "face", tmp_path / "four"
+    write_model(face, model)
+    write_model(four, dataclasses.replace(model, basis=model.basis.subset([0, 1, 2, 3]),
+                                          coeffs=np.ascontiguousarray(model.coeffs[..., :4])))
     cases = {k: (face, db, words) for k, (db, words) in _bad_db_cases(a_db[0], tmp_path, small_bundle).items()}
+    cases["another basis"] = (four, a_db[0], "neither the database's full basis nor an NMF basis")
     # the viewer's own subject: its full basis and 128^2 maps are not this database's
     cases["another map size"] = (small_bundle, a_db[0], "maps are 128^2")
     cases["glb"] = (tmp_path / "x.glb", a_db[0], "--db needs a model bundle")
-    for name, (model, db, words) in cases.items():
-        rc = main(["view", str(model), "--db", str(db), "--no-browser", "--port", "0"])
+    for name, (bundle, db, words) in cases.items():
+        rc = main(["view", str(bundle), "--db", str(db), "--no-browser", "--port", "0"])
         lines = capsys.readouterr().err.strip().splitlines()
         assert rc == 2, (name, lines)
         assert len(lines) == 1 and lines[0].startswith("faceskin: error:") and words in lines[0], (name, lines)
-
-
-def test_a_basis_that_is_not_the_databases_is_refused(a_db, trait_model):
-    import dataclasses
-
-    from faceskin.errors import InputError
-    from faceskin.viewer.traits import open_traits
-
-    model = trait_model[0]
-    other = dataclasses.replace(model, basis=model.basis.subset([0, 1, 2, 3]), coeffs=model.coeffs[..., :4].copy())
-    with pytest.raises(InputError, match="neither the database's full basis"):
-        open_traits(a_db[0], other)
 
 
 @pytest.fixture(scope="module")
