@@ -18,10 +18,11 @@ from faceskin.render.cameras import default_camera, light_from_text
 from faceskin.render.renderer import Renderer, RenderOptions, edge_pixels
 
 SIZE = 128
-# (global, worst block) bounds per path. Measured here (2026-12-24): none 0.007 % / 0.018 %, brdf 0.06 % / 0.13 %,
-# texture 0.50 % / 1.58 %: the issue's bounds, >= 2x. Hierarchical 1.20 % / 3.52 %: its surfels carry the irradiance
-# at the surfel spacing (~1 mm here), so its shadow edges are still drawn in surfel steps (not fixed yet): 2x measured.
-BOUNDS = {"none": (0.01, 0.03), "brdf": (0.01, 0.03), "texture": (0.01, 0.03), "hierarchical": (0.024, 0.07)}
+# (global, worst block) bounds per path. Measured here: none 0.007 % / 0.018 %, brdf 0.06 % / 0.13 %, texture
+# 0.35 % / 0.97 % (0.50 % / 1.58 % with point-sampled irradiance texels): the issue's bounds, >= 2x. Hierarchical
+# 1.10 % / 3.24 % (1.20 % / 3.52 % point-sampled): the near field's quadrature over surfels at the surfel spacing
+# (~1 mm here) still draws the shadow edges in surfel steps (not fixed): 2x measured.
+BOUNDS = {"none": (0.01, 0.03), "brdf": (0.01, 0.03), "texture": (0.01, 0.03), "hierarchical": (0.022, 0.065)}
 
 
 @pytest.fixture(scope="module")
@@ -61,16 +62,16 @@ def test_one_pass_at_spp_4_misses_the_block_bound_that_the_adaptive_pass_meets(s
 def test_texture_path_draws_shadow_edges_finer_than_its_irradiance_texels(scene):
     """Irradiance texels (64^2: ~2 px) coarser than the pixels: the sharp Gaussians at the samples keep the bound.
 
-    Measured: 2.18 % / 4.29 % with the sharp split, 4.80 % / 13.7 % without (every Gaussian on the texture).
+    Measured: 2.11 % / 4.07 % with the sharp split, 3.97 % / 11.5 % without (every Gaussian on the texture).
     """
     from dataclasses import replace
 
     model, cam, lights = scene
     opts = RenderOptions(subsurface="texture", spp=4, adaptive_spp=16, irradiance_size=64)
     err, _, _ = convergence_case(model, cam, lights, opts)
-    assert err.global_rmse <= 0.044 and err.worst_block <= 0.086, err
+    assert err.global_rmse <= 0.042 and err.worst_block <= 0.081, err
     err, _, _ = convergence_case(model, cam, lights, replace(opts, sharp_sigma_texels=0.0))
-    assert err.worst_block > 0.086, err
+    assert err.worst_block > 0.081, err
 
 
 def test_image_errors_of_a_known_difference():
@@ -101,3 +102,24 @@ def test_a_fresh_renderers_dome_path_includes_the_sharp_gaussians(scene):
     other = Renderer(model, opts)
     want = other.shade_views([other.view(cam)], lights)[0].radiance
     assert got.tobytes() == want.tobytes()
+
+
+def test_a_texels_irradiance_is_its_area_mean(scene):
+    """``irradiance_supersampling``: each texel's ``E_t`` is the area-weighted mean of its sub-texels' values.
+
+    Equal to the centre's value where the light is smooth across the texel (the lit interior, to the
+    curvature: 1 %), fractional where a shadow edge cuts it (the centre's value is lit or not).
+    """
+    model, _, lights = scene
+    from faceskin.render.renderer import emitter_samples
+
+    point = Renderer(model, RenderOptions(subsurface="texture", irradiance_size=64, irradiance_supersampling=1))
+    mean = Renderer(model, RenderOptions(subsurface="texture", irradiance_size=64, irradiance_supersampling=4))
+    em = emitter_samples(lights, point.options)
+    e1, e4 = point.transmitted_irradiance(em)[:, 0], mean.transmitted_irradiance(em)[:, 0]
+    sub = mean.irradiance_points()["sub"]
+    assert np.allclose(np.bincount(sub["parent"], weights=sub["weight"], minlength=e1.size)[e4 > 0], 1.0)
+    lit = e1 > 0.2 * e1.max()
+    assert np.median(np.abs(e4[lit] / e1[lit] - 1.0)) < 0.01
+    edge = (e1 == 0) & (e4 > 0.02 * e1.max())  # centre in shadow, part of the texel lit
+    assert edge.sum() > 10, edge.sum()

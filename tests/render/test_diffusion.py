@@ -177,6 +177,29 @@ def test_blur_variance_in_mm_and_increments():
     np.testing.assert_allclose(m2, m, atol=2e-3 * m.max())
 
 
+def test_grid_variance_is_left_out_of_the_blurs():
+    """``grid_variance_texels2 = g``: a delta through Gaussians of 1 and 4 mm^2 at 0.5 mm texels (4 and 16
+    texels^2) comes out with 4 - g and 16 - g texels^2 (the grid's own variance added back by its lookup),
+    energy kept; a Gaussian narrower than the grid comes out as a delta."""
+    size = 129
+    e = np.zeros((size, size, 3))
+    e[64, 64] = 1.0
+    cov = np.ones((size, size))
+    mm = np.full((size, size), 0.5)
+    d = np.arange(size) - 64.0  # texels
+    for k, v_texels in ((0, 4.0), (1, 16.0)):
+        w = np.zeros((size, size, 3, 2))
+        w[..., k] = 1.0
+        td = df.TextureDiffusion(w, mm, cov, variances_mm2=[1.0, 4.0], grid_variance_texels2=1.5)
+        m = td(e)[..., 0] * np.pi
+        assert m.sum() == pytest.approx(1.0, rel=1e-9)
+        assert np.sum(m.sum(0) * d**2) == pytest.approx(v_texels - 1.5, rel=0.01)
+        assert np.sum(m.sum(1) * d**2) == pytest.approx(v_texels - 1.5, rel=0.01)
+    w = np.ones((size, size, 3, 1))
+    m = df.TextureDiffusion(w, mm, cov, variances_mm2=[0.25], grid_variance_texels2=1.5)(e)[..., 0] * np.pi
+    assert m[64, 64] == pytest.approx(1.0)
+
+
 def test_energy_conservation_of_a_point_source():
     size = 200
     e = np.zeros((size, size, 3))

@@ -1,6 +1,6 @@
 """The viewer page in real headless Chromium: loads cleanly, checks its shader chunks against the Python model,
 draws, reacts to every control, and agrees with
-``Renderer(model, RenderOptions(subsurface="texture", sharp_sigma_texels=0))`` (the plain
+``Renderer(model, RenderOptions(subsurface="texture", sharp_sigma_texels=0, irradiance_supersampling=1))`` (the plain
 texture-space diffusion the page implements: every Gaussian blurred on the texture)."""
 
 from __future__ import annotations
@@ -124,7 +124,8 @@ def comparison(small_model, viewer_page):
 
     cam = default_camera(small_model, SIZE)
     light = Light(position=np.array([150.0, 200.0, 900.0]), intensity=np.full(3, 1.0e6))
-    ref = Renderer(small_model, RenderOptions(subsurface="texture", spp=1, sharp_sigma_texels=0.0)).render(cam, [light])
+    ref = Renderer(small_model, RenderOptions(subsurface="texture", spp=1, sharp_sigma_texels=0.0,
+                                             irradiance_supersampling=1)).render(cam, [light])
     got = _render_fixed(viewer_page.page, cam, light, loaded=viewer_page)
     # skin pixels: fully covered in the Python image, lit by the page, 2 pixels in from the silhouette (where
     # a pixel's centre may fall on either side of the edge in the two rasterisers)
@@ -176,7 +177,8 @@ def test_two_lights_each_with_its_shadow_map(small_model, viewer_page, compariso
 
     _, _, _, cam, light = comparison
     side = Light(position=np.array([-600.0, -100.0, 500.0]), intensity=np.full(3, 6.0e5))
-    ref = Renderer(small_model, RenderOptions(subsurface="texture", spp=1, sharp_sigma_texels=0.0)).render(cam, [light, side])
+    ref = Renderer(small_model, RenderOptions(subsurface="texture", spp=1, sharp_sigma_texels=0.0,
+                                             irradiance_supersampling=1)).render(cam, [light, side])
     got = _render_fixed(viewer_page.page, cam, [side, light], modes=("full",))["full"]
     skin = ndimage.binary_erosion((ref.coverage >= 1.0) & (got.sum(-1) > 0), iterations=2)
     assert _rel_rmse(got, ref.radiance, skin) < 0.017

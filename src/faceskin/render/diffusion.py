@@ -502,6 +502,14 @@ class TextureDiffusion:
     ----------
     weights_tex, mm_per_texel, coverage : as in :func:`diffuse_texture`
     variances_mm2, truncate : keyword-only, as in :func:`diffuse_texture`
+    grid_variance_texels2 : float, keyword-only
+        The variance (texels^2 per axis) that the texture grid itself adds to every blur and that the
+        blurs therefore leave out: ``sigma_k^2 = max(v_k / mpt^2 - g, 0) - max(v_{k-1} / mpt^2 - g, 0)``
+        on the full grid (the coarse grids' increments carry the offset on). A texel's irradiance as
+        the mean of ``f x f`` sub-texel samples is a box of variance ``(f^2 - 1) / (12 f^2)``; the
+        bilinear lookup of ``M_tex`` a tent of variance ``1/6``: with both, the Gaussians come out
+        of the grid with their own widths instead of ``sqrt(v_k + g)`` (a shadow edge ~0.5 texel too
+        soft). Default 0 (the plain scheme).
 
     Examples
     --------
@@ -514,7 +522,7 @@ class TextureDiffusion:
 
     def __init__(self, weights_tex, mm_per_texel, coverage, *, variances_mm2=DEFAULT_VARIANCES_MM2,
                  truncate: float = _DEFAULT_TRUNCATE, coarse_sigma_texels: float | None = COARSE_SIGMA_TEXELS,
-                 _shape=None):
+                 grid_variance_texels2: float = 0.0, _shape=None):
         wt, mpt, cov, v, trunc = _checked_inputs(weights_tex, mm_per_texel, coverage, variances_mm2, truncate,
                                                  _shape)
         h, w_px = cov.shape
@@ -545,7 +553,11 @@ class TextureDiffusion:
             inv_v_t = np.ascontiguousarray((1.0 / m_l[..., 1]).T)  # along v (rows), transposed
             taps = []
             for inv in (inv_u, inv_v_t):
-                sigma = sd * inv if box == 0.0 else np.sqrt(np.maximum(dv * inv * inv - box, 0.0))
+                if lv == 0 and grid_variance_texels2 > 0.0:  # the grid's own variance left out (docstring)
+                    g = grid_variance_texels2
+                    sigma = np.sqrt(np.maximum(v[k] * inv * inv - g, 0.0) - np.maximum((v[k] - dv) * inv * inv - g, 0.0))
+                else:
+                    sigma = sd * inv if box == 0.0 else np.sqrt(np.maximum(dv * inv * inv - box, 0.0))
                 radius = np.empty(sigma.shape, dtype=np.int64)
                 q = np.empty(sigma.shape)
                 step = np.empty(sigma.shape)

@@ -17,10 +17,17 @@ subsurface integral is evaluated by one of
 * ``"brdf"`` — the BRDF approximation ``Ft Ft Rd / pi`` (no spatial transport);
 * ``"none"``.
 
-In the ``"texture"`` mode the Gaussians of the profile narrower than
-:data:`SHARP_SIGMA_TEXELS` irradiance texels are no blur on that grid, only its
-sampling (a shadow edge in texel steps): they are evaluated at the camera
-samples, with the samples' own shadow rays. With ``RenderOptions.adaptive_spp``
+A texel's (a surfel's) irradiance is its area mean over
+:data:`IRRADIANCE_SUPERSAMPLING`^2 sub-texel samples, not its centre's value:
+point values alias a shadow edge into texel steps, which the hierarchy's near
+field and the texture's narrow blurs then draw. In the ``"texture"`` mode the
+grid itself blurs by ``g = (f^2 - 1) / (12 f^2) + 1/6`` texels^2 per axis (the
+area mean's box, the bilinear lookup's tent), which the blurs leave out
+(:class:`~faceskin.render.diffusion.TextureDiffusion`'s
+``grid_variance_texels2``); a Gaussian narrower than that cannot come out of
+the grid with its own width, and those narrower than
+:data:`SHARP_SIGMA_TEXELS` irradiance texels (about ``sqrt(g)``) are
+evaluated at the camera samples, with the samples' own shadow rays. With ``RenderOptions.adaptive_spp``
 :meth:`Renderer.render` renders the :func:`edge_pixels` of its first pass again
 with more samples (silhouettes, hard shadow edges). Both against brute-force
 references: ``benchmarks/convergence.py``.
@@ -81,13 +88,20 @@ from faceskin.render.subsurface import dipole_constants, integrate
 from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
 from faceskin.render.surfel_tree import build_tree
 
-__all__ = ["SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SHARP_SIGMA_TEXELS", "SUBSURFACE_MODES", "RenderOptions", "RenderResult", "Renderer",
+__all__ = ["IRRADIANCE_SUPERSAMPLING", "SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SHARP_SIGMA_TEXELS", "SUBSURFACE_MODES", "RenderOptions", "RenderResult", "Renderer",
            "View", "compress_coefficients", "edge_pixels", "emitter_samples", "shading_frames"]
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
 SHARP_SIGMA_TEXELS = 0.5
 """The "texture" mode evaluates a Gaussian of its sum-of-Gaussians profile narrower than this many irradiance
-texels at the camera samples (:meth:`Renderer._sharp_exitance`) instead of blurring it on the texture."""
+texels at the camera samples (:meth:`Renderer._sharp_exitance`) instead of blurring it on the texture.
+
+About ``sqrt(g)``, ``g = 1/16 + 1/6`` texels^2 the variance the grid adds at the default supersampling 2
+(module docstring): a narrower Gaussian cannot come out of the grid with its own width, a wider one is
+no delta at the pixel scale; 0.5 measured better than 0.34 and 1.0 on the convergence
+benchmark's 512^2 head (``benchmarks/README.md``, ``convergence.py``)."""
+IRRADIANCE_SUPERSAMPLING = 2
+"""Sub-texel samples per side of the area-mean irradiance of a texel (:meth:`Renderer.transmitted_irradiance`)."""
 
 
 # ------------------------------------------------------------------ options ---
@@ -105,6 +119,9 @@ class RenderOptions:
     eps : hierarchical solid-angle threshold (None: the module default)
     irradiance_size : resolution of the texture surfels that carry irradiance
         for the subsurface term (None: the model's map size, at most 1024)
+    irradiance_supersampling : a texel's irradiance is the area mean of this many x this many sub-texel
+        samples (:data:`IRRADIANCE_SUPERSAMPLING`, the default; 1: the texel centre's point value, whose
+        shadow edges alias into texel steps)
     disk_samples : points per disk light (``Light.radius > 0``): soft shadows
     env_samples : directional samples of an environment map (median cut)
     workers : threads for the BRDF gathers (None: all cores)
@@ -121,8 +138,10 @@ class RenderOptions:
         stair steps (None: one pass)
     adaptive_threshold : the relative radiance step that marks an edge pixel
     sharp_sigma_texels : the "texture" mode evaluates the profile's Gaussians narrower than this many
-        irradiance texels at the camera samples (:data:`SHARP_SIGMA_TEXELS`, the default); 0 blurs
-        every Gaussian on the texture (d'Eon & Luebke's plain scheme, what the web viewer implements)
+        irradiance texels at the camera samples (:data:`SHARP_SIGMA_TEXELS`, the default) and leaves
+        the grid's own variance out of the blurs; 0 blurs every Gaussian on the texture with its full
+        variance (with ``irradiance_supersampling=1``: d'Eon & Luebke's plain scheme, what the web viewer
+        implements)
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
     weighting : the directional weighting instead of the model's (None: the model's).
@@ -138,6 +157,7 @@ class RenderOptions:
     spp: int = 1
     eps: float | None = None
     irradiance_size: int | None = None
+    irradiance_supersampling: int = IRRADIANCE_SUPERSAMPLING
     disk_samples: int = 1
     env_samples: int = 64
     workers: int | None = None
@@ -154,6 +174,8 @@ class RenderOptions:
             raise InputError(f"subsurface must be one of {SUBSURFACE_MODES}, got {self.subsurface!r}")
         if self.interpolation not in ("trilinear", "nearest"):
             raise InputError(f"interpolation must be 'trilinear' or 'nearest', got {self.interpolation!r}")
+        if int(self.irradiance_supersampling) < 1:
+            raise InputError(f"irradiance_supersampling must be >= 1, got {self.irradiance_supersampling}")
         if int(self.spp) < 1:
             raise InputError(f"spp must be >= 1, got {self.spp}")
         if self.adaptive_spp is not None and int(self.adaptive_spp) <= int(self.spp):
@@ -379,12 +401,39 @@ class Renderer:
 
     # ....................................................... irradiance ...
     def irradiance_points(self):
+        """The texture surfels that carry the subsurface term's irradiance, their shading normals and texels."""
         if self._irr is None:
             size = self.options.irradiance_size or min(self.model.size, 1024)
             surfels, texels = surfels_from_texture(self.model.mesh, int(size))
             n = self._shading_normal(surfels.uv, surfels.normal, surfels.normal)
             self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size)}
+            f = int(self.options.irradiance_supersampling)
+            if f > 1:
+                self._irr["sub"] = self._sub_texel_points(surfels, texels, int(size), f)
         return self._irr
+
+    def _sub_texel_points(self, surfels, texels: np.ndarray, size: int, f: int) -> dict:
+        """The ``f x f`` sub-texel surfels of each texel (a ``f size`` map's), for the texel's area-mean irradiance.
+
+        A sub-texel belongs to the texel it lies in when it is within ``4 sqrt(A)`` (A: the texel's area) of
+        the texel's surfel: a sub-texel of another chart island packed into the same texel is elsewhere on
+        the face. ``parent``: each kept sub-texel's surfel index; ``alone``: surfels with no sub-texel
+        (a texel cut by a chart edge), which keep their centre's value.
+        """
+        sub, sub_texels = surfels_from_texture(self.model.mesh, size * f)
+        index = np.full(size * size, -1, dtype=np.int64)
+        index[texels[:, 0] * size + texels[:, 1]] = np.arange(texels.shape[0])
+        parent = index[(sub_texels[:, 0] // f) * size + sub_texels[:, 1] // f]
+        keep = parent >= 0
+        keep[keep] = (np.einsum("ij,ij->i", *(2 * [sub.position[keep] - surfels.position[parent[keep]]]))
+                      <= 16.0 * surfels.area[parent[keep]])
+        parent = parent[keep]
+        uv, position, gnormal = sub.uv[keep], sub.position[keep], sub.normal[keep]
+        area = sub.area[keep]
+        total = np.bincount(parent, weights=area, minlength=texels.shape[0])
+        return {"parent": parent, "weight": area / np.where(total > 0, total, 1.0)[parent], "uv": uv,
+                "position": position, "gnormal": gnormal, "normal": self._shading_normal(uv, gnormal, gnormal),
+                "alone": np.flatnonzero(total <= 0)}
 
     def reduced_albedo(self, rd: np.ndarray) -> np.ndarray:
         """``alpha'`` of diffuse reflectance ``rd`` under the rendered subsurface model (clipped to its range)."""
@@ -457,11 +506,27 @@ class Renderer:
         Times ``1 / (1 - F_dr,ext)`` for the ``"normalized"`` and ``"angular"``
         weightings (:func:`faceskin.model.bssrdf.directional_weight`), and for
         the latter the incidence gain ``a(alpha', cos_i)`` per channel.
+
+        A surfel's value is its texel's area mean over ``irradiance_supersampling^2`` sub-texel
+        samples (:meth:`_sub_texel_points`): the texel-centre value alone aliases a shadow edge into
+        texel steps, which the profile's texel-wide Gaussians and the hierarchy's near field draw.
         """
         irr = self.irradiance_points()
         s = irr["surfels"]
-        alpha = self._surfel_alpha() if self.weighting == "angular" else None
-        return self._transmitted_at(s.position, irr["normal"], s.normal, emitters, alpha)
+        angular_on = self.weighting == "angular"
+        sub = irr.get("sub")
+        if sub is None:
+            return self._transmitted_at(s.position, irr["normal"], s.normal, emitters,
+                                        self._surfel_alpha() if angular_on else None)
+        alpha = self.reduced_albedo(sample_bilinear(self.model.albedo, sub["uv"])) if angular_on else None
+        e_sub = self._transmitted_at(sub["position"], sub["normal"], sub["gnormal"], emitters, alpha)
+        e_t = np.stack([np.bincount(sub["parent"], weights=sub["weight"] * e_sub[:, c], minlength=len(s))
+                        for c in range(3)], axis=1)
+        alone = sub["alone"]
+        if alone.size:
+            e_t[alone] = self._transmitted_at(s.position[alone], irr["normal"][alone], s.normal[alone], emitters,
+                                              self._surfel_alpha()[alone] if angular_on else None)
+        return e_t
 
     def _transmitted_at(self, points, normals, gnormals, emitters, alpha=None) -> np.ndarray:
         """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, ``alpha'`` (angular)."""
@@ -551,9 +616,14 @@ class Renderer:
             else:
                 self._tex_state_sharp = None
             # checks, kernel widths and recurrence constants prepared once for all lights
+            f = int(self.options.irradiance_supersampling)
+            # the variance the grid adds (the area mean's box, the lookup's tent), left out of the blurs when the
+            # Gaussians narrower than it go to the samples; without them (0): the plain scheme
+            grid_var = (f * f - 1) / (12.0 * f * f) + 1.0 / 6.0 if self.options.sharp_sigma_texels > 0 else 0.0
             self._tex_state = TextureDiffusion(weights, stretch, coverage,
                                                variances_mm2=table.variances_mm2,
-                                               coarse_sigma_texels=self.options.diffusion_coarse_sigma)
+                                               coarse_sigma_texels=self.options.diffusion_coarse_sigma,
+                                               grid_variance_texels2=grid_var)
             if self._tex_state_sharp is not None:
                 self._tex_state_sharp = self._tex_state.gutter_filled(self._tex_state_sharp)
         return self._tex_state
