@@ -3,7 +3,8 @@
 The scene: the ICT head of ``make_subject(Traits(), seed=0, size=256, shape="ict:0", subsurface="dipole",
 surface="oil")`` (dipole, so that every path renders it), the default camera, the demo's key light
 ``250,200,650``. The render: the picture settings, ``spp=4``, ``adaptive_spp=16`` (edge pixels again at
-4x4), ``irradiance_size=1024`` (``--irradiance-size``); the reference:
+4x4), ``irradiance_size=1024`` (``--irradiance-size``; each texel the area mean of the default 2x2
+sub-texel samples); the reference:
 :func:`faceskin.experiments.convergence.reference_options` (4x4 samples in every pixel, the hierarchy's
 eps / 4, the irradiance texture / surfels twice as fine, at most 4096^2). With ``--one-pass`` the
 render is also made without the adaptive pass (``spp=4``), for comparison.

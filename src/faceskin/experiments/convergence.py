@@ -6,7 +6,9 @@ The reference of a render made with :class:`~faceskin.render.renderer.RenderOpti
 * 4 x 4 stratified samples per pixel (``REFERENCE_SPP``; box filter, as the render),
 * in the ``"hierarchical"`` mode a hierarchy tolerance ``REFERENCE_EPS_FACTOR`` times smaller,
 * in the ``"texture"`` mode (and for the hierarchy's surfels) an irradiance texture twice as fine
-  (``REFERENCE_IRRADIANCE_FACTOR``, at most 4096^2).
+  (``REFERENCE_IRRADIANCE_FACTOR``, at most 4096^2), its texels the area means of as many sub-texel
+  samples as the render's (``irradiance_supersampling``: sub-texels twice as fine too), and the
+  ``"texture"`` mode's sharp Gaussians chosen in its own texels (``sharp_sigma_texels``).
 
 :func:`image_errors` compares the two on *skin pixels* (pixels the reference's face covers at
 all): the relative RMSE over all of them, and the worst relative RMSE of a ``block x block``

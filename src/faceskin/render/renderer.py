@@ -336,6 +336,7 @@ class Renderer:
         self._irr = None  # texture surfels for the subsurface term (built lazily)
         self._tex_state = None
         self._tex_state_sharp = None  # (size, size, 3) summed weights of the sharp Gaussians, or None
+        self._source_memo = None  # inside render(): (emitter ids, emitters, _subsurface_source's result)
         # contiguous inputs of the per-sample kernels, in the dtypes sample_bilinear reads them in
         mesh = model.mesh
         self._mesh_arrays = (np.ascontiguousarray(mesh.faces, dtype=np.int64),
@@ -551,16 +552,35 @@ class Renderer:
         mode = self.options.subsurface
         if mode in ("brdf", "none"):
             raise InputError("subsurface_exitance needs the 'hierarchical' or 'texture' mode")
-        e_t = self.transmitted_irradiance(emitters)
-        irr = self.irradiance_points()
+        source = self._subsurface_source(emitters)
         if mode == "hierarchical":
-            tree = build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
             kw = {} if self.options.eps is None else {"eps": self.options.eps}
-            return [integrate(tree, v.position, constants=v.constants, **kw) for v in views]
-        m_tex = self._texture_diffusion(e_t)
-        m_tex = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
+            return [integrate(source, v.position, constants=v.constants, **kw) for v in views]
+        m_tex = source
         irr = sample_irradiance or [None] * len(views)
         return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters, e) for v, e in zip(views, irr)]
+
+    def _subsurface_source(self, emitters):
+        """The view-independent part of the subsurface term under ``emitters``: the surfel tree with its
+        ``E_t`` (hierarchical) or the gutter-filled ``M_tex`` (texture).
+
+        Kept for the same light samples (the same objects) while :meth:`render` runs, so that its
+        adaptive pass looks up the first pass's instead of tracing and blurring the irradiance again.
+        """
+        key = tuple(id(em) for em in emitters)
+        memo = self._source_memo
+        if memo and memo[0] == key:
+            return memo[2]
+        e_t = self.transmitted_irradiance(emitters)
+        irr = self.irradiance_points()
+        if self.options.subsurface == "hierarchical":
+            source = build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
+        else:
+            m_tex = self._texture_diffusion(e_t)  # builds the texture state on a fresh renderer
+            source = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
+        if memo is not None:  # inside render(): the emitters are held, so their ids stay theirs
+            self._source_memo = (key, list(emitters), source)
+        return source
 
     def _sharp_exitance(self, view: View, emitters, irradiance=None) -> np.ndarray:
         """The "texture" mode's Gaussians narrower than the irradiance texels, at the view's own samples (N, 3).
@@ -762,16 +782,22 @@ class Renderer:
         In the ``"brdf"`` and ``"none"`` subsurface modes the whole render is
         one fused kernel (:func:`~faceskin.render.direct_lighting.direct_image_kernel`); its images equal
         ``shade(view(camera), lights)``. With ``options.adaptive_spp`` the :func:`edge_pixels` of that
-        render are rendered again with ``adaptive_spp`` samples and replaced.
+        render are rendered again with ``adaptive_spp`` samples and replaced; that second pass reuses the
+        first's view-independent subsurface source (:meth:`_subsurface_source`).
         """
-        res = self._render_once(camera, lights)
         adaptive = self.options.adaptive_spp
         if adaptive is None:
-            return res
-        mask = edge_pixels(res.radiance, res.coverage, threshold=self.options.adaptive_threshold)
-        if not mask.any():
-            return res
-        fine = self.shade(self.view(camera, spp=int(adaptive), pixels=mask), lights)
+            return self._render_once(camera, lights)
+        emitters = emitter_samples(lights, self.options)  # one set of light samples for both passes
+        self._source_memo = ()
+        try:
+            res = self._render_once(camera, emitters)
+            mask = edge_pixels(res.radiance, res.coverage, threshold=self.options.adaptive_threshold)
+            if not mask.any():
+                return res
+            fine = self.shade(self.view(camera, spp=int(adaptive), pixels=mask), emitters)
+        finally:
+            self._source_memo = None
         for name in ("radiance", "surface", "subsurface", "brdf", "coverage"):
             getattr(res, name)[mask] = getattr(fine, name)[mask]
         return res
