@@ -123,3 +123,19 @@ def test_a_texels_irradiance_is_its_area_mean(scene):
     assert np.median(np.abs(e4[lit] / e1[lit] - 1.0)) < 0.01
     edge = (e1 == 0) & (e4 > 0.02 * e1.max())  # centre in shadow, part of the texel lit
     assert edge.sum() > 10, edge.sum()
+
+
+@pytest.mark.parametrize("sharp", [0.5, 0.0])
+def test_the_adaptive_pass_reuses_the_first_pass_irradiance_bit_for_bit(scene, sharp):
+    """``render`` with ``adaptive_spp`` equals its two passes made by hand (each tracing and blurring ``E_t``)."""
+    model, cam, lights = scene
+    opts = RenderOptions(subsurface="texture", spp=4, adaptive_spp=16, irradiance_size=64, sharp_sigma_texels=sharp)
+    got = Renderer(model, opts).render(cam, lights).radiance
+    ren = Renderer(model, opts)
+    first = ren._render_once(cam, lights)
+    mask = edge_pixels(first.radiance, first.coverage, threshold=opts.adaptive_threshold)
+    fine = ren.shade(ren.view(cam, spp=16, pixels=mask), lights)
+    want = first.radiance.copy()
+    want[mask] = fine.radiance[mask]
+    assert mask.any() and ren._source_memo is None
+    assert got.tobytes() == want.tobytes()
