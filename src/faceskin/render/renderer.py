@@ -629,10 +629,9 @@ class Renderer:
             sharp = (np.sqrt(table.variances_mm2)[None, None, :]
                      < self.options.sharp_sigma_texels * stretch.max(axis=2)[..., None])  # (size, size, K)
             sharp &= coverage[..., None] > 0
-            if sharp.any():
-                sharp_w = np.where(sharp[:, :, None, :], weights, 0.0)
-                weights = weights - sharp_w
-                self._tex_state_sharp = sharp_w.sum(axis=3)
+            if sharp.any():  # in place: no (size, size, 3, K) temporaries (1 GB each at 2048^2)
+                self._tex_state_sharp = np.einsum("ijck,ijk->ijc", weights, sharp.astype(weights.dtype))
+                weights[np.broadcast_to(sharp[:, :, None, :], weights.shape)] = 0.0
             else:
                 self._tex_state_sharp = None
             # checks, kernel widths and recurrence constants prepared once for all lights
