@@ -5,7 +5,8 @@ The demo's recovery table prints the texel-to-texel variation of the fitted maps
 values). The issue's bound is "the ground truth's plus what the imager's noise explains". This script
 measures that noise part directly: the demo's subject (an ICT head, 256^2 maps, the honest world) is
 photographed twice by the demo's dome (16 cameras x 150 lights at 256^2), the two captures differing only
-in the imager's noise seed, and both are fitted with the paper's model on the demo's training split. With
+in the imager's noise seed, and both are fitted on the demo's training split (``--model``: the paper's
+model, or faceskin's options). With
 ``fit = truth + bias + noise`` the noise part of a map's neighbour differences is that of
 ``(fit_a - fit_b) / sqrt 2`` (over the same RMS of the values).
 
@@ -14,13 +15,15 @@ were seen by the same number of cameras: a jump where the camera set changes is 
 
 Usage::
 
-    python benchmarks/quilting.py [--work DIR] [--lights 150 --cameras 16 --image-size 256 --size 256]
+    python benchmarks/quilting.py [--work DIR] [--model paper|pbd|transport]
+                                  [--lights 150 --cameras 16 --image-size 256 --size 256]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +36,9 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=16)
     ap.add_argument("--image-size", type=int, default=256)
     ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--model", default="paper", choices=("paper", "pbd", "transport"),
+                    help="the fit's model: the paper's (dipole, its weighting, Fr fs), or faceskin's "
+                         "(photon beam diffusion / the transport table, angular weighting, fs)")
     args = ap.parse_args()
 
     from faceskin.experiments.recovery import holdout_split, map_quilting
@@ -63,8 +69,10 @@ def main() -> None:
         hold = holdout_split(cap.rig)
         train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)
         t = time.perf_counter()
-        fits.append(fit_capture(train, basis, FitOptions(size=args.size, n_nmf=4, seed=0, nmf_ks=()),
-                                progress=False))
+        opts = FitOptions(size=args.size, n_nmf=4, seed=0, nmf_ks=())
+        if args.model != "paper":
+            opts = replace(opts, subsurface=args.model, weighting="angular", surface_fresnel=False)
+        fits.append(fit_capture(train, basis, opts, progress=False))
         print(f"fit of capture {seed}: {time.perf_counter() - t:.0f} s", flush=True)
     a, b = fits
     good = a.good & b.good
