@@ -1,0 +1,287 @@
+"""The subsurface term's source: transmitted irradiance at the texture surfels, and what the integrators make of it.
+
+The part of :class:`faceskin.render.renderer.Renderer` that does not depend on
+the view (ARCHITECTURE.md "The model"): the texture surfels that carry the
+subsurface term's irradiance (:meth:`SubsurfaceSource.irradiance_points`), the
+transmitted irradiance on them under the light samples,
+
+    E_t = sum_l Ft(eta, cos_i) E_l                         (shadowed; PAPER.md §1)
+
+with the weighting's factors (:func:`faceskin.model.bssrdf.directional_weight`,
+the ``"angular"`` incidence gain), a texel's value the area mean over
+``irradiance_supersampling^2`` sub-texel samples; and from it the
+integrators' view-independent source: the surfel tree of the hierarchical
+dipole (Jensen & Buhler 2002, :mod:`faceskin.render.subsurface`) or the
+texture-space diffusion of d'Eon & Luebke 2007
+(:class:`~faceskin.render.diffusion.TextureDiffusion`, with the Gaussians
+narrower than ``sharp_sigma_texels`` evaluated at the camera samples). The
+renderer's module docstring says why each choice was made; the measurements
+are ``benchmarks/convergence.py``'s.
+
+A mixin: the methods read the renderer's model, options, ray caster and
+shading normals (``self.model``, ``self.options``, ``self.eta``,
+``self.weighting``, ``self._shading_normal``, ``self._embree_args``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from faceskin.errors import InputError
+from faceskin.geometry.surfels import surfels_from_texture
+from faceskin.model import angular
+from faceskin.model.fresnel import fresnel_transmittance
+from faceskin.model.texture import sample_bilinear
+from faceskin.render.diffusion import TextureDiffusion, stretch_map
+from faceskin.render.direct_lighting import light_terms_kernel
+from faceskin.render.lights import PointSamples
+from faceskin.render.subsurface import integrate
+from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
+from faceskin.render.surfel_tree import build_tree
+
+if TYPE_CHECKING:
+    from faceskin.render.renderer import View
+
+__all__ = ["SubsurfaceSource", "normalize"]
+
+
+def normalize(v: np.ndarray) -> np.ndarray:
+    """Unit vectors along the last axis (a zero vector stays zero)."""
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    return v / np.where(n > 0, n, 1.0)
+
+
+class SubsurfaceSource:
+    """Irradiance at the texture surfels and the subsurface integrators' source (module docstring)."""
+
+    # ....................................................... irradiance ...
+    def irradiance_points(self):
+        """The texture surfels that carry the subsurface term's irradiance, their shading normals and texels."""
+        if self._irr is None:
+            size = self.options.irradiance_size or min(self.model.size, 1024)
+            surfels, texels = surfels_from_texture(self.model.mesh, int(size))
+            n = self._shading_normal(surfels.uv, surfels.normal, surfels.normal)
+            self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size)}
+            f = int(self.options.irradiance_supersampling)
+            if f > 1:
+                self._irr["sub"] = self._sub_texel_points(surfels, texels, int(size), f)
+        return self._irr
+
+    def _sub_texel_points(self, surfels, texels: np.ndarray, size: int, f: int) -> dict:
+        """The ``f x f`` sub-texel surfels of each texel (a ``f size`` map's), for the texel's area-mean irradiance.
+
+        A sub-texel belongs to the texel it lies in when it is within ``4 sqrt(A)`` (A: the texel's area) of
+        the texel's surfel: a sub-texel of another chart island packed into the same texel is elsewhere on
+        the face. ``parent``: each kept sub-texel's surfel index; ``alone``: surfels with no sub-texel
+        (a texel cut by a chart edge), which keep their centre's value.
+        """
+        sub, sub_texels = surfels_from_texture(self.model.mesh, size * f)
+        index = np.full(size * size, -1, dtype=np.int64)
+        index[texels[:, 0] * size + texels[:, 1]] = np.arange(texels.shape[0])
+        parent = index[(sub_texels[:, 0] // f) * size + sub_texels[:, 1] // f]
+        keep = parent >= 0
+        keep[keep] = (np.einsum("ij,ij->i", *(2 * [sub.position[keep] - surfels.position[parent[keep]]]))
+                      <= 16.0 * surfels.area[parent[keep]])
+        parent = parent[keep]
+        uv, position, gnormal = sub.uv[keep], sub.position[keep], sub.normal[keep]
+        area = sub.area[keep]
+        total = np.bincount(parent, weights=area, minlength=texels.shape[0])
+        return {"parent": parent, "weight": area / np.where(total > 0, total, 1.0)[parent], "uv": uv,
+                "position": position, "gnormal": gnormal, "normal": self._shading_normal(uv, gnormal, gnormal),
+                "alone": np.flatnonzero(total <= 0)}
+
+    def reduced_albedo(self, rd: np.ndarray) -> np.ndarray:
+        """``alpha'`` of diffuse reflectance ``rd`` under the rendered subsurface model (clipped to its range)."""
+        return self._subsurface_model.reduced_albedo_clipped(rd, self.eta)
+
+    def _surfel_alpha(self) -> np.ndarray:
+        """``alpha'`` (N, 3) at the texture surfels (the ``"angular"`` weighting's incidence gain)."""
+        irr = self.irradiance_points()
+        if "alpha" not in irr:
+            irr["alpha"] = self.reduced_albedo(sample_bilinear(self.model.albedo, irr["surfels"].uv))
+        return irr["alpha"]
+
+    def _light_terms(self, points, normals, gnormals, sample):
+        """One light sample: unit ``wi`` (N, 3), distance (N,), ``cos_i`` (N,, 0 where unlit or shadowed)."""
+        kind, where, _ = sample
+        n = points.shape[0]
+        where = np.asarray(where, dtype=np.float64)
+        wi, dist, cos_i = np.empty((n, 3)), np.empty(n), np.empty(n)
+        light_terms_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                           np.ascontiguousarray(normals, dtype=np.float64),
+                           np.ascontiguousarray(gnormals, dtype=np.float64), where, kind == "point",
+                           *self._embree_args(), wi, dist, cos_i)
+        return wi, dist, cos_i
+
+    @staticmethod
+    def _irradiance(sample, dist, cos_i):
+        """(N, 3) irradiance ``E = I cos / d^2`` (points) or ``E_perp cos`` (directions)."""
+        kind, _, value = sample
+        scale = cos_i / dist ** 2 if kind == "point" else cos_i
+        return value[None] * scale[:, None]
+
+    @staticmethod
+    def _samples(emitters):
+        for em in emitters:
+            if isinstance(em, PointSamples):
+                for p, i in zip(em.positions, em.intensity):
+                    yield ("point", np.asarray(p, float), np.asarray(i, float))
+            else:
+                for d, e in zip(em.directions, em.irradiance):
+                    yield ("dir", normalize(np.asarray(d, float)), np.asarray(e, float))
+
+    @classmethod
+    def _light_arrays(cls, emitters):
+        """Every light sample as arrays: position or direction (L, 3), intensity or irradiance (L, 3), is_point (L,)."""
+        samples = list(cls._samples(emitters))
+        where = np.array([s[1] for s in samples], dtype=np.float64).reshape(-1, 3)
+        value = np.array([s[2] for s in samples], dtype=np.float64).reshape(-1, 3)
+        return where, value, np.array([s[0] == "point" for s in samples], dtype=bool)
+
+    def transmitted_irradiance(self, emitters) -> np.ndarray:
+        """``E_t = sum_l Ft(eta, cos_i) E_l`` (RGB) at the texture surfels, shadowed.
+
+        Times ``1 / (1 - F_dr,ext)`` for the ``"normalized"`` and ``"angular"``
+        weightings (:func:`faceskin.model.bssrdf.directional_weight`), and for
+        the latter the incidence gain ``a(alpha', cos_i)`` per channel.
+
+        A surfel's value is its texel's area mean over ``irradiance_supersampling^2`` sub-texel
+        samples (:meth:`_sub_texel_points`): the texel-centre value alone aliases a shadow edge into
+        texel steps, which the profile's texel-wide Gaussians and the hierarchy's near field draw.
+        """
+        irr = self.irradiance_points()
+        s = irr["surfels"]
+        angular_on = self.weighting == "angular"
+        sub = irr.get("sub")
+        if sub is None:
+            return self._transmitted_at(s.position, irr["normal"], s.normal, emitters,
+                                        self._surfel_alpha() if angular_on else None)
+        alpha = self.reduced_albedo(sample_bilinear(self.model.albedo, sub["uv"])) if angular_on else None
+        e_sub = self._transmitted_at(sub["position"], sub["normal"], sub["gnormal"], emitters, alpha)
+        e_t = np.stack([np.bincount(sub["parent"], weights=sub["weight"] * e_sub[:, c], minlength=len(s))
+                        for c in range(3)], axis=1)
+        alone = sub["alone"]
+        if alone.size:
+            e_t[alone] = self._transmitted_at(s.position[alone], irr["normal"][alone], s.normal[alone], emitters,
+                                              self._surfel_alpha()[alone] if angular_on else None)
+        return e_t
+
+    def _transmitted_at(self, points, normals, gnormals, emitters, alpha=None) -> np.ndarray:
+        """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, ``alpha'`` (angular)."""
+        e_t = np.zeros((points.shape[0], 3))
+        for sample in self._samples(emitters):
+            _, dist, cos_i = self._light_terms(points, normals, gnormals, sample)
+            t = fresnel_transmittance(cos_i, self.eta)[:, None]
+            if alpha is not None:
+                t = t * angular.incidence_gain(alpha, cos_i[:, None], self.eta)
+            e_t += t * self._irradiance(sample, dist, cos_i)
+        if self.weighting_scale != 1.0:
+            e_t *= self.weighting_scale
+        return e_t
+
+    # ........................................................ subsurface ...
+    def subsurface_exitance(self, views: list[View], emitters, *, sample_irradiance=None) -> list[np.ndarray]:
+        """``M = (1/pi) ∫ Rd E_t dA`` at every sample of each view, (N, 3) per view.
+
+        ``sample_irradiance``: per view, ``E_t / pi`` at its samples if already at hand (the
+        ``"texture"`` mode's sharp Gaussians need it; :meth:`_direct` gives it), else traced here.
+        """
+        mode = self.options.subsurface
+        if mode in ("brdf", "none"):
+            raise InputError("subsurface_exitance needs the 'hierarchical' or 'texture' mode")
+        source = self._subsurface_source(emitters)
+        if mode == "hierarchical":
+            kw = {} if self.options.eps is None else {"eps": self.options.eps}
+            return [integrate(source, v.position, constants=v.constants, **kw) for v in views]
+        m_tex = source
+        irr = sample_irradiance or [None] * len(views)
+        return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters, e) for v, e in zip(views, irr)]
+
+    def _subsurface_source(self, emitters):
+        """The view-independent part of the subsurface term under ``emitters``: the surfel tree with its
+        ``E_t`` (hierarchical) or the gutter-filled ``M_tex`` (texture).
+
+        Kept for the same light samples (the same objects) while :meth:`render` runs, so that its
+        adaptive pass looks up the first pass's instead of tracing and blurring the irradiance again.
+        """
+        key = tuple(id(em) for em in emitters)
+        memo = self._source_memo
+        if memo and memo[0] == key:
+            return memo[2]
+        e_t = self.transmitted_irradiance(emitters)
+        irr = self.irradiance_points()
+        if self.options.subsurface == "hierarchical":
+            source = build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
+        else:
+            m_tex = self._texture_diffusion(e_t)  # builds the texture state on a fresh renderer
+            source = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
+        if memo is not None:  # inside render(): the emitters are held, so their ids stay theirs
+            self._source_memo = (key, list(emitters), source)
+        return source
+
+    def _sharp_exitance(self, view: View, emitters, irradiance=None) -> np.ndarray:
+        """The "texture" mode's Gaussians narrower than the irradiance texels, at the view's own samples (N, 3).
+
+        ``(1/pi) sum_{k sharp} w_k(xo) E_t(xo)``: a Gaussian with ``sigma < SHARP_SIGMA_TEXELS`` texels is
+        no blur on the irradiance texture, only its sampling -- a shadow edge drawn in texel steps.
+        At the camera sample (its own shadow rays) the same term follows the edge at pixel resolution.
+        """
+        self._texture_state()
+        sharp = self._tex_state_sharp
+        if sharp is None:
+            return np.zeros((view.n, 3))
+        if irradiance is not None:  # E_t / pi at the samples, from _direct's shadow rays
+            return sample_bilinear(sharp, view.uv) * irradiance
+        alpha = self.reduced_albedo(view.rd) if self.weighting == "angular" else None
+        e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, alpha)
+        return sample_bilinear(sharp, view.uv) * (e_t / np.pi)
+
+    def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
+        """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
+        irr = self.irradiance_points()
+        size = irr["size"]
+        rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
+        e_tex = np.zeros((size, size, 3))
+        e_tex[rows, cols] = e_t
+        return self._texture_state()(e_tex)
+
+    def _texture_state(self) -> TextureDiffusion:
+        """The "texture" mode's diffusion, prepared once for all lights (and its sharp weights)."""
+        irr = self.irradiance_points()
+        size = irr["size"]
+        rows, cols = irr["texels"][:, 0], irr["texels"][:, 1]
+        if self._tex_state is None:
+            stretch, covered = stretch_map(self.model.mesh, size)
+            uv = irr["surfels"].uv
+            rd = np.full((size, size, 3), 0.5)
+            tr = np.ones((size, size, 3))
+            rd[rows, cols] = np.clip(sample_bilinear(self.model.albedo, uv), 1e-3, 0.99)
+            tr[rows, cols] = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-2)
+            coverage = np.zeros((size, size))
+            coverage[rows, cols] = 1.0
+            table = default_sog_table(self.eta, self.profile)
+            weights = sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
+            # Gaussians narrower than SHARP_SIGMA_TEXELS texels (along the texel's longer side) are evaluated
+            # at the camera samples (_sharp_exitance), not on the texture
+            sharp = (np.sqrt(table.variances_mm2)[None, None, :]
+                     < self.options.sharp_sigma_texels * stretch.max(axis=2)[..., None])  # (size, size, K)
+            sharp &= coverage[..., None] > 0
+            if sharp.any():  # in place: no (size, size, 3, K) temporaries (1 GB each at 2048^2)
+                self._tex_state_sharp = np.einsum("ijck,ijk->ijc", weights, sharp.astype(weights.dtype))
+                weights[np.broadcast_to(sharp[:, :, None, :], weights.shape)] = 0.0
+            else:
+                self._tex_state_sharp = None
+            # checks, kernel widths and recurrence constants prepared once for all lights
+            f = int(self.options.irradiance_supersampling)
+            # the variance the grid adds (the area mean's box, the lookup's tent), left out of the blurs when the
+            # Gaussians narrower than it go to the samples; without them (0): the plain scheme
+            grid_var = (f * f - 1) / (12.0 * f * f) + 1.0 / 6.0 if self.options.sharp_sigma_texels > 0 else 0.0
+            self._tex_state = TextureDiffusion(weights, stretch, coverage,
+                                               variances_mm2=table.variances_mm2,
+                                               coarse_sigma_texels=self.options.diffusion_coarse_sigma,
+                                               grid_variance_texels2=grid_var)
+            if self._tex_state_sharp is not None:
+                self._tex_state_sharp = self._tex_state.gutter_filled(self._tex_state_sharp)
+        return self._tex_state
