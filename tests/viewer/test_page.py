@@ -154,6 +154,20 @@ def test_fixed_view_agrees_with_the_texture_integrator(comparison):
     assert int(((got["full"].sum(-1) > 0) & (ref.coverage == 0)).sum()) <= 5
 
 
+def test_fixed_view_agrees_with_faceskin_render_default_options(comparison, small_model):
+    """Against ``faceskin render --subsurface texture`` as it is (the renderer's default options: the
+    narrowest Gaussians at the camera samples, 2x2 sub-texel irradiance), which the page does not implement.
+
+    Measured: 2.72 % (the plain scheme itself differs from the default by 2.66 % on this scene); the
+    issue's bound is 5 %, asserted as it is (twice the figure would be above it).
+    """
+    from faceskin.render.renderer import Renderer, RenderOptions
+
+    ref, got, skin, cam, light = comparison
+    default = Renderer(small_model, RenderOptions(subsurface="texture", spp=1)).render(cam, [light])
+    assert _rel_rmse(got["full"], default.radiance, skin) < 0.05
+
+
 def test_fixed_view_screenshot_agrees_in_the_same_encoding(comparison):
     """The canvas itself (sRGB, 8 bit, exposure 1: what the screenshot button saves) against the Python radiance
     through ``faceskin.io.png``'s encoding (``rint(255 srgb_encode(L))``): relative RMSE of the codes on skin
