@@ -58,6 +58,7 @@ def render_blender(python: str, scene_py: Path, out_exr: Path, component: str, s
     code = ("import sys, runpy; script = sys.argv[1]; sys.argv = ['blender_scene.py', '--', '--render', sys.argv[2], "
             "'--samples', sys.argv[3], '--component', sys.argv[4], '--seed', sys.argv[5]]; "
             "runpy.run_path(script, run_name='__main__')")
+    scene_py, out_exr = Path(scene_py).resolve(), Path(out_exr).resolve()  # the render runs in the scene's folder
     run = subprocess.run([python, "-c", code, str(scene_py), str(out_exr), str(samples), component, str(seed)],
                          cwd=scene_py.parent,
                          capture_output=True, text=True, timeout=1800)
