@@ -204,6 +204,9 @@ def main(argv=None) -> int:
     if "cycles_noise_rel_rmse" in results:
         print(f"Cycles noise (one image, {args.blender_samples} samples): {results['cycles_noise_rel_rmse']:.3f}")
     print(f"\nwrote {out / 'validate.json'}")
+    if results.get("blender") == "render failed":  # asked for and not made: the table lacks Cycles
+        print("validate: error: the Blender Cycles renders failed (see above)", file=sys.stderr)
+        return 1
     return 0
 
 
