@@ -27,7 +27,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     'histograms': ('MAX_REGIONS', 'N_BINS', 'ORDER', 'PAPER_HEIGHT', 'ColorSpace', 'band_mask', 'band_names', 'band_ranges',
                    'channel_bands', 'edges_from_ranges', 'face_histograms', 'fill_outside_skin', 'fit_color_space',
                    'normalize_histograms', 'pyramid_height', 'rgb_histograms'),
-    'report': ('ANALYSIS_FORMAT', 'ANALYSIS_SCHEMA_VERSION', 'compare_analyses', 'write_analysis'),
+    'report': ('ANALYSIS_FORMAT', 'ANALYSIS_SCHEMA_VERSION', 'DB_TRAITS', 'TRAITS_FILE', 'compare_analyses', 'write_analysis'),
     'skin_texels': ('SkinTexels', 'skin_texels'),
     'trait_vectors': ('HIST_REGIONS', 'MAX_PCA_COMPONENTS', 'TRAITS_FORMAT', 'TraitVectors', 'check_trait_weights',
                       'PCA_KEYS', 'compute_trait_vectors', 'delta_coefficients', 'delta_histogram', 'delta_moments',

@@ -43,10 +43,15 @@ from faceskin.io.atomic import atomic_dir, atomic_file
 from faceskin.io.manifest import write_json
 from faceskin.model.color import srgb_encode
 
-__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_MANIFEST", "ANALYSIS_SCHEMA_VERSION", "compare_analyses", "write_analysis"]
+__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_MANIFEST", "ANALYSIS_SCHEMA_VERSION", "DB_TRAITS", "TRAITS_FILE", "compare_analyses",
+           "write_analysis"]
 
 ANALYSIS_FORMAT = "faceskin.analysis"
 ANALYSIS_MANIFEST = "analysis.json"
+TRAITS_FILE = "traits.npz"
+"""The trait vectors beside ``analysis.json`` (:func:`faceskin.analysis.trait_vectors.write_trait_vectors`)."""
+DB_TRAITS = Path("analysis") / TRAITS_FILE
+"""Where a database keeps its own analysis' trait vectors (``faceskin analyze DB DB/analysis``), relative to DB."""
 """The file that marks a folder as an analysis (:data:`faceskin.io.atomic.MANIFEST_KINDS`)."""
 ANALYSIS_SCHEMA_VERSION = 1
 
@@ -262,8 +267,8 @@ def _write_analysis_files(out: Path, result, compare) -> dict:
     _write_npz(out / "histograms.npz", result)
     traits = getattr(result, "traits", None)
     if traits is not None:
-        write_trait_vectors(out / "traits.npz", traits)
-        doc["traits"] = {"file": "traits.npz", "definition": "mean of the faces with the trait minus the mean of "
+        write_trait_vectors(out / TRAITS_FILE, traits)
+        doc["traits"] = {"file": TRAITS_FILE, "definition": "mean of the faces with the trait minus the mean of "
                          "those without (faceskin.analysis.trait_vectors)", "n_nmf": traits.meta.get("n_nmf"),
                          "traits": traits.summary()}
     if compare is not None:

@@ -15,11 +15,12 @@ from rich.console import Console
 
 
 def _trait_vectors(db: Path):
+    from faceskin.analysis.report import DB_TRAITS
     from faceskin.analysis.trait_vectors import read_trait_vectors
     from faceskin.io.database import open_database
 
     open_database(db)  # a bad path fails first, naming it
-    cached = db / "analysis" / "traits.npz"
+    cached = db / DB_TRAITS
     if not cached.is_file():
         from faceskin.analysis.report import write_analysis
         from faceskin.experiments.population_analysis import analyze_database

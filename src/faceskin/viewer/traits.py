@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from faceskin.analysis.report import DB_TRAITS
 from faceskin.analysis.trait_vectors import TraitVectors, check_trait_weights, read_trait_vectors
 from faceskin.edit.apply import EditRequest, edit_face
 from faceskin.edit.brdf import coefficient_change
@@ -46,7 +47,6 @@ from faceskin.model.skin import SkinModel
 
 __all__ = ["DB_TRAITS", "ViewerTraits", "open_traits", "query_weights"]
 
-DB_TRAITS = Path("analysis") / "traits.npz"
 """Where a database keeps its trait vectors (``faceskin analyze DB DB/analysis``; ``faceskin edit`` reads the same)."""
 
 _CACHED_EDITS = 8
