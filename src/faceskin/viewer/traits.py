@@ -47,8 +47,6 @@ from faceskin.model.skin import SkinModel
 
 __all__ = ["DB_TRAITS", "ViewerTraits", "open_traits", "query_weights"]
 
-"""Where a database keeps its trait vectors (``faceskin analyze DB DB/analysis``; ``faceskin edit`` reads the same)."""
-
 _CACHED_EDITS = 8
 
 
