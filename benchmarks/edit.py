@@ -6,8 +6,9 @@ texture), a colour space fitted to it, the histogram edges over it and a
 darker, lower-contrast copy of it, and a target: every band of the source
 moved by the difference of the two maps' locations and log-scales (the way a
 trait vector moves them, :func:`faceskin.analysis.trait_vectors.quantile_moments`).
-Timed: the target (:func:`faceskin.edit.albedo.albedo_target`: 3 pyramids,
-93 quantile functions) and :func:`faceskin.edit.albedo.match_albedo` (noise,
+Timed, for each target kind (``--target``): the target
+(:func:`faceskin.edit.albedo.albedo_target`: 3 pyramids, 93 quantile
+functions; the ``"realised"`` kind 3 more pyramids and reconstructions) and :func:`faceskin.edit.albedo.match_albedo` (noise,
 the image match, 5 x (3 pyramids of height 7, 30 band matches each, 3
 reconstructions, the image match, the push-pull fill), back to RGB, and the
 after histograms). Also timed: one pyramid build + reconstruction of one
@@ -31,6 +32,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=2048)
     ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--target", default="realised,moments", help="albedo target kinds, timed one after the other")
     args = ap.parse_args()
 
     import sys
@@ -54,24 +56,24 @@ def main() -> None:
     Hd = hist.face_histograms(darker, skin, {}, color, edges)["skin"]
     (ms, ss), (md, sd) = quantile_moments(Hs), quantile_moments(Hd)
 
-    load = os.getloadavg()[0]
     t = time.perf_counter()
     p = pt.pyramids.SteerablePyramidFreq(np.asarray(albedo[..., 0], dtype=np.float64), height=height, order=3)
     p.recon_pyr()
     floor = time.perf_counter() - t
-    t = time.perf_counter()
-    c0 = time.process_time()
-    target = albedo_target(albedo, skin, skin, color, edges, md - ms, sd - ss)
-    m = match_albedo(albedo, skin, target, color, iterations=args.iterations, seed=0)
-    cpu = time.process_time() - c0
-    total = time.perf_counter() - t
-    ratio = m.distance_after / np.maximum(m.distance_before, 1e-12)
     print(f"size {args.size}^2, height {height}, {args.iterations} iterations, {os.cpu_count()} cpus")
     print(f"one channel's pyramid + reconstruction: {floor:.2f} s (x {3 * args.iterations} in an edit)")
-    print(f"full albedo edit (albedo_target + match_albedo): {total:.1f} s wall, {cpu:.1f} s CPU (all threads); "
-          f"load average before {load:.1f}")
-    print(f"histogram distance after / before, per band (max over channels): "
-          f"median {np.median(ratio.max(axis=1)):.3f}, max {ratio.max():.3f}")
+    for kind in args.target.split(","):
+        load = os.getloadavg()[0]
+        t = time.perf_counter()
+        c0 = time.process_time()
+        target = albedo_target(albedo, skin, skin, color, edges, md - ms, sd - ss, kind=kind)
+        m = match_albedo(albedo, skin, target, color, iterations=args.iterations, seed=0)
+        cpu = time.process_time() - c0
+        total = time.perf_counter() - t
+        ratio = m.distance_after / np.maximum(m.distance_before, 1e-12)
+        print(f"{kind} target, full albedo edit (albedo_target + match_albedo): {total:.1f} s wall, {cpu:.1f} s CPU "
+              f"(all threads); load average before {load:.1f}; histogram distance after / before, per band (max "
+              f"over channels): median {np.median(ratio.max(axis=1)):.3f}, max {ratio.max():.3f}")
 
 
 if __name__ == "__main__":

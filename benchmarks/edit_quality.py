@@ -15,7 +15,7 @@ and prints, per edit and number of Heeger-Bergen iterations:
   deviation; brightness channel, then the colour channels; also its
   structure term), minimum over the 5 bands;
 * the histogram distance after / before matching, max over the channels,
-  per group of bands (image, low-pass, full resolution, levels 1-2, 3-4).
+  per group of bands (image, low-pass, full resolution, levels 1-2, levels 3 and coarser).
 
 Usage::
 
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import tempfile
 import warnings
 from pathlib import Path
@@ -62,6 +63,7 @@ def main() -> None:
     ap.add_argument("--db", type=Path, help="a database built by this script before (default: build one)")
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--iterations", default="5")
+    ap.add_argument("--target", default="realised,moments", help="albedo target kinds (EditRequest.target)")
     args = ap.parse_args()
 
     from sklearn.neighbors import NearestCentroid
@@ -95,30 +97,31 @@ def main() -> None:
     names = tv.band_names
     groups = {"image": ["image"], "lowpass": ["lowpass"],
               "full-res": [b for b in names if b == "highpass" or b.startswith("l0")],
-              "l1-2": [b for b in names if b[:2] in ("l1", "l2")], "l3-4": [b for b in names if b[:2] in ("l3", "l4")]}
+              "l1-2": [b for b in names if b[:2] in ("l1", "l2")],
+              "l3+": [b for b in names if b[0] == "l" and b[1:2].isdigit() and int(b[1]) >= 3]}
     print(f"database {root}, {args.size}^2, pyramid height {height}")
-    print("| edit | w | iterations | share | classified | SSIM bright | SSIM colour | structure bright | "
+    print("| edit | w | target | iterations | share | classified | SSIM bright | SSIM colour | structure bright | "
           + " | ".join(f"after/before {g}" for g in groups) + " |")
-    print("| --- " * (8 + len(groups)) + "|")
-    for it in [int(x) for x in args.iterations.split(",")]:
-        for src, trait, w in EDITS:
-            m, skin = faces[src], skins[src]
-            res = edit_face(m, tv, EditRequest(traits={trait: w}, seed=1, iterations=it))
-            i = tv.face_ids.index(src)
-            mu, h0, h1 = X[tv.membership[:, tv.index(trait)]].mean(axis=0), X[i], H(res.model.albedo, skin)
-            share = float(np.dot(h1 - h0, mu - h0) / np.dot(mu - h0, mu - h0))
-            keep = np.arange(len(labels)) != i
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                pred = NearestCentroid().fit(X[keep], labels[keep]).predict(h1[None])[0]
-            ss = finest_band_structure(m.albedo, res.model.albedo, skin, tv.color_space, height, standardize=True)
-            st = finest_band_structure(m.albedo, res.model.albedo, skin, tv.color_space, height, standardize=True,
-                                       term="structure")
-            d = res.report["histogram_distance"]
-            ratio = dict(zip(d["bands"], np.array(d["after"]) / np.array(d["before"])))
-            cells = [f"{max(ratio[b] for b in bs):.3f}" for bs in groups.values() if all(b in ratio for b in bs)]
-            print(f"| {src} -> {trait} | {w} | {it} | {share:.2f} | {pred} | {ss[:, 0].min():.3f} | "
-                  f"{ss[:, 1:].min():.3f} | {st[:, 0].min():.3f} | " + " | ".join(cells) + " |")
+    print("| --- " * (9 + len(groups)) + "|")
+    for kind, it, (src, trait, w) in itertools.product(args.target.split(","),
+                                                         [int(x) for x in args.iterations.split(",")], EDITS):
+        m, skin = faces[src], skins[src]
+        res = edit_face(m, tv, EditRequest(traits={trait: w}, seed=1, iterations=it, target=kind))
+        i = tv.face_ids.index(src)
+        mu, h0, h1 = X[tv.membership[:, tv.index(trait)]].mean(axis=0), X[i], H(res.model.albedo, skin)
+        share = float(np.dot(h1 - h0, mu - h0) / np.dot(mu - h0, mu - h0))
+        keep = np.arange(len(labels)) != i
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pred = NearestCentroid().fit(X[keep], labels[keep]).predict(h1[None])[0]
+        ss = finest_band_structure(m.albedo, res.model.albedo, skin, tv.color_space, height, standardize=True)
+        st = finest_band_structure(m.albedo, res.model.albedo, skin, tv.color_space, height, standardize=True,
+                                   term="structure")
+        d = res.report["histogram_distance"]
+        ratio = dict(zip(d["bands"], np.array(d["after"]) / np.array(d["before"])))
+        cells = [f"{max(ratio[b] for b in bs):.3f}" for bs in groups.values() if all(b in ratio for b in bs)]
+        print(f"| {src} -> {trait} | {w} | {kind} | {it} | {share:.2f} | {pred} | {ss[:, 0].min():.3f} | "
+              f"{ss[:, 1:].min():.3f} | {st[:, 0].min():.3f} | " + " | ".join(cells) + " |")
     if tmp is not None:
         tmp.cleanup()
 

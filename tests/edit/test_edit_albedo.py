@@ -56,7 +56,7 @@ def test_edit_moves_towards_the_group_and_is_classified_there(types_db, edits, s
     i = r.face_ids.index(src)
     mem = tv.membership[:, tv.index(trait)]
     mu, h0, h1 = X[mem].mean(axis=0), X[i], _h(res.model.albedo, skin, tv)
-    # the share of the way to the group mean covered along the line to it (measured 0.64 .. 0.85)
+    # the share of the way to the group mean covered along the line to it (measured 0.65 .. 0.83)
     share = np.dot(h1 - h0, mu - h0) / np.dot(mu - h0, mu - h0)
     assert share >= 0.5, share
     from sklearn.neighbors import NearestCentroid
@@ -83,31 +83,36 @@ def test_edit_keeps_the_person_and_stays_physical(types_db, edits, src, trait, g
 
     assert peak_surface_albedo(e.coeffs, e.basis, eta=e.eta, surface_fresnel=e.surface_fresnel).max() <= 1.0
     # structure: SSIM of the finest bands (high-pass, level 0), each band at unit deviation (the edit changes
-    # their amplitude on purpose), brightness channel. Measured, min over the 5 bands: 0.974 / 0.968 / 0.985 /
-    # 0.903 (type I towards V-VI); its structure term 0.963 or more; the two colour channels' SSIM 0.70 or more
-    # (III -> V-VI clips 364 texels at RD_MIN)
+    # their amplitude on purpose), brightness channel. Measured, min over the 5 bands: 0.995 / 0.995 / 0.992 /
+    # 0.978 (type I towards V-VI); its structure term 0.986 or more; the two colour channels' SSIM 0.72 or more
+    # (III -> V-VI reaches Rd's lower bound on a few hundred texels)
     ssim = finest_band_structure(m.albedo, e.albedo, skin, tv.color_space, 5, standardize=True)
-    assert ssim[:, 0].min() >= 0.9 and ssim.min() >= 0.6, ssim
+    assert ssim[:, 0].min() >= 0.95 and ssim.min() >= 0.6, ssim
     s = finest_band_structure(m.albedo, e.albedo, skin, tv.color_space, 5, standardize=True, term="structure")
-    assert s[:, 0].min() >= 0.93, s
+    assert s[:, 0].min() >= 0.96, s
 
 
 @pytest.mark.parametrize("src,trait,group", EDITS)
-def test_histogram_matching_converges_in_the_well_sampled_bands(edits, src, trait, group):
+def test_histogram_matching_converges_in_every_band(edits, src, trait, group):
     _, res = edits[src]
     d = res.report["histogram_distance"]
-    bands = d["bands"]
     ratio = np.array(d["after"]) / np.array(d["before"])
-    by = dict(zip(bands, ratio))
-    # measured over the four edits, max over the channels: image and low-pass <= 0.04; the full-resolution
-    # bands (high-pass, level 0: 8,000 skin texels) <= 0.17; levels 1-2 <= 0.19; levels 3-4 (131 and 31 skin
-    # texels; a perfect match of that many would reach 0.004) <= 0.46 -- not the issue's 0.1 in every band
-    # (README, Editing)
-    assert by["image"] <= 0.01 and by["lowpass"] <= 0.08, by
-    fine = [by[b] for b in bands if b == "highpass" or b.startswith("l0")]
-    assert max(fine) <= 0.3, fine
-    assert max(by[b] for b in bands if b[:2] in ("l1", "l2")) <= 0.3
-    assert max(by[b] for b in bands if b[:2] in ("l3", "l4")) <= 0.7
+    by = dict(zip(d["bands"], ratio))
+    # measured over the four edits, max over the channels: image and low-pass <= 0.001, the full-resolution
+    # bands <= 0.008, levels 1-2 <= 0.016, levels 3-4 (131 and 31 skin texels) <= 0.024; the issue's bound 0.1
+    assert len(ratio) == 23 and ratio.max() <= 0.05, by
+    assert by["image"] <= 0.005 and by["lowpass"] <= 0.005, by
+
+
+def test_the_moments_target_is_no_image_and_its_matching_stalls(types_db):
+    """The per-band target (each band moved on its own) is kept for comparison: its coarse bands stay far."""
+    root, r = types_db
+    m = open_database(root).read_face("tV-1")
+    res = edit_face(m, r.traits, EditRequest(traits={"types-I-II": 1.0}, seed=1, target="moments"))
+    d = res.report["histogram_distance"]
+    by = dict(zip(d["bands"], np.array(d["after"]) / np.array(d["before"])))
+    # measured: levels 3-4 up to 0.45 of their distance, the full-resolution bands 0.14 (realised: 0.024, 0.008)
+    assert max(v for b, v in by.items() if b[:2] in ("l3", "l4")) > 0.2, by
 
 
 def test_round_trip_returns_near_the_source(types_db):
@@ -126,9 +131,9 @@ def test_round_trip_returns_near_the_source(types_db):
     h0, h1, h2 = H(m.albedo), H(there.albedo), H(back.albedo)
     away = dict(zip(tv.band_names, histogram_distance(h1, h0).max(axis=1)))
     left = dict(zip(tv.band_names, histogram_distance(h2, h0).max(axis=1)))
-    # earth mover's distance in bins; measured: image 70.6 away, 0.011 left; full-resolution bands 3.3-4.3 away,
-    # at most 0.067 left; mean |Rd change| 0.0005
-    assert left["image"] <= 0.03 and away["image"] > 30
+    # earth mover's distance in bins; measured: image 70.8 away, 0.063 left; full-resolution bands 3.1-4.3 away,
+    # at most 0.074 left; mean |Rd change| 0.0006
+    assert left["image"] <= 0.12 and away["image"] > 30
     assert max(v for b, v in left.items() if b == "highpass" or b.startswith("l0")) <= 0.15
     assert np.abs(back.albedo[skin] - m.albedo[skin]).mean() < 0.002
 

@@ -93,9 +93,17 @@ class ColorSpace:
     mean: np.ndarray
 
     def transform(self, rgb) -> np.ndarray:
-        """``(..., 3)`` RGB -> ``(..., 3)`` decorrelated, float64."""
+        """``(..., 3)`` RGB -> ``(..., 3)`` decorrelated, float64.
+
+        By ``einsum``, not ``@``: a ``(N, 3) @ (3, 3)`` product goes through
+        BLAS with an inner dimension of 3, 3-5x slower on a 2048^2 map.
+        """
         rgb = np.asarray(rgb, dtype=np.float64)
-        return (rgb - self.mean) @ self.matrix.T
+        return np.einsum("...j,ij->...i", rgb - self.mean, self.matrix)
+
+    def inverse(self, y) -> np.ndarray:
+        """``(..., 3)`` decorrelated -> ``(..., 3)`` RGB, ``rgb = matrix^T y + mean`` (the matrix is orthonormal)."""
+        return np.einsum("...i,ij->...j", np.asarray(y, dtype=np.float64), self.matrix) + self.mean
 
     def to_json(self) -> dict:
         return {"matrix": self.matrix.tolist(), "mean": self.mean.tolist(),

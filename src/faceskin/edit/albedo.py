@@ -2,31 +2,44 @@
 
 Target
 ------
-The editor's target (:func:`albedo_target`, :class:`AlbedoTarget`): per band
-and channel of the region, the source's own quantile function moved by the
-trait combination of location and log-scale changes
-(:func:`faceskin.analysis.trait_vectors.delta_moments`: ``dm`` in the
-database's bins, ``dlog s``),
+The trait combination gives each band and channel of the region a location
+and a log-scale change (:func:`faceskin.analysis.trait_vectors.delta_moments`:
+``dm`` in the database's bins, ``dlog s``). A band moved by them is
 
-    Q'(p) = m + step dm + exp(dlog s) (Q_src(p) - m),   p = (k + 1/2) / 4096,
+    b' = m + step dm + exp(dlog s) (b - m)
 
-in value units (``m`` the mean of ``Q_src``, ``step`` the database's bin
-width of the band): each band keeps its standardised shape, so the map from
-the source's values to the target's is affine and the finest bands keep
-their structure. The groups' differences of standardised shape, or the
-quantile differences of :func:`~faceskin.analysis.trait_vectors.delta_quantiles`,
-would need a curved monotone map of the image, which folds new contours into
-the finest bands (their SSIM against the source: ``docs/experiments.md``,
-Editing). ``Q_src`` is taken from the source's values, not from its
-256-bin histogram: the finest bands of a dark face have a standard deviation
-below one image bin (type VI at 128^2: 0.6-0.9 of a bin); a target resolved
-only to the bin would redistribute their detail within it. The 256-bin target
-``H'`` (what the distance and the report count) is ``Q'``'s histogram on the
-database's edges, widened (still 256 equal steps) to ``Q'``'s range where it
-reaches past them: a trait moves a face beyond the database's range when the
-face is already near its end (type I towards V-VI), and a target clipped into
-the end bin is a spike that no image reaches (it left that edit's bands at
-0.2-1.3 of their distance).
+(``m`` the band's mean over the region, ``step`` the database's bin width of
+the band): it keeps its standardised shape, so the map from the source's
+values to the target's is affine and the finest bands keep their structure
+(the groups' differences of standardised shape, or the quantile differences
+of :func:`~faceskin.analysis.trait_vectors.delta_quantiles`, would need a
+curved monotone map of the image, which folds new contours into the finest
+bands: ``docs/experiments.md``, Editing). :func:`albedo_target` makes the
+target of one of two kinds:
+
+* ``"realised"`` (the default): the quantile functions of one image, the
+  source whose pyramid bands are each moved so (the move applied to the
+  whole band, its off-skin fill included, with the region's mean), then
+  reconstructed, the skin outside the region reset to the source and the Rd
+  clipped to its physical range (:func:`_realised_image`). Every band's
+  target and the image's are then those of one map, which the matching can
+  reach; the image's own change is what the bands' sum makes of it.
+* ``"moments"``: each band's quantile function moved on its own,
+  ``Q'(p) = m + step dm + exp(dlog s) (Q_src(p) - m)``, the image's too. No
+  single image has all these histograms at once (a location change of a
+  band-pass band, the image's scale against the sum of its bands' energies),
+  and the matching stops at 0.1-0.5 of the coarser bands' distance
+  (``docs/experiments.md``).
+
+Quantile functions (``p = (k + 1/2) / 4096``) are taken from the values, not
+from 256-bin histograms: the finest bands of a dark face have a standard
+deviation below one image bin (type VI at 128^2: 0.6-0.9 of a bin). The
+256-bin target ``H'`` (what the distance and the report count) is ``Q'``'s
+histogram on the database's edges, widened (still 256 equal steps) to
+``Q'``'s range where it reaches past them: a trait moves a face beyond the
+database's range when the face is already near its end (type I towards
+V-VI), and a target clipped into the end bin is a spike that no image
+reaches.
 
 The paper's literal rule, kept as :func:`target_histograms`: the source's
 normalised histograms ``H`` (256 bins x bands x 3 channels,
@@ -40,29 +53,41 @@ renormalised per band and channel:
 Matching (Heeger & Bergen 1995, §3)
 -----------------------------------
 In the database's decorrelated colour space ``y = P (rgb - mu)``
-(:class:`~faceskin.analysis.histograms.ColorSpace`), after filling the
-non-skin texels by push-pull as the analysis does, a little Gaussian noise
-(``noise`` times each channel's standard deviation over the region) is added
-to the source so that flat stretches of the histogram can be spread (the
-paper, §11), and each channel's values over the region are matched onto the
-image's target (Heeger & Bergen's first step: the bands of the next step
-then start near their targets; without it, a band of little spread that
-its target widens, a dark face's low-pass, is stretched from its noise and
-the image match then folds the map). Then, ``iterations`` times, per channel:
+(:class:`~faceskin.analysis.histograms.ColorSpace`), the non-skin texels
+filled by push-pull as the analysis does, the first step brings the bands
+near their targets: for a ``"realised"`` target its own image (the source
+with the bands moved, :func:`_realised_image`); otherwise Heeger & Bergen's
+match of each channel's values over the region onto the image's target
+(without either, a band of little spread that its target widens, a dark
+face's low-pass, is stretched from its noise and the image match then folds
+the map). Before it (after it, for a realised target) a little Gaussian
+noise (``noise`` times each channel's standard deviation over the region)
+is added so that flat stretches of the histogram can be spread (the paper,
+§11). Then, ``iterations`` times, per channel:
 
 1. the steerable pyramid of the channel (``pyrtools.SteerablePyramidFreq``,
    order 3, the analysis' height; computed through its cached frequency
    responses, :mod:`faceskin.edit.pyramid`, the same bands ~15x faster);
 2. each sub-band's values over the region (:func:`~faceskin.analysis.histograms.band_mask`)
-   mapped onto the target by CDF inversion (:func:`match_quantiles`);
+   mapped onto the target by CDF inversion (:func:`match_quantiles`), except,
+   for a ``"realised"`` target, the bands of fewer than ``MIN_MATCH_TEXELS``
+   texels over the region (the coarsest levels), which keep the first step's
+   values: CDF inversion of a few dozen values and the reconstruction feed
+   back on each other and drive such a band away from a target it started
+   at (0.13-0.45 of its distance after 5 iterations, 0.01-0.03 unmatched);
 3. the channel reconstructed from the pyramid;
 4. the image's values over the region matched onto the image target;
-   skin texels outside the region reset to the source, and the texels off
-   the skin filled again by push-pull from the skin (as the analysis fills
-   them), so that the edited skin leaves no step at the charts' borders to
-   ring through the band-pass filters of the next iteration.
+   skin texels outside the region reset to the source, the region's Rd
+   clipped to its physical range, and, for a ``"moments"`` target, the
+   texels off the skin filled again by push-pull from the skin (as the
+   analysis fills them), so that the edited skin leaves no step at the
+   charts' borders to ring through the band-pass filters of the next
+   iteration (a realised target's image has its gutter filled already, and
+   the iterations move the skin little: filling again changed no figure of
+   ``benchmarks/edit_quality.py`` by more than 0.004, at 1.8 s a fill of a
+   2048^2 map).
 
-Back in RGB (``rgb = P^T y + mu``, ``P`` orthonormal), the region's Rd is
+Back in RGB (``rgb = P^T y + mu``, ``P`` orthonormal: :meth:`ColorSpace.inverse`), the region's Rd is
 clipped to ``[RD_MIN, RD_MAX]`` (physical: ``0 <= Rd < 1``); texels outside
 the region are the source's, bit for bit.
 
@@ -101,7 +126,7 @@ from faceskin.errors import InputError
 from faceskin.edit.pyramid import cached_pyramid, supports
 from faceskin.geometry.pushpull import fill_holes
 
-__all__ = ["ALBEDO_NOISE", "HB_ITERATIONS", "N_QUANTILES", "RD_MAX", "RD_MIN", "AlbedoMatch", "AlbedoTarget",
+__all__ = ["ALBEDO_NOISE", "HB_ITERATIONS", "N_QUANTILES", "RD_MAX", "RD_MIN", "TARGET_KINDS", "AlbedoMatch", "AlbedoTarget",
            "albedo_target", "finest_band_structure", "histogram_distance", "match_albedo", "match_quantiles",
            "quantile_function", "region_histograms", "target_histograms"]
 
@@ -114,6 +139,8 @@ RD_MIN, RD_MAX = 1e-4, 0.999
 N_FINE = 4096
 N_QUANTILES = 4096
 """Points of a target's quantile function, ``p = (k + 1/2) / N_QUANTILES``."""
+MIN_MATCH_TEXELS = 200
+"""A ``"realised"`` target's bands of fewer texels over the region are not matched in the iterations (module docstring)."""
 
 
 def target_histograms(H_source, dH) -> np.ndarray:
@@ -203,12 +230,33 @@ class AlbedoTarget:
     histograms : (256, n_bands, 3), ``Q'``'s normalised histograms on ``edges``
     edges : (n_bands, 3, 257), the database's edges, widened to ``Q'``'s range
     source_histograms : (256, n_bands, 3) int64, the source's counts over the region on ``edges``
+    image : (H, W, 3) float64, a ``"realised"`` target's map in the decorrelated space
+        (:func:`_realised_image`), the matching's first step; None otherwise
     """
 
     quantiles: np.ndarray
     histograms: np.ndarray
     edges: np.ndarray
     source_histograms: np.ndarray
+    image: np.ndarray | None = None
+
+
+def _channel_pyramid(y_ch, height: int):
+    """``(bands, reconstruct)`` of one channel: its pyramid bands (high-pass, oriented, low-pass) and the inverse."""
+    if supports(y_ch.shape[0], height) and y_ch.shape[0] == y_ch.shape[1]:
+        pyr = cached_pyramid(y_ch.shape[0], height)
+        return pyr.bands(y_ch), pyr.reconstruct
+    import pyrtools as pt
+
+    pyr = pt.pyramids.SteerablePyramidFreq(y_ch, height=height, order=3)
+    keys = _pyrtools_keys(height)
+
+    def reconstruct(bands):
+        for k, band in zip(keys, bands):
+            pyr.pyr_coeffs[k] = band
+        return np.asarray(pyr.recon_pyr(), dtype=np.float64)
+
+    return [np.asarray(pyr.pyr_coeffs[k], dtype=np.float64) for k in keys], reconstruct
 
 
 def _region_bands(y, reg, height: int):
@@ -220,12 +268,67 @@ def _region_bands(y, reg, height: int):
         yield ch, [(band, band_mask(reg, band.shape)) for band in bands]
 
 
-def albedo_target(albedo, skin, region, color_space: ColorSpace, edges, d_location, d_log_scale) -> AlbedoTarget:
+def _affine(v, step, dm, ds):
+    """``m + step dm + exp(ds) (v - m)``, ``m`` the mean of ``v``: a band moved by a location and a log-scale."""
+    mean = v.mean()
+    return mean + step * dm + np.exp(ds) * (v - mean)
+
+
+def _realised_image(y, skin, reg, edges, dm, ds, color_space: ColorSpace):
+    """The decorrelated map whose bands over ``reg`` are the source's, each moved by its own ``dm``, ``ds``.
+
+    Per channel: the pyramid of ``y``, every band's texels over the region
+    moved by :func:`_affine` (``dm``, ``ds`` of that band, the mean taken over
+    the region, applied to the whole band: the texels off the skin are the
+    push-pull fill, which must follow or the step at the skin's border rings
+    into every band; the image's own change is what the bands' sum makes of
+    it), reconstructed; the skin outside the region reset to the source, the
+    region's Rd clipped to ``[RD_MIN, RD_MAX]`` as the matched map is, and the
+    texels off the skin filled by push-pull, as the matching does (module
+    docstring, "Target").
+    """
+    height = (edges.shape[0] - 3) // 4
+    z = np.empty_like(y)
+    for ch in range(3):
+        bands, reconstruct = _channel_pyramid(y[..., ch], height)
+        for b, band in enumerate(bands, start=1):
+            m = band_mask(reg, band.shape)
+            if m.any():
+                e = edges[b, ch]
+                mean = band[m].mean()
+                band[:] = mean + (e[-1] - e[0]) / N_BINS * dm[b, ch] + np.exp(ds[b, ch]) * (band - mean)
+        z[..., ch] = reconstruct(bands)
+    outside = skin & ~reg
+    z[outside] = y[outside]
+    z[reg] = _physical(z[reg], color_space)
+    return fill_holes(z, skin) if not skin.all() else z
+
+
+def _physical(y, color_space: ColorSpace) -> np.ndarray:
+    """Decorrelated values ``(N, 3)`` whose Rd is clipped to ``[RD_MIN, RD_MAX]``; the others unchanged."""
+    rgb = color_space.inverse(y)
+    out = np.array(y, dtype=np.float64)
+    bad = ((rgb < RD_MIN) | (rgb > RD_MAX)).any(axis=-1)
+    out[bad] = color_space.transform(np.clip(rgb[bad], RD_MIN, RD_MAX))
+    return out
+
+
+TARGET_KINDS = ("realised", "moments")
+"""How :func:`albedo_target` moves the source: through one image (default), or each band on its own."""
+
+
+def albedo_target(albedo, skin, region, color_space: ColorSpace, edges, d_location, d_log_scale, *,
+                  kind: str = "realised") -> AlbedoTarget:
     """The target of the source ``albedo``'s ``region``, its bands moved by ``d_location`` (bins) and ``d_log_scale``.
 
     ``d_location``, ``d_log_scale``: ``(n_bands, 3)``
     (:func:`faceskin.analysis.trait_vectors.delta_moments`; module docstring).
+    ``kind="realised"``: the quantile functions of one image, the source with
+    every band moved (:func:`_realised_image`); ``"moments"``: each band's
+    quantile function moved on its own (not the bands of any one image).
     """
+    if kind not in TARGET_KINDS:
+        raise InputError(f"unknown target kind {kind!r}; kinds: {', '.join(TARGET_KINDS)}")
     a = np.asarray(albedo, dtype=np.float64)
     skin = np.asarray(skin, dtype=bool)
     reg = np.asarray(region, dtype=bool) & skin
@@ -240,24 +343,29 @@ def albedo_target(albedo, skin, region, color_space: ColorSpace, edges, d_locati
     if not reg.any():
         raise InputError("the region to match has no skin texels")
     y = color_space.transform(fill_outside_skin(a, skin))
+    z = _realised_image(y, skin, reg, edges, dm, ds, color_space) if kind == "realised" else None
     p = (np.arange(N_QUANTILES) + 0.5) / N_QUANTILES
     Q = np.empty((N_QUANTILES, n_bands, 3))
     H = np.empty((N_BINS, n_bands, 3))
     E = np.empty(edges.shape)
     src = np.zeros((N_BINS, n_bands, 3), dtype=np.int64)
+    moved = _region_bands(z, reg, (n_bands - 3) // 4) if z is not None else None
     for ch, bands in _region_bands(y, reg, (n_bands - 3) // 4):
+        zb = next(moved)[1] if moved is not None else None
         for b, (band, m) in enumerate(bands):
             e = edges[b, ch]
             step = (e[-1] - e[0]) / N_BINS
-            q = quantile_function(band[m])
-            mean = q.mean()
-            q = mean + step * dm[b, ch] + np.exp(ds[b, ch]) * (q - mean)
+            if zb is None:
+                q = _affine(quantile_function(band[m]), step, dm[b, ch], ds[b, ch])
+            else:
+                q = quantile_function(zb[b][0][m])
             E[b, ch] = np.linspace(min(e[0], q[0]), max(e[-1], q[-1]), N_BINS + 1)
             C = np.interp(E[b, ch], q + 1e-9 * step * np.arange(q.size), p, left=0.0, right=1.0)
             C[0], C[-1] = 0.0, 1.0
             Q[:, b, ch], H[:, b, ch] = q, np.maximum(np.diff(C), 0.0)
             src[:, b, ch] = _bin_counts(band[m], E[b, ch])
-    return AlbedoTarget(quantiles=Q, histograms=normalize_histograms(H), edges=E, source_histograms=src)
+    return AlbedoTarget(quantiles=Q, histograms=normalize_histograms(H), edges=E, source_histograms=src,
+                        image=z)
 
 
 def histogram_distance(a, b) -> np.ndarray:
@@ -301,8 +409,6 @@ def match_albedo(albedo, skin, target: AlbedoTarget, color_space: ColorSpace, *,
     noise : float, >= 0
     seed : int or Generator
     """
-    import pyrtools as pt
-
     a = np.asarray(albedo, dtype=np.float64)
     skin = np.asarray(skin, dtype=bool)
     edges = np.asarray(target.edges, dtype=np.float64)
@@ -318,39 +424,35 @@ def match_albedo(albedo, skin, target: AlbedoTarget, color_space: ColorSpace, *,
     rng = np.random.default_rng(seed)
     Qt = target.quantiles
     y0 = color_space.transform(fill_outside_skin(a, skin))
-    y = y0.copy()
+    realised = target.image is not None
+    if realised and target.image.shape != y0.shape:
+        raise InputError(f"the target's image {target.image.shape} does not match the albedo's {y0.shape}")
+    y = np.array(target.image if realised else y0, dtype=np.float64)  # the first step (module docstring)
     if noise > 0:
         sd = y0[reg].std(axis=0)
         y[reg] += rng.standard_normal((int(reg.sum()), 3)) * (float(noise) * sd)
-    for ch in range(3):  # Heeger-Bergen's first step: the image's histogram, before any band's
-        y[reg, ch] = match_quantiles(y[reg, ch], Qt[:, 0, ch])
-    if not skin.all():
-        y = fill_holes(y, skin)
-    fast = supports(a.shape[0], height) and a.shape[0] == a.shape[1]
-    pyr_fast = cached_pyramid(a.shape[0], height) if fast else None
-    for _ in range(int(iterations)):
+    if not realised:  # Heeger-Bergen's first step: the image's histogram, before any band's
         for ch in range(3):
-            if fast:
-                bands = pyr_fast.bands(y[..., ch])
-            else:
-                pyr = pt.pyramids.SteerablePyramidFreq(y[..., ch], height=height, order=3)
-                bands = [np.asarray(pyr.pyr_coeffs[k], dtype=np.float64) for k in _pyrtools_keys(height)]
+            y[reg, ch] = match_quantiles(y[reg, ch], Qt[:, 0, ch])
+        if not skin.all():
+            y = fill_holes(y, skin)
+    for it in range(int(iterations)):
+        last = it == int(iterations) - 1
+        for ch in range(3):
+            bands, reconstruct = _channel_pyramid(y[..., ch], height)
             for b, band in enumerate(bands, start=1):
                 m = band_mask(reg, band.shape)
-                band[m] = match_quantiles(band[m], Qt[:, b, ch])
-            if fast:
-                img = pyr_fast.reconstruct(bands)
-            else:
-                for k, band in zip(_pyrtools_keys(height), bands):
-                    pyr.pyr_coeffs[k] = band
-                img = np.asarray(pyr.recon_pyr(), dtype=np.float64)
+                if not realised or m.sum() >= MIN_MATCH_TEXELS:
+                    band[m] = match_quantiles(band[m], Qt[:, b, ch])
+            img = reconstruct(bands)
             img[reg] = match_quantiles(img[reg], Qt[:, 0, ch])
             y[..., ch] = img
         outside = skin & ~reg
         y[outside] = y0[outside]
-        if not skin.all():  # the gutter follows the edited skin, as in the analysis: no step at the charts' borders
+        y[reg] = _physical(y[reg], color_space)
+        if not (realised or skin.all() or last):  # the gutter follows the edited skin (see the module docstring)
             y = fill_holes(y, skin)
-    rgb = y @ color_space.matrix + color_space.mean
+    rgb = color_space.inverse(y)
     out = a.copy()
     out[reg] = np.clip(rgb[reg], RD_MIN, RD_MAX)
     out = out.astype(np.float32)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from faceskin.analysis.trait_vectors import TraitVectors, check_trait_weights, delta_moments
-from faceskin.edit.albedo import ALBEDO_NOISE, HB_ITERATIONS, albedo_target, match_albedo
+from faceskin.edit.albedo import ALBEDO_NOISE, HB_ITERATIONS, TARGET_KINDS, albedo_target, match_albedo
 from faceskin.edit.brdf import edit_coefficients
 from faceskin.edit.features import FeatureSpec, add_features
 from faceskin.edit.regions import EDIT_REGIONS, face_landmarks, face_regions_of
@@ -55,11 +55,14 @@ class EditRequest:
     translucency: bool = True
     iterations: int = HB_ITERATIONS
     noise: float = ALBEDO_NOISE
+    target: str = "realised"
     seed: int = 0
 
     def __post_init__(self):
         if self.region not in EDIT_REGIONS:
             raise InputError(f"unknown region {self.region!r}; regions: {', '.join(EDIT_REGIONS)}")
+        if self.target not in TARGET_KINDS:
+            raise InputError(f"unknown albedo target {self.target!r}; targets: {', '.join(TARGET_KINDS)}")
 
 
 @dataclass
@@ -92,7 +95,7 @@ def edit_face(model: SkinModel, tv: TraitVectors | None, request: EditRequest) -
             raise InputError(f"the model's maps are {model.size}^2, the database's {tv.meta['map_size']}^2")
         skin = regions.skin
         target = albedo_target(model.albedo, skin, mask, tv.color_space, tv.edges,
-                               *delta_moments(tv, weights, HIST_REGION_OF[request.region]))
+                               *delta_moments(tv, weights, HIST_REGION_OF[request.region]), kind=request.target)
         m = match_albedo(model.albedo, skin, target, tv.color_space, region=mask,
                          iterations=request.iterations, noise=request.noise, seed=rng)
         albedo = m.albedo
@@ -120,6 +123,7 @@ def edit_face(model: SkinModel, tv: TraitVectors | None, request: EditRequest) -
                     "features": dataclasses.asdict(request.features) if not request.features.empty else None,
                     "translucency_scale": list(request.translucency_scale) if request.translucency_scale else None,
                     "seed": request.seed, "iterations": request.iterations, "noise": request.noise,
+                    "albedo_target": request.target,
                     "database": tv.meta.get("database") if tv is not None else None}
     out = dataclasses.replace(model, albedo=np.asarray(albedo, dtype=np.float32),
                               coeffs=np.asarray(coeffs, dtype=np.float32),

@@ -25,6 +25,7 @@ Uses the texel convention of :mod:`faceskin.geometry.surfels` (row 0 at v = 0).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from faceskin.errors import InputError
@@ -174,39 +175,72 @@ def fill_holes(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def _push_pull(x0: np.ndarray, a0: np.ndarray) -> np.ndarray:
-    """Pull-push kernel on a (H, W, C) image with (H, W) alpha in {0, 1}."""
-    xs, als = [x0], [a0]
-    while xs[-1].shape[0] > 1 or xs[-1].shape[1] > 1:  # pull
-        x, a = xs[-1], als[-1]
-        h, w = a.shape
-        ph, pw = h % 2, w % 2
-        if ph or pw:  # pad to even size with unknown texels
-            x = np.pad(x, ((0, ph), (0, pw), (0, 0)))
-            a = np.pad(a, ((0, ph), (0, pw)))
-        hh, ww = a.shape[0] // 2, a.shape[1] // 2
-        a_sum = a.reshape(hh, 2, ww, 2).sum(axis=(1, 3))
-        ax_sum = (a[:, :, None] * x).reshape(hh, 2, ww, 2, -1).sum(axis=(1, 3))
-        xs.append(np.where(a_sum[:, :, None] > 0, ax_sum / np.maximum(a_sum, 1e-300)[:, :, None], 0.0))
-        als.append(np.minimum(1.0, a_sum))
+    """Pull-push kernel on a (H, W, C) image with (H, W) alpha in [0, 1] (module docstring), compiled levels."""
+    xs = [np.ascontiguousarray(x0, dtype=np.float64)]
+    als = [np.ascontiguousarray(a0, dtype=np.float64)]
+    while xs[-1].shape[0] > 1 or xs[-1].shape[1] > 1:  # pull; an odd size is padded with unknown texels
+        x, a = _pull_level(xs[-1], als[-1])
+        xs.append(x)
+        als.append(a)
     filled = xs[-1]
     for x, a in zip(xs[-2::-1], als[-2::-1], strict=True):  # push
-        up = _upsample2(filled)[: x.shape[0], : x.shape[1]]
-        filled = a[:, :, None] * x + (1.0 - a[:, :, None]) * up
+        filled = _push_level(x, a, filled)
     return filled
 
 
-def _upsample2(c: np.ndarray) -> np.ndarray:
-    """Bilinear 2x upsampling with aligned texel centres (fine i at coarse i/2 - 1/4), edges clamped."""
+@numba.njit(cache=True)
+def _pull_level(x, a):  # pragma: no cover - numba kernel
+    h, w, c = x.shape
+    hh, ww = (h + 1) // 2, (w + 1) // 2
+    xo = np.zeros((hh, ww, c))
+    ao = np.zeros((hh, ww))
+    acc = np.zeros(c)
+    for i in range(hh):
+        for j in range(ww):
+            s = 0.0
+            acc[:] = 0.0
+            for di in range(2):
+                r = 2 * i + di
+                if r >= h:
+                    continue
+                for dj in range(2):
+                    q = 2 * j + dj
+                    if q >= w:
+                        continue
+                    wk = a[r, q]
+                    if wk != 0.0:
+                        s += wk
+                        for k in range(c):
+                            acc[k] += wk * x[r, q, k]
+            if s > 0.0:
+                for k in range(c):
+                    xo[i, j, k] = acc[k] / s
+            ao[i, j] = min(1.0, s)
+    return xo, ao
 
-    def axis_up(a: np.ndarray, axis: int) -> np.ndarray:
-        n = a.shape[axis]
-        prev = np.take(a, np.maximum(np.arange(n) - 1, 0), axis=axis)
-        nxt = np.take(a, np.minimum(np.arange(n) + 1, n - 1), axis=axis)
-        even = 0.75 * a + 0.25 * prev
-        odd = 0.75 * a + 0.25 * nxt
-        out = np.stack([even, odd], axis=axis + 1)
-        shape = list(a.shape)
-        shape[axis] = 2 * n
-        return out.reshape(shape)
 
-    return axis_up(axis_up(c, 0), 1)
+@numba.njit(cache=True)
+def _push_level(x, a, coarse):  # pragma: no cover - numba kernel
+    """``a x + (1 - a) up(coarse)``, cropped to ``x``'s size.
+
+    ``up``: bilinear 2x upsampling with aligned texel centres (fine ``i`` at
+    coarse ``i/2 - 1/4``: ``0.75 c[i // 2] + 0.25 c[i // 2 -+ 1]``, the
+    neighbour before for an even ``i``, after for an odd one), edges clamped,
+    separable.
+    """
+    h, w, c = x.shape
+    ch, cw = coarse.shape[0], coarse.shape[1]
+    out = np.empty((h, w, c))
+    for i in range(h):
+        ci = i // 2
+        ni = max(ci - 1, 0) if i % 2 == 0 else min(ci + 1, ch - 1)
+        for j in range(w):
+            cj = j // 2
+            nj = max(cj - 1, 0) if j % 2 == 0 else min(cj + 1, cw - 1)
+            al = a[i, j]
+            for k in range(c):
+                r0 = 0.75 * coarse[ci, cj, k] + 0.25 * coarse[ni, cj, k]
+                r1 = 0.75 * coarse[ci, nj, k] + 0.25 * coarse[ni, nj, k]
+                up = 0.75 * r0 + 0.25 * r1
+                out[i, j, k] = al * x[i, j, k] + (1.0 - al) * up
+    return out
