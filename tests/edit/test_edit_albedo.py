@@ -56,7 +56,7 @@ def test_edit_moves_towards_the_group_and_is_classified_there(types_db, edits, s
     i = r.face_ids.index(src)
     mem = tv.membership[:, tv.index(trait)]
     mu, h0, h1 = X[mem].mean(axis=0), X[i], _h(res.model.albedo, skin, tv)
-    # the share of the way to the group mean covered along the line to it (measured 0.65 .. 0.83)
+    # the share of the way to the group mean covered along the line to it (measured 0.66 .. 0.83)
     share = np.dot(h1 - h0, mu - h0) / np.dot(mu - h0, mu - h0)
     assert share >= 0.5, share
     from sklearn.neighbors import NearestCentroid
@@ -83,8 +83,8 @@ def test_edit_keeps_the_person_and_stays_physical(types_db, edits, src, trait, g
 
     assert peak_surface_albedo(e.coeffs, e.basis, eta=e.eta, surface_fresnel=e.surface_fresnel).max() <= 1.0
     # structure: SSIM of the finest bands (high-pass, level 0), each band at unit deviation (the edit changes
-    # their amplitude on purpose), brightness channel. Measured, min over the 5 bands: 0.995 / 0.995 / 0.992 /
-    # 0.978 (type I towards V-VI); its structure term 0.986 or more; the two colour channels' SSIM 0.72 or more
+    # their amplitude on purpose), brightness channel. Measured, min over the 5 bands: 0.994 / 0.995 / 0.993 /
+    # 0.981 (type I towards V-VI); its structure term 0.990 or more; the two colour channels' SSIM 0.72 or more
     # (III -> V-VI reaches Rd's lower bound on a few hundred texels)
     ssim = finest_band_structure(m.albedo, e.albedo, skin, tv.color_space, 5, standardize=True)
     assert ssim[:, 0].min() >= 0.95 and ssim.min() >= 0.6, ssim
@@ -99,7 +99,7 @@ def test_histogram_matching_converges_in_every_band(edits, src, trait, group):
     ratio = np.array(d["after"]) / np.array(d["before"])
     by = dict(zip(d["bands"], ratio))
     # measured over the four edits, max over the channels: image and low-pass <= 0.001, the full-resolution
-    # bands <= 0.008, levels 1-2 <= 0.016, levels 3-4 (131 and 31 skin texels) <= 0.024; the issue's bound 0.1
+    # bands <= 0.008, levels 1-2 <= 0.017, levels 3-4 (131 and 31 skin texels) <= 0.021; the issue's bound 0.1
     assert len(ratio) == 23 and ratio.max() <= 0.05, by
     assert by["image"] <= 0.005 and by["lowpass"] <= 0.005, by
 
@@ -131,9 +131,9 @@ def test_round_trip_returns_near_the_source(types_db):
     h0, h1, h2 = H(m.albedo), H(there.albedo), H(back.albedo)
     away = dict(zip(tv.band_names, histogram_distance(h1, h0).max(axis=1)))
     left = dict(zip(tv.band_names, histogram_distance(h2, h0).max(axis=1)))
-    # earth mover's distance in bins; measured: image 70.8 away, 0.063 left; full-resolution bands 3.1-4.3 away,
-    # at most 0.074 left; mean |Rd change| 0.0006
-    assert left["image"] <= 0.12 and away["image"] > 30
+    # earth mover's distance in bins; measured: image 70.8 away, 0.044 left; full-resolution bands 3.1-4.3 away,
+    # at most 0.060 left; mean |Rd change| 0.0003
+    assert left["image"] <= 0.09 and away["image"] > 30
     assert max(v for b, v in left.items() if b == "highpass" or b.startswith("l0")) <= 0.15
     assert np.abs(back.albedo[skin] - m.albedo[skin]).mean() < 0.002
 

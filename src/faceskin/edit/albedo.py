@@ -429,7 +429,7 @@ def match_albedo(albedo, skin, target: AlbedoTarget, color_space: ColorSpace, *,
         raise InputError(f"the target's image {target.image.shape} does not match the albedo's {y0.shape}")
     y = np.array(target.image if realised else y0, dtype=np.float64)  # the first step (module docstring)
     if noise > 0:
-        sd = y0[reg].std(axis=0)
+        sd = y[reg].std(axis=0)  # the spread of the first step's image (a realised target's, or the source)
         y[reg] += rng.standard_normal((int(reg.sum()), 3)) * (float(noise) * sd)
     if not realised:  # Heeger-Bergen's first step: the image's histogram, before any band's
         for ch in range(3):
