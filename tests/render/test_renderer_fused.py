@@ -72,10 +72,13 @@ def test_many_light_samples(face_model):
 
 
 def test_brdf_term_equals_an_independent_evaluation(face_model):
-    """Per pixel, from RayCaster.trace / occluded and numpy: Ft(wo) Ft(wi) Rd / pi * I cos_i / d^2, shadowed."""
+    """Per pixel, from RayCaster.trace / occluded and numpy: Ft(wo) Ft(wi) Rd / pi * I cos_i / d^2, shadowed.
+
+    Without mip-mapping (the maps' bilinear lookups, as here; the mip chains: tests/render/test_mipmap.py).
+    """
     model, lm = face_model
     cam, key, _ = _scene(lm, size=64)
-    ren = Renderer(model, RenderOptions(subsurface="brdf", surface=False, spp=1))
+    ren = Renderer(model, RenderOptions(subsurface="brdf", surface=False, spp=1, mipmap=False))
     got = ren.render(cam, [key])
     rc = RayCaster(model.mesh)
     o, d = cam.pixel_rays()

@@ -24,8 +24,8 @@ import numpy as np
 
 from faceskin.model.calibration import Camera
 
-__all__ = ["fixed_origin_constants", "hit_from_constants", "refine_hit", "sample_direction", "sample_positions",
-           "sample_ray_matrix"]
+__all__ = ["fixed_origin_constants", "hit_from_constants", "plane_barycentrics", "refine_hit", "sample_direction",
+           "sample_positions", "sample_ray_matrix"]
 
 
 def sample_positions(n_pixels: int, m: int) -> np.ndarray:
@@ -139,9 +139,21 @@ def hit_from_constants(consts, f, dx, dy, dz):
     tt = consts[f, 9] * inv
     if not (np.isfinite(tt) and tt > 0.0):
         return False, np.inf, np.nan, np.nan
-    u = (dx * consts[f, 3] + dy * consts[f, 4] + dz * consts[f, 5]) * inv
-    v = (dx * consts[f, 6] + dy * consts[f, 7] + dz * consts[f, 8]) * inv
+    u, v = plane_barycentrics(consts, f, dx, dy, dz, inv)
     u = min(max(u, 0.0), 1.0)
     v = min(max(v, 0.0), 1.0 - u)
     return True, tt, u, v
 
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def plane_barycentrics(consts, f, dx, dy, dz, inv):
+    """Barycentrics ``(u, v)`` of the ray's meeting with triangle ``f``'s plane, not clamped into the triangle.
+
+    ``u = d . (e2 x s) / det``, ``v = d . Q / det`` (:func:`fixed_origin_constants`),
+    ``inv = 1 / det`` with ``det = d . (e2 x e1)``; ``d`` need not be unit (both
+    are ratios). Outside the triangle they extrapolate its parametrisation:
+    what a ray differential (pbrt's, on the hit's tangent plane) needs.
+    """
+    u = (dx * consts[f, 3] + dy * consts[f, 4] + dz * consts[f, 5]) * inv
+    v = (dx * consts[f, 6] + dy * consts[f, 7] + dz * consts[f, 8]) * inv
+    return u, v

@@ -25,7 +25,7 @@ import numpy as np
 
 from faceskin.geometry.camera_rays import hit_from_constants, sample_direction
 from faceskin.model.fresnel import fr_dielectric_scalar
-from faceskin.model.texture import bilinear_channel, bilinear_weights
+from faceskin.render.mipmap import mip_channel, mip_lookup_corners, uv_footprint
 
 __all__ = ["CHUNK", "hit_samples", "view_kernel"]
 
@@ -35,8 +35,9 @@ _SAFE_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no nnan / ninf
 
 
 @numba.njit(cache=True, nogil=True)
-def hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map, albedo, wmap,
-                eta, full, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local, ok):
+def hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map, normal_levels,
+                albedo, albedo_levels, wmap, wmap_levels, eta, step, full, position, normal, gnormal, uv, wo, ft_o, rd,
+                weights, frame, wo_local, ok, footprint):
     """Everything the shading needs at the first hit of ``n`` camera samples, sample ``j`` into slot ``j``.
 
     Per sample (its triangle ``fids[j]``, pixel position ``(pxs[j], pys[j])``):
@@ -49,24 +50,31 @@ def hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs
     the albedo ``Rd`` clipped to [0, 0.999]; with ``full`` also ``wo``, the uv,
     the surface coefficients, the local frame (Duff et al. 2017) and ``wo`` in
     it. ``ok[j]`` is False (nothing else written) where the ray misses the
-    triangle's plane. One call per batch: the per-sample work takes no array
+    triangle's plane. Every map is a mip chain (:mod:`faceskin.render.mipmap`:
+    the atlas and its levels) looked up trilinearly at the sample's uv
+    footprint ``footprint[j]`` (:func:`~faceskin.render.mipmap.uv_footprint`,
+    ray differentials ``step`` pixels apart, the sample spacing); a texel larger
+    than that spacing is level 0's bilinear lookup. One call per batch: the per-sample work takes no array
     arguments (numba reference-counts those on every call). ``uv`` and ``wo``
     must hold ``n`` rows even without ``full`` (scratch). The work runs in
-    passes (:func:`_hit_geometry`, :func:`_hit_maps`, then the ``full``
+    passes (:func:`_hit_geometry`, the footprints, :func:`_hit_maps`, then the ``full``
     extras): short loops with few live values (measured 3 % faster than one
     loop doing everything; LLVM does not vectorise these gathers either way).
     """
     bary = np.empty((n, 2))
     _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnormals, position, gnormal, uv, wo, bary,
                   ok)
-    _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albedo, eta, normal, ft_o, rd)
+    for j in range(n):
+        footprint[j] = uv_footprint(hit_consts, fids[j], faces, uvs, mat, pxs[j], pys[j], step)
+    _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, normal_levels, albedo, albedo_levels,
+              footprint, eta, normal, ft_o, rd)
     if full:
         for j in range(n):
             if not ok[j]:
                 continue
-            x0, x1, y0, y1, fx, fy = bilinear_weights(wmap.shape[0], wmap.shape[1], uv[j, 0], uv[j, 1])
+            a, b, t = mip_lookup_corners(wmap_levels, footprint[j], uv[j, 0], uv[j, 1])
             for k in range(wmap.shape[2]):
-                weights[j, k] = np.float32(bilinear_channel(wmap, x0, x1, y0, y1, fx, fy, k))
+                weights[j, k] = np.float32(mip_channel(wmap, a, b, t, k))
             # local frame (t, s, n), Duff et al. 2017, as faceskin.model.skin.local_frame
             nx, ny, nz = normal[j, 0], normal[j, 1], normal[j, 2]
             wx, wy, wz = wo[j, 0], wo[j, 1], wo[j, 2]
@@ -111,18 +119,19 @@ def _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnorma
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_SAFE_FASTMATH)
-def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albedo, eta, normal, ft_o, rd):
-    """Pass 2 of :func:`hit_samples`: shading normal, ``Ft(eta, n . wo)``, clipped albedo."""
-    same_grid = albedo.shape[0] == normal_map.shape[0] and albedo.shape[1] == normal_map.shape[1]
+def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, normal_levels, albedo, albedo_levels,
+              footprint, eta, normal, ft_o, rd):
+    """Pass 2 of :func:`hit_samples`: shading normal (the filtered map renormalised), ``Ft(eta, n . wo)``, clipped albedo."""
+    same_grid = albedo_levels[0, 2] == normal_levels[0, 2]
     for j in range(n):
         f = fids[j]
         tu, tv = uv[j, 0], uv[j, 1]
         gx, gy, gz = gnormal[j, 0], gnormal[j, 1], gnormal[j, 2]
         # shading normal: the normal map where it holds a normal facing the triangle's side
-        x0, x1, y0, y1, fx, fy = bilinear_weights(normal_map.shape[0], normal_map.shape[1], tu, tv)
-        nx = bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 0)
-        ny = bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 1)
-        nz = bilinear_channel(normal_map, x0, x1, y0, y1, fx, fy, 2)
+        a, b, t = mip_lookup_corners(normal_levels, footprint[j], tu, tv)
+        nx = mip_channel(normal_map, a, b, t, 0)
+        ny = mip_channel(normal_map, a, b, t, 1)
+        nz = mip_channel(normal_map, a, b, t, 2)
         length = np.sqrt(nx * nx + ny * ny + nz * nz)
         inv = 1.0 / length if length > 0.0 else 1.0
         nx, ny, nz = nx * inv, ny * inv, nz * inv
@@ -140,15 +149,15 @@ def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, albed
         normal[j, 0], normal[j, 1], normal[j, 2] = nx, ny, nz
         ft_o[j] = 1.0 - fr_dielectric_scalar(nx * wo[j, 0] + ny * wo[j, 1] + nz * wo[j, 2], eta)  # cosine clipped
         if not same_grid:
-            x0, x1, y0, y1, fx, fy = bilinear_weights(albedo.shape[0], albedo.shape[1], tu, tv)
+            a, b, t = mip_lookup_corners(albedo_levels, footprint[j], tu, tv)
         for k in range(3):
-            rd[j, k] = min(max(bilinear_channel(albedo, x0, x1, y0, y1, fx, fy, k), 0.0), 0.999)
+            rd[j, k] = min(max(mip_channel(albedo, a, b, t, k), 0.0), 0.999)
 
 
 @numba.njit(cache=True, parallel=True)
 def view_kernel(samples, face, width, m, sxs, sys_, center, mat, hit_consts, faces, vnormals, uvs, fnormals,
-                normal_map, albedo, wmap, eta, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local,
-                ok):
+                normal_map, normal_levels, albedo, albedo_levels, wmap, wmap_levels, eta, position, normal, gnormal, uv,
+                wo, ft_o, rd, weights, frame, wo_local, ok, footprint):
     """:func:`hit_samples` of every camera sample that sees a triangle, by chunks.
 
     ``samples``: flat sample indices ``(row * width + col) * m^2 + ky * m + kx``;
@@ -171,5 +180,6 @@ def view_kernel(samples, face, width, m, sxs, sys_, center, mat, hit_consts, fac
             pxs[j - lo] = sxs[(pixel - row * width) * m + sub - ky * m]
             pys[j - lo] = sys_[row * m + ky]
         hit_samples(hi - lo, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
-                    albedo, wmap, eta, True, position[lo:hi], normal[lo:hi], gnormal[lo:hi], uv[lo:hi], wo[lo:hi],
-                    ft_o[lo:hi], rd[lo:hi], weights[lo:hi], frame[lo:hi], wo_local[lo:hi], ok[lo:hi])
+                    normal_levels, albedo, albedo_levels, wmap, wmap_levels, eta, 1.0 / m, True, position[lo:hi],
+                    normal[lo:hi], gnormal[lo:hi], uv[lo:hi], wo[lo:hi], ft_o[lo:hi], rd[lo:hi], weights[lo:hi],
+                    frame[lo:hi], wo_local[lo:hi], ok[lo:hi], footprint[lo:hi])

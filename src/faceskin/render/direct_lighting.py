@@ -152,9 +152,9 @@ def direct_view_kernel(position, normal, gnormal, frame, wo_local, weights, wher
 @numba.njit(cache=True, parallel=True)
 def direct_image_kernel(n_workers, raster_proj, raster_faces, box, band_start, band_tris, band, n_bands, width,
                         height, m, sxs, sys_, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
-                        albedo, wmap, eta, where, value, is_point, fns, scene, shift, tables, cube, interp,
-                        fresnel_surface, do_surface, subsurface_brdf, img_radiance, img_surface, img_subsurface,
-                        img_brdf, img_coverage):
+                        normal_levels, albedo, albedo_levels, wmap, wmap_levels, eta, where, value, is_point, fns,
+                        scene, shift, tables, cube, interp, fresnel_surface, do_surface, subsurface_brdf, img_radiance,
+                        img_surface, img_subsurface, img_brdf, img_coverage):
     """The whole direct-lighting render, band by band of ``BAND`` image rows: no per-sample image arrays.
 
     ``BAND`` is :data:`faceskin.geometry.rasterize.BAND`; ``n_workers`` tasks (one per thread) take the bands in turn (worker ``w``:
@@ -175,14 +175,15 @@ def direct_image_kernel(n_workers, raster_proj, raster_faces, box, band_start, b
             y0 = b * band
             if yb >= y0:
                 _direct_rows(y0 // m, yb // m + 1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_consts, faces,
-                             vnormals, uvs, fnormals, normal_map, albedo, wmap, eta, where, value, is_point, fns,
-                             scene, shift, tables, cube, interp, fresnel_surface, do_surface, subsurface_brdf,
-                             img_radiance, img_surface, img_subsurface, img_brdf, img_coverage)
+                             vnormals, uvs, fnormals, normal_map, normal_levels, albedo, albedo_levels, wmap,
+                             wmap_levels, eta, where, value, is_point, fns, scene, shift, tables, cube, interp,
+                             fresnel_surface, do_surface, subsurface_brdf, img_radiance, img_surface,
+                             img_subsurface, img_brdf, img_coverage)
 
 
 @numba.njit(cache=True, nogil=True)
 def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_consts, faces, vnormals, uvs, fnormals,
-                normal_map, albedo, wmap, eta, where, value, is_point, fns, scene, shift, tables, cube, interp,
+                normal_map, normal_levels, albedo, albedo_levels, wmap, wmap_levels, eta, where, value, is_point, fns, scene, shift, tables, cube, interp,
                 fresnel_surface, do_surface, subsurface_brdf, img_radiance, img_surface, img_subsurface, img_brdf,
                 img_coverage):
     """Image rows ``row0 .. row1 - 1`` of the direct render; ``fbuf`` holds the faces of sample rows ``y0 ..``.
@@ -217,6 +218,7 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
     pxs = np.empty(nmax)
     pys = np.empty(nmax)
     ok = np.empty(nmax, dtype=np.bool_)
+    footprint = np.empty(nmax)
     surface_buf = np.empty((nmax, 3))
     brdf_buf = np.empty((nmax, 3))
     wi = np.empty((nmax, 3))
@@ -240,8 +242,8 @@ def _direct_rows(row0, row1, fbuf, y0, width, m, sxs, sys_, center, mat, hit_con
                                 col_of[n_hit] = dr * width + col  # the pixel within the row pair
                                 n_hit += 1
         hit_samples(n_hit, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs, fnormals, normal_map,
-                    albedo, wmap, eta, full, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local,
-                    ok)
+                    normal_levels, albedo, albedo_levels, wmap, wmap_levels, eta, 1.0 / m, full, position, normal,
+                    gnormal, uv, wo, ft_o, rd, weights, frame, wo_local, ok, footprint)
         nj = 0
         for j in range(n_hit):  # keep the samples whose ray met the plane (all but measure-zero cases), in order
             if ok[j]:

@@ -40,7 +40,11 @@ subsurface terms and the triangle's normal for the horizon / self-shadow test.
 Shadow rays leave the surface ``SHADOW_OFFSET_MM`` along the geometric
 normal. The surface term's coefficient map is
 re-expressed exactly on its numerical rank (:func:`compress_coefficients`) so
-that a pixel gathers ``r <= K`` table values instead of ``K``.
+that a pixel gathers ``r <= K`` table values instead of ``K``. The camera
+samples read every map (normal, albedo, coefficients, translucency) through
+its mip chain, trilinearly at the sample's ray-differential footprint
+(:mod:`faceskin.render.mipmap`, built once per renderer); where a texel is
+larger than the sample spacing that is the map's own bilinear lookup.
 
 Execution. Primary visibility is the caster's z-buffer rasterisation
 (:meth:`~faceskin.geometry.raycast.RayCaster.camera_faces`, equal to ray
@@ -81,6 +85,7 @@ from faceskin.render.diffusion import COARSE_SIGMA_TEXELS
 from faceskin.render.direct_lighting import (SHADOW_EPSILON_MM, SHADOW_OFFSET_MM, direct_image_kernel,
                                              direct_view_kernel)
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
+from faceskin.render.mipmap import build_mipmap
 from faceskin.render.splat import radiance_kernel, splat_kernel
 from faceskin.render.subsurface import dipole_constants
 from faceskin.render.subsurface_source import SubsurfaceSource, normalize
@@ -141,6 +146,9 @@ class RenderOptions:
         implements)
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
+    mipmap : look the maps up trilinearly in their mip chains at each camera sample's footprint
+        (:mod:`faceskin.render.mipmap`; default); False: the bilinear lookup of the maps themselves at
+        every footprint (what a renderer without mip-mapping draws; references, comparisons)
     weighting : the directional weighting instead of the model's (None: the model's).
         ``"angular"`` multiplies the transmitted irradiance by the incidence
         gain and the subsurface radiance by the exit shape
@@ -165,6 +173,7 @@ class RenderOptions:
     sharp_sigma_texels: float = SHARP_SIGMA_TEXELS
     profile: str | None = None
     weighting: str | None = None
+    mipmap: bool = True
 
     def __post_init__(self):
         if self.subsurface not in SUBSURFACE_MODES:
@@ -218,6 +227,7 @@ class View:
     weights: np.ndarray      # (N, r) compressed surface coefficients
     frame: np.ndarray        # (N, 3, 3) rows t, b, n of the local shading frame
     wo_local: np.ndarray     # (N, 3) wo in that frame
+    footprint: np.ndarray | None = None  # (N,) uv footprint of each sample (faceskin.render.mipmap.uv_footprint)
     constants: np.ndarray | None = None  # (N, 3, 4) dipole constants (hierarchical)
     extra: dict = field(default_factory=dict)
 
@@ -340,7 +350,11 @@ class Renderer(SubsurfaceSource):
                              np.ascontiguousarray(self.caster.vertex_normals, dtype=np.float64),
                              np.ascontiguousarray(mesh.uvs, dtype=np.float64),
                              np.ascontiguousarray(self.caster.face_normals, dtype=np.float64))
-        self._map_arrays = (_texture(model.normal), _texture(model.albedo), _texture(self._weights))
+        # every map as a mip chain (atlas, levels), built once per renderer (faceskin.render.mipmap)
+        self._mips = {name: build_mipmap(m, levels=None if self.options.mipmap else 1) for name, m in
+                      (("normal", model.normal), ("albedo", model.albedo), ("weights", self._weights))}
+        self._map_arrays = tuple(a for name in ("normal", "albedo", "weights")
+                                 for a in (self._mips[name].atlas, self._mips[name].levels))
 
     # ............................................................ views ...
     def _grid(self, spp) -> tuple[int, int]:
@@ -371,21 +385,25 @@ class Renderer(SubsurfaceSource):
             raise GeometryError(f"camera '{camera.name}' sees no part of the face")
         n, r = samples.size, self._weights.shape[2]
         position, normal, gnormal, wo, rd = (np.empty((n, 3)) for _ in range(5))
-        uv, ft_o, ok = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=bool)
+        uv, ft_o, ok, footprint = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=bool), np.empty(n)
         weights, frame, wo_local = np.empty((n, r), np.float32), np.empty((n, 3, 3)), np.empty((n, 3))
         view_kernel(samples, face, camera.width, m, sample_positions(camera.width, m),
                     sample_positions(camera.height, m), camera.center, sample_ray_matrix(camera),
                     fixed_origin_constants(self.caster.triangles, camera.center), *self._mesh_arrays,
                     *self._map_arrays, self.eta, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame,
-                    wo_local, ok)
-        arrays = [samples, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local]
+                    wo_local, ok, footprint)
+        arrays = [samples, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local, footprint]
         if not ok.all():  # float64 refinement found the ray parallel to the triangle: no hit
             arrays = [np.ascontiguousarray(a[ok]) for a in arrays]
-        samples, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local = arrays
+        samples, position, normal, gnormal, uv, wo, ft_o, rd, weights, frame, wo_local, footprint = arrays
         view = View(camera=camera, pixel=samples // spp, weight=1.0 / spp, position=position, normal=normal,
-                    gnormal=gnormal, uv=uv, wo=wo, ft_o=ft_o, rd=rd, weights=weights, frame=frame, wo_local=wo_local)
+                    gnormal=gnormal, uv=uv, wo=wo, ft_o=ft_o, rd=rd, weights=weights, frame=frame, wo_local=wo_local,
+                    footprint=footprint)
         if self.options.subsurface == "hierarchical":
-            tr = np.maximum(sample_bilinear(self.model.translucency, uv), 1e-3)
+            if "translucency" not in self._mips:
+                self._mips["translucency"] = build_mipmap(self.model.translucency,
+                                                          levels=None if self.options.mipmap else 1)
+            tr = np.maximum(self._mips["translucency"].lookup(uv, footprint), 1e-3)
             ssp, sa = coefficients_from_rd_translucency(np.clip(rd, 1e-4, 0.999), tr, self.eta)
             view.constants = dipole_constants(ssp, sa, eta=self.eta)
         return view
@@ -624,11 +642,3 @@ def edge_pixels(radiance: np.ndarray, coverage: np.ndarray, *, threshold: float 
     grown2[:, 1:] |= grown[:, :-1]
     grown2[:, :-1] |= grown[:, 1:]
     return grown2
-
-
-def _texture(a: np.ndarray) -> np.ndarray:
-    """A map as the kernels read it: C-contiguous (H, W, C), float64 if it is float64, else float32."""
-    a = np.asarray(a)
-    if a.ndim == 2:
-        a = a[..., None]
-    return np.ascontiguousarray(a, dtype=np.float64 if a.dtype == np.float64 else np.float32)
