@@ -51,7 +51,8 @@ def _subject(tmp: Path):
 
 
 def stage_render1024(tmp: Path) -> dict:
-    from faceskin.cli.render import default_camera, parse_light
+    from faceskin.render.cameras import default_camera
+    from faceskin.render.cameras import light_from_text as parse_light
     from faceskin.render.renderer import Renderer, RenderOptions
 
     model = _subject(tmp)
@@ -68,7 +69,8 @@ def stage_direct(tmp: Path, repeat: int = 3) -> dict:
 
     import numpy as np
 
-    from faceskin.cli.render import default_camera, parse_light
+    from faceskin.render.cameras import default_camera
+    from faceskin.render.cameras import light_from_text as parse_light
     from faceskin.render import mitsuba as fm
     from faceskin.io.mesh import write_scene_ply
     from faceskin.render.renderer import Renderer, RenderOptions
