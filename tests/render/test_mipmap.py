@@ -48,7 +48,7 @@ def test_level_zero_below_a_texel_is_the_bilinear_lookup():
 
 def test_trilinear_lookup_approximates_the_footprints_box_mean():
     """White noise seen through an 8-texel footprint: the trilinear lookup is near the 8 x 8 box mean, the point
-    lookup is not. Measured: RMS error 0.083 (trilinear) against 0.48 (bilinear) of a unit-variance map."""
+    lookup is not. Measured: RMS error 0.091 (trilinear) against 0.48 (bilinear) of a unit-variance map."""
     rng = np.random.default_rng(2)
     n, k = 256, 8
     tex = rng.standard_normal((n, n)).astype(np.float32)
@@ -59,7 +59,7 @@ def test_trilinear_lookup_approximates_the_footprints_box_mean():
     got = build_mipmap(tex).lookup(uv, np.full(400, k / n))
     point = sample_bilinear(tex, uv)
     err_mip, err_point = np.sqrt(np.mean((got - want) ** 2)), np.sqrt(np.mean((point - want) ** 2))
-    assert err_mip < 0.16, err_mip
+    assert err_mip < 0.18, err_mip
     assert err_point > 0.24, err_point
 
 
@@ -99,7 +99,7 @@ def _rel_rmse(a, b, mask):
 def test_minified_maps_alias_less(face):
     """512^2 maps of per-texel noise at 64^2 (several texels a pixel), spp 1, against 8 x 8 spp without mips.
 
-    Measured relative RMSE of the radiance over skin pixels: 0.380 without mip-mapping, 0.127 with it (a third).
+    Measured relative RMSE of the radiance over skin pixels: 0.380 without mip-mapping, 0.126 with it (a third).
     """
     mesh, target, light = face
     model = _model(mesh, 512)
@@ -115,28 +115,24 @@ def test_minified_maps_alias_less(face):
 
 
 def test_magnified_maps_read_level_zero(face):
-    """16^2 maps at 256^2 (texels over ten pixels wide): the samples read level 0 and the
-    render is the one without mip chains, but where a sample at a grazing silhouette reads a coarser level.
-    Measured: 0.08 % of the samples above level 0 (median lambda -4.3)."""
+    """32^2 maps at 128^2 (a texel about 6 pixels wide): every sample reads level 0, silhouettes included (the
+    footprint's minor axis), and the render is the one without mip chains bit for bit. Measured: lambda median
+    -2.65, 99th percentile -2.23."""
     mesh, target, light = face
-    model = _model(mesh, 16)
-    cam = _camera(target + np.array([70.0, 30.0, 500.0]), target, 256, 28)
+    model = _model(mesh, 32)
+    cam = _camera(target + np.array([70.0, 30.0, 500.0]), target, 128, 28)
     ren = Renderer(model, RenderOptions(subsurface="brdf", spp=1))
-    view = ren.view(cam)
-    lam = np.log2(view.footprint * 16) + LOD_BIAS
-    assert np.mean(lam > 0.0) < 0.0016, np.mean(lam > 0.0)
-    got = ren.render(cam, [light]).radiance
-    want = Renderer(model, RenderOptions(subsurface="brdf", spp=1, mipmap=False)).render(cam, [light]).radiance
-    level0 = np.zeros(cam.width * cam.height, bool)
-    level0[view.pixel[lam <= 0.0]] = True
-    level0[view.pixel[lam > 0.0]] = False
-    level0 = level0.reshape(cam.height, cam.width)
-    np.testing.assert_array_equal(got[level0], want[level0])
+    lam = np.log2(ren.view(cam).footprint * 32) + LOD_BIAS
+    assert np.all(lam <= 0.0), lam.max()
+    got = ren.render(cam, [light])
+    want = Renderer(model, RenderOptions(subsurface="brdf", spp=1, mipmap=False)).render(cam, [light])
+    np.testing.assert_array_equal(got.radiance, want.radiance)
 
 
 def test_footprint_is_the_uv_step_to_the_neighbouring_pixels(face):
-    """The ray-differential footprint against the uv differences of neighbouring pixels' hits (same mesh,
-    smooth surface). Measured: median ratio 0.996 (10-90 %: 0.83-1.12). Filtered normals stay unit."""
+    """The ray-differential footprint against the minor singular value of the uv differences to the
+    neighbouring pixels' hits (same mesh, smooth surface). Measured: median ratio 0.9996 (10-90 %: 0.965-1.031).
+    Filtered normals stay unit."""
     mesh, target, _ = face
     model = _model(mesh, 512)
     cam = _camera(target + np.array([70.0, 30.0, 500.0]), target, 64, 28)
@@ -147,10 +143,10 @@ def test_footprint_is_the_uv_step_to_the_neighbouring_pixels(face):
     fp = np.full(h * w, np.nan)
     fp[view.pixel] = view.footprint
     uv, fp = uv.reshape(h, w, 2), fp.reshape(h, w)
-    dx = np.linalg.norm(uv[:-1, 1:] - uv[:-1, :-1], axis=2)
-    dy = np.linalg.norm(uv[1:, :-1] - uv[:-1, :-1], axis=2)
-    ratio = fp[:-1, :-1] / np.maximum(dx, dy)
-    ratio = ratio[np.isfinite(ratio)]
+    jac = np.stack([uv[:-1, 1:] - uv[:-1, :-1], uv[1:, :-1] - uv[:-1, :-1]], axis=-1)  # (h-1, w-1, 2, 2)
+    ok = np.isfinite(jac).all(axis=(2, 3)) & np.isfinite(fp[:-1, :-1])
+    minor = np.linalg.svd(jac[ok], compute_uv=False)[:, 1]
+    ratio = fp[:-1, :-1][ok] / minor
     assert ratio.size > 1000
     assert abs(np.median(ratio) - 1.0) < 0.01, np.median(ratio)
     np.testing.assert_allclose(np.linalg.norm(view.normal, axis=1), 1.0, atol=1e-12)

@@ -1,7 +1,7 @@
 """Mip-mapped map lookups: a prefiltered chain per map, a level of detail per camera sample, trilinear filtering.
 
-A map of ``n x n`` texels seen by a camera sample whose footprint covers
-``rho`` texels (``rho > 1``: a texel smaller than the sample spacing) is point
+A map of ``n x n`` texels seen by a camera sample whose footprint spans
+``rho`` texels (``rho > 1``: texels smaller than the sample spacing) is point
 sampled by a plain bilinear lookup: detail finer than the pixels (pores, fine
 wrinkles) aliases into noise and moire. As pbrt (Pharr, Jakob & Humphreys,
 *Physically Based Rendering*, "Image Texture" / "MIPMap") and OpenGL's
@@ -18,10 +18,17 @@ trilinear filtering do it, the renderer looks up a prefiltered copy instead:
   tangent plane: the rays through the neighbouring samples ``(px + s, py)`` and
   ``(px, py + s)`` (``s = 1 / sqrt(spp)`` pixels, the sample spacing) meet the
   triangle's plane at uv ``uv + du_x``, ``uv + du_y`` (the triangle's
-  parametrisation extrapolated); ``rho_uv = max(|du_x|, |du_y|)`` (OpenGL's
-  isotropic rule; the maps are square);
+  parametrisation extrapolated); ``rho_uv`` is the minor semi-axis of the
+  footprint ellipse, the smaller singular value of the Jacobian
+  ``[du_x du_y]`` (the maps are square). The major axis (OpenGL's isotropic
+  ``max(|du_x|, |du_y|)``, pbrt's trilinear width) blurs a sample at a grazing
+  silhouette over a square of the map as long as the ellipse: a coarse level's
+  mean normal, drawn as a dark or bright pixel (measured: up to 58 % of the
+  image's maximum on magnified maps, ``benchmarks/README.md``); the minor axis
+  under-filters along the major one instead (no probes along it, as
+  anisotropic filtering would take);
 * the level of detail ``lambda = log2(rho_uv n) + LOD_BIAS`` (:func:`mip_level`);
-  ``lambda <= 0`` (a texel at least as large as the sample spacing, the
+  ``lambda <= 0`` (a texel at least as wide as the footprint, the
   magnified case) is level 0 alone -- the bilinear lookup of the map itself,
   the same arithmetic as without the chain; otherwise the bilinear lookups of
   levels ``floor(lambda)`` and ``floor(lambda) + 1`` blended linearly
@@ -45,12 +52,12 @@ from faceskin.model.texture import bilinear_channel, bilinear_weights
 __all__ = ["LOD_BIAS", "MipMap", "build_mipmap", "mip_channel", "mip_corners", "mip_level", "mip_lookup_corners",
            "uv_footprint"]
 
-LOD_BIAS = -0.5
-"""Added to ``log2(rho)``. 0 is OpenGL's rule (the level whose texel is as wide as the sample spacing), pbrt's
-``width = 2 max |d(s, t)|`` is +1; against a box-filtered (8 x 8 supersampled) picture -0.5 measured best of
--1, -0.5, 0, 0.5, 1 (``benchmarks/README.md``, "Mip-mapped maps"). Level 0 alone up to ``rho = 2^0.5`` texels. The kernels inline it at compile time: after changing it (or anything
-inlined from this module) delete the numba caches of ``faceskin/render`` (``__pycache__/*.nbi``, ``*.nbc``):
-numba keys a cached kernel on its own file's contents only."""
+LOD_BIAS = 0.0
+"""Added to ``log2(rho)``: 0 takes the level whose texel is as wide as the footprint's minor axis. Against a
+box-filtered (8 x 8 supersampled) picture 0 measured best of -1, -0.5, 0, 0.5 (``benchmarks/README.md``,
+"Mip-mapped maps"). The kernels inline it at compile time: after changing it (or anything inlined from
+this module) delete the numba caches of ``faceskin/render`` (``__pycache__/*.nbi``, ``*.nbc``): numba
+keys a cached kernel on its own file's contents only."""
 
 
 @dataclass(eq=False)
@@ -160,14 +167,16 @@ def _downsample_kernel(atlas, r0, c0, n, r1, c1, m, idx, wgt):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def uv_footprint(consts, f, faces, uvs, mat, px, py, step):
-    """``rho_uv``: the larger uv length of the ray differentials of the sample at ``(px, py)`` on triangle ``f``.
+    """``rho_uv``: the minor semi-axis of the uv footprint of the sample at ``(px, py)`` on triangle ``f``.
 
     The rays through ``(px + step, py)`` and ``(px, py + step)`` meet ``f``'s
     plane at barycentrics :func:`~faceskin.geometry.camera_rays.plane_barycentrics`
     (unclamped); their uv differences to the sample's own are
-    ``du = (u' - u)(uv1 - uv0) + (v' - v)(uv2 - uv0)``. 0 (level 0, as pbrt
-    where a differential misses the plane) when a ray is parallel to the
-    plane or meets it behind the camera.
+    ``du = (u' - u)(uv1 - uv0) + (v' - v)(uv2 - uv0)``; ``rho_uv`` is the
+    smaller singular value of ``J = [du_x du_y]``,
+    ``|det J| / sigma_max``, ``sigma_max^2 = (|J|_F^2 + sqrt(|J|_F^4 - 4 det^2)) / 2``.
+    0 (level 0, as pbrt where a differential misses the plane) when a ray is
+    parallel to the plane or meets it behind the camera.
     """
     dx = mat[0, 0] * px + mat[0, 1] * py + mat[0, 2]
     dy = mat[1, 0] * px + mat[1, 1] * py + mat[1, 2]
@@ -189,8 +198,12 @@ def uv_footprint(consts, f, faces, uvs, mat, px, py, step):
     xv = (ux - u) * e1v + (vx - v) * e2v
     yu = (uy - u) * e1u + (vy - v) * e2u
     yv = (uy - u) * e1v + (vy - v) * e2v
-    rho = np.sqrt(max(xu * xu + xv * xv, yu * yu + yv * yv))
-    return rho if np.isfinite(rho) else 0.0
+    # the footprint ellipse's semi-axes: the singular values of the uv Jacobian [[xu, yu], [xv, yv]]
+    frob = xu * xu + xv * xv + yu * yu + yv * yv
+    det = abs(xu * yv - xv * yu)
+    major = np.sqrt(0.5 * (frob + np.sqrt(max(frob * frob - 4.0 * det * det, 0.0))))
+    minor = det / major if major > 0.0 else 0.0
+    return minor if np.isfinite(minor) else 0.0
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
