@@ -21,6 +21,7 @@ Usage::
     NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py
     NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --size 1024 --pixels 128
     NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --build      # the chains' build times
+    NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --sweep -1,-0.5,0,0.5 --size 1024 --pixels 128
 
 (``setup s`` in the first table is ``Renderer(...)`` -- the coefficient compression, the ray caster and the
 chains -- under the machine's load; ``--build`` times the chains alone.)
@@ -85,7 +86,8 @@ def rel_rmse(img: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
 
 
-def minified(size: int, pixels: int, ref_spp: int) -> list[dict]:
+def minified(size: int, pixels: int, ref_spp: int,
+             runs_wanted=("no mip", "mip", "mip, spp 4", "no mip, spp 4")) -> list[dict]:
     from scipy import ndimage
 
     from faceskin.render.cameras import default_camera, light_from_text
@@ -95,9 +97,9 @@ def minified(size: int, pixels: int, ref_spp: int) -> list[dict]:
     cam = default_camera(model, pixels)
     light = [light_from_text(LIGHT)]
     Renderer(model, RenderOptions(subsurface="brdf")).render(default_camera(model, 32), light)  # compile
+    settings = {"no mip": (1, False), "mip": (1, True), "mip, spp 4": (4, True), "no mip, spp 4": (4, False)}
     runs = {}
-    for name, spp, mip in (("reference (no mip)", ref_spp, False), ("no mip", 1, False), ("mip", 1, True),
-                           ("mip, spp 4", 4, True), ("no mip, spp 4", 4, False)):
+    for name, (spp, mip) in [("reference (no mip)", (ref_spp, False))] + [(r, settings[r]) for r in runs_wanted]:
         t0 = time.perf_counter()
         ren = Renderer(model, RenderOptions(subsurface="brdf", spp=spp, mipmap=mip))
         built = time.perf_counter() - t0
@@ -160,6 +162,37 @@ def build_times(size: int) -> list[dict]:
     return rows
 
 
+def sweep(size: int, pixels: int, ref_spp: int, biases: list[float]) -> list[dict]:
+    """:func:`minified`'s spp-1 mip row at each ``LOD_BIAS``: one child process each, with its own numba cache
+    (the kernels inline the constant at compile time)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    rows = []
+    for bias in biases:
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            out = subprocess.run([sys.executable, __file__, "--sweep-child", str(bias), "--size", str(size),
+                                  "--pixels", str(pixels), "--ref-spp", str(ref_spp)], env=env, check=True,
+                                 capture_output=True, text=True).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+    return rows
+
+
+def _sweep_child(bias: float, size: int, pixels: int, ref_spp: int) -> None:
+    import json
+
+    import faceskin.render.mipmap as mipmap
+
+    mipmap.LOD_BIAS = bias  # before any kernel is compiled
+    rows = {r["run"]: r for r in minified(size, pixels, ref_spp, runs_wanted=("no mip", "mip"))}
+    print(json.dumps({"bias": bias, "no mip": rows["no mip"]["radiance"], "mip": rows["mip"]["radiance"],
+                      "mip diffuse": rows["mip"]["diffuse"], "mip surface": rows["mip"]["surface"]}))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=2048, help="map size of the minified case")
@@ -167,7 +200,20 @@ def main() -> None:
     ap.add_argument("--ref-spp", type=int, default=64, help="samples per pixel of the reference")
     ap.add_argument("--skip-magnified", action="store_true")
     ap.add_argument("--build", action="store_true", help="only the chains' build times at --size")
+    ap.add_argument("--sweep", type=str, default=None, help="comma-separated LOD_BIAS values: the mip row of each")
+    ap.add_argument("--sweep-child", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.sweep_child is not None:
+        _sweep_child(args.sweep_child, args.size, args.pixels, args.ref_spp)
+        return
+    if args.sweep:
+        print(f"LOD_BIAS sweep: {args.size}^2 maps at {args.pixels}^2, spp 1, relative RMSE against {args.ref_spp} "
+              "spp without mip")
+        print(f"{'bias':>6} {'no mip':>8} {'mip':>8} {'diffuse':>8} {'surface':>8}")
+        for r in sweep(args.size, args.pixels, args.ref_spp, [float(b) for b in args.sweep.split(",")]):
+            print(f"{r['bias']:>6.2f} {r['no mip']:>8.4f} {r['mip']:>8.4f} {r['mip diffuse']:>8.4f} "
+                  f"{r['mip surface']:>8.4f}")
+        return
     if args.build:
         print(f"{'map':<14} {'shape':>18} {'levels':>7} {'atlas MB':>9} {'seconds':>8}")
         for r in build_times(args.size):
