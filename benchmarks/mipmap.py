@@ -21,7 +21,7 @@ Usage::
     NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py
     NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --size 1024 --pixels 128
     NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --build      # the chains' build times
-    NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --sweep -1,-0.5,0,0.5 --size 1024 --pixels 128
+    NUMBA_NUM_THREADS=2 PYTHONPATH=src python benchmarks/mipmap.py --sweep=-1,-0.5,0,0.5 --size 1024 --pixels 128
 
 (``setup s`` in the first table is ``Renderer(...)`` -- the coefficient compression, the ray caster and the
 chains -- under the machine's load; ``--build`` times the chains alone.)

@@ -53,13 +53,14 @@ def hit_samples(n, fids, pxs, pys, center, mat, hit_consts, faces, vnormals, uvs
     triangle's plane. Every map is a mip chain (:mod:`faceskin.render.mipmap`:
     the atlas and its levels) looked up trilinearly at the sample's uv
     footprint ``footprint[j]`` (:func:`~faceskin.render.mipmap.uv_footprint`,
-    ray differentials ``step`` pixels apart, the sample spacing); a texel larger
-    than that spacing is level 0's bilinear lookup. One call per batch: the per-sample work takes no array
-    arguments (numba reference-counts those on every call). ``uv`` and ``wo``
-    must hold ``n`` rows even without ``full`` (scratch). The work runs in
-    passes (:func:`_hit_geometry`, the footprints, :func:`_hit_maps`, then the ``full``
-    extras): short loops with few live values (measured 3 % faster than one
-    loop doing everything; LLVM does not vectorise these gathers either way).
+    ray differentials ``step`` pixels apart, the sample spacing); a texel wider
+    than the footprint is level 0's bilinear lookup. One call per batch: the
+    per-sample work takes no array arguments (numba reference-counts those on
+    every call). ``uv`` and ``wo`` must hold ``n`` rows even without ``full``
+    (scratch). The work runs in passes (:func:`_hit_geometry`, the footprints,
+    :func:`_hit_maps`, then the ``full`` extras): short loops with few live
+    values (measured 3 % faster than one loop doing everything; LLVM does not
+    vectorise these gathers either way).
     """
     bary = np.empty((n, 2))
     _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnormals, position, gnormal, uv, wo, bary,
@@ -121,7 +122,7 @@ def _hit_geometry(n, fids, pxs, pys, center, mat, hit_consts, faces, uvs, fnorma
 @numba.njit(cache=True, nogil=True, fastmath=_SAFE_FASTMATH)
 def _hit_maps(n, fids, faces, vnormals, uv, bary, gnormal, wo, normal_map, normal_levels, albedo, albedo_levels,
               footprint, eta, normal, ft_o, rd):
-    """Pass 2 of :func:`hit_samples`: shading normal (the filtered map renormalised), ``Ft(eta, n . wo)``, clipped albedo."""
+    """Pass 2 of :func:`hit_samples`: shading normal (the filtered map, renormalised), ``Ft(eta, n . wo)``, albedo."""
     same_grid = albedo_levels[0, 2] == normal_levels[0, 2]
     for j in range(n):
         f = fids[j]

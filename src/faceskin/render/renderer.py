@@ -351,10 +351,14 @@ class Renderer(SubsurfaceSource):
                              np.ascontiguousarray(mesh.uvs, dtype=np.float64),
                              np.ascontiguousarray(self.caster.face_normals, dtype=np.float64))
         # every map as a mip chain (atlas, levels), built once per renderer (faceskin.render.mipmap)
-        self._mips = {name: build_mipmap(m, levels=None if self.options.mipmap else 1) for name, m in
+        self._mips = {name: self._mip_chain(m) for name, m in
                       (("normal", model.normal), ("albedo", model.albedo), ("weights", self._weights))}
         self._map_arrays = tuple(a for name in ("normal", "albedo", "weights")
                                  for a in (self._mips[name].atlas, self._mips[name].levels))
+
+    def _mip_chain(self, texture: np.ndarray):
+        """A map's mip chain (:func:`~faceskin.render.mipmap.build_mipmap`); level 0 alone without options.mipmap."""
+        return build_mipmap(texture, levels=None if self.options.mipmap else 1)
 
     # ............................................................ views ...
     def _grid(self, spp) -> tuple[int, int]:
@@ -401,8 +405,7 @@ class Renderer(SubsurfaceSource):
                     footprint=footprint)
         if self.options.subsurface == "hierarchical":
             if "translucency" not in self._mips:
-                self._mips["translucency"] = build_mipmap(self.model.translucency,
-                                                          levels=None if self.options.mipmap else 1)
+                self._mips["translucency"] = self._mip_chain(self.model.translucency)
             tr = np.maximum(self._mips["translucency"].lookup(uv, footprint), 1e-3)
             ssp, sa = coefficients_from_rd_translucency(np.clip(rd, 1e-4, 0.999), tr, self.eta)
             view.constants = dipole_constants(ssp, sa, eta=self.eta)
