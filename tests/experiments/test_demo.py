@@ -2,7 +2,11 @@
 
 import re
 
+import pytest
+
+from faceskin.errors import InputError
 from faceskin.experiments.demo import timing_summary
+from faceskin.experiments.demo_population import PopulationDemo
 
 
 def test_timing_summary_nests_the_basis_refit():
@@ -19,3 +23,11 @@ def test_timing_summary_nests_the_basis_refit():
 def test_timing_summary_keeps_trailing_nested_entries():
     assert timing_summary({"bake": 6.0, "NMF basis: data gather": 5.0}) == "bake 6 s, data gather 5 s"
     assert timing_summary({}) == ""
+
+
+def test_population_demo_samples_enough_for_the_analysis():
+    """Each fit's NMF sample holds at least the points a face the analysis draws from it."""
+    for cfg in (PopulationDemo(), PopulationDemo.quick()):
+        assert cfg.nmf_points >= cfg.points_per_face
+    with pytest.raises(InputError, match="nmf_points"):
+        PopulationDemo(nmf_points=500, points_per_face=1000)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from faceskin.analysis.albedo_stats import fitzpatrick_group
 from faceskin.analysis.report import write_analysis
+from faceskin.errors import InputError
 from faceskin.experiments.faces import FaceBuildOptions, build_faces
 from faceskin.experiments.population import dataset_specs
 from faceskin.experiments.edit_figure import edit_progression_figure
@@ -32,17 +33,29 @@ __all__ = ["PopulationDemo", "population_section", "progression_traits"]
 
 @dataclass(frozen=True)
 class PopulationDemo:
-    """The demo population's size: faces of the inclusive dataset and their small dome."""
+    """The demo population's size: faces of the inclusive dataset and their small dome.
+
+    ``subject_size`` is the fit's (``fit_size``): the ground truth compared at the fitted maps'
+    resolution, and a 128^2 photograph of the face resolves no finer map. ``nmf_points``: each
+    fit's NMF sample (the full-basis NNLS and the basis refit run on it; the paper: 5,000), a
+    little above the ``points_per_face`` the analysis draws from it (its trusted lumitexels).
+    """
 
     dataset: str = "inclusive"
     n_faces: int = 6          # one per Fitzpatrick type
-    subject_size: int = 256
+    subject_size: int = 128
     image_size: int = 128
     n_lights: int = 40
     n_cameras: int = 8
     fit_size: int = 128
     points_per_face: int = 1000
+    nmf_points: int = 1200
     figure19_size: int = 256
+
+    def __post_init__(self):
+        if self.nmf_points < self.points_per_face:
+            raise InputError(f"PopulationDemo.nmf_points ({self.nmf_points}) must be >= points_per_face "
+                             f"({self.points_per_face}): the analysis draws its points from each fit's NMF sample")
 
     @classmethod
     def quick(cls) -> PopulationDemo:
@@ -56,7 +69,7 @@ def population_section(out: Path, cfg: PopulationDemo, *, seed: int = 0, progres
     specs = dataset_specs(cfg.dataset, cfg.n_faces, seed=seed)
     cap = FaceBuildOptions(subject_size=cfg.subject_size, image_size=cfg.image_size, n_lights=cfg.n_lights,
                            n_cameras=cfg.n_cameras, fit_size=min(cfg.fit_size, cfg.subject_size),
-                           nmf_points=2000)
+                           nmf_points=cfg.nmf_points)
     fitted_db, truth_db = out / "population" / "fitted", out / "population" / "truth"
     build_faces(specs, fitted_db, replace(cap, truth_db=str(truth_db)), progress=progress)  # the truth kept
     opts = AnalysisOptions(points_per_face=cfg.points_per_face, seed=seed, progress=progress)
