@@ -52,3 +52,35 @@ def test_compared_rows_pair_each_quantity():
         "albedo Rd median relative error (R / G / B) -- paper", "albedo Rd median relative error (R / G / B) -- best"]
     assert any(n.endswith("-- best") and "held-out lights" in n for n in names)
     assert sum("ground truth itself" in n for n in names) == 1
+
+
+def test_relighting_error_equals_each_pair_shaded_alone():
+    """The pairs of one light shaded together (one subsurface source per light) give each pair's own figures."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from faceskin.experiments.recovery import relighting_error
+    from faceskin.render.renderer import Renderer, RenderOptions
+    from faceskin.synth.subject import make_subject
+    from faceskin.synth.traits import Traits
+
+    model = make_subject(Traits(), seed=0, size=64, shape="procedural", resolution_mm=3.0)
+    rig = make_dome(6, 4, 48)
+    rng = np.random.default_rng(0)
+    images = {(c, l): rng.uniform(0.0, 0.05, (48, 48, 3)) for c in range(4) for l in range(6)}
+    capture = SimpleNamespace(rig=rig, images=images)
+    pairs = [(0, 1), (2, 1), (3, 1), (0, 4), (1, 4), (2, 5)]
+    got = relighting_error(model, capture, pairs)
+    ren = Renderer(model, RenderOptions(subsurface="texture"))
+    num = den = 0.0
+    for (cam, light), row in zip(pairs, got["per_pair"]):
+        res = ren.shade(ren.view(rig.cameras[cam]), [rig.lights[light]])
+        photo = images[(cam, light)]
+        skin = (res.coverage >= 1.0) & (photo.max(axis=2) < 0.999 * rig.full_well) & (res.radiance.max(axis=2) > 0)
+        d = res.radiance[skin].astype(np.float64) - photo[skin]
+        n_, d_ = float(np.sum(d ** 2)), float(np.sum(photo[skin] ** 2))
+        assert (row["camera"], row["light"], row["pixels"]) == (cam, light, int(skin.sum())) and skin.any()
+        assert row["rmse_rel"] == np.sqrt(n_ / d_)
+        num, den = num + n_, den + d_
+    assert got["rmse_rel"] == float(np.sqrt(num / den))

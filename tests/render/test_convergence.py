@@ -139,3 +139,25 @@ def test_the_adaptive_pass_reuses_the_first_pass_irradiance_bit_for_bit(scene, s
     want[mask] = fine.radiance[mask]
     assert mask.any() and ren._source_memo is None
     assert got.tobytes() == want.tobytes()
+
+
+def test_supersampling_none_takes_sub_texels_only_where_a_texel_spans_more_than_a_pixel(scene):
+    """``irradiance_supersampling=None``: 2x2 sub-texels where an irradiance texel is larger than a pixel of the
+    finest view made, none where it is smaller (that render equals ``irradiance_supersampling=1``'s bit for bit),
+    and 2x2 before any view."""
+    model, _, lights = scene
+    opts = RenderOptions(subsurface="texture", irradiance_size=64, irradiance_supersampling=None)
+    probe = Renderer(model, opts)
+    texel_mm = float(np.median(np.sqrt(probe.irradiance_points()["surfels"].area)))
+    assert probe.irradiance_points()["supersampling"] == 2  # no view yet
+    cam = default_camera(model, 256)
+    pixel_mm = float(np.linalg.norm(cam.center - probe.caster.shift)) / cam.K[0, 0]
+    # a texel spanning 0.5 px (a small image) and 2 px (a large one): default_camera's focal length is ~ its size
+    small, large = (default_camera(model, max(8, int(round(256 * pixel_mm / texel_mm * r)))) for r in (0.5, 2.0))
+    for camera, want in ((small, 1), (large, 2)):
+        ren = Renderer(model, opts)
+        got = ren.render(camera, lights).radiance
+        assert ren.irradiance_points()["supersampling"] == want
+        if want == 1:
+            ref = Renderer(model, RenderOptions(subsurface="texture", irradiance_size=64, irradiance_supersampling=1))
+            assert got.tobytes() == ref.render(camera, lights).radiance.tobytes()

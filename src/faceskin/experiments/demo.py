@@ -365,11 +365,13 @@ def _render_options(model, size: int = 1024) -> RenderOptions:
     the ICT atlas 2048^2 texels are ~0.28 mm, about a 1024^2 pixel: the irradiance
     grid is twice the render's ``size`` (at most 2048^2). The texture path renders
     4 samples per pixel and 16 at edge pixels (silhouettes, shadow edges:
-    ``benchmarks/convergence.py``).
+    ``benchmarks/convergence.py``); the irradiance texels' 2x2 sub-texel samples only where a texel spans
+    more than a pixel (``irradiance_supersampling=None``: not on that 2048^2 grid).
     """
     if model.subsurface == "dipole":
         return RenderOptions(subsurface="hierarchical")
-    return RenderOptions(subsurface="texture", irradiance_size=min(2 * size, 2048), spp=4, adaptive_spp=16)
+    return RenderOptions(subsurface="texture", irradiance_size=min(2 * size, 2048), spp=4, adaptive_spp=16,
+                         irradiance_supersampling=None)
 
 
 DEMO_MARKERS = ("report.html", "basis/basis.json", "subject/model.json")

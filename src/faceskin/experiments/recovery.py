@@ -87,23 +87,32 @@ def relighting_error(model, capture, pairs, *, subsurface: str = "texture") -> d
 
     Only fully covered, unsaturated, lit face pixels count ("skin pixels").
     Returns ``{"per_pair": [...], "rmse_rel": float}`` (the pooled figure).
+
+    The pairs of one light are shaded together (:meth:`Renderer.shade_views`: the light's subsurface
+    source made once for all its cameras); each image equals its own ``shade``'s, and the sums run in
+    the order of ``pairs``.
     """
 
     ren = Renderer(model, RenderOptions(subsurface=subsurface))
     sat = capture.rig.full_well if np.isfinite(capture.rig.full_well) else np.inf
-    num = den = 0.0
-    per = []
-    views = {}
+    views, by_light, sums = {}, {}, {}
     for cam, light in pairs:
         if cam not in views:
             views[cam] = ren.view(capture.rig.cameras[cam])
-        res = ren.shade(views[cam], [capture.rig.lights[light]])
-        photo = np.asarray(capture.images[(cam, light)], dtype=np.float64)
-        skin = (res.coverage >= 1.0) & (photo.max(axis=2) < 0.999 * sat) & (res.radiance.max(axis=2) > 0)
-        d = res.radiance[skin].astype(np.float64) - photo[skin]
-        n_, d_ = float(np.sum(d ** 2)), float(np.sum(photo[skin] ** 2))
+        by_light.setdefault(light, []).append(cam)
+    for light, cams in by_light.items():
+        cams = list(dict.fromkeys(cams))
+        for cam, res in zip(cams, ren.shade_views([views[c] for c in cams], [capture.rig.lights[light]])):
+            photo = np.asarray(capture.images[(cam, light)], dtype=np.float64)
+            skin = (res.coverage >= 1.0) & (photo.max(axis=2) < 0.999 * sat) & (res.radiance.max(axis=2) > 0)
+            d = res.radiance[skin].astype(np.float64) - photo[skin]
+            sums[(cam, light)] = (float(np.sum(d ** 2)), float(np.sum(photo[skin] ** 2)), int(skin.sum()))
+    num = den = 0.0
+    per = []
+    for cam, light in pairs:
+        n_, d_, pixels = sums[(cam, light)]
         per.append({"camera": cam, "light": light, "rmse_rel": np.sqrt(n_ / d_) if d_ > 0 else float("nan"),
-                    "pixels": int(skin.sum())})
+                    "pixels": pixels})
         num += n_
         den += d_
     return {"per_pair": per, "rmse_rel": float(np.sqrt(num / den)) if den > 0 else float("nan")}

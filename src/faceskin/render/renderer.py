@@ -85,7 +85,8 @@ from faceskin.render.splat import radiance_kernel, splat_kernel
 from faceskin.render.subsurface import dipole_constants
 from faceskin.render.subsurface_source import SubsurfaceSource, normalize
 
-__all__ = ["IRRADIANCE_SUPERSAMPLING", "SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SHARP_SIGMA_TEXELS", "SUBSURFACE_MODES", "RenderOptions", "RenderResult", "Renderer",
+__all__ = ["IRRADIANCE_SUPERSAMPLING", "SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SHARP_SIGMA_TEXELS", "SUBSURFACE_MODES",
+           "SUPERSAMPLING_MIN_PIXELS", "RenderOptions", "RenderResult", "Renderer",
            "View", "compress_coefficients", "edge_pixels", "emitter_samples", "shading_frames"]
 
 SUBSURFACE_MODES = ("hierarchical", "texture", "brdf", "none")
@@ -99,6 +100,14 @@ no delta at the pixel scale; 0.5 measured better than 0.34 and 1.0 on the conver
 benchmark's 512^2 head (``benchmarks/README.md``, ``convergence.py``)."""
 IRRADIANCE_SUPERSAMPLING = 2
 """Sub-texel samples per side of the area-mean irradiance of a texel (:meth:`Renderer.transmitted_irradiance`)."""
+SUPERSAMPLING_MIN_PIXELS = 1.0
+"""``RenderOptions(irradiance_supersampling=None)``: the sub-texel samples are taken only where an irradiance
+texel (its median side, mm) spans more than this many pixels of the finest view the renderer has made.
+
+A texel smaller than a pixel cannot draw a shadow edge in texel steps that the pixel shows: the pixel's
+samples already average several texels (the dome's 128^2 photographs of a 256^2 subject, a 1024^2 render on
+a 2048^2 irradiance grid). Where the texels are larger (the dome's 256^2 photographs of a 256^2 subject:
+1.7 px) the area mean stays. ``benchmarks/README.md`` ("The demo's time") has the measured differences."""
 
 
 # ------------------------------------------------------------------ options ---
@@ -118,7 +127,9 @@ class RenderOptions:
         for the subsurface term (None: the model's map size, at most 1024)
     irradiance_supersampling : a texel's irradiance is the area mean of this many x this many sub-texel
         samples (:data:`IRRADIANCE_SUPERSAMPLING`, the default; 1: the texel centre's point value, whose
-        shadow edges alias into texel steps)
+        shadow edges alias into texel steps); None: :data:`IRRADIANCE_SUPERSAMPLING` where a texel spans
+        more than :data:`SUPERSAMPLING_MIN_PIXELS` pixels of the views made before the irradiance texels
+        are (the dome's, the render's), else 1 (:meth:`Renderer.supersampling`)
     disk_samples : points per disk light (``Light.radius > 0``): soft shadows
     env_samples : directional samples of an environment map (median cut)
     workers : threads for the BRDF gathers (None: all cores)
@@ -154,7 +165,7 @@ class RenderOptions:
     spp: int = 1
     eps: float | None = None
     irradiance_size: int | None = None
-    irradiance_supersampling: int = IRRADIANCE_SUPERSAMPLING
+    irradiance_supersampling: int | None = IRRADIANCE_SUPERSAMPLING
     disk_samples: int = 1
     env_samples: int = 64
     workers: int | None = None
@@ -171,7 +182,7 @@ class RenderOptions:
             raise InputError(f"subsurface must be one of {SUBSURFACE_MODES}, got {self.subsurface!r}")
         if self.interpolation not in ("trilinear", "nearest"):
             raise InputError(f"interpolation must be 'trilinear' or 'nearest', got {self.interpolation!r}")
-        if int(self.irradiance_supersampling) < 1:
+        if self.irradiance_supersampling is not None and int(self.irradiance_supersampling) < 1:
             raise InputError(f"irradiance_supersampling must be >= 1, got {self.irradiance_supersampling}")
         if int(self.spp) < 1:
             raise InputError(f"spp must be >= 1, got {self.spp}")
@@ -331,6 +342,7 @@ class Renderer(SubsurfaceSource):
             self._tables = BRDFBasis(np.zeros((model.basis.tables.shape[0], 1), np.float32), ("none",),
                                      model.basis.space)
         self._irr = None  # texture surfels for the subsurface term (built lazily)
+        self._pixel_mm = None  # the finest pixel footprint (mm at the face) of the views made so far
         self._tex_state = None
         self._tex_state_sharp = None  # (size, size, 3) summed weights of the sharp Gaussians, or None
         self._source_memo = None  # inside render(): (emitter ids, emitters, _subsurface_source's result)
@@ -369,6 +381,9 @@ class Renderer(SubsurfaceSource):
             samples = samples[np.asarray(pixels, dtype=bool).ravel()[samples // spp]]
         if samples.size == 0:
             raise GeometryError(f"camera '{camera.name}' sees no part of the face")
+        # a pixel's footprint at the mesh's bounding-box centre (the caster's shift), for supersampling()
+        pixel_mm = float(np.linalg.norm(camera.center - self.caster.shift)) / float(camera.K[0, 0])
+        self._pixel_mm = pixel_mm if self._pixel_mm is None else min(self._pixel_mm, pixel_mm)
         n, r = samples.size, self._weights.shape[2]
         position, normal, gnormal, wo, rd = (np.empty((n, 3)) for _ in range(5))
         uv, ft_o, ok = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=bool)
@@ -389,6 +404,20 @@ class Renderer(SubsurfaceSource):
             ssp, sa = coefficients_from_rd_translucency(np.clip(rd, 1e-4, 0.999), tr, self.eta)
             view.constants = dipole_constants(ssp, sa, eta=self.eta)
         return view
+
+    def supersampling(self, texel_mm: float) -> int:
+        """Sub-texel samples per side of irradiance texels of median side ``texel_mm`` (``options.irradiance_supersampling``).
+
+        ``None`` in the options: :data:`IRRADIANCE_SUPERSAMPLING` where a texel spans more than
+        :data:`SUPERSAMPLING_MIN_PIXELS` pixels of the finest view made so far (a pixel's footprint
+        at the mesh's centre), 1 where it spans fewer; before any view, :data:`IRRADIANCE_SUPERSAMPLING`.
+        """
+        f = self.options.irradiance_supersampling
+        if f is not None:
+            return int(f)
+        if self._pixel_mm is None or texel_mm > SUPERSAMPLING_MIN_PIXELS * self._pixel_mm:
+            return IRRADIANCE_SUPERSAMPLING
+        return 1
 
     def _shading_normal(self, uv: np.ndarray, smooth: np.ndarray, gn: np.ndarray) -> np.ndarray:
         """The normal map at ``uv``; where it is empty (zero) or faces away from ``gn``, the mesh's smooth normal."""
@@ -411,9 +440,24 @@ class Renderer(SubsurfaceSource):
         """
         if self.weighting != "angular":
             return None
-        alpha = self.reduced_albedo(view.rd)
-        cos_o = np.clip(np.einsum("ij,ij->i", view.normal, view.wo), 0.0, 1.0)
-        return angular.exit_shape(alpha, cos_o[:, None], self.eta), angular.mean_incidence_gain(alpha, self.eta)
+        key = ("angular", self.profile, self.eta)
+        if key not in view.extra:  # light independent: found once per view, not once per light
+            alpha = self.view_alpha(view)
+            cos_o = np.clip(np.einsum("ij,ij->i", view.normal, view.wo), 0.0, 1.0)
+            view.extra[key] = (angular.exit_shape(alpha, cos_o[:, None], self.eta),
+                               angular.mean_incidence_gain(alpha, self.eta))
+        return view.extra[key]
+
+    def view_alpha(self, view: View) -> np.ndarray:
+        """``alpha'`` (N, 3) of the view's samples under the rendered subsurface model, kept in ``view.extra``.
+
+        Light independent: the dome shades every view under each of its lights, and the scipy
+        inversion of ``Rd(alpha')`` per light and view was a tenth of its time.
+        """
+        key = ("alpha", self.profile, self.eta)
+        if key not in view.extra:
+            view.extra[key] = self.reduced_albedo(view.rd)
+        return view.extra[key]
 
     # .......................................................... shading ...
     def shade(self, view: View, lights) -> RenderResult:

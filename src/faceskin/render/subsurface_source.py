@@ -20,7 +20,8 @@ are ``benchmarks/convergence.py``'s.
 
 A mixin: the methods read the renderer's model, options, ray caster and
 shading normals (``self.model``, ``self.options``, ``self.eta``,
-``self.weighting``, ``self._shading_normal``, ``self._embree_args``).
+``self.weighting``, ``self._shading_normal``, ``self._embree_args``, ``self.view_alpha``,
+``self.supersampling``).
 """
 
 from __future__ import annotations
@@ -63,8 +64,8 @@ class SubsurfaceSource:
             size = self.options.irradiance_size or min(self.model.size, 1024)
             surfels, texels = surfels_from_texture(self.model.mesh, int(size))
             n = self._shading_normal(surfels.uv, surfels.normal, surfels.normal)
-            self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size)}
-            f = int(self.options.irradiance_supersampling)
+            f = self.supersampling(float(np.median(np.sqrt(surfels.area))))
+            self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size), "supersampling": f}
             if f > 1:
                 self._irr["sub"] = self._sub_texel_points(surfels, texels, int(size), f)
         return self._irr
@@ -158,7 +159,9 @@ class SubsurfaceSource:
         if sub is None:
             return self._transmitted_at(s.position, irr["normal"], s.normal, emitters,
                                         self._surfel_alpha() if angular_on else None)
-        alpha = self.reduced_albedo(sample_bilinear(self.model.albedo, sub["uv"])) if angular_on else None
+        if angular_on and "alpha" not in sub:  # light independent: found once
+            sub["alpha"] = self.reduced_albedo(sample_bilinear(self.model.albedo, sub["uv"]))
+        alpha = sub["alpha"] if angular_on else None
         e_sub = self._transmitted_at(sub["position"], sub["normal"], sub["gnormal"], emitters, alpha)
         e_t = np.stack([np.bincount(sub["parent"], weights=sub["weight"] * e_sub[:, c], minlength=len(s))
                         for c in range(3)], axis=1)
@@ -234,7 +237,7 @@ class SubsurfaceSource:
             return np.zeros((view.n, 3))
         if irradiance is not None:  # E_t / pi at the samples, from _direct's shadow rays
             return sample_bilinear(sharp, view.uv) * irradiance
-        alpha = self.reduced_albedo(view.rd) if self.weighting == "angular" else None
+        alpha = self.view_alpha(view) if self.weighting == "angular" else None
         e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, alpha)
         return sample_bilinear(sharp, view.uv) * (e_t / np.pi)
 
@@ -274,7 +277,7 @@ class SubsurfaceSource:
             else:
                 self._tex_state_sharp = None
             # checks, kernel widths and recurrence constants prepared once for all lights
-            f = int(self.options.irradiance_supersampling)
+            f = irr["supersampling"]
             # the variance the grid adds (the area mean's box, the lookup's tent), left out of the blurs when the
             # Gaussians narrower than it go to the samples; without them (0): the plain scheme
             grid_var = (f * f - 1) / (12.0 * f * f) + 1.0 / 6.0 if self.options.sharp_sigma_texels > 0 else 0.0

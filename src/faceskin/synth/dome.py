@@ -118,7 +118,9 @@ def virtual_capture(
     sites : {name: (position, normal)}, optional
         Contact-sensor sites (default: none).
     options : RenderOptions, optional
-        Default: texture-space subsurface (the fast path), trilinear BRDF lookups, 1 spp.
+        Default: texture-space subsurface (the fast path), trilinear BRDF lookups, 1 spp, the irradiance
+        texels' sub-texel samples only where a texel spans more than a pixel
+        (``irradiance_supersampling=None``, :meth:`faceskin.render.renderer.Renderer.supersampling`).
     imager : ImagerModel, optional
     seed : int
         Seeds the imager's and the contact sensor's noise (:func:`image_rng`): same seed, same bytes.
@@ -131,7 +133,8 @@ def virtual_capture(
 
     check_replaceable(out, manifest=CAPTURE_MANIFEST, overwrite=overwrite)
     t0 = time.perf_counter()
-    options = options or RenderOptions(subsurface="texture", interpolation="trilinear", spp=1)
+    options = options or RenderOptions(subsurface="texture", interpolation="trilinear", spp=1,
+                                       irradiance_supersampling=None)
     imager = imager or ImagerModel()
     if not rig.cameras or not rig.lights:
         raise InputError("the rig needs at least one camera and one light")
