@@ -59,11 +59,11 @@ def part_capture(out: Path, label: str, n_lights: int) -> dict:
     subject = _demo_subject()
     with tempfile.TemporaryDirectory() as tmp:  # compile the kernels
         virtual_capture(subject, make_dome(1, 2, 64), Path(tmp) / "warm", seed=0, half=True, progress=False)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     virtual_capture(subject, make_dome(n_lights, 16, 256), out / f"capture-{label}", sites=sensor_sites(subject),
                     seed=0, half=True, progress=False)
-    sec = time.perf_counter() - t0
-    return {"part": f"capture 16 x {n_lights} at 256^2", "seconds": round(sec, 1),
+    sec, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"part": f"capture 16 x {n_lights} at 256^2", "seconds": round(sec, 1), "CPU seconds": round(cpu, 1),
             "extrapolated to 150 lights": round(sec * 150 / n_lights, 1)}
 
 
@@ -144,10 +144,10 @@ def part_population() -> dict:
     for name in ("build_faces", "analyze_database", "write_analysis", "edit_progression_figure"):
         setattr(dp, name, timed(name, getattr(dp, name)))
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         dp.population_section(Path(tmp), dp.PopulationDemo(), seed=0, progress=False)
-        total = time.perf_counter() - t0
-    row = {"part": "population_section(PopulationDemo())", "seconds": round(total, 1)}
+        total, cpu = time.perf_counter() - t0, time.process_time() - c0
+    row = {"part": "population_section(PopulationDemo())", "seconds": round(total, 1), "CPU seconds": round(cpu, 1)}
     row.update({k: round(v, 1) for k, v in times.items()})
     return row
 

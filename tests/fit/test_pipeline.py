@@ -191,3 +191,24 @@ def test_a_virtual_capture_stores_the_ground_truths_physical_maps(tiny_capture_p
     assert set(stored) == set(want) and "sigma_a.B" in stored
     for k, v in want.items():
         np.testing.assert_array_equal(stored[k], v)
+
+
+def test_the_filtered_basis_is_kept_by_content_not_identity(monkeypatch):
+    """Equal tables in a new array (a population build reads the default basis afresh per face) are not
+    filtered again; other tables are."""
+    import numpy as np
+
+    from faceskin.fit import pipeline
+    from faceskin.model.brdf import BRDFBasis
+
+    calls = []
+    monkeypatch.setattr(pipeline, "disk_filter", lambda b, sa: calls.append(sa) or b)
+    monkeypatch.setattr(pipeline, "_FILTERED", {})
+    tables = np.random.default_rng(0).uniform(0.0, 1.0, (1458000, 2)).astype(np.float32)
+    first = pipeline._fit_basis(BRDFBasis(tables, ("a", "b")), "linear", 0.01)
+    again = pipeline._fit_basis(BRDFBasis(tables.copy(), ("a", "b")), "linear", 0.01)
+    assert again is first and len(calls) == 1
+    other = tables.copy()
+    other[0, 0] += 1.0
+    pipeline._fit_basis(BRDFBasis(other, ("a", "b")), "linear", 0.01)
+    assert len(calls) == 2

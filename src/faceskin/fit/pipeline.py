@@ -272,10 +272,15 @@ _FILTERED: dict = {}
 
 
 def _fit_basis(basis: BRDFBasis, space: str, solid_angle: float) -> BRDFBasis:
-    """The basis in the fit space, disk-filtered (PAPER.md §4); the last few are kept (a demo fits two captures)."""
-    key = (id(basis.tables), basis.names, space, round(float(solid_angle), 12))
+    """The basis in the fit space, disk-filtered (PAPER.md §4); the last few are kept (a demo fits two captures).
+
+    Kept by the tables' content, not their identity: a population build reads the default basis afresh
+    for each face (:func:`faceskin.io.basis_cache.cached_default_basis`), equal tables in a new array, and
+    filtered them again each time (a fifth of the demo population's build).
+    """
+    key = (basis.tables.shape, basis.names, space, round(float(solid_angle), 12))
     hit = _FILTERED.get(key)
-    if hit is not None and hit[0] is basis.tables:
+    if hit is not None and (hit[0] is basis.tables or np.array_equal(hit[0], basis.tables)):
         return hit[1]
     out = basis.to_space(space)
     if solid_angle > 0:
