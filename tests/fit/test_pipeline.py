@@ -212,3 +212,15 @@ def test_the_filtered_basis_is_kept_by_content_not_identity(monkeypatch):
     other[0, 0] += 1.0
     pipeline._fit_basis(BRDFBasis(other, ("a", "b")), "linear", 0.01)
     assert len(calls) == 2
+
+
+def test_recovery_takes_the_truths_relighting_from_an_earlier_one(fitted, capture, ground_truth):
+    """``truth_relight``: another model of the same fit reuses the ground truth's figures, the rest its own."""
+    res, hold, rec = fitted
+    other = res.models_by_subsurface[("pbd", "normalized")]
+    got = recovery(res, capture, ground_truth, hold, model=other, truth_relight=rec)
+    want = recovery(res, capture, ground_truth, hold, model=other)
+    assert got.keys() == want.keys()
+    for key in want:
+        assert np.all(np.asarray(got[key] if key != "sigma_tr_rel" else list(got[key].values()))
+                      == np.asarray(want[key] if key != "sigma_tr_rel" else list(want[key].values()))), key

@@ -352,7 +352,8 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
             other = bres.models_by_subsurface[(name, weighting)]
             write_model(Path(f"{out_dir}-{name}-{weighting}"), other)
             label = f"faceskin ({name}, {weighting} weighting, surface {surface})"
-            recs[label] = recovery(bres, cap, truth, hold, model=other)
+            recs[label] = recovery(bres, cap, truth, hold, model=other,
+                                   truth_relight=recs["the paper's model"])  # the same truth, not rendered again
             models[label] = other
     return res, recs, hold, cap, truth, models
 

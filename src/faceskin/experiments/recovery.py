@@ -129,7 +129,7 @@ def _texel_values(model, texels: np.ndarray, size: int, name: str) -> np.ndarray
 
 
 def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, min_cameras: int = 3,
-             relight: bool = True, model=None) -> dict:
+             relight: bool = True, model=None, truth_relight: dict | None = None) -> dict:
     """The recovery figures of a fit against the capture's ground truth (issue 4's table).
 
     Parameters
@@ -149,6 +149,9 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     model : SkinModel, optional, keyword-only
         One of ``result.models_by_subsurface`` instead of ``result.model``
         (its sensor fits are ``result.sites_by_subsurface[model.subsurface]``).
+    truth_relight : dict, optional, keyword-only
+        ``relight_lights_truth`` and ``relight_camera_truth`` of an earlier :func:`recovery` of the same
+        capture, ground truth and ``holdout`` (another model of the same fit): taken, not rendered again.
 
     Returns
     -------
@@ -203,7 +206,9 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
             out[f"relight_{key}"] = relighting_error(model, capture, pairs)["rmse_rel"]
             if result.full_model is not None and model is result.model:  # a fit with FitOptions.full_basis="everywhere"
                 out[f"relight_{key}_full"] = relighting_error(result.full_model, capture, pairs)["rmse_rel"]
-            out[f"relight_{key}_truth"] = relighting_error(ground_truth, capture, pairs)["rmse_rel"]
+            name = f"relight_{key}_truth"
+            out[name] = (truth_relight[name] if truth_relight and name in truth_relight else
+                         relighting_error(ground_truth, capture, pairs)["rmse_rel"])
     return out
 
 
