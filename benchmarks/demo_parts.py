@@ -11,7 +11,8 @@ parts are what its stage times are made of, each timed alone:
   256^2 subject) and of the demo's picture render at ``--render-size`` (the texture path on an irradiance
   grid twice as fine, spp 4, adaptive 16), each with ``irradiance_supersampling=2`` and ``None`` (the
   footprint rule, :meth:`faceskin.render.renderer.Renderer.supersampling`): the factor the rule picks, the
-  relative RMSE between the two on lit pixels, and the seconds of each;
+  relative RMSE between the two on lit pixels, and the CPU seconds of each (all threads; wall seconds mean
+  little on a shared machine);
 * ``population``: :func:`faceskin.experiments.demo_population.population_section` with the demo's
   ``PopulationDemo()``, timed by sub-step (the build of both databases, each analysis, the report, Figure 19).
 
@@ -99,31 +100,34 @@ def part_supersampling(render_size: int) -> list[dict]:
 
     subject = _demo_subject()
     rows = []
+    with tempfile.TemporaryDirectory() as tmp:  # compile the kernels
+        from faceskin.synth.dome import virtual_capture
+        virtual_capture(subject, make_dome(1, 2, 64), Path(tmp) / "warm", seed=0, half=True, progress=False)
     rig = make_dome(4, 8, 128)  # the population's dome, 4 of its 40 lights
     images, secs, picked = {}, {}, {}
     for f in (2, None):
         opts = RenderOptions(subsurface="texture", interpolation="trilinear", spp=1, irradiance_supersampling=f)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         ren = Renderer(subject, opts)
         views = [ren.view(c) for c in rig.cameras]
         images[f] = [img for light in rig.lights for img in ren.shade_radiance(views, [light])]
-        secs[f], picked[f] = time.perf_counter() - t0, ren.irradiance_points()["supersampling"]
+        secs[f], picked[f] = time.process_time() - t0, ren.irradiance_points()["supersampling"]
     import numpy as np
 
     rows.append({"part": "dome 8 x 4 at 128^2, subject 256^2", "rule picks": picked[None],
                  "rel RMSE vs 2x2": _rel_rmse(np.stack(images[None]), np.stack(images[2])),
-                 "seconds 2x2": round(secs[2], 1), "seconds rule": round(secs[None], 1)})
+                 "CPU s 2x2": round(secs[2], 1), "CPU s rule": round(secs[None], 1)})
     cam, key = default_camera(subject, render_size), light_from_text("250,200,650")
     base = _render_options(subject, render_size)
     out = {}
     for f in (2, None):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         ren = Renderer(subject, replace(base, irradiance_supersampling=f))
         out[f] = ren.render(cam, [key]).radiance
-        secs[f], picked[f] = time.perf_counter() - t0, ren.irradiance_points()["supersampling"]
+        secs[f], picked[f] = time.process_time() - t0, ren.irradiance_points()["supersampling"]
     rows.append({"part": f"render {render_size}^2 (irradiance {base.irradiance_size}^2, spp 4 + 16)",
                  "rule picks": picked[None], "rel RMSE vs 2x2": _rel_rmse(out[None], out[2]),
-                 "seconds 2x2": round(secs[2], 1), "seconds rule": round(secs[None], 1)})
+                 "CPU s 2x2": round(secs[2], 1), "CPU s rule": round(secs[None], 1)})
     return rows
 
 

@@ -224,3 +224,26 @@ def test_recovery_takes_the_truths_relighting_from_an_earlier_one(fitted, captur
     for key in want:
         assert np.all(np.asarray(got[key] if key != "sigma_tr_rel" else list(got[key].values()))
                       == np.asarray(want[key] if key != "sigma_tr_rel" else list(want[key].values()))), key
+
+
+def test_fits_sharing_one_lumitexel_store_equal_fresh_fits(tiny_capture_path, small_basis):
+    """``lumitexels_of``: the demo's two fits of a capture read its photographs once; each fit is as if alone."""
+    from dataclasses import replace
+
+    from faceskin.errors import InputError
+    from faceskin.fit.pipeline import lumitexels_of
+    from faceskin.io.capture_bundle import read_capture
+
+    cap = read_capture(tiny_capture_path)
+    size = cap.images[(0, 0)].shape[0]
+    paper = FitOptions(size=size, n_nmf=2, nmf_ks=())
+    other = replace(paper, subsurface="pbd", weighting="angular", surface_fresnel=False)
+    with lumitexels_of(cap, paper, progress=False) as store:
+        shared = [fit_capture(cap, small_basis, o, progress=False, store=store) for o in (paper, other)]
+        with pytest.raises(InputError, match="size"):
+            fit_capture(cap, small_basis, replace(paper, size=size // 2), progress=False, store=store)
+    for got, opts in zip(shared, (paper, other)):
+        want = fit_capture(cap, small_basis, opts, progress=False)
+        for name in ("albedo", "normal", "translucency", "coeffs"):
+            np.testing.assert_array_equal(getattr(got.model, name), getattr(want.model, name), err_msg=name)
+        np.testing.assert_array_equal(got.model.basis.tables, want.model.basis.tables)

@@ -42,7 +42,7 @@ from faceskin.experiments.demo_population import PopulationDemo, population_sect
 from faceskin.experiments.recovery import (compared_rows, gap_by_component, holdout_split, recovery,
                                           relighting_error)
 from faceskin.fit.basis import plot_error_curve
-from faceskin.fit.pipeline import FitOptions, fit_capture, subset_capture
+from faceskin.fit.pipeline import FitOptions, fit_capture, lumitexels_of, subset_capture
 from faceskin.io.basis_cache import cached_default_basis
 from faceskin.io.capture_bundle import read_capture
 from faceskin.io.merl import write_basis_merl
@@ -330,7 +330,8 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     ``Fr fs`` or ``fs`` (``best_surface_fresnel``) and the first
     ``(subsurface, weighting)`` pair of ``best``, and a model for each pair of
     ``best`` (the same surface fit; model bundles beside,
-    ``OUT_DIR-SUBSURFACE-WEIGHTING``).
+    ``OUT_DIR-SUBSURFACE-WEIGHTING``). Both fits read the same lumitexels
+    (:func:`faceskin.fit.pipeline.lumitexels_of`, extracted once).
     """
     cap = read_capture(capture_dir)
     truth = read_model(cap.ground_truth_path)
@@ -339,14 +340,20 @@ def fit_and_evaluate(capture_dir: Path, basis, out_dir: Path, *, n_nmf: int, ext
     size = truth.albedo.shape[0]
     opts = FitOptions(size=size, n_nmf=n_nmf, extra_ks=tuple(extra_ks), seed=seed,
                       nmf_ks=tuple(nmf_ks) if curve else (), extra_data_iters=extra_data_iters)
-    res = fit_capture(train, basis, opts, progress=progress)
+    t0 = time.perf_counter()
+    bres = None
+    with lumitexels_of(train, opts, progress=progress) as store:
+        t_store = time.perf_counter() - t0
+        res = fit_capture(train, basis, opts, progress=progress, store=store)
+        res.timings = {"lumitexels": t_store, **res.timings}
+        if best:
+            bopts = replace(opts, subsurface=best[0][0], weighting=best[0][1], surface_fresnel=best_surface_fresnel,
+                            extra_subsurface=tuple(tuple(b) for b in best[1:]), nmf_ks=(), extra_ks=())
+            bres = fit_capture(train, basis, bopts, progress=progress, store=store)
     write_model(out_dir, res.model)
     recs = {"the paper's model": recovery(res, cap, truth, hold)}
     models = {"the paper's model": res.model}
-    if best:
-        bopts = replace(opts, subsurface=best[0][0], weighting=best[0][1], surface_fresnel=best_surface_fresnel,
-                        extra_subsurface=tuple(tuple(b) for b in best[1:]), nmf_ks=(), extra_ks=())
-        bres = fit_capture(train, basis, bopts, progress=progress)
+    if bres is not None:
         surface = "Fr fs" if best_surface_fresnel else "fs"
         for name, weighting in best:
             other = bres.models_by_subsurface[(name, weighting)]

@@ -48,6 +48,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 from collections.abc import Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -70,7 +71,8 @@ from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel
 
-__all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "subset_capture"]
+__all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "lumitexels_of",
+           "subset_capture"]
 
 NORMAL_FILLS = ("scan", "interpolate")
 """Values of :attr:`FitOptions.normal_fill`."""
@@ -358,8 +360,28 @@ def _check_options(opts: FitOptions) -> None:
         raise InputError(f"nmf_points must be a positive integer, got {opts.nmf_points!r}")
 
 
+@contextmanager
+def lumitexels_of(capture: CaptureBundle, options: FitOptions | None = None, *, progress: bool = True, work_dir=None):
+    """The capture's lumitexel store at ``options.size``, for several :func:`fit_capture` calls (``store=``).
+
+    The lumitexels depend on the capture and the map size alone, not on the fit's model options: the
+    demo fits each capture twice (the paper's model, faceskin's options) and read its photographs twice
+    (a third of the fits' time). A store on disk (above ``options.memory_limit_bytes``) is removed when
+    the ``with`` block ends.
+    """
+    opts = options or FitOptions()
+    store, tmp = _extract_store(capture, opts, progress, work_dir)
+    try:
+        yield store
+    finally:
+        del store
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | None = None, *,
-                progress: bool = True, eta: float = ETA_SKIN, scheduler=None, work_dir=None) -> FitResult:
+                progress: bool = True, eta: float = ETA_SKIN, scheduler=None, work_dir=None,
+                store=None) -> FitResult:
     """Fit a SkinModel to a capture (PAPER.md §2-5); see the module docstring.
 
     ``scheduler`` says where the per-tile NNLS fits run
@@ -372,13 +394,21 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     :class:`~faceskin.errors.InputError` naming it. ``work_dir``: where a
     lumitexel store too large for memory is written (default: the system's
     temporary directory); it is removed when the fit ends. With ``progress``
-    each stage prints one line with its time and the process's memory.
+    each stage prints one line with its time and the process's memory. ``store``: the capture's
+    lumitexels from :func:`lumitexels_of` (at ``options.size``), not extracted again (nor removed).
     """
     opts = options or FitOptions()
     _check_options(opts)
     log = StageLog(progress)
-    with log.stage("lumitexels"):
-        store, tmp = _extract_store(capture, opts, progress, work_dir)
+    tmp = None
+    if store is not None:
+        got = store.surfel_set.size
+        if store.surfel_set.kind != "texture" or got != opts.size:
+            raise InputError(f"the lumitexel store is of {store.surfel_set.kind} surfels at size {got}, the fit's "
+                             f"size is {opts.size}")
+    else:
+        with log.stage("lumitexels"):
+            store, tmp = _extract_store(capture, opts, progress, work_dir)
     try:
         return _fit_store(capture, store, basis, opts, eta, scheduler, progress, log)
     finally:
