@@ -83,7 +83,8 @@ from faceskin.render.direct_lighting import (SHADOW_EPSILON_MM, SHADOW_OFFSET_MM
 from faceskin.render.lights import DirectionalSamples, PointSamples, disk_samples, environment_samples
 from faceskin.render.splat import radiance_kernel, splat_kernel
 from faceskin.render.subsurface import dipole_constants
-from faceskin.render.subsurface_source import SubsurfaceSource, normalize
+from faceskin.render.subsurface_source import (IRRADIANCE_SUPERSAMPLING, SUPERSAMPLING_MIN_PIXELS, SubsurfaceSource,
+                                              normalize)
 
 __all__ = ["IRRADIANCE_SUPERSAMPLING", "SHADOW_EPSILON_MM", "SHADOW_OFFSET_MM", "SHARP_SIGMA_TEXELS", "SUBSURFACE_MODES",
            "SUPERSAMPLING_MIN_PIXELS", "RenderOptions", "RenderResult", "Renderer",
@@ -98,16 +99,6 @@ About ``sqrt(g)``, ``g = 1/16 + 1/6`` texels^2 the variance the grid adds at the
 (module docstring): a narrower Gaussian cannot come out of the grid with its own width, a wider one is
 no delta at the pixel scale; 0.5 measured better than 0.34 and 1.0 on the convergence
 benchmark's 512^2 head (``benchmarks/README.md``, ``convergence.py``)."""
-IRRADIANCE_SUPERSAMPLING = 2
-"""Sub-texel samples per side of the area-mean irradiance of a texel (:meth:`Renderer.transmitted_irradiance`)."""
-SUPERSAMPLING_MIN_PIXELS = 1.0
-"""``RenderOptions(irradiance_supersampling=None)``: the sub-texel samples are taken only where an irradiance
-texel (its median side, mm) spans more than this many pixels of the finest view the renderer has made.
-
-A texel smaller than a pixel cannot draw a shadow edge in texel steps that the pixel shows: the pixel's
-samples already average several texels (the dome's 128^2 photographs of a 256^2 subject, a 1024^2 render on
-a 2048^2 irradiance grid). Where the texels are larger (the dome's 256^2 photographs of a 256^2 subject:
-1.7 px) the area mean stays. ``benchmarks/README.md`` ("The demo's time") has the measured differences."""
 
 
 # ------------------------------------------------------------------ options ---
@@ -404,20 +395,6 @@ class Renderer(SubsurfaceSource):
             ssp, sa = coefficients_from_rd_translucency(np.clip(rd, 1e-4, 0.999), tr, self.eta)
             view.constants = dipole_constants(ssp, sa, eta=self.eta)
         return view
-
-    def supersampling(self, texel_mm: float) -> int:
-        """Sub-texel samples per side of irradiance texels of median side ``texel_mm`` (``options.irradiance_supersampling``).
-
-        ``None`` in the options: :data:`IRRADIANCE_SUPERSAMPLING` where a texel spans more than
-        :data:`SUPERSAMPLING_MIN_PIXELS` pixels of the finest view made so far (a pixel's footprint
-        at the mesh's centre), 1 where it spans fewer; before any view, :data:`IRRADIANCE_SUPERSAMPLING`.
-        """
-        f = self.options.irradiance_supersampling
-        if f is not None:
-            return int(f)
-        if self._pixel_mm is None or texel_mm > SUPERSAMPLING_MIN_PIXELS * self._pixel_mm:
-            return IRRADIANCE_SUPERSAMPLING
-        return 1
 
     def _shading_normal(self, uv: np.ndarray, smooth: np.ndarray, gn: np.ndarray) -> np.ndarray:
         """The normal map at ``uv``; where it is empty (zero) or faces away from ``gn``, the mesh's smooth normal."""

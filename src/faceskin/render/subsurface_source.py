@@ -20,8 +20,8 @@ are ``benchmarks/convergence.py``'s.
 
 A mixin: the methods read the renderer's model, options, ray caster and
 shading normals (``self.model``, ``self.options``, ``self.eta``,
-``self.weighting``, ``self._shading_normal``, ``self._embree_args``, ``self.view_alpha``,
-``self.supersampling``).
+``self.weighting``, ``self._shading_normal``, ``self._embree_args``, ``self.view_alpha``, and
+``self._pixel_mm``: the finest pixel footprint of the views made, for :meth:`SubsurfaceSource.supersampling`).
 """
 
 from __future__ import annotations
@@ -45,7 +45,18 @@ from faceskin.render.surfel_tree import build_tree
 if TYPE_CHECKING:
     from faceskin.render.renderer import View
 
-__all__ = ["SubsurfaceSource", "normalize"]
+__all__ = ["IRRADIANCE_SUPERSAMPLING", "SUPERSAMPLING_MIN_PIXELS", "SubsurfaceSource", "normalize"]
+
+IRRADIANCE_SUPERSAMPLING = 2
+"""Sub-texel samples per side of the area-mean irradiance of a texel (:meth:`Renderer.transmitted_irradiance`)."""
+SUPERSAMPLING_MIN_PIXELS = 1.0
+"""``RenderOptions(irradiance_supersampling=None)``: the sub-texel samples are taken only where an irradiance
+texel (its median side, mm) spans more than this many pixels of the finest view the renderer has made.
+
+A texel smaller than a pixel cannot draw a shadow edge in texel steps that the pixel shows: the pixel's
+samples already average several texels (the dome's 128^2 photographs of a 256^2 subject, a 1024^2 render on
+a 2048^2 irradiance grid). Where the texels are larger (the dome's 256^2 photographs of a 256^2 subject:
+1.7 px) the area mean stays. ``benchmarks/README.md`` ("The demo's time") has the measured differences."""
 
 
 def normalize(v: np.ndarray) -> np.ndarray:
@@ -58,6 +69,20 @@ class SubsurfaceSource:
     """Irradiance at the texture surfels and the subsurface integrators' source (module docstring)."""
 
     # ....................................................... irradiance ...
+    def supersampling(self, texel_mm: float) -> int:
+        """Sub-texel samples per side of irradiance texels of median side ``texel_mm`` (``options.irradiance_supersampling``).
+
+        ``None`` in the options: :data:`IRRADIANCE_SUPERSAMPLING` where a texel spans more than
+        :data:`SUPERSAMPLING_MIN_PIXELS` pixels of the finest view made so far (a pixel's footprint
+        at the mesh's centre), 1 where it spans fewer; before any view, :data:`IRRADIANCE_SUPERSAMPLING`.
+        """
+        f = self.options.irradiance_supersampling
+        if f is not None:
+            return int(f)
+        if self._pixel_mm is None or texel_mm > SUPERSAMPLING_MIN_PIXELS * self._pixel_mm:
+            return IRRADIANCE_SUPERSAMPLING
+        return 1
+
     def irradiance_points(self):
         """The texture surfels that carry the subsurface term's irradiance, their shading normals and texels."""
         if self._irr is None:
