@@ -14,7 +14,8 @@ parts are what its stage times are made of, each timed alone:
   relative RMSE between the two on lit pixels, and the CPU seconds of each (all threads; wall seconds mean
   little on a shared machine);
 * ``population``: :func:`faceskin.experiments.demo_population.population_section` with the demo's
-  ``PopulationDemo()``, timed by sub-step (the build of both databases, each analysis, the report, Figure 19).
+  ``PopulationDemo()`` (``--quick``: ``PopulationDemo.quick()``), timed by sub-step (the build of both
+  databases, the analyses, the report, Figure 19).
 
 With ``--baseline SRC`` a part runs first with the faceskin package under ``SRC`` (another commit's
 ``src/``, e.g. a ``git worktree``), then with this one, one after the other in the same run.
@@ -131,7 +132,7 @@ def part_supersampling(render_size: int) -> list[dict]:
     return rows
 
 
-def part_population() -> dict:
+def part_population(quick: bool = False) -> dict:
     from faceskin.experiments import demo_population as dp
 
     times: dict = {}
@@ -149,9 +150,10 @@ def part_population() -> dict:
         setattr(dp, name, timed(name, getattr(dp, name)))
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), time.process_time()
-        dp.population_section(Path(tmp), dp.PopulationDemo(), seed=0, progress=False)
+        cfg = dp.PopulationDemo.quick() if quick else dp.PopulationDemo()
+        dp.population_section(Path(tmp), cfg, seed=0, progress=False)
         total, cpu = time.perf_counter() - t0, time.process_time() - c0
-    row = {"part": "population_section(PopulationDemo())", "seconds": round(total, 1), "CPU seconds": round(cpu, 1)}
+    row = {"part": f"population_section(PopulationDemo{'.quick' if quick else ''}())", "seconds": round(total, 1), "CPU seconds": round(cpu, 1)}
     row.update({k: round(v, 1) for k, v in times.items()})
     return row
 
@@ -162,7 +164,7 @@ def _run(args, src: str | None, label: str):
     here = str(Path(__file__).resolve().parents[1] / "src")
     env["PYTHONPATH"] = os.pathsep.join([src or here, env.get("PYTHONPATH", "")])
     cmd = [sys.executable, __file__, args.part, "--child", label, "--lights", str(args.lights),
-           "--render-size", str(args.render_size), "--out", str(args.out)]
+           "--render-size", str(args.render_size), "--out", str(args.out)] + (["--quick"] if args.quick else [])
     res = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if res.returncode:
         sys.exit(res.stderr)
@@ -177,6 +179,7 @@ def main():
     ap.add_argument("--out", type=Path, default=Path(tempfile.gettempdir()) / "demo_parts")
     ap.add_argument("--baseline", help="src/ of another faceskin to time first")
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
+    ap.add_argument("--quick", action="store_true", help="population: PopulationDemo.quick() (3 small faces)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.compare:
@@ -184,7 +187,8 @@ def main():
         return
     if args.child:
         fn = {"capture": lambda: part_capture(args.out, args.child, args.lights),
-              "supersampling": lambda: part_supersampling(args.render_size), "population": part_population}
+              "supersampling": lambda: part_supersampling(args.render_size),
+              "population": lambda: part_population(args.quick)}
         print(json.dumps(fn[args.part]()))
         return
     args.out.mkdir(parents=True, exist_ok=True)
