@@ -191,3 +191,59 @@ def test_a_virtual_capture_stores_the_ground_truths_physical_maps(tiny_capture_p
     assert set(stored) == set(want) and "sigma_a.B" in stored
     for k, v in want.items():
         np.testing.assert_array_equal(stored[k], v)
+
+
+def test_the_filtered_basis_is_kept_by_content_not_identity(monkeypatch):
+    """Equal tables in a new array (a population build reads the default basis afresh per face) are not
+    filtered again; other tables are."""
+    import numpy as np
+
+    from faceskin.fit import pipeline
+    from faceskin.model.brdf import BRDFBasis
+
+    calls = []
+    monkeypatch.setattr(pipeline, "disk_filter", lambda b, sa: calls.append(sa) or b)
+    monkeypatch.setattr(pipeline, "_FILTERED", {})
+    tables = np.random.default_rng(0).uniform(0.0, 1.0, (1458000, 2)).astype(np.float32)
+    first = pipeline._fit_basis(BRDFBasis(tables, ("a", "b")), "linear", 0.01)
+    again = pipeline._fit_basis(BRDFBasis(tables.copy(), ("a", "b")), "linear", 0.01)
+    assert again is first and len(calls) == 1
+    other = tables.copy()
+    other[0, 0] += 1.0
+    pipeline._fit_basis(BRDFBasis(other, ("a", "b")), "linear", 0.01)
+    assert len(calls) == 2
+
+
+def test_recovery_takes_the_truths_relighting_from_an_earlier_one(fitted, capture, ground_truth):
+    """``truth_relight``: another model of the same fit reuses the ground truth's figures, the rest its own."""
+    res, hold, rec = fitted
+    other = res.models_by_subsurface[("pbd", "normalized")]
+    got = recovery(res, capture, ground_truth, hold, model=other, truth_relight=rec)
+    want = recovery(res, capture, ground_truth, hold, model=other)
+    assert got.keys() == want.keys()
+    for key in want:
+        assert np.all(np.asarray(got[key] if key != "sigma_tr_rel" else list(got[key].values()))
+                      == np.asarray(want[key] if key != "sigma_tr_rel" else list(want[key].values()))), key
+
+
+def test_fits_sharing_one_lumitexel_store_equal_fresh_fits(tiny_capture_path, small_basis):
+    """``lumitexels_of``: the demo's two fits of a capture read its photographs once; each fit is as if alone."""
+    from dataclasses import replace
+
+    from faceskin.errors import InputError
+    from faceskin.fit.pipeline import lumitexels_of
+    from faceskin.io.capture_bundle import read_capture
+
+    cap = read_capture(tiny_capture_path)
+    size = cap.images[(0, 0)].shape[0]
+    paper = FitOptions(size=size, n_nmf=2, nmf_ks=())
+    other = replace(paper, subsurface="pbd", weighting="angular", surface_fresnel=False)
+    with lumitexels_of(cap, paper, progress=False) as store:
+        shared = [fit_capture(cap, small_basis, o, progress=False, store=store) for o in (paper, other)]
+        with pytest.raises(InputError, match="size"):
+            fit_capture(cap, small_basis, replace(paper, size=size // 2), progress=False, store=store)
+    for got, opts in zip(shared, (paper, other)):
+        want = fit_capture(cap, small_basis, opts, progress=False)
+        for name in ("albedo", "normal", "translucency", "coeffs"):
+            np.testing.assert_array_equal(getattr(got.model, name), getattr(want.model, name), err_msg=name)
+        np.testing.assert_array_equal(got.model.basis.tables, want.model.basis.tables)

@@ -87,23 +87,32 @@ def relighting_error(model, capture, pairs, *, subsurface: str = "texture") -> d
 
     Only fully covered, unsaturated, lit face pixels count ("skin pixels").
     Returns ``{"per_pair": [...], "rmse_rel": float}`` (the pooled figure).
+
+    The pairs of one light are shaded together (:meth:`Renderer.shade_views`: the light's subsurface
+    source made once for all its cameras); each image equals its own ``shade``'s, and the sums run in
+    the order of ``pairs``.
     """
 
     ren = Renderer(model, RenderOptions(subsurface=subsurface))
     sat = capture.rig.full_well if np.isfinite(capture.rig.full_well) else np.inf
-    num = den = 0.0
-    per = []
-    views = {}
+    views, by_light, sums = {}, {}, {}
     for cam, light in pairs:
         if cam not in views:
             views[cam] = ren.view(capture.rig.cameras[cam])
-        res = ren.shade(views[cam], [capture.rig.lights[light]])
-        photo = np.asarray(capture.images[(cam, light)], dtype=np.float64)
-        skin = (res.coverage >= 1.0) & (photo.max(axis=2) < 0.999 * sat) & (res.radiance.max(axis=2) > 0)
-        d = res.radiance[skin].astype(np.float64) - photo[skin]
-        n_, d_ = float(np.sum(d ** 2)), float(np.sum(photo[skin] ** 2))
+        by_light.setdefault(light, []).append(cam)
+    for light, cams in by_light.items():
+        cams = list(dict.fromkeys(cams))
+        for cam, res in zip(cams, ren.shade_views([views[c] for c in cams], [capture.rig.lights[light]])):
+            photo = np.asarray(capture.images[(cam, light)], dtype=np.float64)
+            skin = (res.coverage >= 1.0) & (photo.max(axis=2) < 0.999 * sat) & (res.radiance.max(axis=2) > 0)
+            d = res.radiance[skin].astype(np.float64) - photo[skin]
+            sums[(cam, light)] = (float(np.sum(d ** 2)), float(np.sum(photo[skin] ** 2)), int(skin.sum()))
+    num = den = 0.0
+    per = []
+    for cam, light in pairs:
+        n_, d_, pixels = sums[(cam, light)]
         per.append({"camera": cam, "light": light, "rmse_rel": np.sqrt(n_ / d_) if d_ > 0 else float("nan"),
-                    "pixels": int(skin.sum())})
+                    "pixels": pixels})
         num += n_
         den += d_
     return {"per_pair": per, "rmse_rel": float(np.sqrt(num / den)) if den > 0 else float("nan")}
@@ -120,7 +129,7 @@ def _texel_values(model, texels: np.ndarray, size: int, name: str) -> np.ndarray
 
 
 def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, min_cameras: int = 3,
-             relight: bool = True, model=None) -> dict:
+             relight: bool = True, model=None, truth_relight: dict | None = None) -> dict:
     """The recovery figures of a fit against the capture's ground truth (issue 4's table).
 
     Parameters
@@ -140,6 +149,9 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
     model : SkinModel, optional, keyword-only
         One of ``result.models_by_subsurface`` instead of ``result.model``
         (its sensor fits are ``result.sites_by_subsurface[model.subsurface]``).
+    truth_relight : dict, optional, keyword-only
+        ``relight_lights_truth`` and ``relight_camera_truth`` of an earlier :func:`recovery` of the same
+        capture, ground truth and ``holdout`` (another model of the same fit): taken, not rendered again.
 
     Returns
     -------
@@ -194,7 +206,9 @@ def recovery(result, capture, ground_truth, holdout: HoldOut | None = None, *, m
             out[f"relight_{key}"] = relighting_error(model, capture, pairs)["rmse_rel"]
             if result.full_model is not None and model is result.model:  # a fit with FitOptions.full_basis="everywhere"
                 out[f"relight_{key}_full"] = relighting_error(result.full_model, capture, pairs)["rmse_rel"]
-            out[f"relight_{key}_truth"] = relighting_error(ground_truth, capture, pairs)["rmse_rel"]
+            name = f"relight_{key}_truth"
+            out[name] = (truth_relight[name] if truth_relight and name in truth_relight else
+                         relighting_error(ground_truth, capture, pairs)["rmse_rel"])
     return out
 
 

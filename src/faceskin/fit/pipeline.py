@@ -48,6 +48,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 from collections.abc import Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -70,7 +71,8 @@ from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel
 
-__all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "subset_capture"]
+__all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "lumitexels_of",
+           "subset_capture"]
 
 NORMAL_FILLS = ("scan", "interpolate")
 """Values of :attr:`FitOptions.normal_fill`."""
@@ -272,10 +274,15 @@ _FILTERED: dict = {}
 
 
 def _fit_basis(basis: BRDFBasis, space: str, solid_angle: float) -> BRDFBasis:
-    """The basis in the fit space, disk-filtered (PAPER.md §4); the last few are kept (a demo fits two captures)."""
-    key = (id(basis.tables), basis.names, space, round(float(solid_angle), 12))
+    """The basis in the fit space, disk-filtered (PAPER.md §4); the last few are kept (a demo fits two captures).
+
+    Kept by the tables' content, not their identity: a population build reads the default basis afresh
+    for each face (:func:`faceskin.io.basis_cache.cached_default_basis`), equal tables in a new array, and
+    filtered them again each time (a fifth of the demo population's build).
+    """
+    key = (basis.tables.shape, basis.names, space, round(float(solid_angle), 12))
     hit = _FILTERED.get(key)
-    if hit is not None and hit[0] is basis.tables:
+    if hit is not None and (hit[0] is basis.tables or np.array_equal(hit[0], basis.tables)):
         return hit[1]
     out = basis.to_space(space)
     if solid_angle > 0:
@@ -353,8 +360,28 @@ def _check_options(opts: FitOptions) -> None:
         raise InputError(f"nmf_points must be a positive integer, got {opts.nmf_points!r}")
 
 
+@contextmanager
+def lumitexels_of(capture: CaptureBundle, options: FitOptions | None = None, *, progress: bool = True, work_dir=None):
+    """The capture's lumitexel store at ``options.size``, for several :func:`fit_capture` calls (``store=``).
+
+    The lumitexels depend on the capture and the map size alone, not on the fit's model options: the
+    demo fits each capture twice (the paper's model, faceskin's options) and read its photographs twice
+    (a third of the fits' time). A store on disk (above ``options.memory_limit_bytes``) is removed when
+    the ``with`` block ends.
+    """
+    opts = options or FitOptions()
+    store, tmp = _extract_store(capture, opts, progress, work_dir)
+    try:
+        yield store
+    finally:
+        del store
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | None = None, *,
-                progress: bool = True, eta: float = ETA_SKIN, scheduler=None, work_dir=None) -> FitResult:
+                progress: bool = True, eta: float = ETA_SKIN, scheduler=None, work_dir=None,
+                store=None) -> FitResult:
     """Fit a SkinModel to a capture (PAPER.md §2-5); see the module docstring.
 
     ``scheduler`` says where the per-tile NNLS fits run
@@ -367,13 +394,21 @@ def fit_capture(capture: CaptureBundle, basis: BRDFBasis, options: FitOptions | 
     :class:`~faceskin.errors.InputError` naming it. ``work_dir``: where a
     lumitexel store too large for memory is written (default: the system's
     temporary directory); it is removed when the fit ends. With ``progress``
-    each stage prints one line with its time and the process's memory.
+    each stage prints one line with its time and the process's memory. ``store``: the capture's
+    lumitexels from :func:`lumitexels_of` (at ``options.size``), not extracted again (nor removed).
     """
     opts = options or FitOptions()
     _check_options(opts)
     log = StageLog(progress)
-    with log.stage("lumitexels"):
-        store, tmp = _extract_store(capture, opts, progress, work_dir)
+    tmp = None
+    if store is not None:
+        got = store.surfel_set.size
+        if store.surfel_set.kind != "texture" or got != opts.size:
+            raise InputError(f"the lumitexel store is of {store.surfel_set.kind} surfels at size {got}, the fit's "
+                             f"size is {opts.size}")
+    else:
+        with log.stage("lumitexels"):
+            store, tmp = _extract_store(capture, opts, progress, work_dir)
     try:
         return _fit_store(capture, store, basis, opts, eta, scheduler, progress, log)
     finally:
