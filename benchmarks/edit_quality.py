@@ -34,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 EDITS = [("tVI-0", "types-I-II", 1.0), ("tV-1", "types-I-II", 1.0), ("tIII-0", "types-V-VI", 1.0),
-         ("tI-0", "types-V-VI", 1.0), ("tV-1", "types-I-II", 0.5)]
+         ("tI-0", "types-V-VI", 1.0), ("tV-1", "types-I-II", 0.5), ("tI-0", "types-III-IV", 1.0),
+         ("tII-1", "types-III-IV", 1.0), ("tVI-0", "types-III-IV", 1.0), ("tV-0", "types-III-IV", 1.0)]
 GROUPS = ("types-I-II", "types-III-IV", "types-V-VI")
 
 

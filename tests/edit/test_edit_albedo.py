@@ -69,6 +69,31 @@ def test_edit_moves_towards_the_group_and_is_classified_there(types_db, edits, s
     assert pred == group
 
 
+@pytest.mark.parametrize("src", ["tI-1", "tII-0", "tIII-1"])
+def test_edit_towards_male_moves_and_is_classified_male(types_db, src):
+    """A third trait beside the two Fitzpatrick extremes: gender (the middle group III-IV minus the rest is
+    near zero in location, and age correlates with type in this database)."""
+    root, r = types_db
+    tv = r.traits
+    m = open_database(root).read_face(src)
+    skin = face_regions_of(m).skin
+    e = edit_face(m, tv, EditRequest(traits={"male": 1.0}, seed=1)).model
+    X = normalize_histograms(r.histograms["skin"]).reshape(len(r.face_ids), -1)
+    i = r.face_ids.index(src)
+    mem = tv.membership[:, tv.index("male")]
+    assert not mem[i]
+    mu, h0, h1 = X[mem].mean(axis=0), X[i], _h(e.albedo, skin, tv)
+    # measured 0.67 / 0.72 / 0.79 of the way, each labelled male by a nearest centroid trained without it
+    share = np.dot(h1 - h0, mu - h0) / np.dot(mu - h0, mu - h0)
+    assert share >= 0.5, share
+    from sklearn.neighbors import NearestCentroid
+
+    keep = np.arange(len(X)) != i
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert NearestCentroid().fit(X[keep], mem[keep]).predict(h1[None])[0]
+
+
 @pytest.mark.parametrize("src,trait,group", EDITS)
 def test_edit_keeps_the_person_and_stays_physical(types_db, edits, src, trait, group):
     tv = types_db[1].traits
