@@ -4,7 +4,7 @@ Builds the editing tests' database (``tests/edit/conftest.py``: two faces of
 each Fitzpatrick type, 128^2, 8 basis BRDFs, 4 mm procedural faces; analysed
 with 500 points a face) in a temporary folder, or uses ``--db`` when it was
 built before, then edits four faces fully towards the other Fitzpatrick
-group (and one at half weight) with :func:`faceskin.edit.apply.edit_face`
+group (one at half weight, four towards the middle group III-IV) with :func:`faceskin.edit.apply.edit_face`
 and prints, per edit and number of Heeger-Bergen iterations:
 
 * the share of the way from the face's H to the group's mean H covered along
