@@ -261,16 +261,14 @@ def _channel_pyramid(y_ch, height: int):
 
 def _region_bands(y, reg, height: int):
     """Per channel, the bands ``[image, pyramid bands...]`` of the decorrelated map ``y``, each with the region's mask."""
-    fast = supports(y.shape[0], height) and y.shape[0] == y.shape[1]
     for ch in range(3):
-        bands = ([y[..., ch]] + cached_pyramid(y.shape[0], height).bands(y[..., ch]) if fast
-                 else channel_bands(y[..., ch], height))
+        bands = [y[..., ch]] + _channel_pyramid(y[..., ch], height)[0]
         yield ch, [(band, band_mask(reg, band.shape)) for band in bands]
 
 
-def _affine(v, step, dm, ds):
-    """``m + step dm + exp(ds) (v - m)``, ``m`` the mean of ``v``: a band moved by a location and a log-scale."""
-    mean = v.mean()
+def _affine(v, step, dm, ds, mean=None):
+    """``m + step dm + exp(ds) (v - m)``: a band moved by a location and a log-scale; ``m`` the mean of ``v`` by default."""
+    mean = v.mean() if mean is None else mean
     return mean + step * dm + np.exp(ds) * (v - mean)
 
 
@@ -295,8 +293,7 @@ def _realised_image(y, skin, reg, edges, dm, ds, color_space: ColorSpace):
             m = band_mask(reg, band.shape)
             if m.any():
                 e = edges[b, ch]
-                mean = band[m].mean()
-                band[:] = mean + (e[-1] - e[0]) / N_BINS * dm[b, ch] + np.exp(ds[b, ch]) * (band - mean)
+                band[:] = _affine(band, (e[-1] - e[0]) / N_BINS, dm[b, ch], ds[b, ch], mean=band[m].mean())
         z[..., ch] = reconstruct(bands)
     outside = skin & ~reg
     z[outside] = y[outside]
