@@ -367,7 +367,7 @@ def register_model(model: SkinModel, feature_points, *, n_modes: int = 40, sigma
         mm^2 for feature points 30-100 mm apart); 0 hits the points exactly.
         The defaults (40 modes, ``sigma`` 1 mm, smoothing 1e4) are the best
         of a sweep over eight ICT identities registered onto the neutral
-        (docs/experiments.md, 2026-12-24): face vertices 1.84 / 2.47 / 3.66 mm
+        (docs/experiments.md, "Registration into the ICT atlas"): face vertices 1.84 / 2.47 / 3.66 mm
         RMS from their true place with 0 / 2 / 4 mm of noise on the points,
         against 2.36 / 3.25 / 5.00 mm for 20 modes, ``sigma`` 2 mm and an exact warp.
     refine_iterations : int
