@@ -43,7 +43,7 @@ $(STAMP): requirements.lock pyproject.toml
 
 setup: $(STAMP)
 
-demo: $(STAMP) $(VIEWER_STAMP)
+demo: $(STAMP) $(VIEWER_STAMP) chromium
 	$(BIN)/faceskin demo --out out
 
 # the Khronos glTF validator (npm, pinned by package-lock.json) for tests/export; without npm the test skips

@@ -18,13 +18,14 @@ MAY_IMPORT = {
     "io": {"model"},
     "geometry": {"model"},
     "rig": {"model", "geometry"},
-    "render": {"model", "geometry", "rig"},
+    "render": {"model", "geometry", "rig", "io"},  # io: the shipped environment maps (render/studio.py)
     "synth": {"model", "geometry", "rig", "render", "io"},
     "fit": {"model", "geometry", "rig", "io"},
     "analysis": {"model", "io", "geometry"},
     "edit": {"model", "analysis", "io", "geometry", "synth"},  # synth: the feature splats and the region masks
     "export": {"model", "io", "geometry"},
-    "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit"},
+    "experiments": {"model", "io", "geometry", "rig", "render", "synth", "fit", "analysis", "edit", "export",
+                    "viewer"},  # viewer: the demo's three.js frame (experiments/hero.py)
     # the viewer's assets need the renderer's sum-of-Gaussians table and stretch map, and the dome's lights;
     # its trait sliders (view --db) the trait vectors and the editor
     "viewer": {"model", "io", "export", "geometry", "rig", "render", "analysis", "edit"},

@@ -248,3 +248,24 @@ def test_a_rig_with_more_lights_or_cameras_than_images_is_an_error(tmp_path, cap
     line = _error(code, err)
     assert f"3 of its 4 {what} have no image" in line and "'extra1'" in line and "List only the captured" in line
     assert str(cap) in line and not (tmp_path / "m").exists()
+
+
+def test_render_with_the_studio_and_a_shipped_environment(tmp_path, capsys, subject):
+    code, _, _ = _run(["render", subject, tmp_path / "o.png", "--size", "16", "--spp", "1", "--studio",
+                       "--env", "courtyard", "--env-samples", "4", "--env-rotate", "90"], capsys)
+    assert code == 0 and (tmp_path / "o.png").is_file() and (tmp_path / "o.exr").is_file()
+
+
+def test_a_broken_environment_map_is_one_line(tmp_path, capsys, subject):
+    import numpy as np
+
+    from faceskin.io.exr import write_rgb
+
+    bad = tmp_path / "env.exr"
+    env = np.full((4, 8, 3), 0.5, np.float32)
+    env[0, 0, 0] = np.nan
+    write_rgb(bad, env)
+    code, _, err = _run(["render", subject, tmp_path / "o.png", "--size", "8", "--env", str(bad)], capsys)
+    line = _error(code, err)
+    assert "env.exr" in line and "NaN" in line
+    assert not (tmp_path / "o.png").exists()

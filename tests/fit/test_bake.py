@@ -152,3 +152,31 @@ def test_pool_map_pools_covered_neighbours_only():
     flat = np.where(covered[..., None], truth, 0.0)
     assert np.allclose(pool_map(flat, covered, 1.5)[covered], truth[covered])  # a constant map stays itself
     assert np.array_equal(pool_map(noisy, covered, 0.0), noisy)
+
+
+def test_pool_map_with_confidence_keeps_determined_texels_and_fills_the_others():
+    """Normalised convolution weighted by confidence: c = 1 unchanged, c = 0 the confident neighbours' mean."""
+    from faceskin.errors import InputError
+    from faceskin.fit.bake import pool_map
+
+    rng = np.random.default_rng(1)
+    size = 32
+    covered = np.zeros((size, size), bool)
+    covered[4:28, 4:28] = True
+    values = 0.4 + 0.05 * rng.standard_normal((size, size, 3))
+    conf = np.ones((size, size))
+    conf[10:14, 10:14] = 0.0          # four texels no camera determined
+    values[10:14, 10:14] = 5.0        # and their (wrong) estimate
+    conf[20, 20] = 0.5
+    out = pool_map(values, covered, 1.5, confidence=conf)
+    sure = covered & (conf == 1.0)
+    assert np.array_equal(out[sure], values[sure])  # determined texels keep their detail exactly
+    assert np.all(np.abs(out[10:14, 10:14] - 0.4) < 0.06)  # the wrong ones take their neighbours' value
+    from scipy import ndimage  # c = 0.5: half its own value, half the confidence-weighted pool
+
+    w = np.where(covered, conf, 0.0)
+    pool = ndimage.gaussian_filter(w * values[..., 0], 1.5, mode="constant")[20, 20] / \
+        ndimage.gaussian_filter(w, 1.5, mode="constant")[20, 20]
+    assert out[20, 20, 0] == pytest.approx(0.5 * values[20, 20, 0] + 0.5 * pool, rel=1e-12)
+    with pytest.raises(InputError, match="confidence"):
+        pool_map(values, covered, 1.5, confidence=np.full((size, size), 2.0))

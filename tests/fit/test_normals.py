@@ -92,24 +92,26 @@ def test_fallback_to_the_scan_normal(make_tile):
 
 
 def test_normals_on_the_virtual_capture(lumitexels, normals, gt_texels):
-    """Measured: photometric (chromatic) median 1.30 deg; on the RGB mean 2.55 (with the subjects'
-    specular scaled by 1/F_dr,ext; it was 5.5 with the 3.6x stronger 1/Fr(0) scaling); the paper's estimator
-    12.8 (it was 6.4: its four brightest samples need a strong highlight); the scan's normal 1.33."""
+    """Measured: photometric (chromatic) median 0.59 deg, 95th percentile 4.52; on the RGB mean 1.08; the
+    paper's estimator 15.8 (its four brightest samples need a strong highlight).
+
+    The capture's subject (4 mm mesh, 128^2 maps) has no normal detail above its texels: its normal map
+    is the scan's interpolated normal within 0.13 deg (95th percentile). Until the ground truth's bump
+    map was fixed (it was flat per triangle: ``synth.maps._bump_normals``) the map departed from the scan
+    by 1.3 deg at the median, and this test asked the estimate to follow those facets; recovering normals
+    that depart from the scan's is the synthetic tiles' test above (``_tilted``)."""
     seen3 = lumitexels.counts.n_cameras >= 3
     truth = gt_texels["normal"]
     err = angular_error_deg(normals.normal, truth)[seen3]
     err_scan = angular_error_deg(lumitexels.surfels.normal, truth)[seen3]
     err_paper = angular_error_deg(estimate_normals(lumitexels, method="paper").normal, truth)[seen3]
     err_mean = angular_error_deg(estimate_normals(lumitexels, channel="mean").normal, truth)[seen3]
-    assert np.median(err) <= 2.0 and np.percentile(err, 95) <= 9.0
-    assert np.percentile(err, 95) < np.percentile(err_scan, 95)
-    # where the normal map departs most from the scan (wrinkles, pores), the estimate follows it
-    detail = err_scan > 5.0
-    assert detail.sum() > 500 and np.median(err[detail]) < 0.92 * np.median(err_scan[detail])
+    assert np.median(err) <= 1.2 and np.percentile(err, 95) <= 9.0
+    assert np.percentile(err_scan, 95) < 0.3  # the subject's normal map is its scan's (no facets, no detail)
     # the specular-free signal matters (the white surface term bends a fit of the RGB mean), and the
     # paper's half-way estimator is far behind on this broad, sparsely sampled lobe
-    assert np.median(err_mean) > 1.1 * np.median(err)  # measured 1.56 / 1.28 deg (1.22; 1.5+ before the energy cap)
-    assert np.median(err_paper) > 3 * np.median(err) and np.median(err_paper) < 20.0  # measured 12.8
+    assert np.median(err_mean) > 1.1 * np.median(err)  # measured 1.08 / 0.59 deg
+    assert np.median(err_paper) > 3 * np.median(err) and np.median(err_paper) < 30.0  # measured 15.8
     # bookkeeping: fallback exactly where fewer than 2 cameras gave an estimate
     assert np.array_equal(normals.fallback, normals.n_estimates < 2)
     assert (normals.n_cameras <= normals.n_estimates).all()

@@ -289,3 +289,17 @@ def test_region_masks_at_the_landmarks(face):
     assert m["cheeks"][3] > 0.9 and m["chin"][4] > 0.9
     assert m["beard"][4] > 0.5 and m["beard"][0] < 0.01 and m["beard"][2] < 0.1
     assert all(((v >= 0) & (v <= 1)).all() for v in m.values())
+
+
+def test_normal_map_follows_the_interpolated_normal_not_the_facets(face, male):
+    """Bump mapping perturbs the smooth normal (Blinn 1978): the 3 mm triangles of the face must not show.
+
+    Measured at 128^2: angle to the mesh's interpolated normal p90 0.12 deg, median 0.05 deg (the
+    detail's own bumps); the flat triangles' normals, which the map held before, were 4.1 / 0.96 deg.
+    """
+    from faceskin.fit.lumitexels import texture_surfels
+
+    ss = texture_surfels(face[0], SIZE)
+    n = male.normal[ss.texels[:, 0], ss.texels[:, 1]].astype(np.float64)
+    ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n, ss.surfels.normal), -1.0, 1.0)))
+    assert np.percentile(ang, 90) < 0.3 and np.median(ang) < 0.15

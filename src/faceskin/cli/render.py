@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.console import Console
 
@@ -18,7 +17,12 @@ def render(
     size: int = typer.Option(1024, "--size", help="Image size (square) of the default camera."),
     camera: str | None = typer.Option(None, "--camera", help="RIG.json:INDEX, or x,y,z of the eye (looks at the face)."),
     light: list[str] = typer.Option([], "--light", help="x,y,z[:I] point light in mm (repeatable)."),
-    env: Path | None = typer.Option(None, "--env", help="Lat-long environment map (EXR, linear RGB)."),
+    env: str | None = typer.Option(None, "--env", help="Lat-long environment map: an EXR (linear RGB) or a shipped "
+                                                       "one, 'studio' or 'courtyard' (CC0, Poly Haven)."),
+    env_rotate: float = typer.Option(0.0, "--env-rotate", help="Turn the environment about +y, degrees."),
+    env_samples: int = typer.Option(64, "--env-samples", help="Directional samples of the environment (median cut)."),
+    studio: bool = typer.Option(False, "--studio", help="Add the three-light portrait set-up (key, fill, rim; "
+                                                        "faceskin.render.studio)."),
     integrator: str | None = typer.Option(None, "--integrator",
                                           help="hierarchical | texture | brdf | none (default: hierarchical for "
                                                "the dipole, texture for the other subsurface models)"),
@@ -38,7 +42,7 @@ def render(
     exposure: float = typer.Option(1.0, "--exposure", help="PNG exposure multiplier."),
 ) -> None:
     """Render a model with a camera and point lights and/or an environment map."""
-    from faceskin.io.exr import read_rgb, write_rgb
+    from faceskin.io.exr import write_rgb
     from faceskin.io.model_bundle import read_model
     from faceskin.io.png import write_png
     from faceskin.render.renderer import Renderer, RenderOptions
@@ -67,14 +71,21 @@ def render(
     lights = [light_from_text(s) for s in light]
     for text, lt in zip(light, lights):
         require_outside(model.mesh, lt.position, f"--light {text}")
+    if studio:
+        from faceskin.render.studio import studio_lights
+
+        lights += studio_lights()
     if env is not None:
-        lights.append(read_rgb(env).astype(np.float64))
+        from faceskin.render.studio import read_environment
+
+        lights.append(read_environment(env, rotate_deg=env_rotate))
     if not lights:
         lights = [light_from_text("300,250,700")]
     profile = subsurface or model.subsurface
     integrator = integrator or ("hierarchical" if profile == "dipole" else "texture")
     res = Renderer(model, RenderOptions(subsurface=integrator, spp=spp, profile=subsurface, weighting=weighting,
-                                        adaptive_spp=adaptive_spp or None,
+                                        adaptive_spp=adaptive_spp or None, env_samples=env_samples,
+                                        disk_samples=16 if studio else 1,
                                         irradiance_size=irradiance_size)).render(cam, lights)
     write_png(out, res.radiance, exposure=exposure)
     write_rgb(out.with_suffix(".exr"), res.radiance)

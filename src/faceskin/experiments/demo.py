@@ -39,6 +39,7 @@ from rich.table import Table
 from faceskin.analysis.basis_plot import plot_basis_sheet
 from faceskin.errors import MissingFileError, OutputExistsError
 from faceskin.experiments.demo_population import PopulationDemo, population_section
+from faceskin.experiments.hero import HeroConfig, hero_html, hero_pictures
 from faceskin.experiments.recovery import (compared_rows, gap_by_component, holdout_split, recovery,
                                           relighting_error)
 from faceskin.fit.basis import plot_error_curve
@@ -88,12 +89,13 @@ class DemoConfig:
     # faceskin's surface term: fs alone (the lobes' own Fresnel), not the paper's Fr(n.wi) fs
     best_surface_fresnel: bool = False
     population: PopulationDemo = field(default_factory=PopulationDemo)  # a few faces via capture, analysed
+    hero: HeroConfig = field(default_factory=HeroConfig)  # the opening pictures (experiments/hero.py)
 
     @classmethod
     def quick(cls) -> DemoConfig:
         return cls(n_lights=40, n_cameras=8, image_size=128, map_size=128, render_size=256, figure7_ks=(1, 2, 4),
                    nmf_ks=(1, 2, 3, 4, 6, 8), head_lights=40, head_cameras=8, head_size=96,
-                   face_resolution_mm=1.5, population=PopulationDemo.quick())
+                   face_resolution_mm=1.5, population=PopulationDemo.quick(), hero=HeroConfig.quick())
 
 
 @dataclass
@@ -464,22 +466,16 @@ def run_demo(out: Path, *, quick: bool = False, config: DemoConfig | None = None
             write_png(p, getattr(res, name), exposure=2.0 if name != "surface" else 6.0)
             figs.append(_img(p, {"radiance": "full model", "surface": "surface only (x3)",
                                  "subsurface": "subsurface only", "brdf": "BRDF approximation only"}[name], out, 330))
-        head_html = ""
         obj = HEAD_DIR / "LeePerrySmith_converted.obj"
-        if obj.is_file():
-            head_mesh = read_mesh(obj, scale=HEAD_SCALE_MM)
-            head = make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
-                                seed=cfg.seed + 1, size=cfg.map_size, mesh=head_mesh, basis=basis,
-                                color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"), subsurface=cfg.world,
-                                surface=cfg.world_surface)
-            hcam = default_camera(head, cfg.render_size)
-            hres = Renderer(head, _render_options(head, cfg.render_size)).render(hcam, [key])
-            write_png(out / "head_render.png", hres.radiance, exposure=2.0)
-            head_html = _img(out / "head_render.png", "real head scan (Lee Perry-Smith), another subject's traits",
-                             out, 330)
-        else:
+        if not obj.is_file():
             raise MissingFileError(obj, "the real head scan of ../shared/refdata is missing")
-    report.add("Renders of the ground truth (Figure 12 components)", "".join(figs) + head_html)
+        head_mesh = read_mesh(obj, scale=HEAD_SCALE_MM)
+    report.add("Renders of the ground truth (Figure 12 components)", "".join(figs))
+
+    with _stage(report, console, "hero pictures"):
+        hero = hero_pictures(out, HEAD_DIR, head_scale_mm=HEAD_SCALE_MM, basis=basis, config=cfg.hero,
+                             world=cfg.world, world_surface=cfg.world_surface, key_light=key)
+    report.sections.insert(0, ("A real head with 2048² skin maps", hero_html(hero, out, cfg.hero)))
 
     with _stage(report, console, "fit"):
         res, recs, hold, cap, truth, models = fit_and_evaluate(

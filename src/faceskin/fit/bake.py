@@ -313,7 +313,7 @@ def bake_maps(
     return BakeResult(maps=maps, coverage=coverage, weight=good_w)
 
 
-def pool_map(values: np.ndarray, covered: np.ndarray, sigma_texels: float) -> np.ndarray:
+def pool_map(values: np.ndarray, covered: np.ndarray, sigma_texels: float, confidence=None) -> np.ndarray:
     """Pool each covered texel of a map with its covered neighbours (normalised Gaussian, issue 17).
 
     ``out = G_sigma * (c v) / G_sigma * c`` on the texels with ``c = covered``; the others keep
@@ -321,6 +321,12 @@ def pool_map(values: np.ndarray, covered: np.ndarray, sigma_texels: float) -> np
     determined where few cameras see it (the NNLS trades one basis lobe for another from texel to
     texel: "quilting"); pooling the neighbours' estimates is the spatial prior of the fit
     (measured in ``docs/experiments.md``, "Fitted maps without quilting").
+
+    With ``confidence`` (H, W) in [0, 1] (how well each texel's own estimate is determined; 0
+    where it is no measurement) the pool is a normalised convolution (Knutsson & Westin 1993)
+    weighted by it, and each texel keeps its own value in proportion to its confidence:
+    ``out = c v + (1 - c) G * (c v) / G * c``. A well-determined texel is unchanged (its detail
+    kept); a poorly determined one takes its confident neighbours' estimate.
 
     Parameters
     ----------
@@ -342,11 +348,19 @@ def pool_map(values: np.ndarray, covered: np.ndarray, sigma_texels: float) -> np
         return v.copy()
     squeeze = v.ndim == 2
     v3 = v[..., None] if squeeze else v
-    w = c.astype(np.float64)
+    if confidence is None:
+        w = c.astype(np.float64)
+        keep = np.zeros(c.shape)
+    else:
+        keep = np.asarray(confidence, np.float64)
+        if keep.shape != c.shape or not (np.isfinite(keep).all() and (keep >= 0).all() and (keep <= 1).all()):
+            raise InputError(f"confidence must be a {c.shape} map of values in [0, 1]")
+        keep = np.where(c, keep, 0.0)
+        w = keep
     den = ndimage.gaussian_filter(w, sigma_texels, mode="constant")
     out = v3.copy()
-    ok = c & (den > 0)
+    ok = c & (den > 1e-12)
     for k in range(v3.shape[2]):
-        num = ndimage.gaussian_filter(np.where(c, v3[..., k], 0.0), sigma_texels, mode="constant")
-        out[..., k][ok] = num[ok] / den[ok]
+        num = ndimage.gaussian_filter(np.where(c, w * v3[..., k], 0.0), sigma_texels, mode="constant")
+        out[..., k][ok] = keep[ok] * v3[..., k][ok] + (1.0 - keep[ok]) * num[ok] / den[ok]
     return out[..., 0] if squeeze else out

@@ -71,8 +71,12 @@ from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel
 
-__all__ = ["FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "lumitexels_of",
+__all__ = ["ALBEDO_POOL_SAMPLES", "FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "lumitexels_of",
            "subset_capture"]
+
+ALBEDO_POOL_SAMPLES = 400
+"""Default :attr:`FitOptions.albedo_pool_samples`: measured on the demo's capture (``docs/experiments.md``)."""
+
 
 NORMAL_FILLS = ("scan", "interpolate")
 """Values of :attr:`FitOptions.normal_fill`."""
@@ -160,6 +164,14 @@ class FitOptions:
         alone, the paper's). Per-texel NNLS coefficients quilt (texel-to-texel variation 24 % against
         the ground truth's 0.7 % on the test capture) and relight held-out lights worse (25 % against
         15 % pooled at 1.5 texels): ``docs/experiments.md``, "Fitted maps without quilting".
+    albedo_pool_samples : the baked albedo and coefficient maps (the latter after their pool above)
+        are pooled by a normalised convolution over 1.5 texels weighted by each texel's confidence
+        ``c = min(1, n / albedo_pool_samples)``, ``n`` the samples its stable-minimum estimate used; a
+        texel keeps ``c`` of its own value (:func:`faceskin.fit.bake.pool_map` with ``confidence``;
+        0: off, the paper's). Texels seen by
+        few cameras at grazing angles (the rims of the lips, eyelids, nostrils and ears) hold the
+        fit's largest albedo errors and half its texel-to-texel steps (issue 17's quilting):
+        ``docs/experiments.md``, "Quilting: where the steps are".
     """
 
     size: int = 1024
@@ -189,6 +201,7 @@ class FitOptions:
     extra_subsurface: tuple = ()
     surface_fresnel: bool = True
     coeff_pool_sigma: float = 1.5
+    albedo_pool_samples: int = ALBEDO_POOL_SAMPLES
 
 
 @dataclass
@@ -358,6 +371,9 @@ def _check_options(opts: FitOptions) -> None:
         raise InputError(f"full_basis must be one of {FULL_BASIS}, got {opts.full_basis!r}")
     if isinstance(opts.nmf_points, bool) or int(opts.nmf_points) < 1:
         raise InputError(f"nmf_points must be a positive integer, got {opts.nmf_points!r}")
+    if isinstance(opts.albedo_pool_samples, bool) or int(opts.albedo_pool_samples) != opts.albedo_pool_samples \
+            or opts.albedo_pool_samples < 0:
+        raise InputError(f"albedo_pool_samples must be an integer >= 0, got {opts.albedo_pool_samples!r}")
 
 
 @contextmanager
@@ -565,6 +581,13 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
             covered = baked.coverage != COVERAGE_EMPTY
             for name in [nm for nm in maps if nm.startswith("coeffs_")]:
                 maps[name] = pool_map(maps[name], covered, opts.coeff_pool_sigma).astype(np.float32)
+        if opts.albedo_pool_samples > 0 and store.surfel_set.texels is not None:
+            covered = baked.coverage != COVERAGE_EMPTY
+            tx = store.surfel_set.texels
+            conf = np.zeros((opts.size, opts.size))
+            conf[tx[good, 0], tx[good, 1]] = np.minimum(stable_albedo.n_used[good] / opts.albedo_pool_samples, 1.0)
+            for name in [nm for nm in maps if nm.startswith(("albedo", "coeffs_"))]:
+                maps[name] = pool_map(maps[name], covered, 1.5, confidence=conf).astype(np.float32)
         maps.update(bake_normals(store, normal_layers, good, size=opts.size, fill=opts.normal_fill))
 
     def albedo_map(name: str, weighting: str, subsurface: str) -> np.ndarray:

@@ -52,7 +52,7 @@ from faceskin.model.checks import as_real
 from faceskin.model.fresnel import ETA_SKIN, fresnel_transmittance
 from faceskin.model.tables import read_table
 
-__all__ = ["ANGULAR_TABLE", "AngularTable", "exit_shape", "incidence_gain", "load_table", "mean_incidence_gain",
+__all__ = ["ANGULAR_TABLE", "AngularTable", "IncidenceGain", "exit_shape", "incidence_gain", "load_table", "mean_incidence_gain",
            "sample_factors"]
 
 ANGULAR_TABLE = Path(__file__).with_name("data") / "transport_angular_eta1.3.npz"
@@ -158,6 +158,50 @@ def incidence_gain(alpha_prime, cos_i, eta=ETA_SKIN) -> np.ndarray:
         return (1.0 - u) * t.gain[r, j] + u * t.gain[r, j + 1]
 
     return (1.0 - f) * row(r0) + f * row(r1)
+
+
+class IncidenceGain:
+    """:func:`incidence_gain` of fixed albedos at many incidences: the albedo interpolation found once.
+
+    ``alpha_prime`` (N, 3) (or any shape ``S``); calling the object with ``cos_i`` of shape ``S[:-1]``
+    (one cosine per point, broadcast over its channels) gives ``a`` of shape ``S``, equal to
+    ``incidence_gain(alpha_prime, cos_i[..., None])`` (a renderer's loop over light samples: the
+    albedo's table search is light independent).
+    """
+
+    def __init__(self, alpha_prime, eta=ETA_SKIN):
+        ap = dipole.check_alpha_prime(alpha_prime)
+        if ap.ndim < 1:
+            raise InputError("IncidenceGain needs albedos with a channel axis, e.g. (N, 3)")
+        self.table = _table(eta)
+        r0, r1, f = _albedo_weights(self.table, ap)
+        self.shape = ap.shape
+        self._r0 = np.ascontiguousarray(r0.reshape(-1, ap.shape[-1]), dtype=np.int64)
+        self._r1 = np.ascontiguousarray(r1.reshape(-1, ap.shape[-1]), dtype=np.int64)
+        self._f = np.ascontiguousarray(f.reshape(-1, ap.shape[-1]), dtype=np.float64)
+
+    def __call__(self, cos_i) -> np.ndarray:
+        mu = np.ascontiguousarray(np.broadcast_to(as_real(cos_i, "cos_i"), self.shape[:-1]), dtype=np.float64)
+        out = np.empty(self._f.shape)
+        _gain_kernel(self._r0, self._r1, self._f, mu.reshape(-1), np.ascontiguousarray(self.table.gain),
+                     np.ascontiguousarray(self.table.cos_i), out)
+        return out.reshape(self.shape)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gain_kernel(r0, r1, f, mu, gain, cos_nodes, out):  # pragma: no cover - numba kernel
+    """``out[q, k]``: the gain's rows ``r0``, ``r1`` mixed by ``f``, each linear in ``mu[q]`` (clamped)."""
+    m = cos_nodes.shape[0]
+    for q in range(mu.shape[0]):
+        x = min(max(mu[q], cos_nodes[0]), 1.0)
+        t = 0
+        while t < m - 2 and cos_nodes[t + 1] < x:
+            t += 1
+        u = (x - cos_nodes[t]) / (cos_nodes[t + 1] - cos_nodes[t])
+        for k in range(f.shape[1]):
+            a0 = (1.0 - u) * gain[r0[q, k], t] + u * gain[r0[q, k], t + 1]
+            a1 = (1.0 - u) * gain[r1[q, k], t] + u * gain[r1[q, k], t + 1]
+            out[q, k] = (1.0 - f[q, k]) * a0 + f[q, k] * a1
 
 
 def exit_shape(alpha_prime, cos_o, eta=ETA_SKIN) -> np.ndarray:

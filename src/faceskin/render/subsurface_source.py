@@ -199,11 +199,12 @@ class SubsurfaceSource:
     def _transmitted_at(self, points, normals, gnormals, emitters, alpha=None) -> np.ndarray:
         """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, ``alpha'`` (angular)."""
         e_t = np.zeros((points.shape[0], 3))
+        gain = None if alpha is None else angular.IncidenceGain(alpha, self.eta)  # light independent: once
         for sample in self._samples(emitters):
             _, dist, cos_i = self._light_terms(points, normals, gnormals, sample)
             t = fresnel_transmittance(cos_i, self.eta)[:, None]
-            if alpha is not None:
-                t = t * angular.incidence_gain(alpha, cos_i[:, None], self.eta)
+            if gain is not None:
+                t = t * gain(cos_i)
             e_t += t * self._irradiance(sample, dist, cos_i)
         if self.weighting_scale != 1.0:
             e_t *= self.weighting_scale

@@ -138,7 +138,7 @@ def lobe_weights(
         k = np.minimum(i0 + k_off, len(micro) - 1).reshape(-1)
         amp = (w * f / f0_k[np.minimum(i0 + k_off, len(micro) - 1)]).reshape(-1)
         c = np.cbrt(amp) * frac.reshape(-1) if cube else amp * frac.reshape(-1)
-        np.add.at(flat, (idx, cols[k]), c)
+        flat[idx, cols[k]] += c  # one column a row per pass: no repeated (row, column) pair
     for amount, what in ((sh, "sheen"), (res, "residual")):
         if not np.any(amount > 0):
             continue

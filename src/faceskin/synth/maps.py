@@ -463,11 +463,19 @@ def _wrinkles(p: np.ndarray, lm: FaceLandmarks, app: AppearanceParams, *, texel_
 
 def _bump_normals(mesh: TriMesh, surf, rows: np.ndarray, cols: np.ndarray, height: np.ndarray,
                   size: int) -> np.ndarray:
-    """Normals of ``P + h N`` (Blinn 1978): ``n' ~ (T_u + h_u N) x (T_v + h_v N)``.
+    """Normals of ``P + h N`` (Blinn 1978), around the mesh's *interpolated* normal ``N``.
 
-    ``T_u = dP/du``, ``T_v = dP/dv`` (mm per texel) are the constant
+    ``P'_u x P'_v = P_u x P_v + h_u (N x P_v) + h_v (P_u x N)`` to first order
+    in ``h``; Blinn's bump mapping replaces the first term, the flat
+    triangle's normal, by the smooth normal of the same length,
+    ``|P_u x P_v| N``, so that ``h = 0`` gives back the interpolated normal and
+    the triangles do not show (the cross product of the perturbed tangents
+    alone is a flat-shaded normal per triangle: facets of the mesh's size in
+    every map and render). ``P_u``, ``P_v`` (mm per texel) are the constant
     Jacobian columns of each triangle's uv-to-surface map, ``h_u``, ``h_v``
-    central differences of the (hole-filled) height image (mm per texel).
+    central differences of the (hole-filled) height image (mm per texel); a
+    triangle whose uv map is mirrored (``(P_u x P_v) . N < 0``) has its
+    perturbation's sign turned so that it stays on ``N``'s side.
     """
     jac, ok = uv_jacobians(mesh, size)  # (F, 3, 2): mm per texel along u, v
     tu = jac[surf.face, :, 0]
@@ -476,11 +484,10 @@ def _bump_normals(mesh: TriMesh, surf, rows: np.ndarray, cols: np.ndarray, heigh
     h_u = 0.5 * (hp[rows + 1, cols + 2] - hp[rows + 1, cols])
     h_v = 0.5 * (hp[rows + 2, cols + 1] - hp[rows, cols + 1])
     n = surf.normal
-    a = tu + h_u[:, None] * n
-    b = tv + h_v[:, None] * n
-    out = np.cross(a, b)
-    flip = np.einsum("ij,ij->i", out, n) < 0
-    out[flip] *= -1.0
+    flat = np.cross(tu, tv)
+    side = np.where(np.einsum("ij,ij->i", flat, n) < 0, -1.0, 1.0)[:, None]
+    out = np.linalg.norm(flat, axis=1, keepdims=True) * n \
+        + side * (h_u[:, None] * np.cross(n, tv) + h_v[:, None] * np.cross(tu, n))
     length = np.linalg.norm(out, axis=1, keepdims=True)
     bad = ~(length[:, 0] > 0) | ~ok[surf.face]
     out = out / np.where(length > 0, length, 1.0)
