@@ -28,10 +28,12 @@ def test_texel_grid_finds_a_texel_locked_pattern_and_only_that():
     img, uv, mask = _image(0.01)
     g = texel_grid(img, uv, mask, SIZE)
     assert g["texel_px"] == pytest.approx(PX, rel=0.01)
-    assert g["ratio"] > 5 and 0.002 < g["amplitude"] < 0.01, g
+    # a 1 % lookup pattern (visible): measured amplitude 0.0036 over a control of 0.00007, ratio 3.57 (the
+    # control below GRID_FLOOR, 0.1 %, divides as the floor)
+    assert g["ratio"] > 2.5 and 0.002 < g["amplitude"] < 0.01, g
     img, uv, mask = _image(0.0)
     g0 = texel_grid(img, uv, mask, SIZE)
-    assert g0["ratio"] < 2 and g0["amplitude"] < 0.001, g0
+    assert g0["ratio"] < 0.5 and g0["amplitude"] < 0.001, g0  # measured 0.0 / 0.0
 
 
 def test_texel_grid_refuses_too_few_pixels():

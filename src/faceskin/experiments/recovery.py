@@ -265,6 +265,13 @@ def recovery_rows(rec: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+GRID_FLOOR = 1e-3
+"""The smallest control amplitude :func:`texel_grid` divides by: a modulation of 0.1 % of the luminance, a
+fifth of the smallest contrast the eye sees (Weber fraction ~0.5-1 %). Where the image's texture is at
+its noise floor both amplitudes fall to ~0 after the floor is subtracted, and their ratio would be the
+ratio of two noise estimates (the head scan's smooth fitted maps: 0.0006 over 0.0000, "inf")."""
+
+
 def texel_grid(radiance: np.ndarray, uv: np.ndarray, mask: np.ndarray, size: int, *, bins: int = 4,
                control: float = 1.37) -> dict:
     """How strongly a render shows the texel grid of ``size`` x ``size`` maps (issue 17, "filtered maps").
@@ -289,7 +296,8 @@ def texel_grid(radiance: np.ndarray, uv: np.ndarray, mask: np.ndarray, size: int
     Returns
     -------
     dict with ``amplitude`` (RMS over the bins of the per-phase mean of ``h``, relative), ``control``
-    (the same at the control grid) and ``ratio = amplitude / control`` (~1: no texel grid).
+    (the same at the control grid) and ``ratio = amplitude / max(control, GRID_FLOOR)`` (~1 or less: no
+    texel grid).
     """
     from scipy import ndimage
 
@@ -320,7 +328,7 @@ def texel_grid(radiance: np.ndarray, uv: np.ndarray, mask: np.ndarray, size: int
         return float(np.sqrt(max(np.mean(mean ** 2) - floor, 0.0)))
 
     a, c = amp(float(size)), amp(float(size) * control)
-    return {"amplitude": a, "control": c, "ratio": a / c if c > 0 else float("inf"), "texel_px": texel_px}
+    return {"amplitude": a, "control": c, "ratio": a / max(c, GRID_FLOOR), "texel_px": texel_px}
 
 
 def render_texel_grid(model, camera, lights, *, options: RenderOptions | None = None) -> dict:
