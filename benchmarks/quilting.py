@@ -15,7 +15,7 @@ were seen by the same number of cameras: a jump where the camera set changes is 
 
 Usage::
 
-    python benchmarks/quilting.py [--work DIR] [--model paper|pbd|transport]
+    python benchmarks/quilting.py [--work DIR] [--model paper|pbd|transport] [--subject ict|head]
                                   [--lights 150 --cameras 16 --image-size 256 --size 256]
 """
 
@@ -36,6 +36,9 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=16)
     ap.add_argument("--image-size", type=int, default=256)
     ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--subject", default="ict", choices=("ict", "head"),
+                    help="the demo's synthetic subject, or its head-scan subject (Lee Perry-Smith; use "
+                         "--image-size 128 --size 128 for the demo's head capture)")
     ap.add_argument("--model", default="paper", choices=("paper", "pbd", "transport"),
                     help="the fit's model: the paper's (dipole, its weighting, Fr fs), or faceskin's "
                          "(photon beam diffusion / the transport table, angular weighting, fs)")
@@ -53,10 +56,21 @@ def main() -> None:
 
     work = Path(args.work)
     subj_dir = work / "subject"
-    if not (subj_dir / "model.json").is_file():  # the demo's subject
+    if not (subj_dir / "model.json").is_file() and args.subject == "ict":  # the demo's subject
         write_model(subj_dir, make_subject(Traits(age=31, gender="male", skin_type="caucasian", condition="normal"),
                                            seed=0, size=args.size, shape="ict", subsurface="transport",
                                            surface="oil"))
+    elif not (subj_dir / "model.json").is_file():  # the demo's head-scan subject (its "head scan" stage)
+        from faceskin.experiments.demo import HEAD_DIR, HEAD_SCALE_MM
+        from faceskin.io.mesh import read_mesh
+        from faceskin.synth.subject import read_color_map
+
+        write_model(subj_dir, make_subject(Traits(age=45, gender="male", skin_type="asian", condition="normal"),
+                                           seed=1, size=args.size,
+                                           mesh=read_mesh(HEAD_DIR / "LeePerrySmith_converted.obj",
+                                                          scale=HEAD_SCALE_MM),
+                                           color_map=read_color_map(HEAD_DIR / "Map-COL.jpg"),
+                                           subsurface="transport", surface="oil"))
     subject = read_model(subj_dir)
     rig = make_dome(args.lights, args.cameras, args.image_size)
     basis = cached_default_basis()
@@ -64,7 +78,8 @@ def main() -> None:
     for seed in (0, 1):
         cap_dir = work / f"capture{seed}"
         if not (cap_dir / "rig.json").is_file():
-            virtual_capture(subject, rig, cap_dir, sites=sensor_sites(subject), seed=seed, half=True)
+            virtual_capture(subject, rig, cap_dir, sites=sensor_sites(subject), seed=seed + (args.subject == "head"),
+                            half=True)
         cap = read_capture(cap_dir)
         hold = holdout_split(cap.rig)
         train = subset_capture(cap, cameras=hold.train_cameras, lights=hold.train_lights)

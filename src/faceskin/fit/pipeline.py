@@ -163,7 +163,10 @@ class FitOptions:
         normalised Gaussian of this many texels (:func:`faceskin.fit.bake.pool_map`; 0: per texel
         alone, the paper's). Per-texel NNLS coefficients quilt (texel-to-texel variation 24 % against
         the ground truth's 0.7 % on the test capture) and relight held-out lights worse (25 % against
-        15 % pooled at 1.5 texels): ``docs/experiments.md``, "Fitted maps without quilting".
+        15 % pooled at 1.5 texels): ``docs/experiments.md``, "Fitted maps without quilting". 2.5
+        texels: the coefficient maps within the truth's variation plus the imager noise's on the
+        demo's subject and its head scan, which 1.5 missed, relighting as well or better
+        ("Quilting: where the steps are").
     albedo_pool_samples : the baked albedo and coefficient maps (the latter after their pool above)
         are pooled by a normalised convolution over 1.5 texels weighted by each texel's confidence
         ``c = min(1, n / albedo_pool_samples)``, ``n`` the samples its stable-minimum estimate used; a
@@ -200,7 +203,7 @@ class FitOptions:
     weighting: str = "paper"
     extra_subsurface: tuple = ()
     surface_fresnel: bool = True
-    coeff_pool_sigma: float = 1.5
+    coeff_pool_sigma: float = 2.5
     albedo_pool_samples: int = ALBEDO_POOL_SAMPLES
 
 
