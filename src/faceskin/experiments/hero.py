@@ -62,8 +62,8 @@ class HeroConfig:
 
     @classmethod
     def quick(cls) -> HeroConfig:
-        return cls(map_size=256, render_size=256, irradiance_size=256, env_samples=16, disk_samples=2, spp=1, adaptive_spp=4,
-                   viewer_map_size=128, viewer_size=256)
+        return cls(map_size=256, render_size=256, irradiance_size=256, env_samples=16, disk_samples=2, spp=1,
+                   adaptive_spp=4, viewer_map_size=128, viewer_size=256)
 
 
 def hero_camera(model, size: int):
@@ -192,12 +192,20 @@ def hero_pictures(out: Path, head_dir: Path, *, head_scale_mm: float, basis=None
                          seed=cfg.seed, size=cfg.viewer_map_size, mesh=head.mesh, basis=basis,
                          color_map=read_color_map(head_dir / "Map-COL.jpg"), subsurface=world, surface=world_surface)
     vcam = hero_camera(small, cfg.viewer_size)
-    frame = threejs_frame(small, vcam, studio_lights())
+    viewer_note = None
+    try:
+        frame = threejs_frame(small, vcam, studio_lights())
+    except Exception as exc:  # the browser is an optional witness: its failure must not end the demo
+        from playwright.sync_api import Error as PlaywrightError
+
+        if not isinstance(exc, PlaywrightError):
+            raise
+        frame, viewer_note = None, f"the three.js frame failed in Chromium: {str(exc).splitlines()[0]}"
     if frame is not None:
         paths["threejs"] = out / "hero_threejs.png"
         write_png(paths["threejs"], frame, exposure=ex)
         times["three.js frame"] = time.perf_counter() - t
-    return {"paths": paths, "seconds": times, "triangles": head.mesh.n_faces}
+    return {"paths": paths, "seconds": times, "triangles": head.mesh.n_faces, "viewer_note": viewer_note}
 
 
 def hero_html(hero: dict, out: Path, cfg: HeroConfig) -> str:
@@ -216,11 +224,12 @@ def hero_html(hero: dict, out: Path, cfg: HeroConfig) -> str:
     viewer = (fig("threejs", f"the same head in faceskin's web viewer (three.js, real time; {cfg.viewer_map_size}"
                              f"^2 maps, software WebGL), the same camera and lights", 340)
               if "threejs" in hero["paths"] else
-              "<p>(No three.js frame: Debian's <code>chromium</code> or the viewer's page "
-              "(<code>make viewer</code>) is missing.)</p>")
+              f"<p>(No three.js frame: {html.escape(hero.get('viewer_note') or '')}"
+              f"{'' if hero.get('viewer_note') else 'Debian&#39;s <code>chromium</code> or the viewer&#39;s page (<code>make viewer</code>) is missing'}.)</p>")
     return (f"<p>The Lee Perry-Smith head scan ({hero['triangles']} triangles) with a synthetic subject's "
             f"{cfg.map_size}<sup>2</sup> maps (pores, fine wrinkles, the oil layer, transport subsurface), "
-            f"rendered by texture-space diffusion at {cfg.render_size}<sup>2</sup>, {cfg.spp} samples a pixel and "
+            f"rendered by texture-space diffusion at {cfg.render_size}<sup>2</sup>, {cfg.spp} "
+            f"sample{'s' if cfg.spp != 1 else ''} a pixel and "
             f"{cfg.adaptive_spp} at edges: a portrait key, fill and rim light (soft disk lights), and the "
             f"'{html.escape(cfg.environment)}' HDR environment (CC0, Poly Haven; {cfg.env_samples} median-cut "
             f"directions). {html.escape(secs)}.</p>"
