@@ -4,9 +4,10 @@ Two tables, one run:
 
 1. The angular weighting's incidence gain over the light samples of a render: the renderer's loop called
    ``faceskin.model.angular.incidence_gain(alpha, cos_i)`` once per light sample (the albedo's table
-   search redone every time, in numpy); it now finds the albedo's interpolation once
-   (``angular.IncidenceGain``) and evaluates each light's cosines in a numba kernel. Both on the same
-   points and cosines, same run; the two agree to float precision.
+   search redone every time); it now finds the albedo's interpolation once (``angular.IncidenceGain``)
+   and evaluates each light's cosines in its numba kernel. Both on the same points and cosines, same run.
+   ``incidence_gain`` itself now runs the same kernel (one copy of the interpolation), so the first row
+   measures the per-light albedo search, no longer the numpy interpolation the renderer had.
 2. ``faceskin.experiments.hero.hero_pictures`` with the demo's ``HeroConfig`` (``--quick``: the demo's
    quick mode): seconds per stage (subject, studio render, environment render, the frontal key-light
    render, the three.js frame).
@@ -48,7 +49,7 @@ def main() -> None:
     new = sum(gain(c) for c in cosines)
     t_new = time.perf_counter() - t
     print(f"| incidence gain, {args.points} points x {args.lights} light samples | s |\n| --- | ---: |")
-    print(f"| `incidence_gain` per light (numpy) | {t_old:.2f} |")
+    print(f"| `incidence_gain` per light (the albedo's search each time) | {t_old:.2f} |")
     print(f"| `IncidenceGain` (albedo once, numba per light) | {t_new:.2f} |")
     print(f"| ratio | {t_old / t_new:.1f}x |  (max |difference| {np.abs(new - ref).max():.1e})\n")
 

@@ -148,16 +148,7 @@ def incidence_gain(alpha_prime, cos_i, eta=ETA_SKIN) -> np.ndarray:
     ap = dipole.check_alpha_prime(alpha_prime)
     mu = as_real(cos_i, "cos_i")
     ap, mu = np.broadcast_arrays(ap, mu)
-    t = _table(eta)
-    r0, r1, f = _albedo_weights(t, ap)
-    m = np.clip(mu, t.cos_i[0], 1.0)
-    j = np.clip(np.searchsorted(t.cos_i, m) - 1, 0, t.cos_i.size - 2)
-    u = (m - t.cos_i[j]) / (t.cos_i[j + 1] - t.cos_i[j])
-
-    def row(r):
-        return (1.0 - u) * t.gain[r, j] + u * t.gain[r, j + 1]
-
-    return (1.0 - f) * row(r0) + f * row(r1)
+    return IncidenceGain(ap[..., None], eta)(mu)[..., 0]  # one channel: the kernel's interpolation, once
 
 
 class IncidenceGain:

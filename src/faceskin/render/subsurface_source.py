@@ -122,12 +122,18 @@ class SubsurfaceSource:
         """``alpha'`` of diffuse reflectance ``rd`` under the rendered subsurface model (clipped to its range)."""
         return self._subsurface_model.reduced_albedo_clipped(rd, self.eta)
 
-    def _surfel_alpha(self) -> np.ndarray:
-        """``alpha'`` (N, 3) at the texture surfels (the ``"angular"`` weighting's incidence gain)."""
-        irr = self.irradiance_points()
-        if "alpha" not in irr:
-            irr["alpha"] = self.reduced_albedo(sample_bilinear(self.model.albedo, irr["surfels"].uv))
-        return irr["alpha"]
+    def _kept_gain(self, store: dict, key, uv=None, alpha=None) -> angular.IncidenceGain:
+        """The ``"angular"`` weighting's incidence gain at some points, kept in ``store[key]``.
+
+        Light independent (its albedo's table search is the costly part), so it is made once per set of
+        points -- the irradiance texels, their sub-texel samples, a view's samples -- and reused by every
+        light and every render of this renderer (the dome renders each of its lights on its own).
+        ``alpha'`` from the albedo map at ``uv``, or given.
+        """
+        if key not in store:
+            a = self.reduced_albedo(sample_bilinear(self.model.albedo, uv)) if alpha is None else alpha
+            store[key] = angular.IncidenceGain(a, self.eta)
+        return store[key]
 
     def _light_terms(self, points, normals, gnormals, sample):
         """One light sample: unit ``wi`` (N, 3), distance (N,), ``cos_i`` (N,, 0 where unlit or shadowed)."""
@@ -183,23 +189,22 @@ class SubsurfaceSource:
         sub = irr.get("sub")
         if sub is None:
             return self._transmitted_at(s.position, irr["normal"], s.normal, emitters,
-                                        self._surfel_alpha() if angular_on else None)
-        if angular_on and "alpha" not in sub:  # light independent: found once
-            sub["alpha"] = self.reduced_albedo(sample_bilinear(self.model.albedo, sub["uv"]))
-        alpha = sub["alpha"] if angular_on else None
-        e_sub = self._transmitted_at(sub["position"], sub["normal"], sub["gnormal"], emitters, alpha)
+                                        self._kept_gain(irr, "gain", s.uv) if angular_on else None)
+        gain = self._kept_gain(sub, "gain", sub["uv"]) if angular_on else None
+        e_sub = self._transmitted_at(sub["position"], sub["normal"], sub["gnormal"], emitters, gain)
         e_t = np.stack([np.bincount(sub["parent"], weights=sub["weight"] * e_sub[:, c], minlength=len(s))
                         for c in range(3)], axis=1)
         alone = sub["alone"]
         if alone.size:
+            gain = self._kept_gain(sub, "gain_alone", s.uv[alone]) if angular_on else None
             e_t[alone] = self._transmitted_at(s.position[alone], irr["normal"][alone], s.normal[alone], emitters,
-                                              self._surfel_alpha()[alone] if angular_on else None)
+                                              gain)
         return e_t
 
-    def _transmitted_at(self, points, normals, gnormals, emitters, alpha=None) -> np.ndarray:
-        """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, ``alpha'`` (angular)."""
+    def _transmitted_at(self, points, normals, gnormals, emitters, gain=None) -> np.ndarray:
+        """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, and (angular) the
+        points' :class:`~faceskin.model.angular.IncidenceGain`."""
         e_t = np.zeros((points.shape[0], 3))
-        gain = None if alpha is None else angular.IncidenceGain(alpha, self.eta)  # light independent: once
         for sample in self._samples(emitters):
             _, dist, cos_i = self._light_terms(points, normals, gnormals, sample)
             t = fresnel_transmittance(cos_i, self.eta)[:, None]
@@ -263,8 +268,9 @@ class SubsurfaceSource:
             return np.zeros((view.n, 3))
         if irradiance is not None:  # E_t / pi at the samples, from _direct's shadow rays
             return sample_bilinear(sharp, view.uv) * irradiance
-        alpha = self.view_alpha(view) if self.weighting == "angular" else None
-        e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, alpha)
+        gain = (self._kept_gain(view.extra, ("gain", self.profile, self.eta), alpha=self.view_alpha(view))
+                if self.weighting == "angular" else None)
+        e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, gain)
         return sample_bilinear(sharp, view.uv) * (e_t / np.pi)
 
     def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
