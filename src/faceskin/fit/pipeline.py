@@ -71,11 +71,13 @@ from faceskin.model.brdf import BRDFBasis, disk_filter
 from faceskin.model.fresnel import ETA_SKIN
 from faceskin.model.skin import SkinModel
 
-__all__ = ["ALBEDO_POOL_SAMPLES", "FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult", "bake_normals", "fit_capture", "lumitexels_of",
-           "subset_capture"]
+__all__ = ["CONFIDENCE_POOL_SAMPLES", "CONFIDENCE_POOL_SIGMA", "FULL_BASIS", "NORMAL_FILLS", "FitOptions", "FitResult",
+           "bake_normals", "fit_capture", "lumitexels_of", "subset_capture"]
 
-ALBEDO_POOL_SAMPLES = 400
-"""Default :attr:`FitOptions.albedo_pool_samples`: measured on the demo's capture (``docs/experiments.md``)."""
+CONFIDENCE_POOL_SAMPLES = 400
+"""Default :attr:`FitOptions.confidence_pool_samples`: measured on the demo's capture (``docs/experiments.md``)."""
+CONFIDENCE_POOL_SIGMA = 1.5
+"""Texels, the Gaussian of the confidence-weighted pool of the albedo and coefficient maps."""
 
 
 NORMAL_FILLS = ("scan", "interpolate")
@@ -167,9 +169,9 @@ class FitOptions:
         texels: the coefficient maps within the truth's variation plus the imager noise's on the
         demo's subject and its head scan, which 1.5 missed, relighting as well or better
         ("Quilting: where the steps are").
-    albedo_pool_samples : the baked albedo and coefficient maps (the latter after their pool above)
-        are pooled by a normalised convolution over 1.5 texels weighted by each texel's confidence
-        ``c = min(1, n / albedo_pool_samples)``, ``n`` the samples its stable-minimum estimate used; a
+    confidence_pool_samples : the baked albedo and coefficient maps (the latter after their pool above)
+        are pooled by a normalised convolution over :data:`CONFIDENCE_POOL_SIGMA` texels weighted by each texel's confidence
+        ``c = min(1, n / confidence_pool_samples)``, ``n`` the samples its stable-minimum estimate used; a
         texel keeps ``c`` of its own value (:func:`faceskin.fit.bake.pool_map` with ``confidence``;
         0: off, the paper's). Texels seen by
         few cameras at grazing angles (the rims of the lips, eyelids, nostrils and ears) hold the
@@ -204,7 +206,7 @@ class FitOptions:
     extra_subsurface: tuple = ()
     surface_fresnel: bool = True
     coeff_pool_sigma: float = 2.5
-    albedo_pool_samples: int = ALBEDO_POOL_SAMPLES
+    confidence_pool_samples: int = CONFIDENCE_POOL_SAMPLES
 
 
 @dataclass
@@ -374,9 +376,9 @@ def _check_options(opts: FitOptions) -> None:
         raise InputError(f"full_basis must be one of {FULL_BASIS}, got {opts.full_basis!r}")
     if isinstance(opts.nmf_points, bool) or int(opts.nmf_points) < 1:
         raise InputError(f"nmf_points must be a positive integer, got {opts.nmf_points!r}")
-    if isinstance(opts.albedo_pool_samples, bool) or int(opts.albedo_pool_samples) != opts.albedo_pool_samples \
-            or opts.albedo_pool_samples < 0:
-        raise InputError(f"albedo_pool_samples must be an integer >= 0, got {opts.albedo_pool_samples!r}")
+    if isinstance(opts.confidence_pool_samples, bool) or int(opts.confidence_pool_samples) != opts.confidence_pool_samples \
+            or opts.confidence_pool_samples < 0:
+        raise InputError(f"confidence_pool_samples must be an integer >= 0, got {opts.confidence_pool_samples!r}")
 
 
 @contextmanager
@@ -580,17 +582,17 @@ def _fit_store(capture, store, basis, opts, eta, scheduler, progress, log) -> Fi
             normal_layers["normal_stable"] = stable_albedo.normal
         baked = bake_maps(store, layers, size=opts.size, good=good)
         maps = baked.maps
+        covered = baked.coverage != COVERAGE_EMPTY
         if opts.coeff_pool_sigma > 0:  # the spatial prior of the surface coefficients (pool_map)
-            covered = baked.coverage != COVERAGE_EMPTY
             for name in [nm for nm in maps if nm.startswith("coeffs_")]:
                 maps[name] = pool_map(maps[name], covered, opts.coeff_pool_sigma).astype(np.float32)
-        if opts.albedo_pool_samples > 0 and store.surfel_set.texels is not None:
-            covered = baked.coverage != COVERAGE_EMPTY
+        if opts.confidence_pool_samples > 0 and store.surfel_set.texels is not None:
             tx = store.surfel_set.texels
             conf = np.zeros((opts.size, opts.size))
-            conf[tx[good, 0], tx[good, 1]] = np.minimum(stable_albedo.n_used[good] / opts.albedo_pool_samples, 1.0)
+            conf[tx[good, 0], tx[good, 1]] = np.minimum(stable_albedo.n_used[good] / opts.confidence_pool_samples,
+                                                        1.0)
             for name in [nm for nm in maps if nm.startswith(("albedo", "coeffs_"))]:
-                maps[name] = pool_map(maps[name], covered, 1.5, confidence=conf).astype(np.float32)
+                maps[name] = pool_map(maps[name], covered, CONFIDENCE_POOL_SIGMA, confidence=conf).astype(np.float32)
         maps.update(bake_normals(store, normal_layers, good, size=opts.size, fill=opts.normal_fill))
 
     def albedo_map(name: str, weighting: str, subsurface: str) -> np.ndarray:
