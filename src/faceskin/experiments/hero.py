@@ -68,21 +68,11 @@ class HeroConfig:
 
 def hero_camera(model, size: int):
     """A three-quarter portrait view: 700 mm away, 25 deg to the subject's left, a little above, 210 mm tall."""
-    from faceskin.render.cameras import default_camera
+    from faceskin.render.cameras import default_camera, face_target
 
-    v = model.mesh.vertices
-    tip = v[np.argmax(v[:, 2])]
-    target = tip - np.array([0.0, 0.0, 60.0])
     az, el = np.radians(25.0), np.radians(6.0)
-    eye = target + 700.0 * np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
+    eye = face_target(model) + 700.0 * np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
     return default_camera(model, size, eye=eye, face_mm=210.0)
-
-
-def hero_camera_front(model, size: int):
-    """The demo's frontal view of a head (:func:`faceskin.render.cameras.default_camera`)."""
-    from faceskin.render.cameras import default_camera
-
-    return default_camera(model, size)
 
 
 def threejs_frame(model, camera, lights, *, timeout_s: float = 300.0) -> np.ndarray | None:
@@ -146,6 +136,7 @@ def hero_pictures(out: Path, head_dir: Path, *, head_scale_mm: float, basis=None
 
     from faceskin.io.mesh import read_mesh
     from faceskin.io.png import write_png
+    from faceskin.render.cameras import default_camera
     from faceskin.render.renderer import Renderer, RenderOptions
     from faceskin.render.studio import read_environment, studio_lights
     from faceskin.synth.subject import make_subject, read_color_map
@@ -158,9 +149,14 @@ def hero_pictures(out: Path, head_dir: Path, *, head_scale_mm: float, basis=None
     out = Path(out)
     times = {}
     t = time.perf_counter()
-    head = make_subject(Traits(age=cfg.age, gender="male", skin_type="caucasian", condition="normal"),
-                        seed=cfg.seed, size=cfg.map_size, mesh=read_mesh(obj, scale=head_scale_mm), basis=basis,
-                        color_map=read_color_map(head_dir / "Map-COL.jpg"), subsurface=world, surface=world_surface)
+    traits = Traits(age=cfg.age, gender="male", skin_type="caucasian", condition="normal")
+    color_map = read_color_map(head_dir / "Map-COL.jpg")
+
+    def subject(size, mesh):  # the same person at two map sizes (features do not depend on the size)
+        return make_subject(traits, seed=cfg.seed, size=size, mesh=mesh, basis=basis, color_map=color_map,
+                            subsurface=world, surface=world_surface)
+
+    head = subject(cfg.map_size, read_mesh(obj, scale=head_scale_mm))
     times["subject"] = time.perf_counter() - t
     cam = hero_camera(head, cfg.render_size)
     opts = RenderOptions(subsurface="texture", irradiance_size=cfg.irradiance_size, spp=cfg.spp,
@@ -183,14 +179,12 @@ def hero_pictures(out: Path, head_dir: Path, *, head_scale_mm: float, basis=None
     write_png(paths["environment"], eres.radiance, exposure=_exposure(eres.radiance, eres.coverage))
     if key_light is not None:  # the head under the demo's single key light (the render the issue looked at)
         t = time.perf_counter()
-        kres = ren.render(hero_camera_front(head, cfg.render_size), [key_light])
+        kres = ren.render(default_camera(head, cfg.render_size), [key_light])
         times["key light"] = time.perf_counter() - t
         paths["key"] = out / "head_render.png"
         write_png(paths["key"], kres.radiance, exposure=2.0)
     t = time.perf_counter()
-    small = make_subject(Traits(age=cfg.age, gender="male", skin_type="caucasian", condition="normal"),
-                         seed=cfg.seed, size=cfg.viewer_map_size, mesh=head.mesh, basis=basis,
-                         color_map=read_color_map(head_dir / "Map-COL.jpg"), subsurface=world, surface=world_surface)
+    small = subject(cfg.viewer_map_size, head.mesh)
     vcam = hero_camera(small, cfg.viewer_size)
     viewer_note = None
     try:

@@ -13,7 +13,7 @@ from faceskin.errors import InputError
 from faceskin.model.calibration import Camera, Light
 from faceskin.rig.dome import look_at
 
-__all__ = ["default_camera", "light_from_text", "require_outside", "vector_from_text"]
+__all__ = ["default_camera", "face_target", "light_from_text", "require_outside", "vector_from_text"]
 
 
 def vector_from_text(text: str, what: str, n: int = 3) -> np.ndarray:
@@ -79,15 +79,19 @@ def require_outside(mesh, point, what: str) -> None:
                          f"it is inside or behind the head): the image would be black")
 
 
+def face_target(model) -> np.ndarray:
+    """The point :func:`default_camera` looks at: 60 mm behind the frontmost vertex (the nose tip of a face towards +z)."""
+    v = model.mesh.vertices
+    return v[np.argmax(v[:, 2])] - np.array([0.0, 0.0, 60.0])
+
+
 def default_camera(model, size: int, *, eye=None, face_mm: float = 260.0) -> Camera:
     """A camera 700 mm in front of the face (or at ``eye``) framing a ``face_mm`` tall region.
 
     It looks at a point 60 mm behind the frontmost vertex (the nose tip on a
     face looking towards +z), so busts and whole heads are framed on the face.
     """
-    v = model.mesh.vertices
-    tip = v[np.argmax(v[:, 2])]
-    target = tip - np.array([0.0, 0.0, 60.0])
+    target = face_target(model)
     eye = target + np.array([0.0, 0.0, 700.0]) if eye is None else np.asarray(eye, float)
     r, t = look_at(eye, target)
     f = size * np.linalg.norm(eye - target) / face_mm
