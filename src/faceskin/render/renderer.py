@@ -146,6 +146,8 @@ class RenderOptions:
         the grid's own variance out of the blurs; 0 blurs every Gaussian on the texture with its full
         variance (with ``irradiance_supersampling=1``: d'Eon & Luebke's plain scheme, what the web viewer
         implements)
+    near_sub_texels : the "hierarchical" mode sums its near field over the sub-texel irradiance samples
+        (:mod:`faceskin.render.near_field`; default) instead of over the surfels (their area means)
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
     mipmap : look the maps up trilinearly in their mip chains at each camera sample's footprint
@@ -173,6 +175,7 @@ class RenderOptions:
     adaptive_spp: int | None = None
     adaptive_threshold: float = 0.05
     sharp_sigma_texels: float = SHARP_SIGMA_TEXELS
+    near_sub_texels: bool = True
     profile: str | None = None
     weighting: str | None = None
     mipmap: bool = True

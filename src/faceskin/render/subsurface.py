@@ -54,38 +54,18 @@ and order: ``docs/experiments.md``, "The hierarchical dipole integrator").
 Near field (the surfel's own disk and its neighbours)
 -----------------------------------------------------
 The profile is finite but sharply peaked at ``r -> 0`` (width ``zr =
-1/sigma_t'``, 0.05-0.3 mm for skin), narrower than a realistic surfel spacing
-``h`` (0.3-0.5 mm), so evaluating it at surfel centres misses the peak: a
-uniformly lit slab at ``h = 0.5`` mm comes out 5 % dark for Rd = 0.5,
-1/sigma_tr = 1 mm, even when the query's own surfel is integrated exactly over
-its disk (``2 pi ∫_0^R Rd r dr``, R = sqrt(A/pi)).  The integral is therefore
-split with a smooth radial partition of unity ``w(r)`` (``w = 1`` for
-``r <= rho1``, ``w = 1 - S((r - rho1)/(rho2 - rho1))`` with the smoothstep
-``S(t) = 3 t^2 - 2 t^3``, ``w = 0`` beyond ``rho2``):
-
-* the far part ``Rd (1 - w)`` is smooth (its peak is removed) and is summed
-  over the surfels (and, beyond ``rho2``, over the hierarchy);
-* the near part uses the surfels inside ``rho2`` as quadrature points of
-  ``Rd w`` whose weights ``Rd(r_i) w_i A_i`` are rescaled per query point and
-  channel so that they integrate ``Rd w`` exactly:
-  ``kappa = I_near c / sum_i Rd(r_i) w_i A_i``, where
-  ``I_near = ∫ Rd w dA = ∫_{rho1}^{rho2} G(r) (-w'(r)) dr`` (integration by
-  parts, ``G(r) = ∫_0^r Rd 2 pi r dr`` the closed-form disk integral of
-  :func:`faceskin.model.dipole_kernels.disk_integral`, 8-point
-  Gauss-Legendre) and ``c = sum_i w_i A_i / ∫ w dA`` the local surface
-  coverage (1 inside the surface, ~1/2 at a straight mesh border, so borders
-  are not brightened).  A query point on a surfel (``r = 0``) is the case the
-  closed form of the surfel's own disk handled, generalised to the whole
-  neighbourhood.
-
-For a uniformly lit plane this gives ``M = Rd_total E / pi`` to 0.1 % at
-``h = 0.5`` mm for Rd in [0.2, 0.8] and 1/sigma_tr in [0.6, 4] mm, at any
-query position (tested to 1 %); a source concentrated in one surfel gives
-``Rd(r) P / pi`` exactly beyond ``rho2`` and within ``w (kappa - 1)``
-inside.  The default ``rho2 = 4 h`` with ``h = sqrt(median surfel area)``,
+1/sigma_t'``, 0.05-0.5 mm for skin), narrower than a realistic surfel spacing
+``h`` (0.3-0.5 mm), so evaluating it at surfel centres misses the peak. Within
+``rho2`` of the query point the integral is split by a smooth partition of
+unity into a far part summed over the points and a near part rescaled to its
+closed-form integral (:mod:`faceskin.render.near_field`, which says how and
+why). The default ``rho2 = 4 h`` with ``h = sqrt(median surfel area)``,
 ``rho1 = 0.3 rho2`` (``near_radius`` overrides ``rho2``; 0 disables the
-near-field treatment: plain point sampling).  Nodes within ``rho2`` of the
-query point are always opened, so the near field is exact in the hierarchy.
+near-field treatment: plain point sampling); nodes within ``rho2`` of the query
+point are always opened, so the near field is exact in the hierarchy. With
+``sub_texels`` the near field is summed over the surfels' sub-texel samples,
+and with ``normals`` (tree) and ``query_normals`` a point on another sheet of
+surface is summed as a far point: both measured in ``benchmarks/convergence.py``.
 
 References
 ----------
@@ -99,7 +79,6 @@ References
 
 from __future__ import annotations
 
-import math
 
 import numba
 import numpy as np
@@ -115,9 +94,12 @@ from faceskin.model.dipole_kernels import (
     I_ZV,
     N_CONSTANTS,
     constants_from_coefficients,
-    disk_integral,
     profile_r2_derivatives,
 )
+# the surfels within rho2 of a query point (the partition of unity, the near part's irradiance)
+from faceskin.render.near_field import (NEAR_INNER_FRACTION, NEAR_RADIUS_FACTOR, SHEET_COS, SUB_TEXEL_MARGIN,
+                                        SubTexelGrid, finish_point, other_sheet_add,
+                                        near_accumulate, near_parameters, near_state, sub_texel_near)
 # the tree integrate() traverses (build_tree: for the examples below)
 from faceskin.render.surfel_tree import SurfelTree, build_tree, check_points, check_surfels
 
@@ -134,14 +116,7 @@ __all__ = [
 DEFAULT_EPS = 0.2
 """Default solid-angle threshold ``ΔΩ = A_node / d^2`` of :func:`integrate` (module docstring)."""
 
-NEAR_RADIUS_FACTOR = 4.0
-"""Default near-field radius ``rho2`` in units of ``h = sqrt(median surfel area)``."""
-
-NEAR_INNER_FRACTION = 0.3
-"""``rho1 / rho2``: the partition of unity is 1 inside ``rho1``."""
-
 _STACK_SIZE = 256  # > 8 children x 22 levels (the tree's 21-bit-per-axis Morton codes)
-_N_GAUSS = 8
 _N_CHANNELS = 3
 
 
@@ -229,77 +204,29 @@ def default_near_radius(areas) -> float:
     return NEAR_RADIUS_FACTOR * float(np.sqrt(np.median(ar)))
 
 
-def _near_parameters(near_radius, spacing: float) -> tuple[float, float, np.ndarray, np.ndarray, float]:
-    """``rho1, rho2``, the Gauss-Legendre nodes/weights of the band and ``∫ w dA``."""
-    if near_radius is None:
-        rho2 = NEAR_RADIUS_FACTOR * spacing
-    else:
-        rho2 = nonnegative_scalar(near_radius, "near_radius", "mm")
-    rho1 = NEAR_INNER_FRACTION * rho2
-    x, wq = np.polynomial.legendre.leggauss(_N_GAUSS)
-    t = 0.5 * (x + 1.0)
-    # -dw/dr dr = S'(t) dt = 6 t (1 - t) dt on the band t in [0, 1]
-    weights = 0.5 * wq * 6.0 * t * (1.0 - t)
-    radii = rho1 + (rho2 - rho1) * t
-    area_w = float(np.sum(weights * np.pi * radii * radii))  # ∫ w dA = ∫ pi r^2 (-w') dr, exact
-    return rho1, rho2, np.ascontiguousarray(radii), np.ascontiguousarray(weights), area_w
-
-
 # ----------------------------------------------------------------------------
 # integration kernels
 # ----------------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
-def _near_weight(r: float, rho1: float, rho2: float) -> float:
-    """Partition of unity ``w(r)``: 1 inside rho1, smoothstep down to 0 at rho2."""
-    if r <= rho1:
-        return 1.0
-    if r >= rho2:
-        return 0.0
-    t = (r - rho1) / (rho2 - rho1)
-    return 1.0 - t * t * (3.0 - 2.0 * t)
-
-
-@numba.njit(cache=True, nogil=True)
-def _near_integral(k, radii, weights) -> float:
-    """``∫ Rd w dA = ∫ G(r) (-w'(r)) dr`` over the band (Gauss-Legendre nodes precomputed)."""
-    total = 0.0
-    for q in range(radii.shape[0]):
-        total += weights[q] * disk_integral(radii[q], k[I_ALPHA], k[I_SIGMA_TR], k[I_ZR], k[I_ZV])
-    return total
-
-
-@numba.njit(cache=True, nogil=True)
-def _finish_point(far, near_e, near_d, cov, k_m, rho2, radii, weights, area_w, out_m):
-    """Combine far sum and rescaled near-field sum; divide by pi."""
-    n_ch = far.shape[0]
-    coverage = cov / area_w if (rho2 > 0.0 and area_w > 0.0) else 0.0
-    for c in range(n_ch):
-        total = far[c]
-        if near_d[c] > 0.0:
-            kappa_num = _near_integral(k_m[c], radii, weights) * coverage
-            total += kappa_num * near_e[c] / near_d[c]
-        out_m[c] = total / math.pi
-
-
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _integrate_kernel(
     pos, area, irr,
     n_start, n_end, n_first, n_children, n_lo, n_hi, n_area, n_power, n_centre, n_cov,
-    query, consts, eps, order, rho1, rho2, radii, weights, area_w, out,
+    query, consts, eps, order, rho1, rho2, radii, weights, area_w,
+    use_grid, reach, surfel_texels, windows, sub_f, parent_pos, fine_pos, fine_area, fine_irr, fine_normal,
+    sheets, tree_normals, query_normals, out,
 ):
     """Hierarchical evaluation of M at every query point (Jensen & Buhler 2002 §3)."""
     n_query = query.shape[0]
     n_ch = irr.shape[1]
     rho2_sq = rho2 * rho2
+    open_sq = reach * reach if use_grid else rho2_sq  # nodes nearer than this are opened
     for m in numba.prange(n_query):
         x0 = query[m, 0]
         x1 = query[m, 1]
         x2 = query[m, 2]
         k_m = consts[m]
         far = np.zeros(n_ch)
-        near_e = np.zeros(n_ch)
-        near_d = np.zeros(n_ch)
-        cov = 0.0
+        state = near_state()
         stack = np.empty(_STACK_SIZE, np.int64)
         stack[0] = 0
         sp = 1
@@ -311,7 +238,7 @@ def _integrate_kernel(
             d1 = max(n_lo[k, 1] - x1, 0.0, x1 - n_hi[k, 1])
             d2 = max(n_lo[k, 2] - x2, 0.0, x2 - n_hi[k, 2])
             box_d2 = d0 * d0 + d1 * d1 + d2 * d2
-            if box_d2 > 0.0 and box_d2 >= rho2_sq:
+            if box_d2 > 0.0 and box_d2 >= open_sq:
                 c0 = n_centre[k, 0] - x0
                 c1 = n_centre[k, 1] - x1
                 c2 = n_centre[k, 2] - x2
@@ -342,15 +269,15 @@ def _integrate_kernel(
                     e2 = pos[i, 2] - x2
                     r2 = e0 * e0 + e1 * e1 + e2 * e2
                     a_i = area[i]
+                    if (use_grid and r2 < open_sq and windows[m, 0] <= surfel_texels[i, 0] <= windows[m, 2]
+                            and windows[m, 1] <= surfel_texels[i, 1] <= windows[m, 3]):
+                        continue  # summed over its sub-texels below
                     if r2 < rho2_sq:
-                        w = _near_weight(math.sqrt(r2), rho1, rho2)
-                        cov += w * a_i
-                        for c in range(n_ch):
-                            kc = k_m[c]
-                            p = rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * a_i
-                            far[c] += p * (1.0 - w) * irr[i, c]
-                            near_e[c] += p * w * irr[i, c]
-                            near_d[c] += p * w
+                        if sheets and (tree_normals[i, 0] * query_normals[m, 0] + tree_normals[i, 1] * query_normals[m, 1]
+                                       + tree_normals[i, 2] * query_normals[m, 2]) < SHEET_COS:
+                            other_sheet_add(far, r2, a_i, irr[i], k_m)
+                        else:
+                            near_accumulate(state, far, r2, a_i, irr[i], k_m, rho1, rho2)
                     else:
                         for c in range(n_ch):
                             kc = k_m[c]
@@ -360,7 +287,11 @@ def _integrate_kernel(
                 for child in range(n_first[k], n_first[k] + n_children[k]):
                     stack[sp] = child
                     sp += 1
-        _finish_point(far, near_e, near_d, cov, k_m, rho2, radii, weights, area_w, out[m])
+        if use_grid:
+            sub_texel_near(state, far, x0, x1, x2, windows[m, 0], windows[m, 1], windows[m, 2], windows[m, 3], sub_f,
+                           parent_pos, fine_pos, fine_area, fine_irr, k_m, rho1, rho2, reach, sheets, query_normals[m],
+                           fine_normal)
+        finish_point(far, state, k_m, rho2, radii, weights, area_w, out[m])
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -371,24 +302,20 @@ def _brute_force_kernel(pos, area, irr, query, consts, rho1, rho2, radii, weight
     for m in numba.prange(n_query):
         k_m = consts[m]
         far = np.zeros(n_ch)
-        near_e = np.zeros(n_ch)
-        near_d = np.zeros(n_ch)
-        cov = 0.0
+        state = near_state()
         for i in range(pos.shape[0]):
-            r2 = 0.0
-            for d in range(3):
-                e = pos[i, d] - query[m, d]
-                r2 += e * e
-            r = math.sqrt(r2)
-            w = _near_weight(r, rho1, rho2) if r < rho2 else 0.0
-            cov += w * area[i]
-            for c in range(n_ch):
-                kc = k_m[c]
-                p = rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * area[i]
-                far[c] += p * (1.0 - w) * irr[i, c]
-                near_e[c] += p * w * irr[i, c]
-                near_d[c] += p * w
-        _finish_point(far, near_e, near_d, cov, k_m, rho2, radii, weights, area_w, out[m])
+            e0 = pos[i, 0] - query[m, 0]
+            e1 = pos[i, 1] - query[m, 1]
+            e2 = pos[i, 2] - query[m, 2]
+            r2 = e0 * e0 + e1 * e1 + e2 * e2
+            if r2 < rho2 * rho2:
+                near_accumulate(state, far, r2, area[i], irr[i], k_m, rho1, rho2)
+            else:
+                for c in range(n_ch):
+                    kc = k_m[c]
+                    far[c] += (rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV])
+                               * area[i] * irr[i, c])
+        finish_point(far, state, k_m, rho2, radii, weights, area_w, out[m])
 
 
 # ----------------------------------------------------------------------------
@@ -405,6 +332,9 @@ def integrate(
     eps: float = DEFAULT_EPS,
     order: int = 2,
     near_radius: float | None = None,
+    sub_texels: SubTexelGrid | None = None,
+    query_uv=None,
+    query_normals=None,
 ) -> np.ndarray:
     """Subsurface exitance ``M(x)`` at query points, hierarchically (Jensen & Buhler 2002).
 
@@ -434,6 +364,17 @@ def integrate(
     near_radius : float, keyword-only
         ``rho2`` of the near-field treatment, mm (module docstring); default
         ``NEAR_RADIUS_FACTOR * tree.spacing_mm``; 0 disables it.
+    sub_texels : SubTexelGrid, keyword-only
+        The surfels' sub-texel samples with their ``E_t``
+        (:meth:`~faceskin.render.near_field.SubTexelGrid.with_irradiance`; its ``texels`` in the order the
+        tree was built from): the near field is summed over them where they lie in the query point's atlas
+        window (:mod:`faceskin.render.near_field`). Needs ``query_uv``. None: over the surfels.
+    query_uv : (M, 2) array_like, keyword-only
+        The query points' atlas coordinates (glTF convention), with ``sub_texels``.
+    query_normals : (M, 3) array_like, keyword-only
+        The query points' unit surface normals: with a tree built with ``normals`` (and ``sub_texels``
+        with theirs), a point within ``rho2`` on another sheet of surface is summed as a far point
+        (:data:`~faceskin.render.near_field.SHEET_COS`).
 
     Returns
     -------
@@ -472,17 +413,43 @@ def integrate(
     if isinstance(order, bool) or order not in (0, 2):
         raise InputError(f"order must be 0 (monopole) or 2 (with the second-order term), got {order!r}")
     k = _query_constants(q.shape[0], sigma_s_prime, sigma_a, constants, eta)
-    rho1, rho2, radii, weights, area_w = _near_parameters(near_radius, tree.spacing_mm)
+    rho1, rho2, radii, weights, area_w = near_parameters(near_radius, tree.spacing_mm)
     out = np.zeros((q.shape[0], _N_CHANNELS))
     if q.shape[0] == 0:
         return out
+    grid_args = _grid_args(sub_texels, query_uv, tree, q.shape[0], rho2)
+    sheets = query_normals is not None and tree.normals is not None
+    if sheets:
+        qn = check_points(query_normals, "query_normals")
+        if qn.shape != q.shape:
+            raise InputError(f"query_normals must have shape {q.shape} (one per query point), got {qn.shape}")
+        sheet_args = (True, tree.normals, qn)
+    else:
+        sheet_args = (False, np.zeros((1, 3)), np.zeros((1, 3)))
     _integrate_kernel(
         tree.positions, tree.areas, tree.irradiance,
         tree.node_start, tree.node_end, tree.node_first_child, tree.node_n_children,
         tree.node_lo, tree.node_hi, tree.node_area, tree.node_power, tree.node_centre, tree.node_cov,
-        q, k, eps_f, int(order), rho1, rho2, radii, weights, area_w, out,
+        q, k, eps_f, int(order), rho1, rho2, radii, weights, area_w, *grid_args, *sheet_args, out,
     )
     return out
+
+
+def _grid_args(grid, query_uv, tree: SurfelTree, n_query: int, rho2: float) -> tuple:
+    """The kernel's sub-texel arguments (``use_grid`` False and empty arrays without a grid)."""
+    if grid is None:
+        z2, z3 = np.zeros((1, 1)), np.zeros((1, 1, 3))
+        zi = np.zeros((1, 4), np.int64)
+        return False, 0.0, zi, zi, 1, z3, z3, z2, z3, z3
+    if not isinstance(grid, SubTexelGrid) or grid.irradiance is None:
+        raise InputError("sub_texels must be a SubTexelGrid with its irradiance (SubTexelGrid.with_irradiance)")
+    if grid.texels.shape != (tree.n_surfels, 2):
+        raise InputError(f"sub_texels has {grid.texels.shape[0]} surfel texels, the tree {tree.n_surfels} surfels")
+    if query_uv is None or np.shape(query_uv) != (n_query, 2):
+        raise InputError(f"query_uv must be ({n_query}, 2) with sub_texels, got {np.shape(query_uv)}")
+    reach = rho2 + SUB_TEXEL_MARGIN * tree.spacing_mm  # every sub-texel within rho2 has its surfel within reach
+    return (True, reach, np.ascontiguousarray(grid.texels[tree.order]), grid.windows(query_uv, reach), grid.factor,
+            grid.parent_position, grid.position, grid.area, grid.irradiance, grid.normal)
 
 
 def brute_force(
@@ -518,7 +485,7 @@ def brute_force(
     pos, ar, irr = check_surfels(positions, areas, irradiance)
     q = check_points(query_positions, "query_positions")
     k = _query_constants(q.shape[0], sigma_s_prime, sigma_a, constants, eta)
-    rho1, rho2, radii, weights, area_w = _near_parameters(near_radius, float(np.sqrt(np.median(ar))))
+    rho1, rho2, radii, weights, area_w = near_parameters(near_radius, float(np.sqrt(np.median(ar))))
     out = np.zeros((q.shape[0], _N_CHANNELS))
     if q.shape[0] == 0:
         return out

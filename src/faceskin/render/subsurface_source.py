@@ -38,6 +38,7 @@ from faceskin.model.texture import sample_bilinear
 from faceskin.render.diffusion import TextureDiffusion, stretch_map
 from faceskin.render.direct_lighting import light_terms_kernel
 from faceskin.render.lights import PointSamples
+from faceskin.render.near_field import SubTexelGrid
 from faceskin.render.subsurface import integrate
 from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
 from faceskin.render.surfel_tree import build_tree
@@ -90,9 +91,12 @@ class SubsurfaceSource:
             surfels, texels = surfels_from_texture(self.model.mesh, int(size))
             n = self._shading_normal(surfels.uv, surfels.normal, surfels.normal)
             f = self.supersampling(float(np.median(np.sqrt(surfels.area))))
-            self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size), "supersampling": f}
+            self._irr = {"surfels": surfels, "texels": texels, "normal": n, "size": int(size), "supersampling": f,
+                         "area": surfels.area}
             if f > 1:
-                self._irr["sub"] = self._sub_texel_points(surfels, texels, int(size), f)
+                sub = self._irr["sub"] = self._sub_texel_points(surfels, texels, int(size), f)
+                # a texel's area inside its chart: its sub-texels' (a chart's border texels cover less than a texel)
+                self._irr["area"] = np.where(sub["texel_area"] > 0, sub["texel_area"], surfels.area)
         return self._irr
 
     def _sub_texel_points(self, surfels, texels: np.ndarray, size: int, f: int) -> dict:
@@ -100,23 +104,42 @@ class SubsurfaceSource:
 
         A sub-texel belongs to the texel it lies in when it is within ``4 sqrt(A)`` (A: the texel's area) of
         the texel's surfel: a sub-texel of another chart island packed into the same texel is elsewhere on
-        the face. ``parent``: each kept sub-texel's surfel index; ``alone``: surfels with no sub-texel
-        (a texel cut by a chart edge), which keep their centre's value.
+        the face. A sub-texel in a texel without a surfel (a chart's border texel whose centre lies outside
+        the chart) belongs to the nearest surfel of the 8 neighbouring texels within ``2 sqrt(A)``, so that
+        the texels' sub-texel areas (``texel_area``) cover the chart up to its edge, neither overlapping a
+        neighbouring chart along a seam nor leaving a gap. ``parent``: each kept sub-texel's surfel index;
+        ``alone``: surfels with no sub-texel (a texel cut by a chart edge), which keep their centre's value.
         """
         sub, sub_texels = surfels_from_texture(self.model.mesh, size * f)
         index = np.full(size * size, -1, dtype=np.int64)
         index[texels[:, 0] * size + texels[:, 1]] = np.arange(texels.shape[0])
-        parent = index[(sub_texels[:, 0] // f) * size + sub_texels[:, 1] // f]
+        tr, tc = sub_texels[:, 0] // f, sub_texels[:, 1] // f
+        parent = index[tr * size + tc]
+
         keep = parent >= 0
         keep[keep] = (np.einsum("ij,ij->i", *(2 * [sub.position[keep] - surfels.position[parent[keep]]]))
                       <= 16.0 * surfels.area[parent[keep]])
+        orphan = np.flatnonzero(parent < 0)
+        best, best_d = np.full(orphan.size, -1, dtype=np.int64), np.full(orphan.size, np.inf)
+        for dr, dc in ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)):
+            r, c = tr[orphan] + dr, tc[orphan] + dc
+            inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+            cand = np.where(inside, index[np.clip(r, 0, size - 1) * size + np.clip(c, 0, size - 1)], -1)
+            ok = cand >= 0
+            d = np.full(orphan.size, np.inf)
+            d[ok] = np.einsum("ij,ij->i", *(2 * [sub.position[orphan[ok]] - surfels.position[cand[ok]]]))
+            ok[ok] = d[ok] <= 4.0 * surfels.area[cand[ok]]
+            better = ok & (d < best_d)
+            best[better], best_d[better] = cand[better], d[better]
+        parent[orphan] = best
+        keep[orphan] = best >= 0
         parent = parent[keep]
         uv, position, gnormal = sub.uv[keep], sub.position[keep], sub.normal[keep]
         area = sub.area[keep]
         total = np.bincount(parent, weights=area, minlength=texels.shape[0])
         return {"parent": parent, "weight": area / np.where(total > 0, total, 1.0)[parent], "uv": uv,
                 "position": position, "gnormal": gnormal, "normal": self._shading_normal(uv, gnormal, gnormal),
-                "alone": np.flatnonzero(total <= 0)}
+                "alone": np.flatnonzero(total <= 0), "area": area, "texels": sub_texels[keep], "texel_area": total}
 
     def reduced_albedo(self, rd: np.ndarray) -> np.ndarray:
         """``alpha'`` of diffuse reflectance ``rd`` under the rendered subsurface model (clipped to its range)."""
@@ -183,13 +206,17 @@ class SubsurfaceSource:
         samples (:meth:`_sub_texel_points`): the texel-centre value alone aliases a shadow edge into
         texel steps, which the profile's texel-wide Gaussians and the hierarchy's near field draw.
         """
+        return self._transmitted_texels(emitters)[0]
+
+    def _transmitted_texels(self, emitters) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`transmitted_irradiance` at the texels (N, 3), and at their sub-texel samples (None without)."""
         irr = self.irradiance_points()
         s = irr["surfels"]
         angular_on = self.weighting == "angular"
         sub = irr.get("sub")
         if sub is None:
             return self._transmitted_at(s.position, irr["normal"], s.normal, emitters,
-                                        self._kept_gain(irr, "gain", s.uv) if angular_on else None)
+                                        self._kept_gain(irr, "gain", s.uv) if angular_on else None), None
         gain = self._kept_gain(sub, "gain", sub["uv"]) if angular_on else None
         e_sub = self._transmitted_at(sub["position"], sub["normal"], sub["gnormal"], emitters, gain)
         e_t = np.stack([np.bincount(sub["parent"], weights=sub["weight"] * e_sub[:, c], minlength=len(s))
@@ -199,7 +226,25 @@ class SubsurfaceSource:
             gain = self._kept_gain(sub, "gain_alone", s.uv[alone]) if angular_on else None
             e_t[alone] = self._transmitted_at(s.position[alone], irr["normal"][alone], s.normal[alone], emitters,
                                               gain)
-        return e_t
+        return e_t, e_sub
+
+    def _sub_texel_grid(self) -> SubTexelGrid | None:
+        """The hierarchical near field's sub-texel samples (:mod:`faceskin.render.near_field`), built once; None
+        without sub-texels or with ``options.near_sub_texels`` off. A surfel without sub-texels (a texel cut by
+        a chart edge) is its own sample, in its block's first sub-texel."""
+        irr = self.irradiance_points()
+        sub = irr.get("sub")
+        if sub is None or not self.options.near_sub_texels:
+            return None
+        if "grid" not in irr:
+            f, s, alone = irr["supersampling"], irr["surfels"], sub["alone"]
+            texels = np.concatenate([sub["texels"], f * irr["texels"][alone]])
+            irr["grid"] = SubTexelGrid.build(
+                f, irr["texels"], s.position, texels, np.concatenate([sub["parent"], alone]),
+                np.concatenate([sub["position"], s.position[alone]]),
+                np.concatenate([sub["area"], s.area[alone]]), np.concatenate([sub["gnormal"], s.normal[alone]]),
+                stretch_map(self.model.mesh, irr["size"])[0])
+        return irr["grid"]
 
     def _transmitted_at(self, points, normals, gnormals, emitters, gain=None) -> np.ndarray:
         """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, and (angular) the
@@ -228,7 +273,9 @@ class SubsurfaceSource:
         source = self._subsurface_source(emitters)
         if mode == "hierarchical":
             kw = {} if self.options.eps is None else {"eps": self.options.eps}
-            return [integrate(source, v.position, constants=v.constants, **kw) for v in views]
+            tree, grid = source
+            return [integrate(tree, v.position, constants=v.constants, sub_texels=grid, query_normals=v.gnormal,
+                              query_uv=None if grid is None else v.uv, **kw) for v in views]
         m_tex = source
         irr = sample_irradiance or [None] * len(views)
         return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters, e) for v, e in zip(views, irr)]
@@ -244,10 +291,13 @@ class SubsurfaceSource:
         memo = self._source_memo
         if memo and memo[0] == key:
             return memo[2]
-        e_t = self.transmitted_irradiance(emitters)
+        e_t, e_sub = self._transmitted_texels(emitters)
         irr = self.irradiance_points()
         if self.options.subsurface == "hierarchical":
-            source = build_tree(irr["surfels"].position, irr["surfels"].area, e_t)
+            grid = self._sub_texel_grid()
+            if grid is not None:
+                grid = grid.with_irradiance(np.concatenate([e_sub, e_t[irr["sub"]["alone"]]]))
+            source = (build_tree(irr["surfels"].position, irr["area"], e_t, normals=irr["surfels"].normal), grid)
         else:
             m_tex = self._texture_diffusion(e_t)  # builds the texture state on a fresh renderer
             source = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup

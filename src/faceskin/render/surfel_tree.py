@@ -110,6 +110,7 @@ class SurfelTree:
         the positions about ``node_centre`` (xx, yy, zz, xy, xz, yz)
     leaf_size : int
     spacing_mm : float -- ``sqrt(median(areas))``, the typical surfel spacing
+    normals : (N, 3) float64 or None -- unit surface normals, if given (the integrator's sheet test)
     """
 
     positions: np.ndarray
@@ -128,6 +129,7 @@ class SurfelTree:
     node_cov: np.ndarray
     leaf_size: int
     spacing_mm: float
+    normals: np.ndarray | None = None
 
     @property
     def n_surfels(self) -> int:
@@ -158,7 +160,7 @@ class SurfelTree:
         return SurfelTree(
             self.positions, self.areas, irr, self.order,
             self.node_start, self.node_end, self.node_first_child, self.node_n_children,
-            lo, hi, area, power, centre, cov, self.leaf_size, self.spacing_mm,
+            lo, hi, area, power, centre, cov, self.leaf_size, self.spacing_mm, self.normals,
         )
 
 
@@ -317,7 +319,7 @@ def _aggregate_kernel(start, end, first, n_children, pos, area, irr, lum):
     return lo, hi, node_area, power, centre, cov
 
 
-def build_tree(positions, areas, irradiance, *, leaf_size: int = 8) -> SurfelTree:
+def build_tree(positions, areas, irradiance, *, leaf_size: int = 8, normals=None) -> SurfelTree:
     """Build the surfel octree of Jensen & Buhler 2002 (§3).
 
     Parameters
@@ -330,6 +332,9 @@ def build_tree(positions, areas, irradiance, *, leaf_size: int = 8) -> SurfelTre
         Fresnel-transmitted irradiance ``E_t`` per surfel, RGB (finite, >= 0).
     leaf_size : int, keyword-only
         Maximum number of surfels in a leaf (>= 1; default 8).
+    normals : (N, 3) array_like, keyword-only
+        Unit surface normals of the surfels (optional): the integrator's near field then tells the
+        query point's own sheet of surface from another one close by (:mod:`faceskin.render.near_field`).
 
     Returns
     -------
@@ -369,7 +374,13 @@ def build_tree(positions, areas, irradiance, *, leaf_size: int = 8) -> SurfelTre
     lo, hi, node_area, power, centre, cov = _aggregate_kernel(
         start, end, first, n_children, pos_t, ar_t, irr_t, np.array(_LUMINANCE)
     )
+    nrm_t = None
+    if normals is not None:
+        nrm = check_points(normals, "normals")
+        if nrm.shape != pos.shape:
+            raise InputError(f"normals must have shape {pos.shape} (one per surfel), got {nrm.shape}")
+        nrm_t = np.ascontiguousarray(nrm[order])
     return SurfelTree(
         pos_t, ar_t, irr_t, order, start, end, first, n_children,
-        lo, hi, node_area, power, centre, cov, int(leaf_size), float(np.sqrt(np.median(ar))),
+        lo, hi, node_area, power, centre, cov, int(leaf_size), float(np.sqrt(np.median(ar))), nrm_t,
     )
