@@ -42,15 +42,19 @@ QUERY_UV = QUERY[:, :2] / L
 
 @pytest.mark.parametrize("slope", [0.0, 0.02])
 def test_a_plane_lit_uniformly_or_linearly_gives_the_closed_form_total(slope):
-    """``M = Rd_total E(x) / pi`` to 0.2 % with the sub-texels (measured: 0.08 %) and with the surfels alone (0.04 %)."""
+    """``M = Rd_total E(x) / pi`` to 0.2 % with the sub-texels (measured: 0.08 %), with the surfels alone (0.04 %) and
+    with the core taking the query point's own irradiance (0.08 %)."""
     tree, grid, _ = plane(lambda p: 1.0 + slope * (p[:, 0] - 24.0) + 0.5 * slope * (p[:, 1] - 24.0))
     rd = rd_translucency_from_coefficients(np.array(SIGMA_S), np.array(SIGMA_A))[0]
     e_x = 1.0 + slope * (QUERY[:, 0] - 24.0) + 0.5 * slope * (QUERY[:, 1] - 24.0)
     want = rd[None] * e_x[:, None] / np.pi
     with_grid = integrate(tree, QUERY, SIGMA_S, SIGMA_A, sub_texels=grid, query_uv=QUERY_UV)
     alone = integrate(tree, QUERY, SIGMA_S, SIGMA_A)
+    core = integrate(tree, QUERY, SIGMA_S, SIGMA_A, sub_texels=grid, query_uv=QUERY_UV,
+                     query_irradiance=np.repeat(e_x[:, None], 3, 1))
     assert np.abs(with_grid / want - 1).max() < 0.002
     assert np.abs(alone / want - 1).max() < 0.002
+    assert np.abs(core / want - 1).max() < 0.002
 
 
 def test_the_near_field_over_sub_texels_follows_the_sub_texel_surfels():

@@ -28,6 +28,15 @@ area mean is each surfel's irradiance (the renderer computes them anyway), and a
 near parts both, by its sub-texels; a surfel across a uv seam (outside the window) stays itself.
 Every surfel is counted once, by itself or by its sub-texels.
 
+The core. Within ``CORE_RADIUS_FACTOR`` point spacings of the query point (a second partition of unity
+``w_core``, the same smoothstep between ``0.3 c2`` and ``c2``) the irradiance is taken as the query
+point's own, ``E(x)``, which the renderer traces at the camera sample (its own shadow rays): the near part
+becomes ``c [(I_near - I_core) Ē_ring + I_core E(x)]``, ``I_core = ∫ Rd w_core dA`` in closed form and
+``Ē_ring`` the points' mean under ``Rd (w - w_core)``. The part of the profile the points resolve worst
+(its peak) then follows a hard shadow's edge at the pixel's resolution instead of in steps of the point
+spacing (the red and blue dots along the chin's shadow on the neck); what it gives up is the blur of
+``E`` within ``c2`` (0.3 mm at the demo's sub-texels).
+
 The coverage ``c`` is the local sheet's: a point within ``rho2`` whose normal is more than 60 degrees from
 the query point's (:data:`SHEET_COS`: the other lip across the mouth's slit, the far wall of a fold) is
 summed as a far point, ``Rd(r) A E`` at its 3D distance, which is what the integral over that sheet is;
@@ -58,7 +67,7 @@ from faceskin.model.checks import as_real, nonnegative, nonnegative_scalar
 from faceskin.model.dipole import rd_profile_r2
 from faceskin.model.dipole_kernels import I_ALPHA, I_SIGMA_TR, I_ZR, I_ZV, disk_integral
 
-__all__ = ["NEAR_INNER_FRACTION", "NEAR_RADIUS_FACTOR", "NEAR_STATE_SIZE", "SHEET_COS", "SUB_TEXEL_MARGIN", "SubTexelGrid", "WINDOW_MAX_TEXELS",
+__all__ = ["CORE_RADIUS_FACTOR", "NEAR_INNER_FRACTION", "NEAR_RADIUS_FACTOR", "NEAR_STATE_SIZE", "SHEET_COS", "SUB_TEXEL_MARGIN", "SubTexelGrid", "WINDOW_MAX_TEXELS",
            "finish_point", "near_accumulate", "near_parameters", "near_state", "near_weight", "other_sheet_add", "sub_texel_near"]
 
 NEAR_RADIUS_FACTOR = 4.0
@@ -69,6 +78,8 @@ NEAR_INNER_FRACTION = 0.3
 
 _N_GAUSS = 8
 _E, _D, _S0 = 0, 3, 6  # state: sum Rd w A E (3), sum Rd w A (3), sum w A
+CORE_RADIUS_FACTOR = 1.5
+"""The near field's core reaches this many point spacings (the sub-texels', or the surfels') from the query point."""
 SHEET_COS = 0.5
 """A point within ``rho2`` whose normal is more than 60 degrees from the query point's lies on another sheet of
 surface (the other lip across the mouth's slit, the far wall of a fold, a chart overlapping another): it is summed
@@ -83,23 +94,32 @@ NEAR_STATE_SIZE = 7
 """Length of the per-query-point state :func:`near_accumulate` fills (start it with :func:`near_state`)."""
 
 
-def near_parameters(near_radius, spacing: float) -> tuple[float, float, np.ndarray, np.ndarray, float]:
-    """``rho1, rho2``, the Gauss-Legendre nodes / weights of the band ``[rho1, rho2]`` and ``∫ w dA``.
+def near_parameters(near_radius, spacing: float, core_radius: float = 0.0):
+    """``(prm, radii, weights, core_radii, core_weights, area_w)`` of the near field.
 
-    ``near_radius`` (mm, >= 0; 0 disables the near field) or None: ``NEAR_RADIUS_FACTOR spacing``.
+    ``prm = [rho1, rho2, c1, c2]`` (mm): the partition of unity's band and the core's (``c2 = core_radius``,
+    ``c1 = NEAR_INNER_FRACTION c2``; 0: no core); the Gauss-Legendre nodes / weights of
+    ``∫ G(r) (-w'(r)) dr`` over each band; ``∫ w dA``. ``near_radius`` (mm, >= 0; 0 disables the near field)
+    or None: ``NEAR_RADIUS_FACTOR spacing``.
     """
     if near_radius is None:
         rho2 = NEAR_RADIUS_FACTOR * spacing
     else:
         rho2 = nonnegative_scalar(near_radius, "near_radius", "mm")
-    rho1 = NEAR_INNER_FRACTION * rho2
+    c2 = min(float(core_radius), NEAR_INNER_FRACTION * rho2)  # the core lies where w = 1
     x, wq = np.polynomial.legendre.leggauss(_N_GAUSS)
     t = 0.5 * (x + 1.0)
-    # -dw/dr dr = S'(t) dt = 6 t (1 - t) dt on the band t in [0, 1]
-    weights = 0.5 * wq * 6.0 * t * (1.0 - t)
-    radii = rho1 + (rho2 - rho1) * t
+    weights = 0.5 * wq * 6.0 * t * (1.0 - t)  # -dw/dr dr = S'(t) dt = 6 t (1 - t) dt on the band t in [0, 1]
+
+    def band(outer):
+        inner = NEAR_INNER_FRACTION * outer
+        return inner, np.ascontiguousarray(inner + (outer - inner) * t)
+
+    rho1, radii = band(rho2)
+    c1, core_radii = band(c2)
     area_w = float(np.sum(weights * np.pi * radii * radii))  # ∫ w dA = ∫ pi r^2 (-w') dr, exact
-    return rho1, rho2, np.ascontiguousarray(radii), np.ascontiguousarray(weights), area_w
+    prm = np.array([rho1, rho2, c1, c2])
+    return prm, radii, np.ascontiguousarray(weights), core_radii, np.ascontiguousarray(weights), area_w
 
 
 @numba.njit(cache=True, nogil=True)
@@ -120,16 +140,19 @@ def near_state() -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def near_accumulate(state, far, r2, a_i, irr_i, k_m, rho1, rho2):
-    """Add one point at squared distance ``r2`` from the query point: ``Rd (1 - w) A E`` to ``far``, the near part to ``state``."""
-    w = near_weight(math.sqrt(r2), rho1, rho2)
+def near_accumulate(state, far, r2, a_i, irr_i, k_m, prm):
+    """Add one point at squared distance ``r2`` from the query point: ``Rd (1 - w) A E`` to ``far``, its ring part
+    ``Rd (w - w_core) A E`` to ``state`` (``prm`` from :func:`near_parameters`)."""
+    r = math.sqrt(r2)
+    w = near_weight(r, prm[0], prm[1])
+    ring = w - near_weight(r, prm[2], prm[3]) if prm[3] > 0.0 else w
     state[_S0] += w * a_i
     for c in range(3):
         kc = k_m[c]
         p = rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * a_i
         far[c] += p * (1.0 - w) * irr_i[c]
-        state[_E + c] += p * w * irr_i[c]
-        state[_D + c] += p * w
+        state[_E + c] += p * ring * irr_i[c]
+        state[_D + c] += p * ring
 
 
 @numba.njit(cache=True, nogil=True)
@@ -150,20 +173,25 @@ def _near_integral(k, radii, weights) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def finish_point(far, state, k_m, rho2, radii, weights, area_w, out_m):
-    """``out_m = (far + I_near c Ē) / pi`` (module docstring)."""
-    coverage = state[_S0] / area_w if (rho2 > 0.0 and area_w > 0.0) else 0.0
+def finish_point(far, state, k_m, prm, radii, weights, core_radii, core_weights, area_w, e_query, out_m):
+    """``out_m = (far + c [(I_near - I_core) Ē_ring + I_core E(x)]) / pi`` (module docstring); without a core
+    (``prm[3] == 0``) ``I_core = 0`` and ``e_query`` is not read."""
+    coverage = state[_S0] / area_w if (prm[1] > 0.0 and area_w > 0.0) else 0.0
     for c in range(far.shape[0]):
         total = far[c]
+        i_near = _near_integral(k_m[c], radii, weights)
+        i_core = _near_integral(k_m[c], core_radii, core_weights) if prm[3] > 0.0 else 0.0
         d = state[_D + c]
         if d > 0.0:
-            total += _near_integral(k_m[c], radii, weights) * coverage * state[_E + c] / d
+            total += (i_near - i_core) * coverage * state[_E + c] / d
+        if prm[3] > 0.0:
+            total += i_core * coverage * e_query[c]
         out_m[c] = total / math.pi
 
 
 @numba.njit(cache=True, nogil=True)
 def sub_texel_near(state, far, x0, x1, x2, lo_r, lo_c, hi_r, hi_c, f, parent_pos, fine_pos, fine_area, fine_irr,
-                   k_m, rho1, rho2, reach, sheets, qn, fine_normal):
+                   k_m, prm, reach, sheets, qn, fine_normal):
     """The sub-texels of the surfels within ``reach`` of ``x`` whose texels lie in ``[lo, hi]`` (inclusive).
 
     ``sheets``: a sub-texel whose normal is more than ``acos(SHEET_COS)`` from ``qn`` (the query point's) is on
@@ -190,7 +218,7 @@ def sub_texel_near(state, far, x0, x1, x2, lo_r, lo_c, hi_r, hi_c, f, parent_pos
                                    + fine_normal[r, c, 2] * qn[2]) < SHEET_COS:
                         other_sheet_add(far, r2, a, fine_irr[r, c], k_m)
                     else:
-                        near_accumulate(state, far, r2, a, fine_irr[r, c], k_m, rho1, rho2)
+                        near_accumulate(state, far, r2, a, fine_irr[r, c], k_m, prm)
 
 
 @dataclass(frozen=True, eq=False)

@@ -148,6 +148,8 @@ class RenderOptions:
         implements)
     near_sub_texels : the "hierarchical" mode sums its near field over the sub-texel irradiance samples
         (:mod:`faceskin.render.near_field`; default) instead of over the surfels (their area means)
+    near_core : the "hierarchical" mode's near field takes the camera sample's own irradiance (its own shadow
+        rays) within :data:`~faceskin.render.near_field.CORE_RADIUS_FACTOR` sub-texels of it (default)
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
         instead of the model's own ``subsurface`` (None: the model's)
     mipmap : look the maps up trilinearly in their mip chains at each camera sample's footprint
@@ -176,6 +178,7 @@ class RenderOptions:
     adaptive_threshold: float = 0.05
     sharp_sigma_texels: float = SHARP_SIGMA_TEXELS
     near_sub_texels: bool = True
+    near_core: bool = True
     profile: str | None = None
     weighting: str | None = None
     mipmap: bool = True

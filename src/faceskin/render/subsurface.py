@@ -97,11 +97,11 @@ from faceskin.model.dipole_kernels import (
     profile_r2_derivatives,
 )
 # the surfels within rho2 of a query point (the partition of unity, the near part's irradiance)
-from faceskin.render.near_field import (NEAR_INNER_FRACTION, NEAR_RADIUS_FACTOR, SHEET_COS, SUB_TEXEL_MARGIN,
+from faceskin.render.near_field import (CORE_RADIUS_FACTOR, NEAR_INNER_FRACTION, NEAR_RADIUS_FACTOR, SHEET_COS, SUB_TEXEL_MARGIN,
                                         SubTexelGrid, finish_point, other_sheet_add,
                                         near_accumulate, near_parameters, near_state, sub_texel_near)
 # the tree integrate() traverses (build_tree: for the examples below)
-from faceskin.render.surfel_tree import SurfelTree, build_tree, check_points, check_surfels
+from faceskin.render.surfel_tree import SurfelTree, build_tree, check_irradiance, check_points, check_surfels
 
 __all__ = [
     "DEFAULT_EPS",
@@ -211,14 +211,14 @@ def default_near_radius(areas) -> float:
 def _integrate_kernel(
     pos, area, irr,
     n_start, n_end, n_first, n_children, n_lo, n_hi, n_area, n_power, n_centre, n_cov,
-    query, consts, eps, order, rho1, rho2, radii, weights, area_w,
+    query, consts, eps, order, prm, radii, weights, core_radii, core_weights, area_w, query_e,
     use_grid, reach, surfel_texels, windows, sub_f, parent_pos, fine_pos, fine_area, fine_irr, fine_normal,
     sheets, tree_normals, query_normals, out,
 ):
     """Hierarchical evaluation of M at every query point (Jensen & Buhler 2002 §3)."""
     n_query = query.shape[0]
     n_ch = irr.shape[1]
-    rho2_sq = rho2 * rho2
+    rho2_sq = prm[1] * prm[1]
     open_sq = reach * reach if use_grid else rho2_sq  # nodes nearer than this are opened
     for m in numba.prange(n_query):
         x0 = query[m, 0]
@@ -277,7 +277,7 @@ def _integrate_kernel(
                                        + tree_normals[i, 2] * query_normals[m, 2]) < SHEET_COS:
                             other_sheet_add(far, r2, a_i, irr[i], k_m)
                         else:
-                            near_accumulate(state, far, r2, a_i, irr[i], k_m, rho1, rho2)
+                            near_accumulate(state, far, r2, a_i, irr[i], k_m, prm)
                     else:
                         for c in range(n_ch):
                             kc = k_m[c]
@@ -289,13 +289,13 @@ def _integrate_kernel(
                     sp += 1
         if use_grid:
             sub_texel_near(state, far, x0, x1, x2, windows[m, 0], windows[m, 1], windows[m, 2], windows[m, 3], sub_f,
-                           parent_pos, fine_pos, fine_area, fine_irr, k_m, rho1, rho2, reach, sheets, query_normals[m],
+                           parent_pos, fine_pos, fine_area, fine_irr, k_m, prm, reach, sheets, query_normals[m],
                            fine_normal)
-        finish_point(far, state, k_m, rho2, radii, weights, area_w, out[m])
+        finish_point(far, state, k_m, prm, radii, weights, core_radii, core_weights, area_w, query_e[m], out[m])
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _brute_force_kernel(pos, area, irr, query, consts, rho1, rho2, radii, weights, area_w, out):
+def _brute_force_kernel(pos, area, irr, query, consts, prm, radii, weights, core_radii, core_weights, area_w, out):
     """Exact sum over every surfel for every query point (same near field as the tree)."""
     n_query = query.shape[0]
     n_ch = irr.shape[1]
@@ -308,14 +308,14 @@ def _brute_force_kernel(pos, area, irr, query, consts, rho1, rho2, radii, weight
             e1 = pos[i, 1] - query[m, 1]
             e2 = pos[i, 2] - query[m, 2]
             r2 = e0 * e0 + e1 * e1 + e2 * e2
-            if r2 < rho2 * rho2:
-                near_accumulate(state, far, r2, area[i], irr[i], k_m, rho1, rho2)
+            if r2 < prm[1] * prm[1]:
+                near_accumulate(state, far, r2, area[i], irr[i], k_m, prm)
             else:
                 for c in range(n_ch):
                     kc = k_m[c]
                     far[c] += (rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV])
                                * area[i] * irr[i, c])
-        finish_point(far, state, k_m, rho2, radii, weights, area_w, out[m])
+        finish_point(far, state, k_m, prm, radii, weights, core_radii, core_weights, area_w, far, out[m])
 
 
 # ----------------------------------------------------------------------------
@@ -335,6 +335,7 @@ def integrate(
     sub_texels: SubTexelGrid | None = None,
     query_uv=None,
     query_normals=None,
+    query_irradiance=None,
 ) -> np.ndarray:
     """Subsurface exitance ``M(x)`` at query points, hierarchically (Jensen & Buhler 2002).
 
@@ -375,6 +376,10 @@ def integrate(
         The query points' unit surface normals: with a tree built with ``normals`` (and ``sub_texels``
         with theirs), a point within ``rho2`` on another sheet of surface is summed as a far point
         (:data:`~faceskin.render.near_field.SHEET_COS`).
+    query_irradiance : (M, 3) array_like, keyword-only
+        ``E_t`` at the query points themselves (the renderer's camera samples, their own shadow rays): the
+        near field's core, within ``CORE_RADIUS_FACTOR`` point spacings of the query point, takes it instead
+        of the points' (:mod:`faceskin.render.near_field`). None: no core.
 
     Returns
     -------
@@ -413,7 +418,17 @@ def integrate(
     if isinstance(order, bool) or order not in (0, 2):
         raise InputError(f"order must be 0 (monopole) or 2 (with the second-order term), got {order!r}")
     k = _query_constants(q.shape[0], sigma_s_prime, sigma_a, constants, eta)
-    rho1, rho2, radii, weights, area_w = near_parameters(near_radius, tree.spacing_mm)
+    core = 0.0
+    query_e = np.zeros((1, 3))
+    if query_irradiance is not None:
+        query_e = check_irradiance(query_irradiance, q.shape[0])
+        fine = (tree.spacing_mm if sub_texels is None or sub_texels.factor < 1
+                else float(np.sqrt(np.median(sub_texels.area[sub_texels.area > 0]))))
+        core = CORE_RADIUS_FACTOR * fine
+    prm, radii, weights, core_radii, core_weights, area_w = near_parameters(near_radius, tree.spacing_mm, core)
+    rho2 = float(prm[1])
+    if prm[3] == 0.0:
+        query_e = np.zeros((q.shape[0], 3))  # not read
     out = np.zeros((q.shape[0], _N_CHANNELS))
     if q.shape[0] == 0:
         return out
@@ -430,7 +445,8 @@ def integrate(
         tree.positions, tree.areas, tree.irradiance,
         tree.node_start, tree.node_end, tree.node_first_child, tree.node_n_children,
         tree.node_lo, tree.node_hi, tree.node_area, tree.node_power, tree.node_centre, tree.node_cov,
-        q, k, eps_f, int(order), rho1, rho2, radii, weights, area_w, *grid_args, *sheet_args, out,
+        q, k, eps_f, int(order), prm, radii, weights, core_radii, core_weights, area_w, query_e, *grid_args,
+        *sheet_args, out,
     )
     return out
 
@@ -485,9 +501,9 @@ def brute_force(
     pos, ar, irr = check_surfels(positions, areas, irradiance)
     q = check_points(query_positions, "query_positions")
     k = _query_constants(q.shape[0], sigma_s_prime, sigma_a, constants, eta)
-    rho1, rho2, radii, weights, area_w = near_parameters(near_radius, float(np.sqrt(np.median(ar))))
+    prm, radii, weights, core_radii, core_weights, area_w = near_parameters(near_radius, float(np.sqrt(np.median(ar))))
     out = np.zeros((q.shape[0], _N_CHANNELS))
     if q.shape[0] == 0:
         return out
-    _brute_force_kernel(pos, ar, irr, q, k, rho1, rho2, radii, weights, area_w, out)
+    _brute_force_kernel(pos, ar, irr, q, k, prm, radii, weights, core_radii, core_weights, area_w, out)
     return out

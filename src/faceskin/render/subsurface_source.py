@@ -275,7 +275,9 @@ class SubsurfaceSource:
             kw = {} if self.options.eps is None else {"eps": self.options.eps}
             tree, grid = source
             return [integrate(tree, v.position, constants=v.constants, sub_texels=grid, query_normals=v.gnormal,
-                              query_uv=None if grid is None else v.uv, **kw) for v in views]
+                              query_uv=None if grid is None else v.uv,
+                              query_irradiance=self._sample_irradiance(v, emitters) if self.options.near_core else None,
+                              **kw) for v in views]
         m_tex = source
         irr = sample_irradiance or [None] * len(views)
         return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters, e) for v, e in zip(views, irr)]
@@ -305,6 +307,12 @@ class SubsurfaceSource:
             self._source_memo = (key, list(emitters), source)
         return source
 
+    def _sample_irradiance(self, view: View, emitters) -> np.ndarray:
+        """``E_t`` at the view's own samples (N, 3), their own shadow rays, with the surfels' weighting."""
+        gain = (self._kept_gain(view.extra, ("gain", self.profile, self.eta), alpha=self.view_alpha(view))
+                if self.weighting == "angular" else None)
+        return self._transmitted_at(view.position, view.normal, view.gnormal, emitters, gain)
+
     def _sharp_exitance(self, view: View, emitters, irradiance=None) -> np.ndarray:
         """The "texture" mode's Gaussians narrower than the irradiance texels, at the view's own samples (N, 3).
 
@@ -318,10 +326,7 @@ class SubsurfaceSource:
             return np.zeros((view.n, 3))
         if irradiance is not None:  # E_t / pi at the samples, from _direct's shadow rays
             return sample_bilinear(sharp, view.uv) * irradiance
-        gain = (self._kept_gain(view.extra, ("gain", self.profile, self.eta), alpha=self.view_alpha(view))
-                if self.weighting == "angular" else None)
-        e_t = self._transmitted_at(view.position, view.normal, view.gnormal, emitters, gain)
-        return sample_bilinear(sharp, view.uv) * (e_t / np.pi)
+        return sample_bilinear(sharp, view.uv) * (self._sample_irradiance(view, emitters) / np.pi)
 
     def _texture_diffusion(self, e_t: np.ndarray) -> np.ndarray:
         """d'Eon & Luebke texture-space diffusion of ``E_t`` over the chart: ``M`` per texel."""
