@@ -4,7 +4,8 @@ The scene: the ICT head of ``make_subject(Traits(), seed=0, size=256, shape="ict
 surface="oil")`` (dipole, so that every path renders it), the default camera, the demo's key light
 ``250,200,650``. The render: the picture settings, ``spp=4``, ``adaptive_spp=16`` (edge pixels again at
 4x4), ``irradiance_size=1024`` (``--irradiance-size``; each texel the area mean of the default 2x2
-sub-texel samples); the reference:
+sub-texel samples), the texture path's Gaussians narrower than 1.5 texels gathered at the camera samples
+(``gather_sigma_texels``, ``--gather``); the reference:
 :func:`faceskin.experiments.convergence.reference_options` (4x4 samples in every pixel, the hierarchy's
 eps / 4, the irradiance texture / surfels twice as fine, at most 4096^2). With ``--one-pass`` the
 render is also made without the adaptive pass (``spp=4``), for comparison.
@@ -26,11 +27,15 @@ from dataclasses import replace
 
 
 def main():
+    from faceskin.render.sample_gather import GATHER_SIGMA_TEXELS
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="512,1024")
     ap.add_argument("--modes", default="none,brdf,texture,hierarchical")
     ap.add_argument("--irradiance-size", type=int, default=1024)
     ap.add_argument("--one-pass", action="store_true", help="also the render without the adaptive pass")
+    ap.add_argument("--gather", type=float, default=GATHER_SIGMA_TEXELS,
+                    help="texture path: gather_sigma_texels (0: the Gaussians narrower than half a texel as deltas)")
     args = ap.parse_args()
 
     from faceskin.experiments.convergence import image_errors, reference_options
@@ -46,7 +51,8 @@ def main():
     for size in (int(s) for s in args.sizes.split(",")):
         cam = default_camera(model, size)
         for mode in args.modes.split(","):
-            opts = RenderOptions(subsurface=mode, spp=4, adaptive_spp=16, irradiance_size=args.irradiance_size)
+            opts = RenderOptions(subsurface=mode, spp=4, adaptive_spp=16, irradiance_size=args.irradiance_size,
+                                 gather_sigma_texels=args.gather if mode == "texture" else 0.0)
             t0 = time.perf_counter()
             ref = Renderer(model, reference_options(opts, model.size)).render(cam, [light])
             t_ref = time.perf_counter() - t0

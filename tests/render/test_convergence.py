@@ -19,10 +19,12 @@ from faceskin.render.renderer import Renderer, RenderOptions, edge_pixels
 
 SIZE = 128
 # (global, worst block) bounds per path. Measured here: none 0.007 % / 0.018 %, brdf 0.06 % / 0.13 %, texture
-# 0.35 % / 0.97 % (0.50 % / 1.58 % with point-sampled irradiance texels): the bounds, >= 2x. Hierarchical
-# 1.10 % / 3.24 % (1.20 % / 3.52 % point-sampled): the near field's quadrature over surfels at the surfel spacing
-# (~1 mm here) still draws the shadow edges in surfel steps (not fixed): 2x measured.
-BOUNDS = {"none": (0.01, 0.03), "brdf": (0.01, 0.03), "texture": (0.01, 0.03), "hierarchical": (0.022, 0.065)}
+# 0.35 % / 0.97 % (0.50 % / 1.58 % with point-sampled irradiance texels), texture with the narrow Gaussians gathered
+# at the samples (gather_sigma_texels 1.5) 0.36 % / 0.85 %: the bounds, >= 2x. Hierarchical 0.98 % / 3.12 %
+# (1.10 % / 3.24 % with the near field over the surfels, 1.20 % / 3.52 % point-sampled): the 1 mm surfels of this
+# coarse scene, 2x measured (the 512^2 head: 0.51 % / 2.70 %, benchmarks/convergence.py).
+BOUNDS = {"none": (0.01, 0.03), "brdf": (0.01, 0.03), "texture": (0.01, 0.03), "texture-gather": (0.01, 0.03),
+          "hierarchical": (0.02, 0.063)}
 
 
 @pytest.fixture(scope="module")
@@ -42,10 +44,11 @@ def scene():
     return model, default_camera(model, SIZE), [light_from_text("250,200,650")]
 
 
-@pytest.mark.parametrize("mode", ["none", "brdf", "texture", "hierarchical"])
+@pytest.mark.parametrize("mode", ["none", "brdf", "texture", "texture-gather", "hierarchical"])
 def test_render_path_agrees_with_its_brute_force_reference(scene, mode):
     model, cam, lights = scene
-    opts = RenderOptions(subsurface=mode, spp=4, adaptive_spp=16, irradiance_size=256)
+    opts = RenderOptions(subsurface=mode.split("-")[0], spp=4, adaptive_spp=16, irradiance_size=256,
+                         gather_sigma_texels=1.5 if mode.endswith("gather") else 0.0)
     err, _, _ = convergence_case(model, cam, lights, opts)
     g, b = BOUNDS[mode]
     assert err.n_blocks > 20

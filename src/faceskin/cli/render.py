@@ -38,6 +38,10 @@ def render(
                                                help="Irradiance texture / surfels of the subsurface term (default: "
                                                     "the maps' size, at most 1024; about twice the image size "
                                                     "draws shadow edges at pixel resolution)."),
+    gather: float = typer.Option(0.0, "--gather",
+                                 help="Texture integrator: gather the profile's Gaussians narrower than this many "
+                                      "irradiance texels at the camera samples (1.5: converged shadow edges, "
+                                      "benchmarks/convergence.py; slower); 0: blur them on the texture."),
     components: bool = typer.Option(False, "--components", help="Also write surface / subsurface / brdf images."),
     exposure: float = typer.Option(1.0, "--exposure", help="PNG exposure multiplier."),
 ) -> None:
@@ -86,7 +90,8 @@ def render(
     res = Renderer(model, RenderOptions(subsurface=integrator, spp=spp, profile=subsurface, weighting=weighting,
                                         adaptive_spp=adaptive_spp or None, env_samples=env_samples,
                                         disk_samples=16 if studio else 1,
-                                        irradiance_size=irradiance_size)).render(cam, lights)
+                                        irradiance_size=irradiance_size,
+                                        gather_sigma_texels=gather)).render(cam, lights)
     write_png(out, res.radiance, exposure=exposure)
     write_rgb(out.with_suffix(".exr"), res.radiance)
     if components:

@@ -8,7 +8,8 @@ The reference of a render made with :class:`~faceskin.render.renderer.RenderOpti
 * in the ``"texture"`` mode (and for the hierarchy's surfels) an irradiance texture twice as fine
   (``REFERENCE_IRRADIANCE_FACTOR``, at most 4096^2), its texels the area means of as many sub-texel
   samples as the render's (``irradiance_supersampling``: sub-texels twice as fine too), and the
-  ``"texture"`` mode's sharp Gaussians chosen in its own texels (``sharp_sigma_texels``).
+  ``"texture"`` mode's sharp and gathered Gaussians chosen in its own texels (``sharp_sigma_texels``,
+  ``gather_sigma_texels``; the hierarchical mode's near field over its own sub-texels).
 
 :func:`image_errors` compares the two on *skin pixels* (pixels the reference's face covers at
 all): the relative RMSE over all of them, and the worst relative RMSE of a ``block x block``

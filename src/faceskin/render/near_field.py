@@ -67,7 +67,7 @@ from faceskin.model.checks import as_real, nonnegative, nonnegative_scalar
 from faceskin.model.dipole import rd_profile_r2
 from faceskin.model.dipole_kernels import I_ALPHA, I_SIGMA_TR, I_ZR, I_ZV, disk_integral
 
-__all__ = ["CORE_RADIUS_FACTOR", "NEAR_INNER_FRACTION", "NEAR_RADIUS_FACTOR", "NEAR_STATE_SIZE", "SHEET_COS", "SUB_TEXEL_MARGIN", "SubTexelGrid", "WINDOW_MAX_TEXELS",
+__all__ = ["CORE_RADIUS_FACTOR", "NEAR_INNER_FRACTION", "NEAR_RADIUS_FACTOR", "NEAR_STATE_SIZE", "SHEET_COS", "SUB_TEXEL_MARGIN", "SubTexelGrid", "WINDOW_MAX_TEXELS", "cell_distance2",
            "finish_point", "near_accumulate", "near_parameters", "near_state", "near_weight", "other_sheet_add", "sub_texel_near"]
 
 NEAR_RADIUS_FACTOR = 4.0
@@ -190,6 +190,15 @@ def finish_point(far, state, k_m, prm, radii, weights, core_radii, core_weights,
 
 
 @numba.njit(cache=True, nogil=True)
+def cell_distance2(grid_pos, r: int, c: int, x0: float, x1: float, x2: float) -> float:
+    """Squared distance from ``x`` to the sample of grid cell ``(r, c)`` (mm^2)."""
+    e0 = grid_pos[r, c, 0] - x0
+    e1 = grid_pos[r, c, 1] - x1
+    e2 = grid_pos[r, c, 2] - x2
+    return e0 * e0 + e1 * e1 + e2 * e2
+
+
+@numba.njit(cache=True, nogil=True)
 def sub_texel_near(state, far, x0, x1, x2, lo_r, lo_c, hi_r, hi_c, f, parent_pos, fine_pos, fine_area, fine_irr,
                    k_m, prm, reach, sheets, qn, fine_normal):
     """The sub-texels of the surfels within ``reach`` of ``x`` whose texels lie in ``[lo, hi]`` (inclusive).
@@ -210,10 +219,7 @@ def sub_texel_near(state, far, x0, x1, x2, lo_r, lo_c, hi_r, hi_c, f, parent_pos
                     a = fine_area[r, c]
                     if a <= 0.0:
                         continue
-                    e0 = fine_pos[r, c, 0] - x0
-                    e1 = fine_pos[r, c, 1] - x1
-                    e2 = fine_pos[r, c, 2] - x2
-                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    r2 = cell_distance2(fine_pos, r, c, x0, x1, x2)
                     if sheets and (fine_normal[r, c, 0] * qn[0] + fine_normal[r, c, 1] * qn[1]
                                    + fine_normal[r, c, 2] * qn[2]) < SHEET_COS:
                         other_sheet_add(far, r2, a, fine_irr[r, c], k_m)

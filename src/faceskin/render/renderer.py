@@ -148,6 +148,11 @@ class RenderOptions:
         implements)
     near_sub_texels : the "hierarchical" mode sums its near field over the sub-texel irradiance samples
         (:mod:`faceskin.render.near_field`; default) instead of over the surfels (their area means)
+    gather_sigma_texels : the "texture" mode evaluates the profile's Gaussians narrower than this many
+        irradiance texels at the camera samples, from the sub-texel irradiance and the sample's own
+        (:mod:`faceskin.render.sample_gather`; the picture settings:
+        :data:`~faceskin.render.sample_gather.GATHER_SIGMA_TEXELS`); 0 (the default, the dome's): the
+        Gaussians narrower than ``sharp_sigma_texels`` as deltas and the rest on the texture
     near_core : the "hierarchical" mode's near field takes the camera sample's own irradiance (its own shadow
         rays) within :data:`~faceskin.render.near_field.CORE_RADIUS_FACTOR` sub-texels of it (default)
     profile : the subsurface model by name (:mod:`faceskin.model.bssrdf`)
@@ -179,6 +184,7 @@ class RenderOptions:
     sharp_sigma_texels: float = SHARP_SIGMA_TEXELS
     near_sub_texels: bool = True
     near_core: bool = True
+    gather_sigma_texels: float = 0.0
     profile: str | None = None
     weighting: str | None = None
     mipmap: bool = True
@@ -194,6 +200,8 @@ class RenderOptions:
             raise InputError(f"spp must be >= 1, got {self.spp}")
         if self.adaptive_spp is not None and int(self.adaptive_spp) <= int(self.spp):
             raise InputError(f"adaptive_spp must exceed spp ({self.spp}), got {self.adaptive_spp}")
+        if not self.gather_sigma_texels >= 0:
+            raise InputError(f"gather_sigma_texels must be >= 0, got {self.gather_sigma_texels}")
         if not self.adaptive_threshold > 0:
             raise InputError(f"adaptive_threshold must be > 0, got {self.adaptive_threshold}")
         if self.profile is not None:
@@ -352,6 +360,7 @@ class Renderer(SubsurfaceSource):
         self._pixel_mm = None  # the finest pixel footprint (mm at the face) of the views made so far
         self._tex_state = None
         self._tex_state_sharp = None  # (size, size, 3) summed weights of the sharp Gaussians, or None
+        self._tex_state_gather = None  # the gathered Gaussians' weights and sub-texel grid, or None
         self._source_memo = None  # inside render(): (emitter ids, emitters, _subsurface_source's result)
         # contiguous inputs of the per-sample kernels, in the dtypes sample_bilinear reads them in
         mesh = model.mesh
@@ -545,7 +554,7 @@ class Renderer(SubsurfaceSource):
         if self.options.subsurface != "texture" or self.weighting == "angular":
             return False
         self._texture_state()
-        return self._tex_state_sharp is not None
+        return self._tex_state_sharp is not None or self._tex_state_gather is not None
 
     def _shading_args(self):
         opts = self.options

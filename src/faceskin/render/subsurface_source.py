@@ -39,6 +39,7 @@ from faceskin.render.diffusion import TextureDiffusion, stretch_map
 from faceskin.render.direct_lighting import light_terms_kernel
 from faceskin.render.lights import PointSamples
 from faceskin.render.near_field import SubTexelGrid
+from faceskin.render.sample_gather import GATHER_DELTA_SPACINGS, SampleGather
 from faceskin.render.subsurface import integrate
 from faceskin.render.sum_of_gaussians import default_sog_table, sog_weights
 from faceskin.render.surfel_tree import build_tree
@@ -278,9 +279,26 @@ class SubsurfaceSource:
                               query_uv=None if grid is None else v.uv,
                               query_irradiance=self._sample_irradiance(v, emitters) if self.options.near_core else None,
                               **kw) for v in views]
-        m_tex = source
+        m_tex, e_fine = source
         irr = sample_irradiance or [None] * len(views)
-        return [sample_bilinear(m_tex, v.uv) + self._sharp_exitance(v, emitters, e) for v, e in zip(views, irr)]
+        out = []
+        for v, e in zip(views, irr):
+            m = sample_bilinear(m_tex, v.uv)
+            if self._tex_state_gather is not None:  # E_t at the samples, the gathered Gaussians' core
+                e_t = e * np.pi if e is not None else self._sample_irradiance(v, emitters)
+                m += self._sharp_exitance(v, emitters, e_t / np.pi) + self._gathered_exitance(v, e_fine, e_t)
+            else:
+                m += self._sharp_exitance(v, emitters, e)
+            out.append(m)
+        return out
+
+    def _gathered_exitance(self, view: View, e_fine: np.ndarray, e_t: np.ndarray) -> np.ndarray:
+        """The "texture" mode's Gaussians narrower than ``gather_sigma_texels`` texels at the view's samples
+        (:mod:`faceskin.render.sample_gather`), (N, 3); ``e_t``: ``E_t`` at the samples."""
+        g = self._tex_state_gather
+        k = g["gather"].variances_mm2.size
+        weights = sample_bilinear(g["weights"], view.uv).reshape(view.n, 3, k)
+        return g["gather"](e_fine, view.uv, view.position, e_t, weights) / np.pi
 
     def _subsurface_source(self, emitters):
         """The view-independent part of the subsurface term under ``emitters``: the surfel tree with its
@@ -302,7 +320,13 @@ class SubsurfaceSource:
             source = (build_tree(irr["surfels"].position, irr["area"], e_t, normals=irr["surfels"].normal), grid)
         else:
             m_tex = self._texture_diffusion(e_t)  # builds the texture state on a fresh renderer
-            source = self._tex_state.gutter_filled(m_tex)  # no dark seams in the lookup
+            e_fine = None
+            if self._tex_state_gather is not None:  # the gathered Gaussians' sub-texel irradiance
+                g = self._tex_state_gather
+                e_fine = np.zeros(g["gather"].shape + (3,))
+                e_fine[g["rows"], g["cols"]] = (e_t if e_sub is None
+                                                else np.concatenate([e_sub, e_t[irr["sub"]["alone"]]]))
+            source = (self._tex_state.gutter_filled(m_tex), e_fine)  # gutter filled: no dark seams in the lookup
         if memo is not None:  # inside render(): the emitters are held, so their ids stay theirs
             self._source_memo = (key, list(emitters), source)
         return source
@@ -355,16 +379,27 @@ class SubsurfaceSource:
             weights = sog_weights(rd, tr, table=table)  # per texel, computed once for all lights
             # Gaussians narrower than SHARP_SIGMA_TEXELS texels (along the texel's longer side) are evaluated
             # at the camera samples (_sharp_exitance), not on the texture
-            sharp = (np.sqrt(table.variances_mm2)[None, None, :]
-                     < self.options.sharp_sigma_texels * stretch.max(axis=2)[..., None])  # (size, size, K)
+            f = irr["supersampling"]
+            gathering = self.options.sharp_sigma_texels > 0 and self.options.gather_sigma_texels > 0
+            side = stretch.max(axis=2)[..., None]
+            sigma_t = np.sqrt(table.variances_mm2)[None, None, :] / np.where(side > 0, side, np.inf)  # texels
+            # with the gather, only those far inside its core are deltas (GATHER_DELTA_SPACINGS sub-texel spacings)
+            sharp = sigma_t < (GATHER_DELTA_SPACINGS / f if gathering else self.options.sharp_sigma_texels)
             sharp &= coverage[..., None] > 0
+            gather = None
+            if gathering:  # narrower than gather_sigma_texels: gathered at the samples (_gathered_exitance)
+                gather = (sigma_t < self.options.gather_sigma_texels) & ~sharp & (coverage[..., None] > 0)
+                used = np.flatnonzero(gather.any(axis=(0, 1)))
+                gather = gather[..., used] if used.size else None
+            if gather is not None:
+                gather_weights = np.where(gather[:, :, None, :], weights[..., used], 0.0)  # (size, size, 3, K_g)
+                weights[..., used] = np.where(gather[:, :, None, :], 0.0, weights[..., used])
             if sharp.any():  # in place: no (size, size, 3, K) temporaries (1 GB each at 2048^2)
                 self._tex_state_sharp = np.einsum("ijck,ijk->ijc", weights, sharp.astype(weights.dtype))
                 weights[np.broadcast_to(sharp[:, :, None, :], weights.shape)] = 0.0
             else:
                 self._tex_state_sharp = None
             # checks, kernel widths and recurrence constants prepared once for all lights
-            f = irr["supersampling"]
             # the variance the grid adds (the area mean's box, the lookup's tent), left out of the blurs when the
             # Gaussians narrower than it go to the samples; without them (0): the plain scheme
             grid_var = (f * f - 1) / (12.0 * f * f) + 1.0 / 6.0 if self.options.sharp_sigma_texels > 0 else 0.0
@@ -374,4 +409,32 @@ class SubsurfaceSource:
                                                grid_variance_texels2=grid_var)
             if self._tex_state_sharp is not None:
                 self._tex_state_sharp = self._tex_state.gutter_filled(self._tex_state_sharp)
+            self._tex_state_gather = None
+            if gather is not None:  # the widest Gaussian gathered at each texel sets its window
+                sig = np.where(gather, np.sqrt(table.variances_mm2[used])[None, None, :], 0.0).max(axis=2)
+                self._tex_state_gather = self._gather_state(gather_weights, table.variances_mm2[used], stretch, sig)
         return self._tex_state
+
+    def _gather_state(self, weights: np.ndarray, variances: np.ndarray, stretch: np.ndarray, sigma: np.ndarray) -> dict:
+        """The gathered Gaussians' weights (gutter filled, ``(size, size, 3 K)``) and the sub-texel grid they gather
+        on (:class:`~faceskin.render.sample_gather.SampleGather`; the texels themselves without sub-texels)."""
+        irr = self.irradiance_points()
+        s, sub, f = irr["surfels"], irr.get("sub"), irr["supersampling"]
+        if sub is None:
+            texels, position, area = irr["texels"], s.position, irr["area"]
+        else:
+            alone = sub["alone"]
+            texels = np.concatenate([sub["texels"], f * irr["texels"][alone]])
+            position = np.concatenate([sub["position"], s.position[alone]])
+            area = np.concatenate([sub["area"], s.area[alone]])
+        n = f * irr["size"]
+        pos, ar = np.zeros((n, n, 3)), np.zeros((n, n))
+        rows, cols = texels[:, 0], texels[:, 1]
+        pos[rows, cols] = position
+        ar[rows, cols] = area
+        st = self._tex_state.gutter_filled(stretch)  # mm per texel, filled where no chart is
+        st = np.repeat(np.repeat(np.maximum(st, 1e-6), f, axis=0), f, axis=1) / f
+        sig = np.repeat(np.repeat(self._tex_state.gutter_filled(sigma), f, axis=0), f, axis=1)
+        gather = SampleGather(pos, ar, st, variances, float(np.sqrt(np.median(area))), sig)
+        return {"weights": self._tex_state.gutter_filled(weights.reshape(weights.shape[0], weights.shape[1], -1)),
+                "gather": gather, "rows": rows, "cols": cols}
