@@ -106,9 +106,10 @@ class SubsurfaceSource:
         A sub-texel belongs to the texel it lies in when it is within ``4 sqrt(A)`` (A: the texel's area) of
         the texel's surfel: a sub-texel of another chart island packed into the same texel is elsewhere on
         the face. A sub-texel in a texel without a surfel (a chart's border texel whose centre lies outside
-        the chart) belongs to the nearest surfel of the 8 neighbouring texels within ``2 sqrt(A)``, so that
-        the texels' sub-texel areas (``texel_area``) cover the chart up to its edge, neither overlapping a
-        neighbouring chart along a seam nor leaving a gap. ``parent``: each kept sub-texel's surfel index;
+        the chart) belongs, in the ``"hierarchical"`` mode, to the nearest surfel of the 8 neighbouring texels
+        within ``2 sqrt(A)``, so that the texels' sub-texel areas (``texel_area``, the surfels' areas there)
+        cover the chart up to its edge, neither overlapping a neighbouring chart along a seam nor leaving a gap
+        (the ``"texture"`` mode, the dome's, keeps each texel's own sub-texels). ``parent``: each kept sub-texel's surfel index;
         ``alone``: surfels with no sub-texel (a texel cut by a chart edge), which keep their centre's value.
         """
         sub, sub_texels = surfels_from_texture(self.model.mesh, size * f)
@@ -120,7 +121,8 @@ class SubsurfaceSource:
         keep = parent >= 0
         keep[keep] = (np.einsum("ij,ij->i", *(2 * [sub.position[keep] - surfels.position[parent[keep]]]))
                       <= 16.0 * surfels.area[parent[keep]])
-        orphan = np.flatnonzero(parent < 0)
+        # the hierarchical mode's areas only: the texture mode's texel means stay its dome's (the fits' world)
+        orphan = np.flatnonzero(parent < 0) if self.options.subsurface == "hierarchical" else np.zeros(0, np.int64)
         best, best_d = np.full(orphan.size, -1, dtype=np.int64), np.full(orphan.size, np.inf)
         for dr, dc in ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)):
             r, c = tr[orphan] + dr, tc[orphan] + dc
