@@ -5,7 +5,8 @@ surface="oil")`` (dipole, so that every path renders it), the default camera, th
 ``250,200,650``. The render: the picture settings, ``spp=4``, ``adaptive_spp=16`` (edge pixels again at
 4x4), ``irradiance_size=1024`` (``--irradiance-size``; each texel the area mean of the default 2x2
 sub-texel samples), the texture path's Gaussians narrower than 1.5 texels gathered at the camera samples
-(``gather_sigma_texels``, ``--gather``); the reference:
+(``gather_sigma_texels``, ``--gather``), the hierarchical path's near field over the sub-texels with the
+sample's own core (``near_sub_texels``, ``near_core``); the reference:
 :func:`faceskin.experiments.convergence.reference_options` (4x4 samples in every pixel, the hierarchy's
 eps / 4, the irradiance texture / surfels twice as fine, at most 4096^2). With ``--one-pass`` the
 render is also made without the adaptive pass (``spp=4``), for comparison.
@@ -52,7 +53,8 @@ def main():
         cam = default_camera(model, size)
         for mode in args.modes.split(","):
             opts = RenderOptions(subsurface=mode, spp=4, adaptive_spp=16, irradiance_size=args.irradiance_size,
-                                 gather_sigma_texels=args.gather if mode == "texture" else 0.0)
+                                 gather_sigma_texels=args.gather if mode == "texture" else 0.0,
+                                 near_sub_texels=mode == "hierarchical", near_core=mode == "hierarchical")
             t0 = time.perf_counter()
             ref = Renderer(model, reference_options(opts, model.size)).render(cam, [light])
             t_ref = time.perf_counter() - t0

@@ -48,7 +48,8 @@ def scene():
 def test_render_path_agrees_with_its_brute_force_reference(scene, mode):
     model, cam, lights = scene
     opts = RenderOptions(subsurface=mode.split("-")[0], spp=4, adaptive_spp=16, irradiance_size=256,
-                         gather_sigma_texels=1.5 if mode.endswith("gather") else 0.0)
+                         gather_sigma_texels=1.5 if mode.endswith("gather") else 0.0,
+                         near_sub_texels=mode == "hierarchical", near_core=mode == "hierarchical")
     err, _, _ = convergence_case(model, cam, lights, opts)
     g, b = BOUNDS[mode]
     assert err.n_blocks > 20

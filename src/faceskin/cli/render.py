@@ -42,6 +42,10 @@ def render(
                                  help="Texture integrator: gather the profile's Gaussians narrower than this many "
                                       "irradiance texels at the camera samples (1.5: converged shadow edges, "
                                       "benchmarks/convergence.py; slower); 0: blur them on the texture."),
+    fine_near_field: bool = typer.Option(False, "--fine-near-field",
+                                         help="Hierarchical integrator: its near field over the sub-texel samples "
+                                              "with the sample's own core (converged, benchmarks/convergence.py; "
+                                              "1.5x slower)."),
     components: bool = typer.Option(False, "--components", help="Also write surface / subsurface / brdf images."),
     exposure: float = typer.Option(1.0, "--exposure", help="PNG exposure multiplier."),
 ) -> None:
@@ -91,7 +95,8 @@ def render(
                                         adaptive_spp=adaptive_spp or None, env_samples=env_samples,
                                         disk_samples=16 if studio else 1,
                                         irradiance_size=irradiance_size,
-                                        gather_sigma_texels=gather)).render(cam, lights)
+                                        gather_sigma_texels=gather, near_sub_texels=fine_near_field,
+                                        near_core=fine_near_field)).render(cam, lights)
     write_png(out, res.radiance, exposure=exposure)
     write_rgb(out.with_suffix(".exr"), res.radiance)
     if components:
