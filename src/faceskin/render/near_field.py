@@ -67,8 +67,8 @@ from faceskin.model.checks import as_real, nonnegative, nonnegative_scalar
 from faceskin.model.dipole import rd_profile_r2
 from faceskin.model.dipole_kernels import I_ALPHA, I_SIGMA_TR, I_ZR, I_ZV, disk_integral
 
-__all__ = ["CORE_RADIUS_FACTOR", "NEAR_INNER_FRACTION", "NEAR_RADIUS_FACTOR", "NEAR_STATE_SIZE", "SHEET_COS", "SUB_TEXEL_MARGIN", "SubTexelGrid", "WINDOW_MAX_TEXELS", "cell_distance2",
-           "finish_point", "near_accumulate", "near_parameters", "near_state", "near_weight", "other_sheet_add", "sub_texel_near"]
+__all__ = ["CORE_RADIUS_FACTOR", "NEAR_INNER_FRACTION", "NEAR_RADIUS_FACTOR", "NEAR_STATE_SIZE", "SHEET_COS", "SUB_TEXEL_MARGIN", "SubTexelGrid", "WINDOW_MAX_TEXELS", "add_near_point", "cell_distance2",
+           "finish_point", "near_accumulate", "near_parameters", "near_state", "near_weight", "other_sheet_add", "smoothstep_band", "sub_texel_near"]
 
 NEAR_RADIUS_FACTOR = 4.0
 """Default near-field radius ``rho2`` in units of ``h = sqrt(median surfel area)``."""
@@ -107,19 +107,22 @@ def near_parameters(near_radius, spacing: float, core_radius: float = 0.0):
     else:
         rho2 = nonnegative_scalar(near_radius, "near_radius", "mm")
     c2 = min(float(core_radius), NEAR_INNER_FRACTION * rho2)  # the core lies where w = 1
-    x, wq = np.polynomial.legendre.leggauss(_N_GAUSS)
-    t = 0.5 * (x + 1.0)
-    weights = 0.5 * wq * 6.0 * t * (1.0 - t)  # -dw/dr dr = S'(t) dt = 6 t (1 - t) dt on the band t in [0, 1]
-
-    def band(outer):
-        inner = NEAR_INNER_FRACTION * outer
-        return inner, np.ascontiguousarray(inner + (outer - inner) * t)
-
-    rho1, radii = band(rho2)
-    c1, core_radii = band(c2)
+    rho1, radii, weights = smoothstep_band(rho2)
+    c1, core_radii, core_weights = smoothstep_band(c2)
     area_w = float(np.sum(weights * np.pi * radii * radii))  # ∫ w dA = ∫ pi r^2 (-w') dr, exact
     prm = np.array([rho1, rho2, c1, c2])
-    return prm, radii, np.ascontiguousarray(weights), core_radii, np.ascontiguousarray(weights), area_w
+    return prm, radii, weights, core_radii, core_weights, area_w
+
+
+def smoothstep_band(outer: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(inner, radii, weights)``: the band ``[NEAR_INNER_FRACTION outer, outer]`` of a partition of unity and the
+    Gauss-Legendre nodes / weights of ``∫ F(r) (-w'(r)) dr`` over it (``-w' dr = S'(t) dt = 6 t (1 - t) dt``),
+    which turns ``∫ f w dA`` into a 1D integral of ``F(r) = ∫_0^r f 2 pi r dr``."""
+    x, wq = np.polynomial.legendre.leggauss(_N_GAUSS)
+    t = 0.5 * (x + 1.0)
+    inner = NEAR_INNER_FRACTION * float(outer)
+    return (inner, np.ascontiguousarray(inner + (float(outer) - inner) * t),
+            np.ascontiguousarray(0.5 * wq * 6.0 * t * (1.0 - t)))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -161,6 +164,16 @@ def other_sheet_add(far, r2, a_i, irr_i, k_m):
     for c in range(3):
         kc = k_m[c]
         far[c] += rd_profile_r2(r2, kc[I_ALPHA], kc[I_SIGMA_TR], kc[I_ZR], kc[I_ZV]) * a_i * irr_i[c]
+
+
+@numba.njit(cache=True, nogil=True)
+def add_near_point(state, far, r2, a_i, irr_i, k_m, prm, sheets, n_i, qn):
+    """A point within ``rho2``: :func:`other_sheet_add` when ``sheets`` and its normal ``n_i`` is more than
+    ``acos(SHEET_COS)`` from the query point's ``qn``, else :func:`near_accumulate`."""
+    if sheets and n_i[0] * qn[0] + n_i[1] * qn[1] + n_i[2] * qn[2] < SHEET_COS:
+        other_sheet_add(far, r2, a_i, irr_i, k_m)
+    else:
+        near_accumulate(state, far, r2, a_i, irr_i, k_m, prm)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -220,11 +233,7 @@ def sub_texel_near(state, far, x0, x1, x2, lo_r, lo_c, hi_r, hi_c, f, parent_pos
                     if a <= 0.0:
                         continue
                     r2 = cell_distance2(fine_pos, r, c, x0, x1, x2)
-                    if sheets and (fine_normal[r, c, 0] * qn[0] + fine_normal[r, c, 1] * qn[1]
-                                   + fine_normal[r, c, 2] * qn[2]) < SHEET_COS:
-                        other_sheet_add(far, r2, a, fine_irr[r, c], k_m)
-                    else:
-                        near_accumulate(state, far, r2, a, fine_irr[r, c], k_m, prm)
+                    add_near_point(state, far, r2, a, fine_irr[r, c], k_m, prm, sheets, fine_normal[r, c], qn)
 
 
 @dataclass(frozen=True, eq=False)

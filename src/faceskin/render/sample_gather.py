@@ -42,7 +42,7 @@ import numba
 import numpy as np
 
 from faceskin.errors import InputError
-from faceskin.render.near_field import CORE_RADIUS_FACTOR, NEAR_INNER_FRACTION, cell_distance2, near_weight
+from faceskin.render.near_field import CORE_RADIUS_FACTOR, cell_distance2, near_weight, smoothstep_band
 
 __all__ = ["GATHER_DELTA_SPACINGS", "GATHER_MAX_RADIUS", "GATHER_SIGMA_TEXELS", "GATHER_TRUNCATE", "SampleGather"]
 
@@ -56,7 +56,6 @@ GATHER_TRUNCATE = 3.5
 """The ring's reach in standard deviations of the widest gathered Gaussian (0.2 % of a 2D Gaussian's mass beyond)."""
 GATHER_MAX_RADIUS = 24
 """At most this many sub-texels each side of the sample's (a strongly compressed atlas region is truncated)."""
-_N_GAUSS = 8
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -135,11 +134,7 @@ class SampleGather:
         # (H, W, 2): sub-texels each side along v (rows) and u (columns)
         self.radius = np.minimum(np.ceil(reach / stretch[..., ::-1]), GATHER_MAX_RADIUS).astype(np.int64)
         self.c2 = CORE_RADIUS_FACTOR * float(spacing_mm)
-        self.c1 = NEAR_INNER_FRACTION * self.c2
-        x, wq = np.polynomial.legendre.leggauss(_N_GAUSS)
-        t = 0.5 * (x + 1.0)
-        radii = self.c1 + (self.c2 - self.c1) * t
-        band = 0.5 * wq * 6.0 * t * (1.0 - t)  # -w_core'(r) dr on the band
+        self.c1, radii, band = smoothstep_band(self.c2)  # band: -w_core'(r) dr
         # I_core = ∫ G w_core dA = ∫ (1 - exp(-r^2 / 2v)) (-w_core') dr
         self.core = np.array([np.sum(band * (1.0 - np.exp(-radii ** 2 / (2.0 * v)))) for v in self.variances_mm2])
 

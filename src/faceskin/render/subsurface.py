@@ -97,8 +97,8 @@ from faceskin.model.dipole_kernels import (
     profile_r2_derivatives,
 )
 # the surfels within rho2 of a query point (the partition of unity, the near part's irradiance)
-from faceskin.render.near_field import (CORE_RADIUS_FACTOR, NEAR_INNER_FRACTION, NEAR_RADIUS_FACTOR, SHEET_COS, SUB_TEXEL_MARGIN,
-                                        SubTexelGrid, finish_point, other_sheet_add,
+from faceskin.render.near_field import (CORE_RADIUS_FACTOR, NEAR_INNER_FRACTION, NEAR_RADIUS_FACTOR, SUB_TEXEL_MARGIN,
+                                        SubTexelGrid, add_near_point, finish_point,
                                         near_accumulate, near_parameters, near_state, sub_texel_near)
 # the tree integrate() traverses (build_tree: for the examples below)
 from faceskin.render.surfel_tree import SurfelTree, build_tree, check_irradiance, check_points, check_surfels
@@ -273,11 +273,9 @@ def _integrate_kernel(
                             and windows[m, 1] <= surfel_texels[i, 1] <= windows[m, 3]):
                         continue  # summed over its sub-texels below
                     if r2 < rho2_sq:
-                        if sheets and (tree_normals[i, 0] * query_normals[m, 0] + tree_normals[i, 1] * query_normals[m, 1]
-                                       + tree_normals[i, 2] * query_normals[m, 2]) < SHEET_COS:
-                            other_sheet_add(far, r2, a_i, irr[i], k_m)
-                        else:
-                            near_accumulate(state, far, r2, a_i, irr[i], k_m, prm)
+                        add_near_point(state, far, r2, a_i, irr[i], k_m, prm, sheets,
+                                       tree_normals[np.int64(i) if sheets else np.int64(0)],
+                                       query_normals[np.int64(m) if sheets else np.int64(0)])
                     else:
                         for c in range(n_ch):
                             kc = k_m[c]

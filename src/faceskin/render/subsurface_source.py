@@ -240,14 +240,33 @@ class SubsurfaceSource:
         if sub is None or not self.options.near_sub_texels:
             return None
         if "grid" not in irr:
-            f, s, alone = irr["supersampling"], irr["surfels"], sub["alone"]
-            texels = np.concatenate([sub["texels"], f * irr["texels"][alone]])
-            irr["grid"] = SubTexelGrid.build(
-                f, irr["texels"], s.position, texels, np.concatenate([sub["parent"], alone]),
-                np.concatenate([sub["position"], s.position[alone]]),
-                np.concatenate([sub["area"], s.area[alone]]), np.concatenate([sub["gnormal"], s.normal[alone]]),
-                stretch_map(self.model.mesh, irr["size"])[0])
+            fine = self._fine_samples()
+            irr["grid"] = SubTexelGrid.build(irr["supersampling"], irr["texels"], irr["surfels"].position,
+                                             fine["texels"], fine["parent"], fine["position"], fine["area"],
+                                             fine["normal"], stretch_map(self.model.mesh, irr["size"])[0])
         return irr["grid"]
+
+    def _fine_samples(self) -> dict:
+        """The irradiance's finest samples, on a ``supersampling x size`` grid: the sub-texels and, as their own
+        samples in their block's first sub-texel, the surfels without one (``alone``); without sub-texels the
+        surfels themselves. ``texels`` (S, 2), ``parent`` (S,) surfel index, ``position``, ``area``, ``normal``."""
+        irr = self.irradiance_points()
+        s, sub = irr["surfels"], irr.get("sub")
+        if sub is None:
+            return {"texels": irr["texels"], "parent": np.arange(len(s.area)), "position": s.position,
+                    "area": irr["area"], "normal": s.normal}
+        f, alone = irr["supersampling"], sub["alone"]
+        return {"texels": np.concatenate([sub["texels"], f * irr["texels"][alone]]),
+                "parent": np.concatenate([sub["parent"], alone]),
+                "position": np.concatenate([sub["position"], s.position[alone]]),
+                "area": np.concatenate([sub["area"], s.area[alone]]),
+                "normal": np.concatenate([sub["gnormal"], s.normal[alone]])}
+
+    def _fine_irradiance(self, e_t: np.ndarray, e_sub: np.ndarray | None) -> np.ndarray:
+        """``E_t`` at :meth:`_fine_samples`, from :meth:`_transmitted_texels`' two results."""
+        if e_sub is None:
+            return e_t
+        return np.concatenate([e_sub, e_t[self.irradiance_points()["sub"]["alone"]]])
 
     def _transmitted_at(self, points, normals, gnormals, emitters, gain=None) -> np.ndarray:
         """:meth:`transmitted_irradiance` at any points (N, 3), shading / triangle normals, and (angular) the
@@ -318,7 +337,7 @@ class SubsurfaceSource:
         if self.options.subsurface == "hierarchical":
             grid = self._sub_texel_grid()
             if grid is not None:
-                grid = grid.with_irradiance(np.concatenate([e_sub, e_t[irr["sub"]["alone"]]]))
+                grid = grid.with_irradiance(self._fine_irradiance(e_t, e_sub))
             source = (build_tree(irr["surfels"].position, irr["area"], e_t, normals=irr["surfels"].normal), grid)
         else:
             m_tex = self._texture_diffusion(e_t)  # builds the texture state on a fresh renderer
@@ -326,8 +345,7 @@ class SubsurfaceSource:
             if self._tex_state_gather is not None:  # the gathered Gaussians' sub-texel irradiance
                 g = self._tex_state_gather
                 e_fine = np.zeros(g["gather"].shape + (3,))
-                e_fine[g["rows"], g["cols"]] = (e_t if e_sub is None
-                                                else np.concatenate([e_sub, e_t[irr["sub"]["alone"]]]))
+                e_fine[g["rows"], g["cols"]] = self._fine_irradiance(e_t, e_sub)
             source = (self._tex_state.gutter_filled(m_tex), e_fine)  # gutter filled: no dark seams in the lookup
         if memo is not None:  # inside render(): the emitters are held, so their ids stay theirs
             self._source_memo = (key, list(emitters), source)
@@ -421,14 +439,8 @@ class SubsurfaceSource:
         """The gathered Gaussians' weights (gutter filled, ``(size, size, 3 K)``) and the sub-texel grid they gather
         on (:class:`~faceskin.render.sample_gather.SampleGather`; the texels themselves without sub-texels)."""
         irr = self.irradiance_points()
-        s, sub, f = irr["surfels"], irr.get("sub"), irr["supersampling"]
-        if sub is None:
-            texels, position, area = irr["texels"], s.position, irr["area"]
-        else:
-            alone = sub["alone"]
-            texels = np.concatenate([sub["texels"], f * irr["texels"][alone]])
-            position = np.concatenate([sub["position"], s.position[alone]])
-            area = np.concatenate([sub["area"], s.area[alone]])
+        f, fine = irr["supersampling"], self._fine_samples()
+        texels, position, area = fine["texels"], fine["position"], fine["area"]
         n = f * irr["size"]
         pos, ar = np.zeros((n, n, 3)), np.zeros((n, n))
         rows, cols = texels[:, 0], texels[:, 1]
